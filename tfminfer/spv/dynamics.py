@@ -10,7 +10,7 @@ identical, bit for bit, to an uninterrupted one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -254,7 +254,11 @@ def count_violations(pos, box, tri, shift, nbr, nbr_corner, eps):
 
 @njit(cache=True)
 def _flip(pos, box, tri, shift, nbr, nbr_corner, t, c):
-    """Flip the edge opposite corner ``c`` of ``t``: (a, b, cc) + (cc, b, d) -> (a, b, d) + (a, d, cc)."""
+    """Flip the edge opposite corner ``c`` of ``t``.
+
+    Triangles (a, b, cc) and (cc, b, d) become (a, b, d) and (a, d, cc), kept in
+    the image frame of ``t``.
+    """
     u = nbr[t, c]
     oc = nbr_corner[t, c]
     c1 = (c + 1) % 3

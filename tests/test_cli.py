@@ -1,0 +1,47 @@
+"""The command line: demo, simulate, resume, and clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from tfminfer import spv
+from tfminfer.cli import main
+
+
+def test_simulate_and_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["simulate", "--cells", "30", "--p0", "3.9", "--v0", "0.2", "--steps", "60",
+            "--save-every", "20", "--seed", "3", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    assert "step 60" in capsys.readouterr().out
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["params"]["p0"] == 3.9 and meta["n_steps"] == 60
+    traj = spv.read_trajectory(out)
+    np.testing.assert_array_equal(traj.steps, [0, 20, 40, 60])
+    assert main(["simulate", "--resume", "--out", str(out), "--quiet"]) == 0
+    # A second run into the same folder is refused with a hint, not overwritten.
+    assert main(args) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_bad_parameter_is_a_clear_error(tmp_path, capsys):
+    code = main(["simulate", "--cells", "30", "--dt", "-1", "--out", str(tmp_path), "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "dt" in err and "> 0" in err
+
+
+@pytest.mark.slow
+def test_demo_runs_and_tells_solid_from_fluid(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "solid" in text and "fluid" in text
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    solid, fluid = summary["cases"]["solid"], summary["cases"]["fluid"]
+    # The demo's short run (200 time units) still separates the phases by more
+    # than an order of magnitude in D_eff; see test_spv_physics for the tight checks.
+    assert fluid["d_eff"] > 10 * solid["d_eff"]
+    assert 3.78 < solid["shape_index"] < 3.86
+    assert 0 < fluid["shape_index"] - 4.0 < 0.02
+    assert (tmp_path / "solid" / "checkpoint.npz").exists()
