@@ -133,6 +133,11 @@ class TractionField:
         ``tx`` or ``ty`` is not finite are set to False.
     metadata : dict, optional
         Provenance: source file, format, frame, sign and conversions applied.
+    coverage : (ny, nx) float array_like, optional
+        Fraction of each element's area that lies inside the measured domain,
+        in (0, 1]. Default: all 1. Partial elements (< 1) occur where the
+        domain is not a whole number of elements, e.g. a periodic box of side
+        L with L / h not an integer; their traction is force / covered area.
 
     Notes
     -----
@@ -151,6 +156,7 @@ class TractionField:
     traction_unit: str
     mask: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
+    coverage: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if (self.length_unit, self.traction_unit) not in _UNIT_PAIRS:
@@ -179,12 +185,22 @@ class TractionField:
         mask = mask & np.isfinite(tx) & np.isfinite(ty)
         tx = np.where(mask, tx, 0.0)
         ty = np.where(mask, ty, 0.0)
+        if self.coverage is None:
+            coverage = np.ones(shape)
+        else:
+            coverage = np.array(self.coverage, dtype=float)
+            if coverage.shape != shape or not np.all((coverage > 0) & (coverage <= 1)):
+                raise InputError(
+                    f"TractionField coverage: expected fractions in (0, 1] of shape {shape} "
+                    f"(ny, nx), got shape {coverage.shape}; leave it out for whole elements."
+                )
         if not isinstance(self.metadata, Mapping):
             raise InputError(
                 f"TractionField metadata: expected a dict, got {type(self.metadata).__name__}; "
                 "pass metadata={...} or leave it out."
             )
-        for name, value in (("x", x), ("y", y), ("tx", tx), ("ty", ty), ("mask", mask)):
+        for name, value in (("x", x), ("y", y), ("tx", tx), ("ty", ty), ("mask", mask),
+                            ("coverage", coverage)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "element_size", h)
@@ -202,6 +218,7 @@ class TractionField:
         origin: tuple[float, float] = (0.0, 0.0),
         mask: np.ndarray | None = None,
         metadata: dict | None = None,
+        coverage: np.ndarray | None = None,
     ) -> TractionField:
         """Build a field from (ny, nx) traction arrays on a grid anchored at ``origin``.
 
@@ -218,7 +235,7 @@ class TractionField:
             ``"um"`` and ``"Pa"``, or ``"sim"`` and ``"sim"``.
         origin : (float, float), optional
             ``(ox, oy)``, the top-left corner of element (0, 0) [``length_unit``].
-        mask, metadata : optional
+        mask, metadata, coverage : optional
             As in :class:`TractionField`.
 
         Returns
@@ -244,6 +261,7 @@ class TractionField:
             traction_unit=traction_unit,
             mask=mask,
             metadata={} if metadata is None else metadata,
+            coverage=coverage,
         )
 
     @classmethod
@@ -258,6 +276,7 @@ class TractionField:
         origin: tuple[float, float] = (0.0, 0.0),
         mask: np.ndarray | None = None,
         metadata: dict | None = None,
+        coverage: np.ndarray | None = None,
     ) -> TractionField:
         """Build a field from forces per element, the inverse of :meth:`forces`.
 
@@ -266,19 +285,21 @@ class TractionField:
         fx, fy : (ny, nx) array_like of float
             Force on the substrate in each element [nN for ``("um", "Pa")``,
             simulation units for ``("sim", "sim")``]; NaN marks invalid elements.
-        element_size, length_unit, traction_unit, origin, mask, metadata
+        element_size, length_unit, traction_unit, origin, mask, metadata, coverage
             As in :meth:`from_grid`.
 
         Returns
         -------
         TractionField
-            Traction ``t = f / (h^2)`` converted to ``traction_unit``.
+            Traction ``t = f / (h^2 coverage)`` converted to ``traction_unit``.
         """
         h = _positive_float(element_size, "from_forces element_size")
         factor = _NN_PER_PA_UM2 if traction_unit == "Pa" else 1.0
-        scale = 1.0 / (h * h * factor)
         fx = np.asarray(fx, dtype=float)
         fy = np.asarray(fy, dtype=float)
+        cover = 1.0 if coverage is None else np.asarray(coverage, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = 1.0 / (h * h * factor * cover)
         return cls.from_grid(
             fx * scale,
             fy * scale,
@@ -288,6 +309,7 @@ class TractionField:
             origin=origin,
             mask=mask,
             metadata=metadata,
+            coverage=coverage,
         )
 
     @property
@@ -318,7 +340,7 @@ class TractionField:
     @property
     def valid_area(self) -> float:
         """Total area of the valid (``mask``) elements [``length_unit``²]."""
-        return float(np.count_nonzero(self.mask)) * self.element_area
+        return float(np.sum(self.coverage[self.mask])) * self.element_area
 
     @property
     def force_unit(self) -> str:
@@ -332,10 +354,12 @@ class TractionField:
         -------
         (ny, nx, 2) ndarray of float
             ``[..., 0]`` is fx and ``[..., 1]`` is fy [:attr:`force_unit`: nN for
-            physical data, i.e. Pa x µm² x 1e-3]; 0.0 where ``mask`` is False.
+            physical data, i.e. Pa x µm² x 1e-3], traction x covered area; 0.0
+            where ``mask`` is False.
         """
         factor = _NN_PER_PA_UM2 if self.traction_unit == "Pa" else 1.0
-        return np.stack([self.tx, self.ty], axis=-1) * (self.element_area * factor)
+        area = self.element_area * factor * self.coverage
+        return np.stack([self.tx * area, self.ty * area], axis=-1)
 
     def net_force(self) -> np.ndarray:
         """Net force on the substrate over the valid elements, ``∫ t dA``.

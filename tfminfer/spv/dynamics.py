@@ -252,6 +252,7 @@ def run(state: State, params: Params, n_steps: int, *, progress=False, on_chunk=
     eps = incircle_tolerance(box, n)
     max_flips = 20 * n + 100
     step_no = int(state.step)
+    interacting = params.ka != 0.0 or params.kp != 0.0
     remaining = int(n_steps)
     block = remaining if chunk is None else int(chunk)
     bar_block = max(1, min(block if block else 1, 1000))
@@ -264,7 +265,7 @@ def run(state: State, params: Params, n_steps: int, *, progress=False, on_chunk=
                 params.ka, params.kp, params.a0, params.p0, params.v0, params.dr,
                 params.mu, params.dt, np.uint64(state.seed), step_no, todo, eps, max_flips,
             )
-            if status != kernels.OK:
+            if status != kernels.OK or not interacting:
                 tr = build_triangulation(pos, box)
             step_no += done
             remaining -= done

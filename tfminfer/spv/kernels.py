@@ -359,6 +359,8 @@ def advance(
     ``pos`` stays wrapped in the box (image shifts of the triangulation follow
     each wrap), ``disp`` accumulates the unwrapped displacement and ``theta``
     the polarity angle. The noise of step ``k`` is ``normal_noise(seed, k)``.
+    With ``ka = kp = 0`` there are no forces and the triangulation is neither
+    used nor repaired: the caller rebuilds it when it needs one.
 
     Returns
     -------
@@ -374,10 +376,13 @@ def advance(
     noise_scale = np.sqrt(2.0 * dr * dt)
     total_flips = 0
     wrap = np.zeros((n, 2), dtype=np.int64)
+    interacting = ka != 0.0 or kp != 0.0
+    force = np.zeros((n, 2))
     for s in range(n_steps):
-        off = circumcentre_offsets(pos, box, tri, shift)
-        area, perim = areas_perimeters(tri, nbr, nbr_corner, off, n)
-        force = forces_kernel(tri, nbr, nbr_corner, off, area, perim, ka, kp, a0, p0)
+        if interacting:
+            off = circumcentre_offsets(pos, box, tri, shift)
+            area, perim = areas_perimeters(tri, nbr, nbr_corner, off, n)
+            force = forces_kernel(tri, nbr, nbr_corner, off, area, perim, ka, kp, a0, p0)
         xi = normal_noise(seed, step0 + s, n)
         any_wrap = False
         for i in range(n):
@@ -400,6 +405,8 @@ def advance(
                 wrap[i, ax] = k
                 pos[i, ax] = x
             theta[i] += noise_scale * xi[i]
+        if not interacting:
+            continue
         if any_wrap:
             for t in range(tri.shape[0]):
                 for c in range(3):
