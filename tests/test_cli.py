@@ -45,3 +45,14 @@ def test_demo_runs_and_tells_solid_from_fluid(tmp_path, capsys):
     assert 3.78 < solid["shape_index"] < 3.86
     assert 0 < fluid["shape_index"] - 4.0 < 0.02
     assert (tmp_path / "solid" / "checkpoint.npz").exists()
+    assert summary["synthetic"]["n_frames"] == 3
+    for name in ("membrane.tif", "labels.tif", "traction_0000.csv", "truth_cells.csv"):
+        assert (tmp_path / "synthetic" / name).exists()
+
+
+def test_synthesize_writes_an_experiment(tmp_path, capsys):
+    assert main(["synthesize", "ci", "--frames", "1", "--out", str(tmp_path), "--quiet"]) == 0
+    assert "64 cells, 1 frame(s)" in capsys.readouterr().out
+    assert (tmp_path / "metadata.json").exists()
+    assert main(["synthesize", "nope", "--out", str(tmp_path)]) == 2
+    assert "bundled cases" in capsys.readouterr().err

@@ -1,8 +1,9 @@
 """Command-line front end: parses arguments and calls the library, nothing more.
 
 ``tfminfer demo`` runs the main job; ``tfminfer simulate`` runs (or resumes) an
-SPV trajectory. ``main(argv)`` returns the exit status: 0 on success, 2 for bad
-input (the message names the argument or file and the fix).
+SPV trajectory; ``tfminfer synthesize`` writes a synthetic TFM experiment.
+``main(argv)`` returns the exit status: 0 on success, 2 for bad input (the
+message names the argument or file and the fix).
 """
 
 from __future__ import annotations
@@ -32,6 +33,20 @@ def _simulate(args) -> int:
     return 0
 
 
+def _synthesize(args) -> int:
+    from tfminfer.synthetic import experiment as ex
+
+    overrides = {} if args.frames is None else {"n_frames": args.frames}
+    case = ex.load_case(args.case, **overrides)
+    exp = ex.make_experiment(case, progress=not args.quiet)
+    ex.write_experiment(exp, args.out)
+    f = exp.frames[0]
+    print(f"case {case.name}: {case.n_cells} cells, {len(exp.frames)} frame(s), "
+          f"images {f.labels.shape[1]} x {f.labels.shape[0]} px, traction grid "
+          f"{f.field.shape[1]} x {f.field.shape[0]}; written to {args.out}")
+    return 0
+
+
 def _demo(args) -> int:
     from tfminfer.demo import run_demo
 
@@ -55,6 +70,15 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=2017, help="random seed (default %(default)s)")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_demo)
+
+    syn = sub.add_parser("synthesize",
+                         help="write a synthetic experiment: images, tractions, ground truth")
+    syn.add_argument("case", help="bundled case name (solid, liquid, ci) or a case .json file")
+    syn.add_argument("--out", required=True, help="output folder")
+    syn.add_argument("--frames", type=int, default=None,
+                     help="number of frames (a time-lapse stack); default from the case")
+    syn.add_argument("--quiet", action="store_true", help="no progress bar")
+    syn.set_defaults(func=_synthesize)
 
     sim = sub.add_parser("simulate", help="run an SPV simulation and save its trajectory")
     sim.add_argument("--cells", type=int, default=400, help="number of cells N")

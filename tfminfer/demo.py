@@ -1,10 +1,13 @@
 """The main job, ``tfminfer demo``: the most useful thing tfminfer does end to end.
 
-Today that is the simulator: a solid-like and a fluid-like tissue of 400 cells
-(v0 = 0.1, dr = 1, p0 = 3.6 and 4.0) are relaxed, simulated for 200 time units
-with their trajectories saved, and reduced to the observables that
-characterise the phase (shape index, energy, mean-square displacement,
-effective diffusivity), each shown beside what the SPV literature reports.
+1. The simulator: a solid-like and a fluid-like tissue of 400 cells (v0 = 0.1,
+   dr = 1, p0 = 3.6 and 4.0) are relaxed, simulated for 200 time units with
+   their trajectories saved, and reduced to the observables that characterise
+   the phase (shape index, energy, mean-square displacement, effective
+   diffusivity), each shown beside what the SPV literature reports.
+2. The synthetic experiment of the small ``ci`` case: membrane and label
+   images, exact and observed traction fields and the ground-truth stresses,
+   written as a user's pipeline would read them.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import numpy as np
 
 from tfminfer import rheology, spv
 from tfminfer._atomic import atomic_write_json
+from tfminfer.synthetic import experiment
 
 __all__ = ["DemoReport", "run_demo"]
 
@@ -32,6 +36,7 @@ class DemoReport:
 
     out: Path
     rows: dict = field(default_factory=dict)
+    synthetic: dict = field(default_factory=dict)
 
     def summary(self) -> str:
         lines = [
@@ -43,6 +48,15 @@ class DemoReport:
             lines.append(
                 f"{name:>6} {r['p0']:>5.2f} {r['shape_index']:>7.4f} {r['energy_per_cell']:>9.4f} "
                 f"{r['msd_t1']:>9.2e} {r['msd_t50']:>9.2e} {r['d_eff']:>9.2e}  {r['expected']}"
+            )
+        syn = self.synthetic
+        if syn:
+            lines.append(
+                f"synthetic experiment '{syn['case']}': {syn['n_cells']} cells, "
+                f"{syn['n_frames']} frames, images {syn['image_shape'][1]} x "
+                f"{syn['image_shape'][0]} px, traction grid {syn['grid_shape'][1]} x "
+                f"{syn['grid_shape'][0]}, tissue sigma_n = {syn['sigma_n']:.4f} (exact), "
+                f"in {self.out / 'synthetic'}"
             )
         lines.append(f"trajectories and summary.json in {self.out}")
         return "\n".join(lines)
@@ -92,10 +106,22 @@ def run_demo(*, out="tfminfer-demo", seed=2017, n_cells=400, relax_steps=2000,
             "d_eff": fit.d_eff,
             "expected": expected,
         }
+    exp = experiment.make_experiment(experiment.load_case("ci"), progress=progress)
+    experiment.write_experiment(exp, out / "synthetic")
+    first = exp.frames[0]
+    report.synthetic = {
+        "case": exp.case.name,
+        "n_cells": exp.case.n_cells,
+        "n_frames": len(exp.frames),
+        "image_shape": list(first.labels.shape),
+        "grid_shape": list(first.field.shape),
+        "sigma_n": first.tissue.normal,
+    }
     atomic_write_json(out / "summary.json", {
         "description": f"tfminfer demo: SPV tissues, N = {n_cells}, v0 = 0.1, dr = 1",
         "units": {"length": "sqrt(a0)", "time": "1/(mu ka a0)", "energy": "ka a0^2"},
         "seed": seed,
         "cases": report.rows,
+        "synthetic": report.synthetic,
     })
     return report

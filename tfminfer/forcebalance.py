@@ -1,0 +1,316 @@
+"""Force balance as linear operators: from pressures and edge tensions to forces.
+
+Every interaction force in a tissue of cells with pressures ``Pi`` (C,) and
+edge tensions ``T`` (E,) is linear in them. This module assembles the two
+operators that both the synthetic experiment (forward) and inference
+(inverse) use, as sparse matrices acting on ``[Pi; T]`` (C + E columns):
+
+- :func:`vertex_operator`, two rows per vertex: the force at vertex ``a``,
+  ``sum_edges T_e u_e(a) + (1/2) (Pi_left - Pi_right) n_LR |l_e|`` (SI Eq.
+  "decomposed"), ``u_e(a)`` the unit vector from ``a`` along edge ``e``;
+- :func:`grid_operator`, two rows per square grid element ``S``: the tension
+  forces at the vertices inside ``S`` plus the pressure-jump line load
+  ``(Pi_left - Pi_right) n_LR`` integrated over the length of each edge inside
+  ``S`` (found by exact clipping of the edges at the grid lines). This equals
+  the interaction force through the boundary of ``S`` (tension point forces
+  where edges cross it, pressure on it), the traction ``∫_S t dA`` it exerts.
+
+``n_LR`` is the unit normal from the left cell to the right one. The outside
+(``-1``) is the medium (pressure 0, no tension): its pressure column does not
+exist. Rows are ordered ``(x, y)`` per vertex, and per element ``k = iy * nx + ix``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from tfminfer.errors import InputError
+from tfminfer.network import CellNetwork, edge_vectors
+
+__all__ = ["Grid", "edge_pieces", "grid_for", "grid_operator", "vertex_operator"]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A grid of square elements: element ``[iy, ix]`` covers
+    ``[ox + ix h, ox + (ix + 1) h) x [oy + iy h, oy + (iy + 1) h)``.
+
+    ``period`` is the box of a periodic network (element indices wrap beyond
+    it; the last row/column is partial when ``h`` does not divide it) or
+    ``None``.
+    """
+
+    h: float
+    origin: tuple[float, float]
+    shape: tuple[int, int]  # (ny, nx)
+    period: tuple[float, float] | None = None
+
+    @property
+    def n_elements(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+    def coverage(self) -> np.ndarray:
+        """Fraction of each element inside the periodic box (1 for an open grid), ``(ny, nx)``."""
+        ny, nx = self.shape
+        if self.period is None:
+            return np.ones(self.shape)
+        fx = np.clip((self.period[0] - np.arange(nx) * self.h) / self.h, 0, 1)
+        fy = np.clip((self.period[1] - np.arange(ny) * self.h) / self.h, 0, 1)
+        return fy[:, None] * fx[None, :]
+
+    def centres(self):
+        """Element-centre coordinates ``x (nx,)``, ``y (ny,)``."""
+        ny, nx = self.shape
+        return (self.origin[0] + (np.arange(nx) + 0.5) * self.h,
+                self.origin[1] + (np.arange(ny) + 0.5) * self.h)
+
+
+def grid_for(network: CellNetwork, *, element_size, origin=None, shape=None) -> Grid:
+    """The grid of side ``element_size`` for a network.
+
+    A periodic network's grid starts at (0, 0) and covers its box; an open
+    network's starts at ``origin`` (default: the lowest vertex coordinates)
+    and has ``shape`` ``(ny, nx)`` (default: enough to cover every vertex).
+    """
+    try:
+        h = float(element_size)
+    except (TypeError, ValueError):
+        raise InputError(f"element_size must be a positive length; got {element_size!r}") from None
+    if not np.isfinite(h) or h <= 0:
+        raise InputError(f"element_size must be a positive length; got {element_size!r}")
+    if network.box is not None:
+        if origin is not None or shape is not None:
+            raise InputError("a periodic network's grid covers its box from (0, 0); "
+                             "leave origin and shape unset")
+        box = np.asarray(network.box)
+        nx, ny = np.ceil(box / h - 1e-9).astype(int)
+        grid = Grid(h, (0.0, 0.0), (int(ny), int(nx)), tuple(float(b) for b in box))
+    else:
+        v = network.vertices
+        o = v.min(axis=0) if origin is None else np.asarray(origin, dtype=float).reshape(2)
+        if shape is None:
+            nx, ny = np.floor((v.max(axis=0) - o) / h).astype(int) + 1
+        else:
+            ny, nx = (int(s) for s in shape)
+        grid = Grid(h, (float(o[0]), float(o[1])), (int(ny), int(nx)))
+    if grid.n_elements > 2**26 or min(grid.shape) < 1:
+        raise InputError(f"element_size {h:g} gives a grid of {grid.shape[1]} x {grid.shape[0]} "
+                         "elements; choose an element size between the cell size and the tissue "
+                         "size")
+    return grid
+
+
+@njit(cache=True)
+def _pieces(starts, vecs, h, origin, period, nx, ny):
+    """Split every edge at grid lines (and box sides); return (edge, element, length) of each piece.
+
+    Edge ``e`` runs from ``starts[e]`` along ``vecs[e]``. In a periodic domain
+    (``period > 0``) break points also fall on the box sides, beyond which
+    element indices wrap. Pieces whose midpoint falls outside an open grid get
+    element ``-1``.
+    """
+    n_edges = starts.shape[0]
+    cap = 4 * n_edges + 16
+    out_e = np.empty(cap, dtype=np.int64)
+    out_k = np.empty(cap, dtype=np.int64)
+    out_w = np.empty(cap)
+    n_out = 0
+    ts = np.empty(64)
+    for e in range(n_edges):
+        length = np.sqrt(vecs[e, 0] ** 2 + vecs[e, 1] ** 2)
+        if length == 0.0:
+            continue
+        need = int((abs(vecs[e, 0]) + abs(vecs[e, 1])) / h) + 16
+        if need > ts.shape[0]:
+            ts = np.empty(2 * need)
+        m = 0
+        ts[m] = 0.0
+        m += 1
+        for ax in range(2):
+            a = starts[e, ax]
+            d = vecs[e, ax]
+            if d == 0.0:
+                continue
+            lo = min(a, a + d)
+            hi = max(a, a + d)
+            if period[ax] > 0.0:
+                k_last = int(np.floor(period[ax] / h))
+                m0 = int(np.floor((lo - origin[ax]) / period[ax]))
+                m1 = int(np.floor((hi - origin[ax]) / period[ax]))
+                for mm in range(m0, m1 + 1):
+                    # Lines of this period: base + k h for 0 <= k h <= L, and the box side.
+                    base = origin[ax] + mm * period[ax]
+                    k0 = max(int(np.ceil((lo - base) / h)), 0)
+                    k1 = min(int(np.floor((hi - base) / h)), k_last)
+                    for k in range(k0, k1 + 1):
+                        t = (base + k * h - a) / d
+                        if 0.0 < t < 1.0:
+                            ts[m] = t
+                            m += 1
+                    t = (base + period[ax] - a) / d
+                    if 0.0 < t < 1.0:
+                        ts[m] = t
+                        m += 1
+            else:
+                for k in range(int(np.ceil((lo - origin[ax]) / h)),
+                               int(np.floor((hi - origin[ax]) / h)) + 1):
+                    t = (origin[ax] + k * h - a) / d
+                    if 0.0 < t < 1.0:
+                        ts[m] = t
+                        m += 1
+        ts[m] = 1.0
+        m += 1
+        piece_ts = np.sort(ts[:m])
+        for p in range(m - 1):
+            t0 = piece_ts[p]
+            t1 = piece_ts[p + 1]
+            if t1 <= t0:
+                continue
+            mx = starts[e, 0] + 0.5 * (t0 + t1) * vecs[e, 0]
+            my = starts[e, 1] + 0.5 * (t0 + t1) * vecs[e, 1]
+            if period[0] > 0.0:
+                mx = origin[0] + (mx - origin[0]) % period[0]
+            if period[1] > 0.0:
+                my = origin[1] + (my - origin[1]) % period[1]
+            ix = int(np.floor((mx - origin[0]) / h))
+            iy = int(np.floor((my - origin[1]) / h))
+            if n_out == cap:
+                cap *= 2
+                out_e = _grow_int(out_e, cap)
+                out_k = _grow_int(out_k, cap)
+                out_w = _grow_float(out_w, cap)
+            out_e[n_out] = e
+            out_k[n_out] = iy * nx + ix if (0 <= ix < nx and 0 <= iy < ny) else -1
+            out_w[n_out] = (t1 - t0) * length
+            n_out += 1
+    return out_e[:n_out], out_k[:n_out], out_w[:n_out]
+
+
+@njit(cache=True)
+def _grow_int(a, cap):
+    b = np.empty(cap, dtype=np.int64)
+    b[: a.shape[0]] = a
+    return b
+
+
+@njit(cache=True)
+def _grow_float(a, cap):
+    b = np.empty(cap)
+    b[: a.shape[0]] = a
+    return b
+
+
+def edge_pieces(network: CellNetwork, grid: Grid):
+    """Pieces of every edge inside each grid element.
+
+    Returns
+    -------
+    edge : (K,) int
+        Edge id of each piece.
+    element : (K,) int
+        Flat element index ``iy * nx + ix``, ``-1`` outside an open grid.
+    length : (K,) float
+        Piece length [length]; the pieces of an edge sum to its length.
+    """
+    starts = np.ascontiguousarray(network.vertices[network.edges[:, 0]], dtype=float)
+    period = np.zeros(2) if grid.period is None else np.asarray(grid.period, dtype=float)
+    return _pieces(starts, np.ascontiguousarray(edge_vectors(network)), grid.h,
+                   np.asarray(grid.origin, dtype=float), period, grid.shape[1], grid.shape[0])
+
+
+def vertex_element(network: CellNetwork, grid: Grid) -> np.ndarray:
+    """Flat element index holding each vertex, ``(V,)``; ``-1`` outside an open grid."""
+    pos = network.vertices - np.asarray(grid.origin)
+    if grid.period is not None:
+        pos = np.mod(pos, np.asarray(grid.period))
+    idx = np.floor(pos / grid.h).astype(np.int64)
+    ny, nx = grid.shape
+    inside = (idx[:, 0] >= 0) & (idx[:, 0] < nx) & (idx[:, 1] >= 0) & (idx[:, 1] < ny)
+    return np.where(inside, idx[:, 1] * nx + idx[:, 0], -1)
+
+
+def _unit_and_normal(network):
+    vec = edge_vectors(network)
+    length = np.hypot(vec[:, 0], vec[:, 1])
+    safe = np.where(length > 0, length, 1.0)
+    unit = np.where(length[:, None] > 0, vec / safe[:, None], 0.0)
+    normal = np.column_stack([unit[:, 1], -unit[:, 0]])  # left -> right
+    return unit, normal, length
+
+
+def _pressure_entries(network, row_of_edge_piece, weight):
+    """COO entries of pressure columns: +w n for the left cell, -w n for the right."""
+    _, normal, _ = _unit_and_normal(network)
+    rows, cols, vals = [], [], []
+    for side, sign in ((0, 1.0), (1, -1.0)):
+        cell = network.edge_cells[:, side]
+        for comp in range(2):
+            r = row_of_edge_piece[1] * 2 + comp
+            c = cell[row_of_edge_piece[0]]
+            ok = (c >= 0) & (row_of_edge_piece[1] >= 0)
+            rows.append(r[ok])
+            cols.append(c[ok])
+            vals.append((sign * weight * normal[row_of_edge_piece[0], comp])[ok])
+    return rows, cols, vals
+
+
+def _tension_entries(network, vertex_row, n_cells):
+    """COO entries of edge-tension columns: +u at srce, -u at trgt, in the rows of their vertex."""
+    unit, _, _ = _unit_and_normal(network)
+    rows, cols, vals = [], [], []
+    e = np.arange(network.n_edges)
+    for end, sign in ((0, 1.0), (1, -1.0)):
+        r0 = vertex_row[network.edges[:, end]]
+        ok = r0 >= 0
+        for comp in range(2):
+            rows.append((2 * r0 + comp)[ok])
+            cols.append((n_cells + e)[ok])
+            vals.append((sign * unit[:, comp])[ok])
+    return rows, cols, vals
+
+
+def vertex_operator(network: CellNetwork) -> sp.csr_matrix:
+    """Force at every vertex as a linear map of ``[Pi (C); T (E)]``, ``(2V, C + E)`` sparse."""
+    _, _, length = _unit_and_normal(network)
+    e = np.arange(network.n_edges)
+    rows, cols, vals = _tension_entries(network, np.arange(network.n_vertices), network.n_cells)
+    for end in (0, 1):
+        pr, pc, pv = _pressure_entries(network, (e, network.edges[:, end]), 0.5 * length)
+        rows += pr
+        cols += pc
+        vals += pv
+    shape = (2 * network.n_vertices, network.n_cells + network.n_edges)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=shape)
+
+
+def grid_operator(network: CellNetwork, grid: Grid):
+    """Force in every grid element as a linear map of ``[Pi (C); T (E)]``.
+
+    Returns
+    -------
+    operator : (2 n_elements, C + E) scipy.sparse.csr_matrix
+    outside : (2, C + E) scipy.sparse.csr_matrix
+        The same map for everything that falls outside an open grid (its
+        product with the unknowns is the force the grid misses).
+    """
+    n_el = grid.n_elements
+    vrow = vertex_element(network, grid)
+    # Rows beyond the grid are collected in one extra element, index n_el.
+    vrow = np.where(vrow >= 0, vrow, n_el)
+    rows, cols, vals = _tension_entries(network, vrow, network.n_cells)
+    edge, element, length = edge_pieces(network, grid)
+    element = np.where(element >= 0, element, n_el)
+    pr, pc, pv = _pressure_entries(network, (edge, element), length)
+    rows += pr
+    cols += pc
+    vals += pv
+    full = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(2 * (n_el + 1), network.n_cells + network.n_edges),
+    )
+    return full[: 2 * n_el], full[2 * n_el:]

@@ -1,0 +1,1 @@
+"""Synthetic experiments: exact tractions, images and ground truth from simulated tissues."""
