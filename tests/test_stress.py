@@ -46,8 +46,10 @@ def test_square_cells_by_hand():
     v = np.array([[0, 0], [1, 0], [2, 0], [0, 1], [1, 1], [2, 1]], float)
     net = CellNetwork.from_polygons(v, [0, 4, 8], [0, 1, 4, 3, 1, 2, 5, 4])
     sig = st.cell_stress(net, np.zeros(2), np.ones(net.n_edges))
-    # (1 / 2A) sum l (x) l / |l| = (1/2) diag(2, 2) for a unit square.
-    np.testing.assert_allclose(sig, np.eye(2)[None].repeat(2, 0), atol=1e-15)
+    # Each square: two outer horizontal edges in full, one outer vertical edge in
+    # full and the shared one by half, so sigma = diag(2, 1.5). It is the surface
+    # tension stress of the 2 x 1 rectangle: 2 edges cut per unit height, 3 per 2 widths.
+    np.testing.assert_allclose(sig, np.diag([2.0, 1.5])[None].repeat(2, 0), atol=1e-15)
     sig = st.cell_stress(net, np.array([0.5, -1.0]), np.zeros(net.n_edges))
     np.testing.assert_allclose(sig[:, 0, 0], [-0.5, 1.0])
     np.testing.assert_allclose(sig[:, 0, 1], 0.0)
@@ -80,6 +82,20 @@ def test_tissue_stress_equals_the_edge_sum_form():
     edge_sum = np.einsum("e,ea,eb->ab", s.edge_tension / length, vec, vec) / total
     expect = -np.sum(s.pressure * areas) / total * np.eye(2) + edge_sum
     np.testing.assert_allclose(st.tissue_stress(net, s.stress).tensor, expect, atol=1e-13)
+
+
+def test_free_colony_stress_is_minus_the_traction_first_moment():
+    from tests.networks import window_network
+    from tfminfer.synthetic import tractions as tr
+
+    net = spv_network(n=144, seed=5)
+    colony, _ = window_network(net, 1.0, net.box[0] - 1.0)
+    s = st.shape_stress(colony, ka=1.0, kp=1.0, a0=1.0, p0=3.8)
+    t = tr.vertex_tractions(colony, s.pressure, s.edge_tension)
+    np.testing.assert_allclose(t.sum(axis=0), 0.0, atol=1e-12)  # a free colony is balanced
+    moment = np.einsum("ai,aj->ij", colony.vertices, t)
+    total = st.tissue_stress(colony, s.stress)
+    np.testing.assert_allclose(total.tensor * total.area, -moment, atol=1e-11)
 
 
 def test_stress_components():

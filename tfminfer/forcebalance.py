@@ -288,8 +288,11 @@ def vertex_operator(network: CellNetwork) -> sp.csr_matrix:
                          shape=shape)
 
 
-def grid_operator(network: CellNetwork, grid: Grid):
+def grid_operator(network: CellNetwork, grid: Grid, *, pieces=None, vertex_elements=None):
     """Force in every grid element as a linear map of ``[Pi (C); T (E)]``.
+
+    ``pieces`` (from :func:`edge_pieces`) and ``vertex_elements`` (from
+    :func:`vertex_element`) may be passed when the caller already has them.
 
     Returns
     -------
@@ -299,11 +302,11 @@ def grid_operator(network: CellNetwork, grid: Grid):
         product with the unknowns is the force the grid misses).
     """
     n_el = grid.n_elements
-    vrow = vertex_element(network, grid)
+    vrow = vertex_element(network, grid) if vertex_elements is None else vertex_elements
     # Rows beyond the grid are collected in one extra element, index n_el.
     vrow = np.where(vrow >= 0, vrow, n_el)
     rows, cols, vals = _tension_entries(network, vrow, network.n_cells)
-    edge, element, length = edge_pieces(network, grid)
+    edge, element, length = edge_pieces(network, grid) if pieces is None else pieces
     element = np.where(element >= 0, element, n_el)
     pr, pc, pv = _pressure_entries(network, (edge, element), length)
     rows += pr

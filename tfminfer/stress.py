@@ -11,8 +11,11 @@ the *shape-based* values are ``Pi_i = -2 ka (A_i - a0)``, cortical tension
 contributes no tension). :func:`cell_stress` takes any pressures and edge
 tensions (inference supplies them), :func:`shape_stress` the shape-based ones.
 
-The tissue stress is the area-weighted mean of the cell stresses; its normal
-part equals the virial form ``(1/A_T) sum [2 ka A (A - a0) + kp P (P - p0)]``
+An edge on the outside (a free colony edge) has no second cell to share its
+tension with and counts in full. The tissue stress is the area-weighted mean
+of the cell stresses; for a free colony it equals minus the first moment of its
+tractions over its area, and in a periodic tissue its normal part equals the
+virial form ``(1/A_T) sum [2 ka A (A - a0) + kp P (P - p0)]``
 exactly. In a motile tissue the total stress adds the swim stress
 ``-(v0 / mu A_T) sum_i n_i (x) r_i`` (:func:`swim_stress`), which TFM cannot see.
 
@@ -149,8 +152,10 @@ def cell_stress(network: CellNetwork, pressure, edge_tension) -> np.ndarray:
     Returns
     -------
     (C, 2, 2) ndarray
-        ``sigma^(i) = -Pi_i I + (1/2A_i) sum_edges T_ab l (x) l / |l|``; edges of
-        zero length contribute nothing.
+        ``sigma^(i) = -Pi_i I + (1/2A_i) sum_edges T_ab l (x) l / |l|``; an
+        edge on the outside (``-1``), having no second cell to share it,
+        counts in full (factor ``1/A_i``); edges of zero length contribute
+        nothing.
     """
     pressure = _per_cell(network, pressure, "pressure")
     edge_tension = np.asarray(edge_tension, dtype=float)
@@ -159,8 +164,12 @@ def cell_stress(network: CellNetwork, pressure, edge_tension) -> np.ndarray:
                          f"got {edge_tension.shape}")
     vec = edge_vectors(network)
     length = np.hypot(vec[:, 0], vec[:, 1])
+    # An edge shared by two cells gives each half of its tension; an edge on the
+    # outside has one cell to give it to (this keeps sum_i A_i sigma_i equal to
+    # minus the first moment of the tractions for a free colony).
+    share = np.where((network.edge_cells >= 0).all(axis=1), 0.5, 1.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        weight = np.where(length > 0, edge_tension / length, 0.0)
+        weight = np.where(length > 0, 2.0 * share * edge_tension / length, 0.0)
     dyad = weight[:, None, None] * vec[:, :, None] * vec[:, None, :]
     owner = network.cell_of_corner
     per_corner = dyad[network.cell_edges].reshape(-1, 4)

@@ -60,6 +60,7 @@ from tfminfer.network import CellNetwork, cell_areas, minimum_image
 __all__ = [
     "MAX_PIXELS",
     "MIN_PIXELS_PER_DIAMETER",
+    "cells_on_grid",
     "label_image",
     "label_stack",
     "membrane_image",
@@ -213,6 +214,22 @@ def label_image(network, *, pixel_size, shape=None, origin=(0.0, 0.0)):
     else:
         shape = _shape(shape)
     return _rasterise(net, h, shape, (ox, oy))
+
+
+def cells_on_grid(network, *, spacing, shape, origin=(0.0, 0.0)):
+    """Index of the cell containing each point of a regular grid, ``-1`` for none.
+
+    The same exact rasterisation as :func:`label_image` without its minimum
+    resolution, for coarse grids such as TFM elements: point ``[iy, ix]`` is
+    ``(origin_x + (ix + 0.5) spacing, origin_y + (iy + 0.5) spacing)``.
+
+    Returns
+    -------
+    (ny, nx) ndarray of int64
+    """
+    net = _network(network)
+    h = _pixel_size(spacing, "spacing")
+    return _rasterise(net, h, _shape(shape), _origin(origin)).astype(np.int64) - 1
 
 
 def label_stack(networks, *, pixel_size, shape=None, origin=(0.0, 0.0)):

@@ -1,0 +1,96 @@
+"""Inference speed and memory: assembly plus solve against N, grid spacing half a cell diameter.
+
+The tissue is an SPV snapshot (random centres relaxed with v0 = 0.5 for a
+while), its exact grid tractions (about four elements per cell) are inverted
+with the default sparse LSMR solver and the cell-tension model; the table
+gives the wall time of `grid_system` + `solve` (standard errors: the cheap
+diagonal bound, which is the default above the dense limit), the peak extra
+memory (tracemalloc of numpy allocations) and the accuracy against the
+shape-based truth. Each N runs in its own subprocess.
+
+    python benchmarks/inference_speed.py
+    python benchmarks/inference_speed.py --sizes 1000 10000 100000 --methods lsmr direct
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+
+
+def measure(n, method):
+    import time
+    import tracemalloc
+
+    import numpy as np
+
+    from tfminfer import inference as inf
+    from tfminfer import spv
+    from tfminfer import stress as st
+    from tfminfer.synthetic import tractions as tr
+
+    params = spv.Params(p0=3.8, v0=0.5, dr=0.1)
+    state = spv.run(spv.init(n, params, rng=1), params, 300)
+    net = spv.to_network(state)
+    truth = st.shape_stress(net, ka=1, kp=1, a0=1, p0=3.8)
+    side = net.box[0]
+    d = np.sqrt(4 / np.pi)
+    h = side / round(side / (0.5 * d))
+    field = tr.grid_tractions(net, truth.pressure, truth.edge_tension, element_size=h)
+    small = spv.to_network(spv.run(spv.init(64, params, rng=2), params, 10))
+    s_small = st.shape_stress(small, ka=1, kp=1, a0=1, p0=3.8)
+    inf.infer(small, tr.grid_tractions(small, s_small.pressure, s_small.edge_tension,
+                                       element_size=0.5), method=method)  # compile, warm caches
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    system = inf.grid_system(net, field)
+    t1 = time.perf_counter()
+    x, info = inf.solve(system, method=method, uncertainty="diagonal")
+    t2 = time.perf_counter()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    c = net.n_cells
+    p_true = truth.pressure - truth.pressure.mean()
+    return {
+        "assembly_s": t1 - t0,
+        "solve_s": t2 - t1,
+        "peak_mb": peak / 2**20,
+        "rows": system.matrix.shape[0],
+        "unknowns": system.matrix.shape[1],
+        "pressure_err": float(np.abs(x[:c] - p_true).max() / np.abs(p_true).max()),
+        "tension_err": float(np.abs(x[c:] - truth.tension).max() / np.abs(truth.tension).max()),
+        "iterations": info.get("iterations", 0),
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 100000])
+    parser.add_argument("--methods", nargs="+", default=["lsmr"])
+    parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        print(json.dumps(measure(int(args.child[0]), args.child[1])))
+        return 0
+    header = (f"{'N':>7} {'method':>7} {'rows':>8} {'unknowns':>8} {'assembly s':>10} "
+              f"{'solve s':>8} {'total s':>8} {'iters':>6} {'peak MB':>8} {'P err':>9} "
+              f"{'T err':>9}")
+    print(header)
+    print("-" * len(header))
+    for n in args.sizes:
+        for method in args.methods:
+            out = subprocess.run([sys.executable, __file__, "--child", str(n), method],
+                                 check=True, capture_output=True, text=True)
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            print(f"{n:>7} {method:>7} {r['rows']:>8} {r['unknowns']:>8} "
+                  f"{r['assembly_s']:>10.3f} {r['solve_s']:>8.3f} "
+                  f"{r['assembly_s'] + r['solve_s']:>8.3f} {r['iterations']:>6} "
+                  f"{r['peak_mb']:>8.1f} {r['pressure_err']:>9.1e} {r['tension_err']:>9.1e}",
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

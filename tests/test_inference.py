@@ -1,0 +1,258 @@
+"""Traction-based inference against exact answers.
+
+Ground truth: shape-based pressures and tensions of SPV tissues and the exact
+tractions they exert (vertex and gridded, themselves checked against finite
+differences and an independent boundary integral in test_synthetic_tractions).
+Noise-free inference must return the truth to round-off wherever the system
+determines it; the rank analysis says where it does not.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from tests.networks import window_network
+from tfminfer import InputError, spv
+from tfminfer import inference as inf
+from tfminfer import stress as st
+from tfminfer import vertexmodel as vm
+from tfminfer.synthetic import experiment as ex
+from tfminfer.synthetic import tractions as tr
+from tfminfer.traction import TractionField
+
+D = np.sqrt(4 / np.pi)  # mean diameter of unit-area cells
+
+
+def tissue(n=36, seed=1, p0=3.8, steps=1000):
+    params = spv.Params(p0=p0, v0=0.5, dr=0.1)
+    state = spv.run(spv.init(n, params, rng=seed), params, steps)
+    net = spv.to_network(state)
+    return net, st.shape_stress(net, ka=1, kp=1, a0=1, p0=p0)
+
+
+def rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+def exact_field(net, truth, spacing_in_diameters):
+    side = net.box[0]
+    h = side / round(side / (spacing_in_diameters * D))
+    return tr.grid_tractions(net, truth.pressure, truth.edge_tension, element_size=h)
+
+
+@pytest.fixture(scope="module", params=["solid", "liquid"])
+def paper_case(request):
+    # The paper's Fig. 2 tissues (400 cells), moved for 2000 steps after a random start.
+    case = ex.load_case(request.param, relax_steps=2000)
+    exp = ex.make_experiment(case)
+    return exp.frames[0]
+
+
+def test_vertex_inference_is_exact(paper_case):
+    net, truth = paper_case.network, paper_case.truth
+    r = inf.infer(net, vertex_tractions=paper_case.vertex_tractions)
+    assert rel(r.pressure, truth.pressure - truth.pressure.mean()) < 1e-8
+    assert rel(r.tension, truth.tension) < 1e-8
+    assert "zero mean" in r.gauge
+    # One tension per edge: 4N unknowns against 4N - 2 independent vertex equations
+    # in a periodic tissue, so the edge model is underdetermined and says so.
+    with pytest.warns(inf.InferenceWarning, match="too few"):
+        inf.infer(net, vertex_tractions=paper_case.vertex_tractions, tension_model="edge")
+
+
+@pytest.mark.parametrize("method", ["lsmr", "direct"])
+def test_grid_inference_reproduces_shape_stresses(paper_case, method):
+    net, truth = paper_case.network, paper_case.truth
+    r = inf.infer(net, paper_case.exact_field, method=method)  # element side 0.5 diameters
+    assert rel(r.pressure, truth.pressure - truth.pressure.mean()) < 1e-8
+    assert rel(r.tension, truth.tension) < 1e-8
+    # Stresses depend on the pressure constant; compare with the truth in the same gauge.
+    shift = truth.pressure.mean()
+    n_inf, _, s_inf = st.stress_components(r.cell_stress)
+    n_true, _, s_true = st.stress_components(truth.stress)
+    assert rel(n_inf, n_true + shift) < 1e-8
+    assert rel(s_inf, s_true) < 1e-8
+    assert r.stderr_method == "exact" and np.all(np.isfinite(r.pressure_stderr))
+    assert r.rank == 2 * net.n_cells - 1  # full rank but for the pressure gauge
+
+
+def test_rank_transition_with_grid_spacing():
+    # 36 cells: 2 x 36 unknowns, one pressure gauge, so full rank is 71.
+    net, truth = tissue()
+    errors = {}
+    for spacing in (0.5, 0.7, 0.93, 1.3):
+        field = exact_field(net, truth, spacing)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            r = inf.infer(net, field, method="pinv")
+        errors[spacing] = (r.rank, rel(r.pressure, truth.pressure - truth.pressure.mean()),
+                           any(issubclass(w.category, inf.InferenceWarning) for w in caught))
+    assert errors[0.5][:1] == (71,) and errors[0.5][1] < 1e-10 and not errors[0.5][2]
+    assert errors[0.7][0] == 71 and errors[0.7][1] < 1e-10
+    # Near one diameter per element the equations no longer determine everything.
+    assert errors[0.93][0] < 71 and errors[0.93][1] > 1e-3 and errors[0.93][2]
+    assert errors[1.3][0] < 60 and errors[1.3][2]
+
+
+def test_honeycomb_hides_a_uniform_tension():
+    pos, box = spv.hexagonal_lattice(6, 6, cell_area=1.2)
+    net = spv.to_network(spv.from_positions(pos, box))
+    truth = st.shape_stress(net, ka=1, kp=1, a0=1, p0=3.5)
+    field = tr.grid_tractions(net, truth.pressure, truth.edge_tension, element_size=box[0] / 24)
+    np.testing.assert_allclose(field.tx, 0, atol=1e-12)  # regular hexagons are balanced
+    with pytest.warns(inf.InferenceWarning, match="honeycomb"):
+        r = inf.infer(net, field, method="pinv")
+    # Rank 2 short of the unknowns: the pressure gauge and the uniform tension.
+    assert r.rank == 2 * net.n_cells - 2
+    np.testing.assert_allclose(r.tension, 0, atol=1e-12)  # minimum norm: the invisible part is 0
+    # At the vertex level each regular hexagon also hides a Laplace mode
+    # (dT = sqrt(3) l dPi / 2), one per cell.
+    with pytest.warns(inf.InferenceWarning):
+        v = inf.infer(net, vertex_tractions=np.zeros((net.n_vertices, 2)), method="pinv")
+    assert v.rank == net.n_cells - 1
+    # A ridge prior makes the problem well posed, and says so in the result.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ridge = inf.infer(net, field, method="pinv", regularization=1e-3, prior="ridge")
+    assert ridge.regularization["prior"] == "ridge" and ridge.rank == 2 * net.n_cells
+    # Without tractions the honeycomb is just as degenerate, and says so.
+    with pytest.warns(inf.InferenceWarning, match="Laplace"):
+        inf.infer(net)
+
+
+def test_equilibrium_mode_recovers_relative_tensions():
+    # An SPV tissue is balanced at its centres, not its vertices: relax the vertices.
+    net, _ = tissue(n=100, seed=2, p0=3.7, steps=300)
+    relaxed = vm.relax_vertices(net, ka=1, kp=1, a0=1, p0=3.7)
+    truth = st.shape_stress(relaxed, ka=1, kp=1, a0=1, p0=3.7)
+    for model, true_t in (("cell", truth.tension), ("edge", truth.edge_tension)):
+        r = inf.infer(relaxed, tension_model=model)
+        assert r.tension.mean() == pytest.approx(1.0, abs=1e-12)
+        expect = true_t / true_t.mean()
+        r2 = 1 - np.sum((r.tension - expect) ** 2) / np.sum((expect - expect.mean()) ** 2)
+        assert r2 > 0.99
+        assert "scale" in r.gauge
+
+
+def test_standard_errors_match_the_scatter_under_noise():
+    net, truth = tissue(n=25, seed=3)
+    field = exact_field(net, truth, 0.5)
+    rng = np.random.default_rng(0)
+    runs = []
+    for _ in range(60):
+        noisy = ex.add_traction_noise(field, snr=20.0, rng=rng)
+        r = inf.infer(net, noisy, method="pinv")
+        runs.append(r.tension)
+    scatter = np.std(runs, axis=0, ddof=1)
+    reported = r.tension_stderr
+    assert r.stderr_method == "exact"
+    # 60 realisations: the sample std has a relative error of ~9 %, the reported
+    # error (from one realisation's residual) ~5 %; 30 % covers both at 3 sigma.
+    assert np.median(reported / scatter) == pytest.approx(1.0, rel=0.3)
+
+
+def test_regularisation_helps_a_coarse_grid():
+    # 100 cells, 7 x 7 elements: 98 equations for 200 unknowns.
+    net, truth = tissue(n=100, seed=4)
+    field = exact_field(net, truth, 1.2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", inf.InferenceWarning)
+        plain = inf.infer(net, field, method="pinv")
+    results = {}
+    for rule in ("gcv", "lcurve"):
+        r = inf.infer(net, field, regularization=rule, method="lsmr", uncertainty="none")
+        assert r.regularization["rule"] == rule and r.regularization["weight"] > 0
+        results[rule] = r
+    n_true = st.stress_components(truth.stress)[0] + truth.pressure.mean()
+
+    def r2(result):
+        n_inf = st.stress_components(result.cell_stress)[0]
+        ok = np.isfinite(st.stress_components(plain.cell_stress)[0])
+        resid = n_inf[ok] - n_true[ok]
+        return 1 - np.sum(resid**2) / np.sum((n_true[ok] - n_true[ok].mean()) ** 2)
+
+    assert np.isfinite(results["gcv"].pressure).all()  # the prior determines every cell
+    assert r2(results["gcv"]) > r2(plain)
+    assert r2(results["lcurve"]) > r2(plain)
+
+
+def test_cropped_field_of_view_uses_only_known_elements():
+    net, truth = tissue(n=144, seed=5)
+    field = exact_field(net, truth, 0.5)
+    sub, keep = window_network(net, 1.0, net.box[0] - 1.0)
+    r = inf.infer(sub, field, outside="unknown", method="pinv")
+    d = r.system.diagnostics
+    assert d["elements_dropped_unknown_outside"] > 0 and d["elements_without_tissue"] > 0
+    assert r.uncertain.any() and not r.uncertain.all()
+    inner = ~r.uncertain
+    # Tensions are absolute; pressures are known up to one constant over the window.
+    assert rel(r.tension[inner], truth.tension[keep][inner]) < 1e-8
+    p_true = truth.pressure[keep]
+    p_inf = r.pressure
+    assert rel(p_inf[inner] - p_inf[inner].mean(), p_true[inner] - p_true[inner].mean()) < 1e-8
+
+
+def colony(n=144, seed=6):
+    """A free colony: the cells of a window of an SPV tissue, surrounded by medium."""
+    net, _ = tissue(n=n, seed=seed)
+    sub, _ = window_network(net, 1.0, net.box[0] - 1.0)
+    truth = st.shape_stress(sub, ka=1, kp=1, a0=1, p0=3.8)
+    origin = sub.vertices.min(axis=0) - 3.0
+    shape = tuple(int(s) for s in np.ceil((sub.vertices.max(axis=0) - origin + 3.0) / 0.5))
+    field = tr.grid_tractions(sub, truth.pressure, truth.edge_tension, element_size=0.5,
+                              origin=origin, shape=shape[::-1])
+    return sub, truth, field
+
+
+def test_free_colony_pressures_are_absolute():
+    sub, truth, field = colony()
+    r = inf.infer(sub, field, outside="medium", method="direct")
+    assert "medium" in r.gauge
+    assert rel(r.pressure, truth.pressure) < 1e-8
+    assert rel(r.tension, truth.tension) < 1e-8
+    # The mean stress of a free colony is minus the first moment of its tractions;
+    # on the grid the moment uses element centres, an O(h / size) = 5 % quadrature.
+    moment = -field.first_moment(origin=(0.0, 0.0)) / r.tissue_stress.area
+    np.testing.assert_allclose(r.tissue_stress.tensor, moment.T, atol=0.05 * np.abs(moment).max())
+
+
+@pytest.mark.parametrize("sigma", [0.5, 1.0])
+def test_blurred_colony_tractions_are_reassigned_from_the_medium(sigma):
+    sub, truth, field = colony()
+    blurred = ex.smooth_tractions(field, sigma=sigma, periodic=False)
+    n_true = st.tissue_stress(sub, truth.stress).normal
+    kept = inf.infer(sub, blurred, outside="medium", method="direct")
+    dropped = inf.infer(sub, blurred, outside="medium", method="direct", medium_reach=0.0)
+    d = kept.system.diagnostics
+    assert d["medium_elements_reassigned"] > 0 and "moment_rows" in d
+    # Dropping the medium's share biases the mean stress low (by ~2x); keeping it,
+    # with the first-moment rows, recovers it to the grid quadrature (~5 %).
+    assert kept.tissue_stress.normal == pytest.approx(n_true, rel=0.06)
+    assert dropped.tissue_stress.normal < 0.7 * n_true
+    moment = -0.5 * np.trace(blurred.first_moment(origin=(0.0, 0.0))) / kept.tissue_stress.area
+    assert kept.tissue_stress.normal == pytest.approx(moment, rel=0.06)
+
+
+def test_bad_inputs_are_clear():
+    net, truth = tissue(n=25, seed=7, steps=100)
+    field = exact_field(net, truth, 0.5)
+    far = TractionField(x=field.x + 1000, y=field.y, tx=field.tx, ty=field.ty,
+                        element_size=field.element_size, length_unit="sim", traction_unit="sim")
+    sub, _ = window_network(net, 0.5, net.box[0] - 0.5)
+    with pytest.raises(InputError, match="does not overlap"):
+        inf.infer(sub, far)
+    um = TractionField(x=field.x, y=field.y, tx=field.tx, ty=field.ty,
+                       element_size=field.element_size, length_unit="um", traction_unit="Pa")
+    with pytest.raises(InputError, match="length unit"):
+        inf.infer(net, um)
+    nan = TractionField(x=field.x, y=field.y, tx=np.full(field.shape, np.nan), ty=field.ty,
+                        element_size=field.element_size, length_unit="sim", traction_unit="sim")
+    with pytest.raises(InputError, match="no valid element"):
+        inf.infer(net, nan)
+    with pytest.raises(InputError, match="tension_model"):
+        inf.infer(net, field, tension_model="junction")
+    with pytest.raises(InputError, match="method"):
+        inf.infer(net, field, method="magic")
+    with pytest.raises(InputError, match="either"):
+        inf.infer(net, field, vertex_tractions=np.zeros((net.n_vertices, 2)))

@@ -1,0 +1,839 @@
+"""Traction-based mechanical inference: cell pressures and tensions from tractions and shapes.
+
+Force balance is linear in the cells' pressures ``Pi`` and the edge tensions
+``T`` (:mod:`tfminfer.forcebalance`). Given the segmented network and measured
+tractions, the unknowns follow by least squares (paper Eqs. 8-9, SI "Force
+balance in the vertex model" and "... on the coarse-grained grid"):
+
+- :func:`vertex_system`: two rows per vertex, ``F_a(Pi, T) = t_a``;
+- :func:`grid_system`: two rows per grid element, the interaction force through
+  the element boundary ``F_S(Pi, T) = ∫_S t dA`` (what TFM measures);
+- :func:`solve`: sparse least squares (LSMR, default), a sparse direct solve of
+  the normal equations with refinement, or a dense pseudo-inverse, optionally
+  Tikhonov-regularised with the weight chosen by generalised cross-validation
+  or the L-curve;
+- :func:`infer`: assembly plus solve plus stresses in one call; with no
+  tractions it solves the classic equilibrium problem (tensions up to a scale,
+  pressures up to an offset, normalised to mean tension 1).
+
+Unknowns: one pressure per cell, and either one cortical tension per cell
+(``tension_model="cell"``, the paper's: edge tension ``T_j + T_k``) or one
+tension per edge (``"edge"``). The outside (``-1``) is either the medium
+(pressure 0, no tension: a free colony edge) or unknown (beyond the field of
+view): then every vertex and grid element touching an outside edge is left out,
+the border cells stay unknowns and are flagged ``uncertain``.
+
+Gauge: a uniform pressure exerts no force, so without a medium boundary the
+pressures are known up to a constant and are reported with zero mean (the
+Moore-Penrose choice); a medium boundary fixes it. Rank, condition number and
+residuals are reported, never hidden: a regular honeycomb, for instance, also
+hides a uniform tension.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy import ndimage
+
+from tfminfer import stress as st
+from tfminfer.errors import InputError
+from tfminfer.forcebalance import Grid, edge_pieces, grid_operator, vertex_element, vertex_operator
+from tfminfer.network import CellNetwork, cell_areas
+from tfminfer.traction import TractionField
+
+__all__ = [
+    "ForceBalanceSystem",
+    "Inference",
+    "InferenceWarning",
+    "grid_system",
+    "infer",
+    "solve",
+    "vertex_system",
+]
+
+TENSION_MODELS = ("cell", "edge")
+METHODS = ("lsmr", "direct", "pinv")
+#: Largest number of unknowns for which exact standard errors, rank and
+#: condition number come from a dense eigen-decomposition by default.
+DENSE_LIMIT = 1200
+
+
+class InferenceWarning(UserWarning):
+    """The system is rank deficient beyond its known gauge, or badly conditioned."""
+
+
+@dataclass(frozen=True, eq=False)
+class ForceBalanceSystem:
+    """A linear force-balance system ``matrix @ [Pi; T] = rhs`` and what every row and column means.
+
+    Attributes
+    ----------
+    matrix : (m, n) scipy.sparse.csr_matrix
+    rhs : (m,) ndarray
+        Forces the rows must balance [force]: vertex tractions, or traction x
+        covered element area.
+    row_kind : {"vertex", "element"}
+    row_index : (m,) ndarray of int
+        Vertex id, or flat element index ``iy * nx + ix``, of each row.
+    row_component : (m,) ndarray of int
+        0 for the x component, 1 for y.
+    column_kind : (n,) ndarray of str
+        ``"pressure"`` or ``"tension"``.
+    column_index : (n,) ndarray of int
+        Cell id (pressures; cell tensions) or edge id (edge tensions).
+    tension_model : {"cell", "edge"}
+    network : CellNetwork
+    grid : Grid or None
+    medium : (E,) ndarray of bool
+        Edges on the medium (outside pressure 0).
+    uncertain : (C,) ndarray of bool
+        Cells next to an unknown outside (beyond the field of view).
+    diagnostics : dict
+        Counts of rows dropped and why, medium reach, and so on.
+    """
+
+    matrix: sp.csr_matrix
+    rhs: np.ndarray
+    row_kind: str
+    row_index: np.ndarray
+    row_component: np.ndarray
+    column_kind: np.ndarray
+    column_index: np.ndarray
+    tension_model: str
+    network: CellNetwork
+    grid: Grid | None
+    medium: np.ndarray
+    uncertain: np.ndarray
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def shape(self):
+        return self.matrix.shape
+
+    def describe(self):
+        """Rows and columns as pandas DataFrames (what each equation and unknown is)."""
+        import pandas as pd
+
+        rows = pd.DataFrame({"kind": self.row_kind, "index": self.row_index,
+                             "component": np.where(self.row_component == 0, "x", "y"),
+                             "rhs": self.rhs})
+        cols = pd.DataFrame({"kind": self.column_kind, "index": self.column_index})
+        return rows, cols
+
+
+def _check_network(network):
+    if not isinstance(network, CellNetwork):
+        raise InputError(f"network must be a CellNetwork; got {type(network).__name__}")
+    if network.n_cells == 0:
+        raise InputError("the network has no cells")
+
+
+def _medium_edges(network, outside):
+    on_outside = (network.edge_cells == -1).any(axis=1)
+    if isinstance(outside, str):
+        if outside == "medium":
+            return on_outside.copy()
+        if outside == "unknown":
+            return np.zeros(network.n_edges, dtype=bool)
+        raise InputError(f"outside must be 'medium', 'unknown' or a boolean array per edge; "
+                         f"got {outside!r}")
+    medium = np.asarray(outside, dtype=bool)
+    if medium.shape != (network.n_edges,):
+        raise InputError(f"outside as an array must have shape ({network.n_edges},), True where "
+                         f"an edge borders the medium; got {medium.shape}")
+    return medium & on_outside
+
+
+def _column_map(network, tension_model):
+    """Map from the unknowns to ``[Pi (C); T_edge (E)]``, and the columns' meaning."""
+    if tension_model not in TENSION_MODELS:
+        raise InputError(f"tension_model must be one of {TENSION_MODELS}; got {tension_model!r}")
+    c, e = network.n_cells, network.n_edges
+    if tension_model == "edge":
+        cmap = sp.identity(c + e, format="csr")
+        kind = np.array(["pressure"] * c + ["tension"] * e)
+        index = np.concatenate([np.arange(c), np.arange(e)])
+    else:
+        ec = network.edge_cells
+        rows = np.concatenate([np.arange(e), np.arange(e)])
+        cols = np.concatenate([ec[:, 0], ec[:, 1]])
+        ok = cols >= 0
+        incidence = sp.csr_matrix((np.ones(ok.sum()), (rows[ok], cols[ok])), shape=(e, c))
+        cmap = sp.block_diag([sp.identity(c), incidence], format="csr")
+        kind = np.array(["pressure"] * c + ["tension"] * c)
+        index = np.concatenate([np.arange(c), np.arange(c)])
+    return cmap, kind, index
+
+
+def _unknown_outside(network, medium):
+    """Edges on an unknown outside (beyond the field of view) and the cells beside them."""
+    unknown = (network.edge_cells == -1).any(axis=1) & ~medium
+    cells = network.edge_cells[unknown].ravel()
+    uncertain = np.zeros(network.n_cells, dtype=bool)
+    uncertain[cells[cells >= 0]] = True
+    return unknown, uncertain
+
+
+def vertex_system(network: CellNetwork, vertex_tractions=None, *, tension_model="cell",
+                  outside="medium") -> ForceBalanceSystem:
+    """Two force-balance rows per vertex, ``F_a(Pi, T) = t_a``.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    vertex_tractions : (V, 2) array_like, optional
+        Traction force at every vertex [force]; None for equilibrium (all zero).
+    tension_model : {"cell", "edge"}
+    outside : {"medium", "unknown"} or (E,) bool array
+        What the outside (``-1``) is: the medium, beyond the field of view, or
+        per edge (True = medium). Vertices on an unknown outside are left out.
+
+    Returns
+    -------
+    ForceBalanceSystem
+    """
+    _check_network(network)
+    medium = _medium_edges(network, outside)
+    unknown, uncertain = _unknown_outside(network, medium)
+    cmap, kind, index = _column_map(network, tension_model)
+    if vertex_tractions is None:
+        t = np.zeros((network.n_vertices, 2))
+    else:
+        t = np.asarray(vertex_tractions, dtype=float)
+        if t.shape != (network.n_vertices, 2):
+            raise InputError(f"vertex_tractions must have shape ({network.n_vertices}, 2); "
+                             f"got {t.shape}")
+        if not np.isfinite(t).all():
+            raise InputError("vertex_tractions contain NaN or inf")
+    keep_vertex = np.ones(network.n_vertices, dtype=bool)
+    keep_vertex[network.edges[unknown].ravel()] = False
+    rows = np.repeat(np.flatnonzero(keep_vertex), 2) * 2 + np.tile([0, 1], keep_vertex.sum())
+    matrix = (vertex_operator(network) @ cmap).tocsr()[rows]
+    return ForceBalanceSystem(
+        matrix=matrix, rhs=t.ravel()[rows], row_kind="vertex", row_index=rows // 2,
+        row_component=rows % 2, column_kind=kind, column_index=index,
+        tension_model=tension_model, network=network, grid=None, medium=medium,
+        uncertain=uncertain,
+        diagnostics={"vertices_dropped_unknown_outside": int((~keep_vertex).sum()),
+                     "equilibrium": vertex_tractions is None},
+    )
+
+
+def _grid_of(network, field):
+    h = field.element_size
+    origin = (float(field.x[0] - h / 2), float(field.y[0] - h / 2))
+    period = None if network.box is None else tuple(float(b) for b in network.box)
+    return Grid(h, origin, field.shape, period)
+
+
+def grid_system(network: CellNetwork, field: TractionField, *, tension_model="cell",
+                outside="medium", medium_reach=None, moment_weight=10.0) -> ForceBalanceSystem:
+    """Two force-balance rows per grid element, ``F_S(Pi, T) = ∫_S t dA``.
+
+    Parameters
+    ----------
+    network : CellNetwork
+        In the same length unit as ``field``.
+    field : TractionField
+        Measured tractions; masked elements are left out.
+    tension_model : {"cell", "edge"}
+    outside : {"medium", "unknown"} or (E,) bool array
+        As in :func:`vertex_system`. Elements containing part of an edge or a
+        vertex on an unknown outside are left out.
+    medium_reach : float, optional
+        For a tissue bordering the medium: traction measured in medium elements
+        (no cell inside) within this distance [length] of the tissue is added
+        to the nearest tissue element, because TFM (FTTC regularisation, PIV
+        windows) blurs the tissue's tractions into the medium and dropping them
+        biases the stress low. Default ``5 * element_size``; 0 drops them.
+    moment_weight : float
+        For a free colony (all of the outside is medium): weight, relative to
+        an average row, of three extra rows (``row_index`` -1, ``row_component``
+        2, 3, 4 for xx, yy, xy) asking the first moment of the model's element
+        forces to equal that of the whole measured field within reach. For a
+        free colony ``sum_i A_i sigma_i = -∫ x (x) t dA``, and smoothing the
+        tractions leaves that moment unchanged, so these rows undo most of the
+        low bias that blurred tractions cause; with exact data they hold
+        exactly. 0 leaves them out.
+
+    Returns
+    -------
+    ForceBalanceSystem
+    """
+    _check_network(network)
+    if not isinstance(field, TractionField):
+        raise InputError(f"field must be a TractionField; got {type(field).__name__}")
+    if field.length_unit != network.length_unit:
+        raise InputError(
+            f"the traction field is in {field.length_unit!r} but the network in "
+            f"{network.length_unit!r}; read both with the same length unit (pixel sizes)"
+        )
+    if not field.mask.any():
+        raise InputError("the traction field has no valid element (all masked or NaN)")
+    medium = _medium_edges(network, outside)
+    unknown, uncertain = _unknown_outside(network, medium)
+    cmap, kind, index = _column_map(network, tension_model)
+    grid = _grid_of(network, field)
+    pieces = edge_pieces(network, grid)
+    velem = vertex_element(network, grid)
+    operator, _ = grid_operator(network, grid, pieces=pieces, vertex_elements=velem)
+    operator = (operator @ cmap).tocsr()
+    n_el = grid.n_elements
+    forces = field.forces().reshape(n_el, 2)
+    valid = field.mask.ravel().copy()
+    # Elements that hold tissue: any edge piece or vertex inside.
+    edge, element, _ = pieces
+    has_tissue = np.zeros(n_el, dtype=bool)
+    has_tissue[element[element >= 0]] = True
+    has_tissue[velem[velem >= 0]] = True
+    if not has_tissue.any():
+        raise InputError(
+            f"the traction field (extent {field.extent}) does not overlap the network "
+            f"(vertices within {network.vertices.min(axis=0).tolist()} .. "
+            f"{network.vertices.max(axis=0).tolist()}); check the pixel sizes and origin"
+        )
+    blocked = np.zeros(n_el, dtype=bool)
+    if unknown.any():
+        bad_edges = np.flatnonzero(unknown)
+        on_bad = np.isin(edge, bad_edges) & (element >= 0)
+        blocked[element[on_bad]] = True
+        bad_vertices = velem[network.edges[unknown].ravel()]
+        blocked[bad_vertices[bad_vertices >= 0]] = True
+    diagnostics = {
+        "elements": n_el,
+        "elements_masked": int((~valid).sum()),
+        "elements_dropped_unknown_outside": int((blocked & valid).sum()),
+    }
+    rhs = forces.copy()
+    h = grid.h
+    reach = 5.0 * h if medium_reach is None else float(medium_reach)
+    if not np.isfinite(reach) or reach < 0:
+        raise InputError(f"medium_reach must be a length >= 0; got {medium_reach!r}")
+    diagnostics["medium_reach"] = reach
+    moved = np.zeros(n_el, dtype=bool)
+    if medium.any() and network.box is None:
+        from tfminfer.synthetic.images import cells_on_grid
+
+        inside = (cells_on_grid(network, spacing=h, shape=grid.shape, origin=grid.origin)
+                  >= 0).ravel()
+        in_medium = valid & ~has_tissue & ~inside
+        target = has_tissue & valid & ~blocked
+        dist, (iy, ix) = ndimage.distance_transform_edt(
+            ~target.reshape(grid.shape), return_indices=True)
+        nearest = (iy * grid.shape[1] + ix).ravel()
+        moved = in_medium & (dist.ravel() * h <= reach)
+        np.add.at(rhs, nearest[moved], forces[moved])
+        diagnostics["medium_elements_reassigned"] = int(moved.sum())
+        diagnostics["medium_force_reassigned"] = forces[moved].sum(axis=0).tolist()
+        dropped = in_medium & ~moved
+        diagnostics["medium_elements_beyond_reach"] = int(dropped.sum())
+        diagnostics["medium_force_beyond_reach"] = forces[dropped].sum(axis=0).tolist()
+    keep = valid & has_tissue & ~blocked
+    diagnostics["elements_without_tissue"] = int((valid & ~has_tissue).sum())
+    diagnostics["elements_used"] = int(keep.sum())
+    rows = np.repeat(np.flatnonzero(keep), 2) * 2 + np.tile([0, 1], keep.sum())
+    matrix, b = operator[rows], rhs.ravel()[rows]
+    row_index, row_component = rows // 2, rows % 2
+    free_colony = medium.any() and network.box is None and not unknown.any()
+    if free_colony and moment_weight > 0:
+        # The first moment of the model's element forces must equal that of the
+        # measured field, every element at its own position (before reassignment):
+        # smoothing leaves the first moment unchanged, and with exact data the rows
+        # hold exactly, so they remove the blur's bias without adding any of their own.
+        used = valid & (has_tissue | moved)
+        xs, ys = grid.centres()
+        cx, cy = (c.ravel() for c in np.meshgrid(xs, ys))
+        origin = np.array([cx[used].mean(), cy[used].mean()])
+        dx, dy = cx - origin[0], cy - origin[1]
+        data = np.array([np.sum((dx * forces[:, 0])[used]), np.sum((dy * forces[:, 1])[used]),
+                         0.5 * np.sum((dx * forces[:, 1] + dy * forces[:, 0])[used])])
+        gx, gy = operator[0::2], operator[1::2]
+        k = keep.astype(float)
+        coef = sp.vstack([
+            sp.csr_matrix(k * dx) @ gx,
+            sp.csr_matrix(k * dy) @ gy,
+            0.5 * (sp.csr_matrix(k * dx) @ gy + sp.csr_matrix(k * dy) @ gx),
+        ]).tocsr()
+        scale = np.sqrt(matrix.multiply(matrix).sum() / max(matrix.shape[0], 1))
+        scale /= np.sqrt(coef.multiply(coef).sum() / 3.0) or 1.0
+        w = moment_weight * scale
+        matrix = sp.vstack([matrix, w * coef]).tocsr()
+        b = np.concatenate([b, w * data])
+        row_index = np.concatenate([row_index, [-1, -1, -1]])
+        row_component = np.concatenate([row_component, [2, 3, 4]])
+        diagnostics["moment_rows"] = {"weight": float(w), "first_moment_xx_yy_xy": data.tolist(),
+                                      "origin": origin.tolist()}
+    return ForceBalanceSystem(
+        matrix=matrix, rhs=b, row_kind="element", row_index=row_index,
+        row_component=row_component, column_kind=kind, column_index=index,
+        tension_model=tension_model, network=network, grid=grid, medium=medium,
+        uncertain=uncertain, diagnostics=diagnostics,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Inference:
+    """Inferred mechanics of a network and how well they are determined.
+
+    Attributes
+    ----------
+    pressure : (C,) ndarray
+        Cell pressures [force / length]; NaN where undetermined.
+    tension : (C,) or (E,) ndarray
+        Cortical tension per cell (``"cell"`` model) or per edge [force].
+    edge_tension : (E,) ndarray
+        Tension of every edge.
+    cell_stress : (C, 2, 2) ndarray
+        Cell interaction stress tensors from ``pressure`` and ``edge_tension``.
+    tissue_stress : TissueStress
+        Area-weighted mean over the determined cells.
+    residual : (m,) ndarray
+        ``matrix @ x - rhs`` per row of the system.
+    pressure_stderr, tension_stderr : ndarray
+        Standard errors from the least-squares covariance (see ``stderr_method``).
+    stderr_method : str
+        ``"exact"`` (dense covariance), ``"diagonal"`` (a lower bound from the
+        diagonal of the normal matrix, for large systems) or ``"none"``.
+    rank : int or None
+        Numerical rank (dense systems), None when not computed.
+    condition : float
+        Condition number of the column-scaled system (exact or LSMR estimate).
+    gauge : str
+        How the pressure constant was fixed.
+    determined : (n,) ndarray of bool
+        Unknowns with at least one equation.
+    uncertain : (C,) ndarray of bool
+        Cells next to an unknown outside.
+    regularization : dict
+        Weight, rule, prior; empty when unregularised.
+    system : ForceBalanceSystem
+    parameters : dict
+    """
+
+    pressure: np.ndarray
+    tension: np.ndarray
+    edge_tension: np.ndarray
+    cell_stress: np.ndarray
+    tissue_stress: st.TissueStress
+    residual: np.ndarray
+    pressure_stderr: np.ndarray
+    tension_stderr: np.ndarray
+    stderr_method: str
+    rank: int | None
+    condition: float
+    gauge: str
+    determined: np.ndarray
+    uncertain: np.ndarray
+    regularization: dict
+    system: ForceBalanceSystem
+    parameters: dict
+
+    def residual_map(self):
+        """Residual force per grid element ``(ny, nx, 2)`` (NaN where unused), or per vertex."""
+        s = self.system
+        n = s.grid.n_elements if s.grid is not None else s.network.n_vertices
+        out = np.full((n, 2), np.nan)
+        element_rows = s.row_index >= 0  # moment rows (index -1) are not on the grid
+        out[s.row_index[element_rows], s.row_component[element_rows]] = self.residual[
+            element_rows]
+        return out.reshape(*s.grid.shape, 2) if s.grid is not None else out
+
+
+def _prior_matrix(system, prior):
+    """Rows of the regularisation term ``L x`` for the chosen prior."""
+    n = system.matrix.shape[1]
+    if prior == "ridge":
+        return sp.identity(n, format="csr")
+    if prior != "smooth":
+        raise InputError(f"prior must be 'smooth' or 'ridge'; got {prior!r}")
+    net = system.network
+    c = net.n_cells
+    ec = net.edge_cells
+    inner = (ec >= 0).all(axis=1)
+    a, b = ec[inner, 0], ec[inner, 1]
+    k = a.size
+    diff = sp.csr_matrix((np.r_[np.ones(k), -np.ones(k)], (np.r_[np.arange(k), np.arange(k)],
+                                                             np.r_[a, b])), shape=(k, c))
+    if system.tension_model == "cell":
+        return sp.block_diag([diff, diff], format="csr")
+    # Edge tensions: differences between consecutive edges around each cell.
+    ce, off = net.cell_edges, net.cell_offsets
+    nxt = np.arange(ce.size) + 1
+    nxt[off[1:] - 1] = off[:-1]
+    m = ce.size
+    tdiff = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)],
+                           (np.r_[np.arange(m), np.arange(m)], np.r_[ce, ce[nxt]])),
+                          shape=(m, net.n_edges))
+    return sp.block_diag([diff, tdiff], format="csr")
+
+
+def _column_scale(a):
+    """Column norms of ``a`` and the scaling ``1 / norm``; columns below round-off get 0.
+
+    A column can cancel to round-off, e.g. the pressure of a cell lying wholly
+    inside one grid element (its pressure pushes on that element from all sides
+    and exerts no net force on it); such an unknown is undetermined.
+    """
+    norms = np.sqrt(np.asarray(a.multiply(a).sum(axis=0)).ravel())
+    live = norms > 1e-12 * norms.max(initial=0.0)
+    scale = np.where(live, 1.0 / np.where(live, norms, 1.0), 0.0)
+    return norms, live, scale
+
+
+def _lsmr(a, b, *, damp_rows=None, weight=0.0):
+    """Column-scaled LSMR solve of ``min |a x - b|^2 + weight^2 |damp_rows x|^2``."""
+    if damp_rows is not None and weight > 0:
+        _, _, scale = _column_scale(sp.vstack([a, weight * damp_rows]))
+    else:
+        _, _, scale = _column_scale(a)
+    d = sp.diags(scale)
+    op = a @ d
+    rhs = b
+    if damp_rows is not None and weight > 0:
+        op = sp.vstack([op, weight * (damp_rows @ d)]).tocsr()
+        rhs = np.concatenate([b, np.zeros(damp_rows.shape[0])])
+    n = a.shape[1]
+    y, istop, itn, normr, normar, norma, conda, normx = spla.lsmr(
+        op, rhs, atol=1e-14, btol=1e-14, conlim=1e12, maxiter=max(20 * n, 1000))
+    return scale * y, {"iterations": int(itn), "stop": int(istop), "condition_estimate":
+                       float(conda)}
+
+
+def _direct(a, b, *, damp_rows=None, weight=0.0):
+    """Normal equations by sparse LU, with two steps of refinement (corrected semi-normal)."""
+    _, _, scale = _column_scale(a)
+    d = sp.diags(scale)
+    op = (a @ d).tocsc()
+    normal = (op.T @ op).tocsc()
+    if damp_rows is not None and weight > 0:
+        reg = damp_rows @ d
+        normal = normal + weight**2 * (reg.T @ reg)
+    # A tiny ridge keeps the gauge null modes from making the factor singular;
+    # it is removed by the refinement and the gauge projection.
+    normal = normal + 1e-13 * sp.identity(normal.shape[0]) * normal.diagonal().max()
+    lu = spla.splu(normal.tocsc())
+    y = lu.solve(op.T @ b)
+    for _ in range(2):
+        r = b - op @ y
+        g = op.T @ r
+        if damp_rows is not None and weight > 0:
+            g = g - weight**2 * ((damp_rows @ d).T @ ((damp_rows @ d) @ y))
+        y = y + lu.solve(g)
+    return scale * y, {}
+
+
+def _dense_analysis(a, *, damp_rows=None, weight=0.0):
+    """SVD of the column-scaled (and regularised) system.
+
+    Returns
+    -------
+    scale : (n,) column scaling; the system solved is ``a @ diag(scale)``.
+    op : (m', n) dense scaled matrix (with the regularisation rows appended).
+    u, s, vt : its thin SVD.
+    good : (n,) bool, singular values above ``s_max * max(m', n) * eps``.
+    """
+    _, _, scale = _column_scale(a)
+    op = (a @ sp.diags(scale)).toarray()
+    if damp_rows is not None and weight > 0:
+        op = np.vstack([op, weight * (damp_rows @ sp.diags(scale)).toarray()])
+    u, sv, vt = scipy.linalg.svd(op, full_matrices=False, lapack_driver="gesdd")
+    good = sv > sv.max(initial=0.0) * max(op.shape) * np.finfo(float).eps
+    return scale, op, u, sv, vt, good
+
+
+def _gauge_vector(system, determined):
+    """The uniform-pressure vector if it is a null mode of the system, else None."""
+    u = np.where((system.column_kind == "pressure") & determined, 1.0, 0.0)
+    if not u.any():
+        return None
+    au = system.matrix @ u
+    scale = np.sqrt(system.matrix.multiply(system.matrix).sum()) or 1.0
+    return u if np.abs(au).max(initial=0.0) <= 1e-10 * scale else None
+
+
+def _choose_weight(system, prior_rows, rule):
+    """Regularisation weight by generalised cross-validation or the L-curve corner."""
+    a, b = system.matrix, system.rhs
+    n = a.shape[1]
+    weights = np.logspace(-6, 1, 36)
+    if rule == "gcv":
+        if n > 4 * DENSE_LIMIT:
+            raise InputError(f"GCV needs a dense decomposition; {n} unknowns is too many "
+                             "(limit {4 * DENSE_LIMIT}); use regularization='lcurve'")
+        _, _, scale = _column_scale(a)
+        op = (a @ sp.diags(scale)).toarray()
+        reg = (prior_rows @ sp.diags(scale)).toarray()
+        m = op.shape[0]
+        # Generalised eigenproblem A'A v = mu (L'L + eps I) v diagonalises every weight.
+        ltl = reg.T @ reg
+        ltl += 1e-10 * np.trace(ltl) / n * np.eye(n)
+        mu, v = scipy.linalg.eigh(op.T @ op, ltl)
+        mu = np.clip(mu, 0, None)
+        atb = v.T @ (op.T @ b)
+        scores = []
+        for lam in weights:
+            filt = 1.0 / (mu + lam**2)
+            y = v @ (filt * atb)
+            r = op @ y - b
+            trace = np.sum(mu * filt)
+            scores.append(m * (r @ r) / max(m - trace, 1e-12) ** 2)
+        best = int(np.argmin(scores))
+        return float(weights[best]), {"rule": "gcv", "scores": np.asarray(scores).tolist(),
+                                      "weights": weights.tolist()}
+    if rule == "lcurve":
+        rho, eta = [], []
+        for lam in weights:
+            x, _ = _lsmr(a, b, damp_rows=prior_rows, weight=lam)
+            rho.append(np.linalg.norm(a @ x - b))
+            eta.append(np.linalg.norm(prior_rows @ x))
+        lr, le = np.log(np.maximum(rho, 1e-300)), np.log(np.maximum(eta, 1e-300))
+        d1r, d1e = np.gradient(lr), np.gradient(le)
+        d2r, d2e = np.gradient(d1r), np.gradient(d1e)
+        curvature = (d1r * d2e - d2r * d1e) / np.maximum((d1r**2 + d1e**2) ** 1.5, 1e-300)
+        best = int(np.argmax(curvature[1:-1])) + 1
+        return float(weights[best]), {"rule": "lcurve", "residual_norms": list(map(float, rho)),
+                                      "prior_norms": list(map(float, eta)),
+                                      "weights": weights.tolist()}
+    raise InputError(f"regularization must be None, a weight >= 0, 'gcv' or 'lcurve'; "
+                     f"got {rule!r}")
+
+
+def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, prior="smooth",
+          uncertainty="auto"):
+    """Least-squares solution of a force-balance system.
+
+    Parameters
+    ----------
+    system : ForceBalanceSystem
+    method : {"lsmr", "direct", "pinv"}
+        Sparse iterative LSMR (default; memory linear in the size), a sparse
+        LU of the normal equations with refinement (faster for mid-size
+        systems), or the dense Moore-Penrose pseudo-inverse (small systems).
+    regularization : None, float, "gcv" or "lcurve"
+        Tikhonov weight on ``|L x|`` relative to the column-scaled system, or
+        the rule that picks it: generalised cross-validation (dense, up to a
+        few thousand unknowns) or the corner of the L-curve.
+    prior : {"smooth", "ridge"}
+        ``L``: differences of pressure and tension between neighbouring cells
+        (edge model: between consecutive edges of a cell), or the unknowns
+        themselves (pulls them towards 0; fixes modes the data cannot see,
+        such as a uniform tension on a regular honeycomb).
+    uncertainty : {"auto", "exact", "diagonal", "none"}
+        Standard errors: exact from the dense covariance (default up to
+        :data:`DENSE_LIMIT` unknowns), the diagonal lower bound, or none.
+
+    Returns
+    -------
+    x : (n,) ndarray
+    info : dict
+        ``residual``, ``rank``, ``condition``, ``stderr``, ``stderr_method``,
+        ``gauge``, ``determined``, ``regularization``, solver details.
+    """
+    if method not in METHODS:
+        raise InputError(f"method must be one of {METHODS}; got {method!r}")
+    a, b = system.matrix, system.rhs
+    m, n = a.shape
+    if m == 0:
+        raise InputError("the system has no equations: no grid element or vertex could be used; "
+                         f"diagnostics: {system.diagnostics}")
+    col_norm, determined, _ = _column_scale(a)
+    gauge_u = _gauge_vector(system, determined)
+    prior_rows = None
+    weight = 0.0
+    reg_info = {}
+    if regularization is not None:
+        prior_rows = _prior_matrix(system, prior)
+        if isinstance(regularization, str):
+            weight, reg_info = _choose_weight(system, prior_rows, regularization)
+        else:
+            weight = float(regularization)
+            if not np.isfinite(weight) or weight < 0:
+                raise InputError(f"regularization weight must be >= 0; got {regularization!r}")
+            reg_info = {"rule": "fixed"}
+        reg_info.update({"weight": weight, "prior": prior})
+        if weight > 0:
+            # The prior ties unknowns without equations of their own to their neighbours.
+            _, determined, _ = _column_scale(sp.vstack([a, prior_rows]))
+    info = {"method": method}
+    dense = None
+    want_exact = uncertainty == "exact" or (uncertainty == "auto" and n <= DENSE_LIMIT)
+    if uncertainty not in ("auto", "exact", "diagonal", "none"):
+        raise InputError(f"uncertainty must be 'auto', 'exact', 'diagonal' or 'none'; "
+                         f"got {uncertainty!r}")
+    if method == "pinv" or want_exact:
+        dense = _dense_analysis(a, damp_rows=prior_rows, weight=weight)
+    if method == "lsmr":
+        x, extra = _lsmr(a, b, damp_rows=prior_rows, weight=weight)
+        info.update(extra)
+    elif method == "direct":
+        x, _ = _direct(a, b, damp_rows=prior_rows, weight=weight)
+    else:
+        scale, op, u, sv, vt, good = dense
+        b_aug = np.concatenate([b, np.zeros(op.shape[0] - m)])
+        x = scale * (vt[good].T @ ((u[:, good].T @ b_aug) / sv[good]))
+    if gauge_u is not None:
+        x = x - gauge_u * (x @ gauge_u) / (gauge_u @ gauge_u)
+        gauge = "zero mean pressure (uniform pressure exerts no force)"
+    elif system.medium.any():
+        gauge = "medium pressure 0 at the tissue edge"
+    else:
+        gauge = "none needed"
+    x = np.where(determined, x, np.nan)
+    residual = a @ np.nan_to_num(x) - b
+    info.update({"residual": residual, "gauge": gauge, "determined": determined,
+                 "regularization": reg_info})
+    dof = m - n
+    sigma2 = (residual @ residual) / dof if dof > 0 else np.nan
+    expected_null = (gauge_u is not None) + int((~determined).sum())
+    if dense is not None:
+        scale, _, _, sv, vt, good = dense
+        rank = int(good.sum())
+        info["rank"] = rank
+        info["condition"] = float(sv[good].max() / sv[good].min()) if good.any() else np.inf
+        var = np.sum((vt[good] / sv[good, None]) ** 2, axis=0)
+        info["stderr"] = np.sqrt(np.clip(sigma2 * var, 0, None)) * scale
+        info["stderr_method"] = "exact"
+        if rank < n - expected_null and regularization is None:
+            warnings.warn(
+                f"the force-balance system has rank {rank} for {n} unknowns, "
+                f"{n - expected_null - rank} below what its gauge explains: some combination "
+                "of pressures and tensions exerts no force (e.g. a uniform tension on a regular "
+                "honeycomb). Those components are set to zero (minimum norm); use "
+                "regularization with prior='ridge' to fix them explicitly, or a finer grid.",
+                InferenceWarning, stacklevel=2)
+    else:
+        info["rank"] = None
+        info["condition"] = float(info.get("condition_estimate", np.nan))
+        # Without a decomposition, count: a periodic tissue's rows obey two net-force identities.
+        usable = m - (2 if system.network.box is not None else 0)
+        if usable < n - expected_null and regularization is None:
+            warnings.warn(
+                f"the force-balance system has {m} equations ({usable} independent at most) for "
+                f"{n} unknowns, {n - expected_null - usable} too few beyond its gauge: the "
+                "solution is one of many (minimum norm). Use the cell tension model, a finer "
+                "grid, or regularization.",
+                InferenceWarning, stacklevel=2)
+        if uncertainty == "none":
+            info["stderr"] = np.full(n, np.nan)
+            info["stderr_method"] = "none"
+        else:
+            diag = np.where(determined, col_norm**2, np.inf)
+            info["stderr"] = np.sqrt(np.clip(sigma2 / diag, 0, None))
+            info["stderr_method"] = "diagonal"
+    if dense is None and uncertainty == "none":
+        pass
+    return x, info
+
+
+def _normalise_equilibrium(system):
+    """Equilibrium inference: min |A x| with mean tension 1 (and zero-mean pressure), by KKT."""
+    a = system.matrix.tocsc()
+    n = a.shape[1]
+    _, determined, _ = _column_scale(a)
+    is_t = (system.column_kind == "tension") & determined
+    is_p = (system.column_kind == "pressure") & determined
+    constraints = [np.where(is_t, 1.0 / max(is_t.sum(), 1), 0.0)]
+    targets = [1.0]
+    gauge_u = _gauge_vector(system, determined)
+    if gauge_u is not None:
+        constraints.append(np.where(is_p, 1.0 / max(is_p.sum(), 1), 0.0))
+        targets.append(0.0)
+    c = sp.csr_matrix(np.array(constraints))
+    expected_null = 1 + (gauge_u is not None) + int((~determined).sum())
+    rank = None
+    if n <= DENSE_LIMIT:
+        good = _dense_analysis(system.matrix)[-1]
+        rank = int(good.sum())
+        short = n - expected_null - rank
+    else:
+        short = n - expected_null - system.matrix.shape[0]
+    if short > 0:
+        warnings.warn(
+            f"the equilibrium system is {short} short of determining the relative tensions "
+            "beyond their scale and the pressure offset (e.g. a regular honeycomb, where each "
+            "hexagon can trade pressure for tension by Laplace's law); the answer is one of many",
+            InferenceWarning, stacklevel=3)
+    ata = (a.T @ a).tocsc()
+    # Undetermined unknowns get an identity block so the KKT matrix is regular; they stay 0.
+    pad = sp.diags(np.where(determined, 0.0, 1.0))
+    kkt = sp.bmat([[ata + pad, c.T], [c, None]], format="csc")
+    rhs = np.concatenate([np.zeros(n), targets])
+    with warnings.catch_warnings():
+        # A singular KKT matrix was reported above as an InferenceWarning.
+        warnings.simplefilter("ignore", spla.MatrixRankWarning)
+        sol = spla.spsolve(kkt, rhs)
+    x = np.where(determined, sol[:n], np.nan)
+    gauge = ("mean tension 1 (tensions known up to a scale)"
+             + ("; zero mean pressure" if gauge_u is not None else ""))
+    return x, {"residual": a @ np.nan_to_num(x), "gauge": gauge, "determined": determined,
+               "rank": rank, "condition": np.nan, "stderr": np.full(n, np.nan),
+               "stderr_method": "none", "regularization": {}, "method": "kkt"}
+
+
+def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tractions=None,
+          tension_model="cell", outside="medium", medium_reach=None, moment_weight=10.0,
+          method="lsmr", regularization=None, prior="smooth", uncertainty="auto") -> Inference:
+    """Infer pressures, tensions and stresses of a network from tractions.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    field : TractionField, optional
+        Gridded tractions (TFM). With neither ``field`` nor
+        ``vertex_tractions`` the equilibrium problem is solved: tensions up to
+        a scale (normalised to mean tension 1) and pressures up to an offset.
+    vertex_tractions : (V, 2) array_like, optional
+        Tractions at the vertices (simulations); exclusive with ``field``.
+    tension_model, outside, medium_reach, moment_weight
+        See :func:`grid_system` and :func:`vertex_system`.
+    method, regularization, prior, uncertainty
+        See :func:`solve`.
+
+    Returns
+    -------
+    Inference
+    """
+    if field is not None and vertex_tractions is not None:
+        raise InputError("give either a traction field or vertex tractions, not both")
+    if field is not None:
+        system = grid_system(network, field, tension_model=tension_model, outside=outside,
+                             medium_reach=medium_reach, moment_weight=moment_weight)
+    else:
+        system = vertex_system(network, vertex_tractions, tension_model=tension_model,
+                               outside=outside)
+    equilibrium = field is None and vertex_tractions is None
+    if equilibrium:
+        x, info = _normalise_equilibrium(system)
+    else:
+        x, info = solve(system, method=method, regularization=regularization, prior=prior,
+                        uncertainty=uncertainty)
+    c = network.n_cells
+    pressure, tension = x[:c], x[c:]
+    stderr = info["stderr"]
+    if tension_model == "cell":
+        edge_tension = st.edge_tensions_from_cells(network, np.nan_to_num(tension))
+    else:
+        edge_tension = tension.copy()
+    cell_stress = st.cell_stress(network, np.nan_to_num(pressure), np.nan_to_num(edge_tension))
+    known = np.isfinite(pressure)
+    cell_stress[~known] = np.nan
+    areas = cell_areas(network)
+    tissue = st.tissue_stress(network, np.where(known[:, None, None], cell_stress, 0.0),
+                              total_area=float(areas[known].sum()) if known.any() else 1.0)
+    return Inference(
+        pressure=pressure, tension=tension, edge_tension=edge_tension, cell_stress=cell_stress,
+        tissue_stress=tissue, residual=info["residual"], pressure_stderr=stderr[:c],
+        tension_stderr=stderr[c:], stderr_method=info["stderr_method"], rank=info["rank"],
+        condition=info["condition"], gauge=info["gauge"], determined=info["determined"],
+        uncertain=system.uncertain, regularization=info["regularization"], system=system,
+        parameters={"tension_model": tension_model, "outside": outside if isinstance(
+            outside, str) else "per edge", "medium_reach": system.diagnostics.get(
+            "medium_reach"), "method": info["method"], "equilibrium": equilibrium,
+            "uncertainty": uncertainty, "prior": prior if regularization is not None else None},
+    )
