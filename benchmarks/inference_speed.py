@@ -4,8 +4,8 @@ The tissue is an SPV snapshot (random centres relaxed with v0 = 0.5 for a
 while), its exact grid tractions (about four elements per cell) are inverted
 with the default sparse LSMR solver and the cell-tension model; the table
 gives the wall time of `grid_system` + `solve` (standard errors: the cheap
-diagonal bound, which is the default above the dense limit), the peak extra
-memory (tracemalloc of numpy allocations) and the accuracy against the
+diagonal bound, which is the default above the dense limit), the growth of the
+peak resident memory during assembly and solve, and the accuracy against the
 shape-based truth. Each N runs in its own subprocess.
 
     python benchmarks/inference_speed.py
@@ -21,8 +21,8 @@ import sys
 
 
 def measure(n, method):
+    import resource
     import time
-    import tracemalloc
 
     import numpy as np
 
@@ -43,14 +43,13 @@ def measure(n, method):
     s_small = st.shape_stress(small, ka=1, kp=1, a0=1, p0=3.8)
     inf.infer(small, tr.grid_tractions(small, s_small.pressure, s_small.edge_tension,
                                        element_size=0.5), method=method)  # compile, warm caches
-    tracemalloc.start()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
     system = inf.grid_system(net, field)
     t1 = time.perf_counter()
     x, info = inf.solve(system, method=method, uncertainty="diagonal")
     t2 = time.perf_counter()
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    peak = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024
     c = net.n_cells
     p_true = truth.pressure - truth.pressure.mean()
     return {
@@ -75,7 +74,7 @@ def main(argv=None):
         print(json.dumps(measure(int(args.child[0]), args.child[1])))
         return 0
     header = (f"{'N':>7} {'method':>7} {'rows':>8} {'unknowns':>8} {'assembly s':>10} "
-              f"{'solve s':>8} {'total s':>8} {'iters':>6} {'peak MB':>8} {'P err':>9} "
+              f"{'solve s':>8} {'total s':>8} {'iters':>6} {'+RSS MB':>8} {'P err':>9} "
               f"{'T err':>9}")
     print(header)
     print("-" * len(header))

@@ -40,6 +40,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy import ndimage
+from threadpoolctl import threadpool_limits
 
 from tfminfer import stress as st
 from tfminfer.errors import InputError
@@ -499,8 +500,11 @@ def _lsmr(a, b, *, damp_rows=None, weight=0.0):
         op = sp.vstack([op, weight * (damp_rows @ d)]).tocsr()
         rhs = np.concatenate([b, np.zeros(damp_rows.shape[0])])
     n = a.shape[1]
-    y, istop, itn, normr, normar, norma, conda, normx = spla.lsmr(
-        op, rhs, atol=1e-14, btol=1e-14, conlim=1e12, maxiter=max(20 * n, 1000))
+    # LSMR's work is sparse products and short vector operations; a multithreaded
+    # BLAS only adds synchronisation to those (6x slower on a loaded 2-core machine).
+    with threadpool_limits(limits=1, user_api="blas"):
+        y, istop, itn, normr, normar, norma, conda, normx = spla.lsmr(
+            op, rhs, atol=1e-14, btol=1e-14, conlim=1e12, maxiter=max(20 * n, 1000))
     return scale * y, {"iterations": int(itn), "stop": int(istop), "condition_estimate":
                        float(conda)}
 
