@@ -1,0 +1,322 @@
+"""Parameter sweeps of the SPV: a grid of (v0, p0[, dr, a0]) reduced to rheological observables.
+
+Every point of the grid is an independent SPV simulation with its own seed
+(derived from the sweep seed and the point's index, so a point's result does
+not depend on which worker ran it or in what order). A run is relaxed, then
+sampled every ``sample_every`` steps and reduced by :func:`observe` to one row:
+
+- ``q``: mean shape index; ``d_eff``: effective diffusivity ``D_s / D_0``;
+- ``sigma_n_int``, ``sigma_n_swim``, ``sigma_n_total``: mean interaction, swim
+  and total normal stress (swim stress from unwrapped displacements over a lag
+  of ``10 / dr``, ``tfminfer.stress.swim_stress``);
+- ``tau_m`` and ``eta_eff``: correlation time (1 %) of the interaction shear
+  stress and the Green-Kubo viscosity, NaN with ``*_reached = False`` when the
+  correlation does not decay within the record;
+- ``tau_traction_euler`` and ``tau_traction_lagrange``: correlation time (2 %)
+  of the x traction averaged over 7 circular patches of radius 0.1 L, fixed in
+  space (Eulerian) or following the cells first inside them (Lagrangian).
+
+:func:`run_sweep` runs the points on local processes or on a
+``dask.distributed`` cluster and writes one row per finished point to a CSV
+table, atomically; rerunning it skips the points already in the table, so a
+crashed sweep resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tfminfer.errors import InputError
+
+__all__ = ["SweepSpec", "observe", "patch_tractions", "run_point", "run_sweep"]
+
+_KEY = ("v0", "p0", "dr", "a0", "seed")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A grid of SPV parameters and how long to run each point.
+
+    Attributes
+    ----------
+    v0, p0 : sequence of float
+        Self-propulsion speeds and preferred perimeters.
+    dr, a0 : sequence of float
+        Rotational diffusion rates and preferred areas (default one value each).
+    n_cells : int
+    n_steps : int
+        Recorded steps per point (after ``relax_steps``).
+    relax_steps : int
+    sample_every : int
+        Steps between samples of the observables.
+    dt : float
+    seed : int
+        Sweep seed; point ``k`` uses ``[seed, k]``.
+    """
+
+    v0: tuple = (0.1,)
+    p0: tuple = (3.8,)
+    dr: tuple = (1.0,)
+    a0: tuple = (1.0,)
+    n_cells: int = 100
+    n_steps: int = 100_000
+    relax_steps: int = 10_000
+    sample_every: int = 50
+    dt: float = 0.01
+    seed: int = 0
+    options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        from tfminfer.spv import Params
+
+        for name in ("v0", "p0", "dr", "a0"):
+            values = tuple(float(v) for v in np.atleast_1d(getattr(self, name)))
+            if not values:
+                raise InputError(f"sweep {name} needs at least one value")
+            object.__setattr__(self, name, values)
+        for v0, p0, dr, a0 in itertools.product(self.v0, self.p0, self.dr, self.a0):
+            Params(v0=v0, p0=p0, dr=dr, a0=a0, dt=self.dt)  # validates every point
+        for name, low in (("n_cells", 16), ("n_steps", 1), ("relax_steps", 0),
+                          ("sample_every", 1)):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < low:
+                raise InputError(f"sweep {name} must be an integer >= {low}; got {value!r}")
+        if self.n_steps // self.sample_every < 20:
+            raise InputError(f"n_steps / sample_every = {self.n_steps // self.sample_every} "
+                             "samples is too few for correlations; sample more often or run "
+                             "longer (at least 20 samples)")
+
+    def points(self):
+        """Every grid point as a dict with its seed, in a fixed order."""
+        grid = itertools.product(self.v0, self.p0, self.dr, self.a0)
+        return [{"v0": v0, "p0": p0, "dr": dr, "a0": a0, "seed": k}
+                for k, (v0, p0, dr, a0) in enumerate(grid)]
+
+
+def patch_tractions(network, vertex_tractions, centres, radius, *, cells=None):
+    """Mean vertex traction in circular patches, ``(P, 2)``.
+
+    Eulerian (``cells=None``): the vertices within ``radius`` of each centre
+    (minimum image). Lagrangian: the vertices of the given cells of each patch
+    (a list of cell-index arrays).
+    """
+    from tfminfer.network import minimum_image
+
+    out = np.zeros((len(centres), 2))
+    for k, centre in enumerate(centres):
+        if cells is None:
+            d = minimum_image(network.vertices - centre, network.box)
+            chosen = np.hypot(d[:, 0], d[:, 1]) <= radius
+            idx = np.flatnonzero(chosen)
+        else:
+            owner = network.cell_of_corner
+            idx = np.unique(network.cell_vertices[np.isin(owner, cells[k])])
+        if idx.size:
+            out[k] = vertex_tractions[idx].mean(axis=0)
+        else:
+            out[k] = np.nan
+    return out
+
+
+def _patch_centres(box, n_patches, rng):
+    return rng.random((n_patches, 2)) * box
+
+
+def run_point(point, spec: SweepSpec) -> dict:
+    """Simulate one grid point and reduce it to a row of observables."""
+    from tfminfer import spv
+    from tfminfer import stress as st
+    from tfminfer.synthetic.tractions import vertex_tractions
+
+    params = spv.Params(v0=point["v0"], p0=point["p0"], dr=point["dr"], a0=point["a0"],
+                        dt=spec.dt)
+    rng = np.random.default_rng([spec.seed, point["seed"]])
+    state = spv.init(spec.n_cells, params, rng=rng)
+    state = spv.run(state, params, spec.relax_steps)
+    box = state.box
+    side = float(np.sqrt(np.prod(box)))
+    centres = _patch_centres(box, 7, rng)
+    radius = 0.1 * side
+    d0 = state.positions
+    start_cells = [np.flatnonzero(np.hypot(*(np.mod(d0 - c + box / 2, box) - box / 2).T)
+                                  <= radius) for c in centres]
+    samples = {"disp": [], "pol": [], "areas": [], "perims": [], "stress": [],
+               "euler": [], "lagrange": []}
+
+    def sample(s):
+        net = spv.to_network(s)
+        shape = st.shape_stress(net, ka=params.ka, kp=params.kp, a0=params.a0, p0=params.p0)
+        t = vertex_tractions(net, shape.pressure, shape.edge_tension)
+        samples["disp"].append(s.displacements.copy())
+        samples["pol"].append(s.polarity)
+        samples["areas"].append(shape.areas)
+        samples["perims"].append(shape.perimeters)
+        samples["stress"].append(st.tissue_stress(net, shape.stress).tensor)
+        samples["euler"].append(patch_tractions(net, t, centres, radius))
+        samples["lagrange"].append(patch_tractions(net, t, centres, radius, cells=start_cells))
+
+    spv.run(state, params, spec.n_steps, on_chunk=sample, chunk=spec.sample_every)
+    row = dict(point)
+    row.update(observe({k: np.array(v) for k, v in samples.items()}, params=params,
+                       frame_interval=spec.sample_every * spec.dt, area=float(np.prod(box))))
+    row.update({"n_cells": spec.n_cells, "n_steps": spec.n_steps,
+                "relax_steps": spec.relax_steps, "sample_every": spec.sample_every,
+                "dt": spec.dt})
+    return row
+
+
+def observe(samples, *, params, frame_interval, area) -> dict:
+    """Reduce sampled arrays of one run to the sweep's observables.
+
+    Parameters
+    ----------
+    samples : dict of ndarray
+        ``disp (F, N, 2)``, ``pol (F, N, 2)``, ``areas``, ``perims (F, N)``,
+        ``stress (F, 2, 2)`` (interaction tissue stress), ``euler`` and
+        ``lagrange (F, P, 2)`` patch tractions.
+    params : spv.Params
+    frame_interval : float
+        Time between samples.
+    area : float
+        Box area ``A_T``.
+    """
+    from tfminfer import rheology
+    from tfminfer import stress as st
+
+    n_frames = len(samples["disp"])
+    q = float(np.mean(rheology.shape_index_series(samples["areas"], samples["perims"])))
+    lags, msd = rheology.msd(samples["disp"], frame_interval=frame_interval)
+    try:
+        d_eff = rheology.effective_diffusivity(lags, msd, v0=params.v0, dr=params.dr).d_eff \
+            if params.v0 > 0 and params.dr > 0 else np.nan
+    except InputError:
+        d_eff = np.nan
+    normal, _, shear = st.stress_components(samples["stress"])
+    lag = max(1, int(round(10.0 / max(params.dr, 1e-12) / frame_interval)))
+    if lag < n_frames and params.v0 > 0:
+        swim = st.swim_stress(samples["pol"], samples["disp"], v0=params.v0, mu=params.mu,
+                              total_area=area, lag=lag)
+        sigma_swim = float(np.mean(st.stress_components(swim)[0]))
+    else:
+        sigma_swim = np.nan
+    row = {"q": q, "d_eff": d_eff, "sigma_n_int": float(normal.mean()),
+           "sigma_n_swim": sigma_swim, "sigma_n_total": float(normal.mean()) + sigma_swim}
+    if params.v0 > 0 and params.dr > 0:
+        gk = rheology.green_kubo_viscosity(shear, dt=frame_interval, area=area, v0=params.v0,
+                                           dr=params.dr, mu=params.mu)
+        row.update({"tau_m": np.nan if gk.correlation_time.value is None
+                    else gk.correlation_time.value, "tau_m_reached": gk.reached,
+                    "eta_eff": np.nan if gk.viscosity is None else gk.viscosity})
+    else:
+        row.update({"tau_m": np.nan, "tau_m_reached": False, "eta_eff": np.nan})
+    for frame_name in ("euler", "lagrange"):
+        tx = samples[frame_name][:, :, 0]  # (F, P)
+        corr = np.nanmean(rheology.autocorrelation(tx, subtract_mean=True), axis=1)
+        t = np.arange(corr.size) * frame_interval
+        ct = rheology.correlation_time(t, corr, threshold=rheology.TRACTION_THRESHOLD)
+        row[f"tau_traction_{frame_name}"] = np.nan if ct.value is None else ct.value
+        row[f"tau_traction_{frame_name}_reached"] = ct.reached
+    return row
+
+
+def _read_done(path):
+    import pandas as pd
+
+    if not path.exists():
+        return pd.DataFrame()
+    try:
+        return pd.read_csv(path)
+    except Exception as exc:  # a corrupt table must not be silently overwritten
+        raise InputError(f"{path}: not a readable sweep table ({exc}); move it away to start "
+                         "afresh") from None
+
+
+def _write(path, rows):
+    import pandas as pd
+
+    from tfminfer._atomic import atomic_write_text
+
+    table = pd.DataFrame(rows).sort_values(list(_KEY)).reset_index(drop=True)
+    atomic_write_text(path, table.to_csv(index=False, float_format="%.10g"))
+
+
+def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False):
+    """Run every point of a sweep not yet in ``out`` and return the full table.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    out : path
+        Results table (CSV); finished points found in it are not recomputed.
+        A ``sweep.json`` beside it records the spec.
+    workers : int
+        Local worker processes (ignored with ``scheduler``).
+    scheduler : str or distributed.Client, optional
+        A ``dask.distributed`` scheduler address (``tcp://host:8786``) or client;
+        needs the optional ``dask`` extra.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per point.
+    """
+    from tqdm.auto import tqdm
+
+    from tfminfer._atomic import atomic_write_json
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    spec_file = out.with_suffix(".json")
+    description = {k: v for k, v in asdict(spec).items()}
+    if spec_file.exists():
+        import json
+
+        old = json.loads(spec_file.read_text())
+        if old != json.loads(json.dumps(description)):
+            raise InputError(f"{out} belongs to a different sweep ({spec_file} differs); "
+                             "choose another output file to run a new sweep")
+    atomic_write_json(spec_file, description)
+    done = _read_done(out)
+    rows = done.to_dict("records")
+    finished = {tuple(r[k] for k in _KEY) for r in rows}
+    todo = [p for p in spec.points() if tuple(p[k] for k in _KEY) not in finished]
+    bar = tqdm(total=len(todo), disable=not progress, unit="point")
+    if scheduler is not None:
+        try:
+            from distributed import Client, as_completed
+        except ImportError:
+            raise InputError("a dask scheduler needs the optional extra: "
+                             "pip install 'tfminfer[dask]'") from None
+        client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+        futures = [client.submit(run_point, p, spec, pure=False) for p in todo]
+        for fut in as_completed(futures):
+            rows.append(fut.result())
+            _write(out, rows)
+            bar.update(1)
+        if not isinstance(scheduler, Client):
+            client.close()
+    elif workers <= 1:
+        for p in todo:
+            rows.append(run_point(p, spec))
+            _write(out, rows)
+            bar.update(1)
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run_point, p, spec) for p in todo]
+            for fut in as_completed(futures):
+                rows.append(fut.result())
+                _write(out, rows)
+                bar.update(1)
+    bar.close()
+    if not done.empty and not todo:
+        return done
+    _write(out, rows)
+    return _read_done(out)
