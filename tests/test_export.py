@@ -1,0 +1,68 @@
+"""Export: tables with units, calibrated float32 maps, metadata with hashes, byte-stable files."""
+
+import json
+
+import numpy as np
+import pytest
+import tifffile
+
+from tfminfer import export, spv
+from tfminfer import inference as inf
+from tfminfer import stress as st
+from tfminfer.synthetic import tractions as tr
+
+
+@pytest.fixture(scope="module")
+def result():
+    params = spv.Params(p0=3.8, v0=0.3)
+    net = spv.to_network(spv.run(spv.init(36, params, rng=2), params, 300))
+    truth = st.shape_stress(net, ka=1, kp=1, a0=1, p0=3.8)
+    field = tr.grid_tractions(net, truth.pressure, truth.edge_tension, element_size=0.5)
+    return inf.infer(net, field)
+
+
+def test_tables_name_their_units(result):
+    cells = export.cell_table(result, frame=3, track_ids=np.arange(36) + 100)
+    assert len(cells) == 36 and (cells["frame"] == 3).all()
+    assert {"pressure_sim", "tension_sim", "sigma_n_sim", "sigma_s_sim", "area_sim",
+            "shape_index", "track_id", "pressure_stderr_sim"} <= set(cells.columns)
+    np.testing.assert_allclose(cells["pressure_sim"], result.pressure)
+    edges = export.edge_table(result)
+    assert len(edges) == result.system.network.n_edges and "tension_sim" in edges
+    row = export.tissue_row(result, frame=0, time=0.5)
+    assert row["sigma_n_sim"] == pytest.approx(result.tissue_stress.normal)
+    assert row["time_sim"] == 0.5
+
+
+def test_per_cell_map():
+    labels = np.array([[0, 1, 1], [2, 2, 3]])
+    m = export.per_cell_map(labels, [10.0, 20.0, 30.0])
+    assert m.dtype == np.float32
+    np.testing.assert_array_equal(m, [[np.nan, 10, 10], [20, 20, 30]])
+    m = export.per_cell_map(labels, [5.0], cell_of_label=[-1, -1, 0, -1])
+    np.testing.assert_array_equal(m, [[np.nan, np.nan, np.nan], [5, 5, np.nan]])
+
+
+def test_map_tiff_is_calibrated_and_byte_stable(tmp_path):
+    stack = np.random.default_rng(0).random((2, 4, 5))
+    a = export.write_map_tiff(tmp_path / "a.tif", stack, pixel_size=0.5, unit="um",
+                              quantity="pressure")
+    b = export.write_map_tiff(tmp_path / "b.tif", stack, pixel_size=0.5, unit="um",
+                              quantity="pressure")
+    assert a.read_bytes() == b.read_bytes()
+    with tifffile.TiffFile(a) as tif:
+        data = tif.asarray()
+        res = tif.pages[0].tags["XResolution"].value
+        assert tif.imagej_metadata["unit"] == "micron"
+    assert data.dtype == np.float32 and data.shape == (2, 4, 5)
+    assert res[0] / res[1] == pytest.approx(2.0)
+
+
+def test_metadata_records_inputs(tmp_path):
+    src = tmp_path / "in.txt"
+    src.write_text("hello")
+    path = export.write_metadata(tmp_path / "m.json", parameters={"a": 1}, units={"l": "um"},
+                                 inputs=[src])
+    meta = json.loads(path.read_text())
+    assert meta["inputs"][str(src)] == export.file_sha256(src)
+    assert meta["parameters"] == {"a": 1} and "tfminfer_version" in meta

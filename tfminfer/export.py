@@ -1,0 +1,217 @@
+"""Results a biologist can open: CSV tables, calibrated TIFF maps, metadata.
+
+Every table names its units in its column names (``_um``, ``_nN``,
+``_nN_per_um`` for physical data, ``_sim`` for simulation units). Per-cell maps
+are float32 TIFF stacks (one page per frame, NaN outside cells) with ImageJ
+calibration, so Fiji shows lengths in µm. ``metadata.json`` records the tfminfer
+version, every parameter, the units and the SHA-256 of every input file. All
+files are written atomically and contain no timestamps, so rerunning with the
+same inputs reproduces them byte for byte.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from pathlib import Path
+
+import numpy as np
+
+from tfminfer import stress as st
+from tfminfer._atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from tfminfer.errors import InputError
+from tfminfer.network import cell_areas, cell_centroids, cell_perimeters
+
+__all__ = [
+    "UNITS",
+    "cell_table",
+    "edge_table",
+    "file_sha256",
+    "per_cell_map",
+    "tissue_row",
+    "write_csv",
+    "write_map_tiff",
+    "write_metadata",
+]
+
+#: Column-name suffixes per length unit: length, area, force (tension), force/length (stress).
+UNITS = {
+    "um": {"length": "um", "area": "um2", "force": "nN", "stress": "nN_per_um"},
+    "sim": {"length": "sim", "area": "sim", "force": "sim", "stress": "sim"},
+}
+
+
+def _units(network):
+    if network.length_unit not in UNITS:
+        raise InputError(f"network length_unit must be one of {sorted(UNITS)}; got "
+                         f"{network.length_unit!r}")
+    return UNITS[network.length_unit]
+
+
+def cell_table(result, *, frame=0, track_ids=None):
+    """Per-cell results of one frame as a DataFrame.
+
+    Columns: frame, cell, cell_id (label), track_id, centroid, area, perimeter,
+    shape_index, pressure, tension (cell model) and their standard errors,
+    sigma_xx, sigma_xy, sigma_yy, sigma_n, sigma_s, boundary, uncertain.
+    """
+    import pandas as pd
+
+    net = result.system.network
+    u = _units(net)
+    centroids = cell_centroids(net)
+    areas = cell_areas(net)
+    perims = cell_perimeters(net)
+    normal, _, shear = st.stress_components(result.cell_stress)
+    data = {
+        "frame": frame,
+        "cell": np.arange(net.n_cells),
+        "cell_id": net.cell_ids,
+        "track_id": net.cell_ids if track_ids is None else np.asarray(track_ids),
+        f"centroid_x_{u['length']}": centroids[:, 0],
+        f"centroid_y_{u['length']}": centroids[:, 1],
+        f"area_{u['area']}": areas,
+        f"perimeter_{u['length']}": perims,
+        "shape_index": perims / np.sqrt(areas),
+        f"pressure_{u['stress']}": result.pressure,
+        f"pressure_stderr_{u['stress']}": result.pressure_stderr,
+    }
+    if result.tension.shape == (net.n_cells,):
+        data[f"tension_{u['force']}"] = result.tension
+        data[f"tension_stderr_{u['force']}"] = result.tension_stderr
+    data.update({
+        f"sigma_xx_{u['stress']}": result.cell_stress[:, 0, 0],
+        f"sigma_xy_{u['stress']}": result.cell_stress[:, 0, 1],
+        f"sigma_yy_{u['stress']}": result.cell_stress[:, 1, 1],
+        f"sigma_n_{u['stress']}": normal,
+        f"sigma_s_{u['stress']}": shear,
+        "boundary": net.boundary,
+        "uncertain": result.uncertain,
+    })
+    return pd.DataFrame(data)
+
+
+def edge_table(result, *, frame=0):
+    """Per-edge results of one frame: vertices, cells on each side, length, tension."""
+    import pandas as pd
+
+    from tfminfer.network import edge_lengths
+
+    net = result.system.network
+    u = _units(net)
+    data = {
+        "frame": frame,
+        "edge": np.arange(net.n_edges),
+        "srce": net.edges[:, 0],
+        "trgt": net.edges[:, 1],
+        "cell_left": net.edge_cells[:, 0],
+        "cell_right": net.edge_cells[:, 1],
+        f"length_{u['length']}": edge_lengths(net),
+        f"tension_{u['force']}": result.edge_tension,
+        "medium": result.system.medium,
+    }
+    if result.tension.shape == (net.n_edges,):
+        data[f"tension_stderr_{u['force']}"] = result.tension_stderr
+    return pd.DataFrame(data)
+
+
+def tissue_row(result, *, frame=0, time=None):
+    """Tissue-level mean stress of one frame as a dict (one row of the time series)."""
+    net = result.system.network
+    u = _units(net)
+    t = result.tissue_stress
+    row = {"frame": frame}
+    if time is not None:
+        row["time_s" if net.length_unit == "um" else "time_sim"] = time
+    row.update({
+        f"sigma_xx_{u['stress']}": t.tensor[0, 0],
+        f"sigma_xy_{u['stress']}": t.tensor[0, 1],
+        f"sigma_yy_{u['stress']}": t.tensor[1, 1],
+        f"sigma_n_{u['stress']}": t.normal,
+        f"sigma_s_{u['stress']}": t.shear,
+        f"area_{u['area']}": t.area,
+        "n_cells": net.n_cells,
+        "rank": -1 if result.rank is None else result.rank,
+        "condition": result.condition,
+        "residual_rms": float(np.sqrt(np.mean(result.residual**2)))
+        if result.residual.size else 0.0,
+    })
+    return row
+
+
+def per_cell_map(labels, values, *, cell_of_label=None):
+    """Image of a per-cell quantity: each pixel takes its cell's value, NaN outside.
+
+    Parameters
+    ----------
+    labels : (Y, X) ndarray of int
+        Label image; label ``l`` belongs to cell ``cell_of_label[l]`` (default
+        ``l - 1``), ``-1`` or 0-labels give NaN.
+    values : (C,) array_like
+    cell_of_label : (max_label + 1,) array_like of int, optional
+
+    Returns
+    -------
+    (Y, X) float32 ndarray
+    """
+    labels = np.asarray(labels)
+    values = np.asarray(values, dtype=np.float64)
+    if cell_of_label is None:
+        cell_of_label = np.arange(int(labels.max(initial=0)) + 1) - 1
+    cell_of_label = np.asarray(cell_of_label)
+    lookup = np.full(cell_of_label.size, np.nan)
+    ok = (cell_of_label >= 0) & (cell_of_label < values.size)
+    lookup[ok] = values[cell_of_label[ok]]
+    return lookup[labels].astype(np.float32)
+
+
+def write_map_tiff(path, stack, *, pixel_size, unit, quantity):
+    """Float32 TIFF stack with ImageJ calibration (pixel size in ``unit``)."""
+    import tifffile
+
+    stack = np.asarray(stack, dtype=np.float32)
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, stack, imagej=True,
+                     resolution=(1.0 / pixel_size, 1.0 / pixel_size),
+                     metadata={"unit": "micron" if unit == "um" else unit,
+                               "axes": "TYX" if stack.ndim == 3 else "YX",
+                               "Info": f"tfminfer per-cell map: {quantity}"})
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def write_csv(path, table):
+    """A DataFrame as CSV, atomically, full float precision."""
+    return atomic_write_text(path, table.to_csv(index=False, float_format="%.17g"))
+
+
+def file_sha256(path) -> str:
+    """SHA-256 of a file, or of every file of a folder in name order."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        with open(file, "rb") as fh:
+            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def write_metadata(path, *, parameters, units, inputs, extra=None):
+    """``metadata.json``: tfminfer version, parameters, units and input file hashes."""
+    from tfminfer import __version__
+
+    meta = {
+        "tfminfer_version": __version__,
+        "parameters": parameters,
+        "units": units,
+        "inputs": {str(p): file_sha256(p) for p in inputs},
+        "conventions": {
+            "coordinates": "x = (col + 0.5) * pixel_size, y = (row + 0.5) * pixel_size; y down",
+            "traction": "force per area the tissue exerts on the substrate",
+            "stress": "positive = contractile (tensile)",
+            "pressure_gauge": "zero mean unless a medium boundary fixes it (see gauge)",
+        },
+    }
+    if extra:
+        meta.update(extra)
+    return atomic_write_json(path, meta)
