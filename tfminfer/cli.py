@@ -1,7 +1,9 @@
 """Command-line front end: parses arguments and calls the library, nothing more.
 
 ``tfminfer demo`` runs the main job; ``tfminfer simulate`` runs (or resumes) an
-SPV trajectory; ``tfminfer synthesize`` writes a synthetic TFM experiment.
+SPV trajectory; ``tfminfer synthesize`` writes a synthetic TFM experiment;
+``tfminfer infer`` and ``tfminfer run`` analyse experiments (labels or images
+plus traction files).
 ``main(argv)`` returns the exit status: 0 on success, 2 for bad input (the
 message names the argument or file and the fix).
 """
@@ -47,6 +49,75 @@ def _synthesize(args) -> int:
     return 0
 
 
+def _pipeline(args) -> int:
+    from tfminfer.pipeline import run
+
+    regularization = None if args.regularization == "none" else args.regularization
+    if regularization is not None and regularization not in ("gcv", "lcurve", "auto"):
+        try:
+            regularization = float(regularization)
+        except ValueError:
+            raise InputError(f"--regularization must be auto, gcv, lcurve, none or a number; got "
+                             f"{args.regularization!r}") from None
+    report = run(
+        images=getattr(args, "images", None), labels=getattr(args, "labels", None),
+        traction=args.traction if len(args.traction) > 1 else args.traction[0],
+        out=args.out, pixel_size=args.pixel_size,
+        cell_diameter=getattr(args, "cell_diameter", None),
+        traction_pixel_size=args.traction_pixel_size, traction_units=args.traction_units,
+        traction_sign=-1 if args.substrate_on_cells else 1,
+        offset=None if args.offset is None else tuple(args.offset), grid=args.grid,
+        frame_interval=args.frame_interval, outside=args.outside,
+        tension_model=args.tension_model, method=args.method, regularization=regularization,
+        trust_pickle=args.trust_pickle, figures=not args.no_figures, progress=not args.quiet)
+    print(report.summary())
+    return 0
+
+
+def _add_inference_options(p):
+    p.add_argument("--traction", nargs="+", required=True,
+                   help="traction file(s): one multi-frame file or one per frame")
+    p.add_argument("--pixel-size", type=float, required=True, help="image pixel size [µm]")
+    p.add_argument("--traction-pixel-size", type=float, default=None,
+                   help="pixel size [µm] of the traction coordinates (default: --pixel-size)")
+    p.add_argument("--traction-units", default=None,
+                   help="traction units (Pa, kPa, nN/um2); default from the file, else Pa")
+    p.add_argument("--substrate-on-cells", action="store_true",
+                   help="the file stores the substrate's force on the cells (flip the sign)")
+    p.add_argument("--offset", type=float, nargs=2, default=None, metavar=("DX", "DY"),
+                   help="shift [µm] added to the traction coordinates")
+    p.add_argument("--grid", type=float, default=None,
+                   help="coarsen the traction grid to elements of this size [µm]")
+    p.add_argument("--frame-interval", type=float, default=None, help="time between frames [s]")
+    p.add_argument("--outside", choices=["auto", "medium", "unknown"], default="auto",
+                   help="what lies outside the cells (auto: label 0 = medium, image border = "
+                        "unknown)")
+    p.add_argument("--tension-model", choices=["cell", "edge"], default="cell")
+    p.add_argument("--method", choices=["lsmr", "direct", "pinv"], default="lsmr")
+    p.add_argument("--regularization", default="auto",
+                   help="auto (default: gcv for small systems, lcurve for large), gcv, lcurve, "
+                        "a weight, or none")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="allow loading Cellpose _seg.npy files (they can run code: only "
+                        "for files you made)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG stress maps")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_pipeline)
+
+
+def _sweep(args) -> int:
+    from tfminfer.sweep import SweepSpec, run_sweep
+
+    spec = SweepSpec(v0=tuple(args.v0), p0=tuple(args.p0), dr=tuple(args.dr), a0=tuple(args.a0),
+                     n_cells=args.cells, n_steps=args.steps, relax_steps=args.relax,
+                     sample_every=args.sample_every, dt=args.dt, seed=args.seed)
+    table = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                      progress=not args.quiet)
+    print(f"{len(table)} points in {args.out}")
+    return 0
+
+
 def _demo(args) -> int:
     from tfminfer.demo import run_demo
 
@@ -79,6 +150,35 @@ def _parser() -> argparse.ArgumentParser:
                      help="number of frames (a time-lapse stack); default from the case")
     syn.add_argument("--quiet", action="store_true", help="no progress bar")
     syn.set_defaults(func=_synthesize)
+
+    inf = sub.add_parser("infer", help="infer stresses from a label image and tractions")
+    inf.add_argument("--labels", required=True,
+                     help="label image/stack (TIFF, PNG, Cellpose _seg.npy, skeleton)")
+    _add_inference_options(inf)
+
+    pipe = sub.add_parser("run", help="segment boundary images, then infer as `infer`")
+    pipe.add_argument("--images", required=True, help="boundary-image TIFF (frame or stack)")
+    pipe.add_argument("--cell-diameter", type=float, required=True,
+                      help="expected cell diameter [µm]")
+    _add_inference_options(pipe)
+
+    sw = sub.add_parser("sweep", help="SPV parameter sweep reduced to rheological observables")
+    sw.add_argument("--v0", type=float, nargs="+", required=True, help="speeds")
+    sw.add_argument("--p0", type=float, nargs="+", required=True, help="preferred perimeters")
+    sw.add_argument("--dr", type=float, nargs="+", default=[1.0], help="rotational diffusion")
+    sw.add_argument("--a0", type=float, nargs="+", default=[1.0], help="preferred areas")
+    sw.add_argument("--cells", type=int, default=100)
+    sw.add_argument("--steps", type=int, default=100000, help="recorded steps per point")
+    sw.add_argument("--relax", type=int, default=10000, help="relaxation steps per point")
+    sw.add_argument("--sample-every", type=int, default=50)
+    sw.add_argument("--dt", type=float, default=0.01)
+    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--workers", type=int, default=2, help="local processes")
+    sw.add_argument("--scheduler", default=None,
+                    help="dask.distributed scheduler address (needs tfminfer[dask])")
+    sw.add_argument("--out", required=True, help="results table (CSV); resumes if it exists")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=_sweep)
 
     sim = sub.add_parser("simulate", help="run an SPV simulation and save its trajectory")
     sim.add_argument("--cells", type=int, default=400, help="number of cells N")

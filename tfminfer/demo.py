@@ -8,6 +8,11 @@
 2. The synthetic experiment of the small ``ci`` case: membrane and label
    images, exact and observed traction fields and the ground-truth stresses,
    written as a user's pipeline would read them.
+3. The whole analysis pipeline on those files, as a user would run it on an
+   experiment (``tfminfer run``): segmentation of the membrane images,
+   network extraction, tracking, traction-based inference and export of
+   tables, maps and figures; then the agreement of the inferred per-cell
+   stresses and tensions with the ground truth.
 """
 
 from __future__ import annotations
@@ -17,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tfminfer import rheology, spv
+from tfminfer import pipeline, rheology, spv
+from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_json
 from tfminfer.synthetic import experiment
 
-__all__ = ["DemoReport", "run_demo"]
+__all__ = ["DemoReport", "agreement", "run_demo"]
 
 CASES = {
     # name: (p0, what the literature reports for v0 = 0.1, dr = 1)
@@ -37,6 +43,8 @@ class DemoReport:
     out: Path
     rows: dict = field(default_factory=dict)
     synthetic: dict = field(default_factory=dict)
+    agreement: dict = field(default_factory=dict)
+    pipeline_summary: str = ""
 
     def summary(self) -> str:
         lines = [
@@ -58,6 +66,15 @@ class DemoReport:
                 f"{syn['grid_shape'][0]}, tissue sigma_n = {syn['sigma_n']:.4f} (exact), "
                 f"in {self.out / 'synthetic'}"
             )
+        if self.agreement:
+            a = self.agreement
+            lines.append(
+                f"pipeline (segment -> extract -> infer) on the synthetic images: "
+                f"{a['cells_matched']} interior cells matched to the truth (IoU > 0.9); "
+                f"per-cell sigma_n R^2 = {a['sigma_n_r2']:.3f}, tension R^2 = "
+                f"{a['tension_r2']:.3f}, tissue sigma_n {a['tissue_sigma_n']:.4f} inferred vs "
+                f"{a['tissue_sigma_n_true']:.4f} true (over the same cells), "
+                f"results in {self.out / 'pipeline'}")
         lines.append(f"trajectories and summary.json in {self.out}")
         return "\n".join(lines)
 
@@ -109,6 +126,13 @@ def run_demo(*, out="tfminfer-demo", seed=2017, n_cells=400, relax_steps=2000,
     exp = experiment.make_experiment(experiment.load_case("ci"), progress=progress)
     experiment.write_experiment(exp, out / "synthetic")
     first = exp.frames[0]
+    run_report = pipeline.run(
+        images=out / "synthetic" / "membrane.tif",
+        traction=[out / "synthetic" / f"traction_{k:04d}.csv" for k in range(len(exp.frames))],
+        out=out / "pipeline", pixel_size=exp.pixel_size, cell_diameter=exp.case.diameter,
+        frame_interval=exp.case.frame_every * exp.case.params.dt, progress=progress)
+    report.agreement = agreement(exp, out / "pipeline")
+    report.pipeline_summary = run_report.summary()
     report.synthetic = {
         "case": exp.case.name,
         "n_cells": exp.case.n_cells,
@@ -123,5 +147,59 @@ def run_demo(*, out="tfminfer-demo", seed=2017, n_cells=400, relax_steps=2000,
         "seed": seed,
         "cases": report.rows,
         "synthetic": report.synthetic,
+        "pipeline_agreement": report.agreement,
     })
     return report
+
+
+def agreement(exp, results) -> dict:
+    """Compare the pipeline's per-cell results with the synthetic ground truth.
+
+    Segmented cells are matched to true cells by label overlap (IoU > 0.9);
+    cells flagged ``uncertain`` (next to the image border, beyond which the
+    tissue is unknown to the pipeline) are left out. Pressures are compared
+    without their mean, which tractions cannot see.
+    """
+    import pandas as pd
+    import tifffile
+
+    from tfminfer.tracking import match_labels
+
+    cells = pd.read_csv(Path(results) / "cells.csv")
+    labels = np.asarray(tifffile.imread(Path(results) / "labels.tif"))
+    if labels.ndim == 2:
+        labels = labels[None]
+    inferred_n, true_n, inferred_t, true_t, areas = [], [], [], [], []
+    for k, frame in enumerate(exp.frames):
+        pairs, _ = match_labels(frame.labels, labels[k], min_iou=0.9)
+        table = cells[(cells["frame"] == k) & ~cells["uncertain"]].set_index("cell")
+        table.index = table.index + 1  # labels.tif: label = cell + 1
+        normal = st.stress_components(frame.truth.stress)[0]
+        rows = [(t - 1, table.loc[lab]) for t, lab in pairs
+                if lab in table.index and np.isfinite(table.loc[lab, "sigma_n_sim"])]
+        if not rows:
+            continue
+        idx = np.array([t for t, _ in rows])
+        got = pd.DataFrame([r for _, r in rows])
+        # The pressure constant is not determined by tractions: compare in the
+        # gauge where the matched cells' pressures have zero mean.
+        inferred_n += list(got["sigma_n_sim"] + got["pressure_sim"].mean())
+        true_n += list(normal[idx] + frame.truth.pressure[idx].mean())
+        inferred_t += list(got["tension_sim"])
+        true_t += list(frame.truth.tension[idx])
+        areas += list(got["area_sim"])
+
+    def r2(a, b):
+        a, b = np.asarray(a), np.asarray(b)
+        return float(1 - np.sum((a - b) ** 2) / np.sum((b - b.mean()) ** 2))
+
+    w = np.asarray(areas)
+    return {
+        "cells_matched": len(true_n),
+        "sigma_n_r2": r2(inferred_n, true_n),
+        "tension_r2": r2(inferred_t, true_t),
+        "tissue_sigma_n": float(np.sum(w * np.asarray(inferred_n)) / w.sum()),
+        "tissue_sigma_n_true": float(np.sum(w * np.asarray(true_n)) / w.sum()),
+        "note": "sigma_n compared with the matched cells' mean pressure removed (tractions "
+                "cannot determine it); uncertain border cells excluded",
+    }

@@ -30,6 +30,7 @@ __all__ = [
     "per_cell_map",
     "tissue_row",
     "write_csv",
+    "write_label_tiff",
     "write_map_tiff",
     "write_metadata",
 ]
@@ -176,6 +177,20 @@ def write_map_tiff(path, stack, *, pixel_size, unit, quantity):
                      metadata={"unit": "micron" if unit == "um" else unit,
                                "axes": "TYX" if stack.ndim == 3 else "YX",
                                "Info": f"tfminfer per-cell map: {quantity}"})
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def write_label_tiff(path, labels, *, pixel_size, unit):
+    """The label images the results refer to, with calibration (label = cell index + 1)."""
+    import tifffile
+
+    labels = np.asarray(labels)
+    dtype = np.uint16 if labels.max(initial=0) <= np.iinfo(np.uint16).max else np.uint32
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, labels.astype(dtype).squeeze(), imagej=dtype == np.uint16,
+                     photometric="minisblack", resolution=(1.0 / pixel_size, 1.0 / pixel_size),
+                     metadata={"unit": "micron" if unit == "um" else unit,
+                               "Info": "tfminfer labels: label = cell + 1, 0 = no cell"})
     return atomic_write_bytes(path, buf.getvalue())
 
 

@@ -1,0 +1,174 @@
+"""End to end: synthetic experiments on disk -> tfminfer infer / run -> tables and maps.
+
+The synthetic ``ci`` case (64 cells, 3 frames) is written to disk and analysed as
+a user would: from its label stack or membrane images and its traction field in
+each supported file format. Every format must give the same answer as the CSV.
+"""
+
+import hashlib
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.io
+import tifffile
+
+from tfminfer import InputError
+from tfminfer.cli import main
+from tfminfer.demo import agreement
+from tfminfer.pipeline import coarsen, run
+from tfminfer.synthetic import experiment as ex
+from tfminfer.traction import TractionField, write_traction_csv
+
+LENGTH_UM = 10.0  # one simulation length unit in µm (cells ~11 µm across)
+TRACTION_PA = 100.0  # one simulation traction unit in Pa
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    exp = ex.make_experiment(ex.load_case("ci"))
+    out = tmp_path_factory.mktemp("ci")
+    ex.write_experiment(exp, out)
+    return exp, out
+
+
+def physical(field):
+    return TractionField(x=field.x * LENGTH_UM, y=field.y * LENGTH_UM,
+                         tx=field.tx * TRACTION_PA, ty=field.ty * TRACTION_PA,
+                         element_size=field.element_size * LENGTH_UM, length_unit="um",
+                         traction_unit="Pa")
+
+
+@pytest.fixture(scope="module")
+def physical_inputs(experiment, tmp_path_factory):
+    """The same experiment in µm and Pa, traction fields in several formats."""
+    exp, _ = experiment
+    out = tmp_path_factory.mktemp("phys")
+    fields = [physical(f.field) for f in exp.frames]
+    for k, f in enumerate(fields):
+        write_traction_csv(f, out / f"t{k}.csv")
+    tx = np.stack([f.tx for f in fields])
+    ty = np.stack([f.ty for f in fields])
+    np.savez(out / "t.npz", tx=tx, ty=ty, x=fields[0].x, y=fields[0].y)
+    cells_x, cells_y = np.empty((3, 1), dtype=object), np.empty((3, 1), dtype=object)
+    for k in range(3):  # MATLAB cell arrays {3x1} of frames, as PIVlab/TFM toolboxes write
+        cells_x[k, 0], cells_y[k, 0] = tx[k], ty[k]
+    xx, yy = np.meshgrid(fields[0].x, fields[0].y)
+    scipy.io.savemat(out / "t.mat", {"Tx": cells_x, "Ty": cells_y, "x_TFM": xx, "y_TFM": yy})
+    labels = np.stack([f.labels for f in exp.frames])
+    tifffile.imwrite(out / "labels.tif", labels, photometric="minisblack")
+    return exp, out, fields, exp.pixel_size * LENGTH_UM
+
+
+# Without regularisation the cells along the field-of-view border leave a few
+# combinations undetermined; the inference says so with an InferenceWarning.
+@pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
+def test_infer_from_labels_in_every_format(physical_inputs, tmp_path):
+    exp, src, fields, px = physical_inputs
+    results = {}
+    inputs = {
+        "csv": [src / f"t{k}.csv" for k in range(3)],
+        "npz": src / "t.npz",
+        "mat": src / "t.mat",
+    }
+    for name, traction in inputs.items():
+        extra = {"traction_pixel_size": 1.0} if name in ("npz", "mat") else {}
+        run(labels=src / "labels.tif", traction=traction, out=tmp_path / name, pixel_size=px,
+            figures=False, regularization=None, **extra)
+        results[name] = pd.read_csv(tmp_path / name / "cells.csv")
+    base = results["csv"]
+    assert {"track_id", "pressure_nN_per_um", "tension_nN", "sigma_n_nN_per_um",
+            "area_um2", "shape_index", "uncertain"} <= set(base.columns)
+    for name, table in results.items():
+        np.testing.assert_allclose(table["tension_nN"], base["tension_nN"], rtol=1e-6,
+                                   err_msg=name)
+    # Units: tension [nN] = sim tension x traction [Pa] x length^2 [um^2] x 1e-3.
+    meta = json.loads((tmp_path / "csv" / "metadata.json").read_text())
+    assert meta["units"]["tension"] == "nN" and len(meta["inputs"]) == 4
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
+def test_exact_labels_give_exact_interior_tensions(physical_inputs, tmp_path):
+    exp, src, fields, px = physical_inputs
+    run(labels=src / "labels.tif", traction=[src / f"t{k}.csv" for k in range(3)],
+        out=tmp_path, pixel_size=px, figures=False, regularization=None)
+    cells = pd.read_csv(tmp_path / "cells.csv")
+    frame = exp.frames[0]
+    t0 = cells[(cells["frame"] == 0) & ~cells["uncertain"] & (cells["cell_id"] <= 64)]
+    truth = frame.truth.tension[t0["cell_id"].to_numpy() - 1] * TRACTION_PA * LENGTH_UM**2 * 1e-3
+    # Extracted polygons have pixel-accurate vertices (about 1/20 of a cell), so the
+    # tensions agree to tens of percent cell by cell; their mean to a few percent.
+    assert np.median(t0["tension_nN"] / truth) == pytest.approx(1.0, abs=0.15)
+    tissue = pd.read_csv(tmp_path / "tissue.csv")
+    assert len(tissue) == 3 and "sigma_n_nN_per_um" in tissue
+
+
+def test_run_segments_tracks_and_is_reproducible(experiment, tmp_path):
+    exp, src = experiment
+    args = dict(images=src / "membrane.tif",
+                traction=[src / f"traction_{k:04d}.csv" for k in range(3)],
+                pixel_size=exp.pixel_size, cell_diameter=exp.case.diameter, frame_interval=0.5)
+    run(out=tmp_path / "a", **args)
+    run(out=tmp_path / "b", **args)
+    for name in ("cells.csv", "edges.csv", "tissue.csv", "sigma_n.tif", "labels.tif",
+                 "stress_map_0000.png", "metadata.json"):
+        a = hashlib.sha256((tmp_path / "a" / name).read_bytes()).hexdigest()
+        b = hashlib.sha256((tmp_path / "b" / name).read_bytes()).hexdigest()
+        assert a == b, name
+    cells = pd.read_csv(tmp_path / "a" / "cells.csv")
+    # Tracks: most cells keep their id over the three frames.
+    counts = cells.groupby("track_id")["frame"].nunique()
+    assert (counts == 3).mean() > 0.8
+    score = agreement(exp, tmp_path / "a")
+    assert score["cells_matched"] > 100
+    assert score["sigma_n_r2"] > 0.5  # measured 0.76 with GCV; see docs/validation
+    assert score["tissue_sigma_n"] == pytest.approx(score["tissue_sigma_n_true"], rel=0.15)
+    with tifffile.TiffFile(tmp_path / "a" / "sigma_n.tif") as tif:
+        assert tif.asarray().dtype == np.float32 and tif.asarray().shape[0] == 3
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
+def test_cli_infer_and_run(physical_inputs, experiment, tmp_path, capsys):
+    exp, src, _, px = physical_inputs
+    code = main(["infer", "--labels", str(src / "labels.tif"), "--traction",
+                 *[str(src / f"t{k}.csv") for k in range(3)], "--pixel-size", str(px),
+                 "--out", str(tmp_path / "i"), "--no-figures", "--quiet"])
+    assert code == 0 and "3 frame(s)" in capsys.readouterr().out
+    exp2, src2 = experiment
+    code = main(["run", "--images", str(src2 / "membrane.tif"), "--traction",
+                 str(src2 / "traction_0000.csv"), "--pixel-size", str(exp2.pixel_size),
+                 "--cell-diameter", str(exp2.case.diameter), "--out", str(tmp_path / "r"),
+                 "--quiet"])
+    # One traction file for a three-frame stack: a clear error, exit status 2.
+    assert code == 2 and "3 frame(s)" in capsys.readouterr().err
+
+
+def test_real_world_mistakes(physical_inputs, tmp_path):
+    exp, src, fields, px = physical_inputs
+    traction = [src / f"t{k}.csv" for k in range(3)]
+    with pytest.raises(InputError, match="pixel size"):
+        run(labels=src / "labels.tif", traction=traction, out=tmp_path, pixel_size=px * 500)
+    with pytest.raises(InputError, match="does not cover"):
+        run(labels=src / "labels.tif", traction=traction, out=tmp_path, pixel_size=px,
+            offset=(200.0, 0.0))
+    with pytest.raises(InputError, match="traction input has 2"):
+        run(labels=src / "labels.tif", traction=traction[:2], out=tmp_path, pixel_size=px)
+    bad = tmp_path / "bad.tif"
+    bad.write_bytes(b"not a tiff")
+    with pytest.raises(InputError, match="bad.tif"):
+        run(labels=bad, traction=traction, out=tmp_path, pixel_size=px)
+    with pytest.raises(InputError, match="either images"):
+        run(traction=traction, out=tmp_path, pixel_size=px)
+
+
+def test_coarsen_sums_forces(physical_inputs):
+    _, _, fields, _ = physical_inputs
+    f = fields[0]
+    c = coarsen(f, 2)
+    ny, nx = (s // 2 for s in f.shape)
+    np.testing.assert_allclose(c.forces().sum(axis=(0, 1)),
+                               f.forces()[: 2 * ny, : 2 * nx].sum(axis=(0, 1)), atol=1e-9)
+    assert c.element_size == pytest.approx(2 * f.element_size)
+    with pytest.raises(InputError, match="positive integer"):
+        coarsen(f, 0)

@@ -1,0 +1,360 @@
+"""Figures of networks, tractions and stresses: the one module that imports matplotlib.
+
+Every function draws on a Matplotlib ``Axes`` and returns it: pass ``ax`` to
+draw into a panel of your own figure, or leave it ``None`` for a new figure.
+Nothing is shown or saved here; call ``ax.figure.savefig(...)`` yourself.
+
+- :func:`cell_map`: cells filled by a per-cell value (pressure, tension, a
+  stress component), red positive (contractile) and blue negative with the
+  default ``RdBu_r`` map and limits symmetric about 0;
+- :func:`traction_quiver`: arrows of a traction field at the element centres;
+- :func:`stress_map`: the paper's Fig. 2A/B look, a cell map of the normal
+  (or shear) stress of a ``(C, 2, 2)`` stress array with the tractions on top;
+- :func:`comparison`: inferred against true values with the line y = x and
+  the coefficient of determination in the legend;
+- :func:`curve`: several y series against one x, for degradation curves.
+
+Axes follow the image convention of tfminfer (``docs/conventions.md``): x to
+the right, y *downward*, equal aspect, so a map lies as the image it came from
+would. A periodic network is drawn with the periodic images of the cells that
+stick out of the box, clipped to the box, so the box is filled.
+"""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.collections import PolyCollection
+from matplotlib.patches import Rectangle
+
+from tfminfer.errors import InputError
+from tfminfer.network import CellNetwork, cell_polygons
+from tfminfer.stress import stress_components
+from tfminfer.traction import TractionField
+
+__all__ = ["cell_map", "comparison", "curve", "stress_map", "traction_quiver"]
+
+_COMPONENTS = {"normal": (0, r"$\sigma_n$"), "difference": (1, r"$\sigma_d$"),
+               "shear": (2, r"$\sigma_s$")}
+
+
+def _axes(ax):
+    if ax is None:
+        _, ax = plt.subplots()
+    return ax
+
+
+def _frame(ax, x0, x1, y0, y1, fresh):
+    """Image-convention limits (y down), grown to what the axes already show unless fresh."""
+    if not fresh:
+        xa, xb = sorted(ax.get_xlim())
+        ya, yb = sorted(ax.get_ylim())
+        x0, x1, y0, y1 = min(xa, x0), max(xb, x1), min(ya, y0), max(yb, y1)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y1, y0)
+    ax.set_aspect("equal")
+
+
+def _check_network(network):
+    if not isinstance(network, CellNetwork):
+        raise InputError(f"network must be a CellNetwork; got {type(network).__name__}")
+
+
+def _polygons(network, periodic_copies):
+    """Cell polygons as a list of (k, 2) arrays and the cell index of each."""
+    corners = cell_polygons(network)
+    off = network.cell_offsets
+    polys = [corners[off[c]:off[c + 1]] for c in range(network.n_cells)]
+    cells = list(range(network.n_cells))
+    if network.box is None or not periodic_copies:
+        return polys, np.asarray(cells, dtype=int)
+    lx, ly = network.box
+    lo = np.array([p.min(axis=0) for p in polys])
+    hi = np.array([p.max(axis=0) for p in polys])
+    out, owner = [], []
+    for sx in (-1, 0, 1):
+        for sy in (-1, 0, 1):
+            shift = np.array([sx * lx, sy * ly])
+            # Keep a copy if its bounding box overlaps the box's interior.
+            keep = np.all((lo + shift < (lx, ly)) & (hi + shift > 0), axis=1)
+            for c in np.flatnonzero(keep):
+                out.append(polys[c] + shift)
+                owner.append(c)
+    return out, np.asarray(owner, dtype=int)
+
+
+def _limits(values, vmin, vmax, symmetric):
+    """Colour limits: as given, else symmetric about 0 or the data range."""
+    if vmin is not None and vmax is not None:
+        return float(vmin), float(vmax)
+    finite = values[np.isfinite(values)]
+    if symmetric:
+        given = vmin if vmin is not None else vmax
+        m = abs(float(given)) if given is not None else (
+            float(np.abs(finite).max()) if finite.size else 1.0)
+        m = m if m > 0 else 1.0
+        return -m, m
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    return (lo if vmin is None else float(vmin)), (hi if vmax is None else float(vmax))
+
+
+def cell_map(network: CellNetwork, values, *, ax=None, cmap="RdBu_r", vmin=None, vmax=None,
+             symmetric=True, colorbar=True, label=None, edgecolor="k", linewidth=0.3,
+             periodic_copies=True):
+    """Fill every cell polygon with the colour of a per-cell value.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    values : (C,) array_like of float
+        One value per cell; NaN cells (e.g. undetermined pressures) are grey.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on; default a new figure.
+    cmap : str or matplotlib.colors.Colormap
+        Default ``"RdBu_r"``: red positive (contractile), blue negative.
+    vmin, vmax : float, optional
+        Colour limits. Default: with ``symmetric``, ``-m`` and ``m`` with ``m``
+        the largest ``|value|`` (or the one limit given, mirrored); otherwise
+        the data range.
+    symmetric : bool
+        Limits symmetric about 0 (so white is 0), unless both are given.
+    colorbar : bool
+        Add a colour bar next to the axes.
+    label : str, optional
+        Colour-bar label.
+    edgecolor : color
+        Colour of the cell outlines (``"none"`` for none).
+    linewidth : float
+        Outline width [points].
+    periodic_copies : bool
+        For a periodic network, also draw each cell shifted by ``±box`` where
+        the copy overlaps the box, and clip to the box, so the box is filled.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        With the cells as a ``PolyCollection`` (``ax.collections[-1]`` before
+        any later drawing); y increases downward.
+
+    Raises
+    ------
+    InputError
+        If ``network`` is not a CellNetwork or ``values`` has the wrong length.
+    """
+    _check_network(network)
+    values = np.asarray(values, dtype=float)
+    if values.shape != (network.n_cells,):
+        raise InputError(f"values must have one entry per cell, shape ({network.n_cells},); "
+                         f"got shape {values.shape}")
+    ax = _axes(ax)
+    fresh = not ax.has_data()
+    polys, owner = _polygons(network, periodic_copies)
+    vmin, vmax = _limits(values, vmin, vmax, symmetric)
+    colours = plt.get_cmap(cmap).with_extremes(bad="0.8")
+    coll = PolyCollection(polys, array=np.ma.masked_invalid(values[owner]), cmap=colours,
+                          edgecolors=edgecolor, linewidths=linewidth)
+    coll.set_clim(vmin, vmax)
+    ax.add_collection(coll)
+    if network.box is not None:
+        lx, ly = network.box
+        coll.set_clip_path(Rectangle((0.0, 0.0), lx, ly, transform=ax.transData))
+        _frame(ax, 0.0, lx, 0.0, ly, fresh)
+    else:
+        lo, hi = network.vertices.min(axis=0), network.vertices.max(axis=0)
+        _frame(ax, lo[0], hi[0], lo[1], hi[1], fresh)
+    if colorbar:
+        ax.figure.colorbar(coll, ax=ax, label=label, shrink=0.8)
+    return ax
+
+
+def traction_quiver(field: TractionField, *, ax=None, scale=None, color="k", every=1,
+                    width=None):
+    """Arrows of a traction field at the element centres; masked elements are skipped.
+
+    Parameters
+    ----------
+    field : TractionField
+    ax : matplotlib.axes.Axes, optional
+    scale : float, optional
+        Traction per unit of arrow length [``traction_unit / length_unit``]
+        (Matplotlib's ``quiver`` scale with ``scale_units="xy"``). Default: the
+        98th-percentile traction magnitude is drawn ``every`` element sides long.
+    color : color
+    every : int
+        Draw every ``every``-th element along each axis.
+    width : float, optional
+        Shaft width as a fraction of the axes width (Matplotlib's default if None).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        Arrows point along the traction in (x, y) with y downward.
+    """
+    if not isinstance(field, TractionField):
+        raise InputError(f"field must be a TractionField; got {type(field).__name__}")
+    if not (isinstance(every, (int, np.integer)) and every >= 1):
+        raise InputError(f"every must be an integer >= 1; got {every!r}")
+    ax = _axes(ax)
+    fresh = not ax.has_data()
+    xx, yy = np.meshgrid(field.x, field.y)
+    pick = (slice(None, None, every), slice(None, None, every))
+    ok = field.mask[pick]
+    x, y = xx[pick][ok], yy[pick][ok]
+    tx, ty = field.tx[pick][ok], field.ty[pick][ok]
+    if scale is None:
+        mag = np.hypot(tx, ty)
+        top = float(np.percentile(mag, 98)) if mag.size else 0.0
+        scale = top / (every * field.element_size) if top > 0 else 1.0
+    elif not (np.isfinite(scale) and scale > 0):
+        raise InputError(f"scale must be a positive number; got {scale!r}")
+    ax.quiver(x, y, tx, ty, angles="xy", scale_units="xy", scale=scale, color=color,
+              width=width, pivot="middle")
+    x0, x1, y0, y1 = field.extent
+    _frame(ax, x0, x1, y0, y1, fresh)
+    return ax
+
+
+def stress_map(network: CellNetwork, stress, *, field=None, component="normal", ax=None,
+               cmap="RdBu_r", vmin=None, vmax=None, colorbar=True, label=None, edgecolor="k",
+               linewidth=0.3, every=1, scale=None, arrow_color="k"):
+    """A cell map of one stress component, optionally with the tractions on top.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    stress : (C, 2, 2) array_like
+        Cell stress tensors (positive contractile), e.g. ``Inference.cell_stress``
+        or ``ShapeStress.stress``.
+    field : TractionField, optional
+        Tractions drawn as arrows (:func:`traction_quiver`).
+    component : {"normal", "shear", "difference"}
+        ``sigma_n = (sxx + syy) / 2``, ``sigma_s = (sxy + syx) / 2`` or
+        ``sigma_d = (sxx - syy) / 2``.
+    ax, cmap, vmin, vmax, colorbar, edgecolor, linewidth
+        As in :func:`cell_map` (limits symmetric about 0 by default).
+    label : str, optional
+        Colour-bar label; default the component's symbol.
+    every, scale, arrow_color
+        ``every``, ``scale`` and ``color`` of :func:`traction_quiver`.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    _check_network(network)
+    if component not in _COMPONENTS:
+        raise InputError(f"component must be one of {sorted(_COMPONENTS)}; got {component!r}")
+    stress = np.asarray(stress, dtype=float)
+    if stress.shape != (network.n_cells, 2, 2):
+        raise InputError(f"stress must have shape ({network.n_cells}, 2, 2), one tensor per "
+                         f"cell; got {stress.shape}")
+    index, symbol = _COMPONENTS[component]
+    values = stress_components(stress)[index]
+    ax = cell_map(network, values, ax=ax, cmap=cmap, vmin=vmin, vmax=vmax, colorbar=colorbar,
+                  label=symbol if label is None else label, edgecolor=edgecolor,
+                  linewidth=linewidth)
+    if field is not None:
+        traction_quiver(field, ax=ax, scale=scale, color=arrow_color, every=every)
+    return ax
+
+
+def _r2(truth, inferred):
+    """Coefficient of determination of ``inferred`` as a predictor of ``truth``."""
+    ss_tot = np.sum((truth - truth.mean()) ** 2)
+    return 1.0 - np.sum((inferred - truth) ** 2) / ss_tot if ss_tot > 0 else np.nan
+
+
+def comparison(truth, inferred, *, ax=None, label=None, color=None, marker=".", size=12,
+               xlabel="truth", ylabel="inferred"):
+    """Scatter of inferred against true values with the line y = x and R² in the legend.
+
+    Parameters
+    ----------
+    truth, inferred : (n,) array_like of float
+        Paired values; pairs with a NaN or inf are left out.
+    ax : matplotlib.axes.Axes, optional
+    label : str, optional
+        Legend entry, followed by ``(R² = ...)``.
+    color, marker, size
+        Scatter colour, marker and marker area [points²].
+    xlabel, ylabel : str
+        Axis labels.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        R² is ``1 - sum (inferred - truth)² / sum (truth - mean truth)²``:
+        the fraction of the truth's variance the inferred values explain about
+        the line y = x (not the squared correlation; a biased estimate scores
+        lower).
+    """
+    truth = np.asarray(truth, dtype=float).ravel()
+    inferred = np.asarray(inferred, dtype=float).ravel()
+    if truth.shape != inferred.shape:
+        raise InputError(f"truth and inferred must have the same length; got {truth.size} "
+                         f"and {inferred.size}")
+    ok = np.isfinite(truth) & np.isfinite(inferred)
+    ax = _axes(ax)
+    r2 = _r2(truth[ok], inferred[ok]) if ok.any() else np.nan
+    text = f"R² = {r2:.4f}" if np.isfinite(r2) else "R² undefined"
+    ax.scatter(truth[ok], inferred[ok], s=size, c=color, marker=marker,
+               label=text if label is None else f"{label} ({text})")
+    if not any(line.get_gid() == "tfminfer-diagonal" for line in ax.get_lines()):
+        ax.axline((0.0, 0.0), slope=1.0, color="0.4", linewidth=0.8, linestyle="--",
+                  gid="tfminfer-diagonal", zorder=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(loc="upper left", fontsize="small")
+    return ax
+
+
+def curve(x, ys, *, ax=None, xlabel=None, ylabel=None, logy=False, logx=False, errors=None,
+          marker="o"):
+    """Several series against one x, with optional error bars: degradation curves.
+
+    Parameters
+    ----------
+    x : (n,) array_like of float
+    ys : dict of str -> (n,) array_like
+        Legend label to y values; NaN points are left out of the line.
+    ax : matplotlib.axes.Axes, optional
+    xlabel, ylabel : str, optional
+    logy, logx : bool
+        Logarithmic y or x axis.
+    errors : dict of str -> (n,) array_like, optional
+        Error-bar half-lengths for some of the series (same keys as ``ys``).
+    marker : str
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    x = np.asarray(x, dtype=float).ravel()
+    if not isinstance(ys, dict) or not ys:
+        raise InputError("ys must be a non-empty dict of label -> values")
+    errors = {} if errors is None else errors
+    unknown = set(errors) - set(ys)
+    if unknown:
+        raise InputError(f"errors has keys {sorted(unknown)} that are not in ys")
+    ax = _axes(ax)
+    for name, y in ys.items():
+        y = np.asarray(y, dtype=float).ravel()
+        if y.shape != x.shape:
+            raise InputError(f"ys[{name!r}] must have the length of x ({x.size}); got {y.size}")
+        err = errors.get(name)
+        if err is not None:
+            err = np.asarray(err, dtype=float).ravel()
+            if err.shape != x.shape:
+                raise InputError(f"errors[{name!r}] must have the length of x ({x.size}); "
+                                 f"got {err.size}")
+        ax.errorbar(x, y, yerr=err, marker=marker, markersize=4, capsize=2, label=name)
+    if logy:
+        ax.set_yscale("log")
+    if logx:
+        ax.set_xscale("log")
+    if xlabel is not None:
+        ax.set_xlabel(xlabel)
+    if ylabel is not None:
+        ax.set_ylabel(ylabel)
+    ax.legend(fontsize="small")
+    return ax

@@ -1,0 +1,1182 @@
+"""Cell segmentation: membrane images to confluent label images, and imports of other tools'.
+
+A *label image* is a ``(ny, nx)`` integer array on the image grid of the
+project (``docs/conventions``): ``0`` is no cell (outside the tissue, or
+beyond what could be segmented) and ``1..n`` are cells, consecutive.
+Labels are *confluent*: neighbouring cells touch, with no line of 0 pixels
+between them, so that the next step (network extraction) finds every shared
+edge. Everything here takes and returns plain arrays.
+
+:func:`segment` makes one from a junction-stain image (E-cadherin, ZO-1,
+a membrane dye): bright lines on the cell boundaries. Per frame it
+
+1. removes the background: the level of the cell interiors, estimated by a
+   grey opening with a square of side ``d / 2`` (``d`` = ``cell_diameter`` in
+   pixels) blurred by a Gaussian of ``d / 2`` (a rolling-ball-like estimate),
+   is subtracted, and the result is scaled to median 0 and 99.5th percentile
+   1 (the *membrane contrast*), so that the intensity scale (8-bit, 16-bit,
+   float) does not matter;
+2. enhances the ridges: a Gaussian blur of the line's own width (standard
+   deviation ``line_width / 2.3548``; by default the scale of the strongest
+   ridge response of the image, see Notes of :func:`segment`), whose crest
+   lies on the boundary;
+3. finds one seed per cell: the minima of the image blurred at ``d / 10`` whose
+   *dynamic* (depth: how far one must climb to reach a deeper minimum) is at
+   least ``seed_depth`` standard deviations of its noise, and at least 2 % of
+   the membrane contrast, as the h-minima transform would keep;
+4. floods the ridge image from the seeds (a seeded watershed, 4-connected,
+   without watershed lines: every pixel goes to the basin that reaches it
+   first, so neighbours touch and a line two pixels wide is split between
+   its two cells);
+5. removes regions smaller than ``min_area`` (a quarter of it for regions cut
+   by the image border, which can be thin slivers): their seeds are dropped
+   and the flood is repeated, so that their pixels go to the neighbours they
+   are connected to over the lowest ridge.
+
+Outside the tissue (the medium around a colony) is 0 where ``tissue_mask`` is
+False, or where ``detect_outside=True`` finds it: a large area farther than one
+cell diameter from any membrane line seeds one extra basin, which is flooded
+with the cells (and absorbs the basins of the medium's noise) and is then set
+to 0, so the colony's outer membrane is its edge. Without either, the medium
+is labelled like cells.
+
+:func:`read_segmentation` imports segmentations made elsewhere and returns a
+:class:`Segmentation` (labels plus the ids they had in the file):
+
+- instance label images (TIFF, PNG, ``.npy``/``.npz``: Cellpose ``_masks``,
+  any 0-background labels), relabelled to ``1..n``;
+- Cellpose ``_seg.npy`` files: a pickled dict with key ``"masks"``. Loading a
+  pickle runs code from the file, so it needs ``trust=True``;
+- 1-pixel skeletons (Tissue Analyzer ``handCorrection.tif``, ForSys-style RGB
+  skeletons) and binary boundary masks of any width (hand-drawn borders):
+  cells are the 4-connected components of the non-boundary pixels, then the
+  boundary pixels go to the nearest cell (:func:`labels_from_boundaries`).
+
+>>> import numpy as np
+>>> from tfminfer import spv
+>>> from tfminfer.synthetic.images import label_image, membrane_image
+>>> positions, box = spv.hexagonal_lattice(6, 6)
+>>> net = spv.to_network(spv.from_positions(positions, box))
+>>> truth = label_image(net, pixel_size=0.05)
+>>> image = membrane_image(truth, pixel_size=0.05, rng=1, periodic=True)
+>>> labels = segment(image, pixel_size=0.05, cell_diameter=1.13)
+>>> labels.shape == truth.shape, labels.dtype.name, int(labels.min())  # confluent
+(True, 'uint16', 1)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from tfminfer.errors import InputError
+
+__all__ = [
+    "KINDS",
+    "MIN_PIXELS_PER_DIAMETER",
+    "Segmentation",
+    "labels_from_boundaries",
+    "read_segmentation",
+    "relabel",
+    "segment",
+]
+
+#: Fewest pixels per cell diameter :func:`segment` accepts; coarser images cannot resolve cells.
+MIN_PIXELS_PER_DIAMETER = 4.0
+#: Kinds of segmentation file :func:`read_segmentation` reads.
+KINDS = ("auto", "labels", "cellpose", "skeleton", "boundaries")
+
+_FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
+# Seeds: blur of the seed image [cell diameters]; smallest dynamic [membrane contrast].
+_SEED_SIGMA_PER_DIAMETER = 0.1
+_MIN_SEED_DYNAMIC = 0.02
+# Background: side of the opening square and blur of the estimate [cell diameters].
+_BACKGROUND_SIZE = 0.5
+# Default min_area as a fraction of the expected cell area pi d^2 / 4.
+_MIN_AREA_FRACTION = 0.1
+# Regions cut by the image border need only this fraction of min_area.
+_BORDER_AREA_FACTOR = 0.25
+# Line-width estimate: scales tried [px, and cell diameters], crop side [px].
+_LINE_SIGMA_RANGE_PX = (0.5, 0.15)
+_LINE_SIGMA_STEPS = 10
+_LINE_CROP_PX = 512
+# detect_outside: a membrane line is where the ridge image exceeds this [contrast];
+# outside is farther than this from any line [cell diameters].
+_OUTSIDE_LINE_LEVEL = 0.3
+_OUTSIDE_DISTANCE = 1.0
+# ... in connected areas of at least this many expected cell areas; a region joins the
+# outside when its boundary with it averages below this ridge level [contrast].
+_OUTSIDE_MIN_CELLS = 2.0
+_ABSORB_LEVEL = 0.15
+# Quantisation of the seed and ridge images for the integer priority queue.
+_LEVELS = 65536
+# read_segmentation: default gap closing of "boundaries" masks [px]; a boundary image is a
+# 1-px "skeleton" when an erosion by a 3x3 cross keeps less than this fraction of it.
+_BOUNDARY_GAP_PX = 3
+_SKELETON_ERODED_FRACTION = 0.05
+# Components of the complement of boundaries larger than this many times their median
+# area are outside; smaller than this fraction of it are specks of the boundary.
+_OUTSIDE_AREA_FACTOR = 5.0
+_SPECK_AREA_FRACTION = 0.05
+# An auto-read image whose 4-neighbours differ more often than this is an intensity image.
+_INTENSITY_CHANGES = 0.5
+
+
+# ---------------------------------------------------------------------------- segment
+def segment(
+    image,
+    *,
+    pixel_size,
+    cell_diameter,
+    line_width=None,
+    min_area=None,
+    seed_depth=4.0,
+    tissue_mask=None,
+    detect_outside=False,
+):
+    """Confluent label image(s) of the cells in a membrane (junction-stain) image.
+
+    Parameters
+    ----------
+    image : (ny, nx) or (n_frames, ny, nx) array_like
+        Boundary image: bright cell boundaries on a darker background. 8- or
+        16-bit integers or float (finite); only the relative intensities
+        matter. A stack is segmented frame by frame, independently.
+    pixel_size : float
+        Side of a square pixel [length] (µm for data, simulation units for
+        synthetic images: any unit, the same as ``cell_diameter``).
+    cell_diameter : float
+        Typical cell diameter ``sqrt(4 A / pi)``, ``A`` the mean cell area
+        [length]. Must be at least :data:`MIN_PIXELS_PER_DIAMETER` (4)
+        pixels. Sets every default scale. On the synthetic test tissues
+        0.6 to 1.25 times the true value recovers as many cells; larger
+        values start to merge small cells, so when in doubt err small.
+    line_width : float, optional
+        Full width at half maximum of the membrane lines as imaged [length].
+        Default: estimated from each frame (Notes).
+    min_area : float, optional
+        Smallest cell area [length²]; smaller regions are merged into their
+        neighbours (regions cut by the image border need a quarter of it).
+        Default ``0.1 * pi * cell_diameter**2 / 4``.
+    seed_depth : float
+        Smallest depth (dynamic) of a cell's intensity minimum, in standard
+        deviations of the pixel noise after the seed blur; larger values
+        give fewer seeds (merge cells with faint boundaries), smaller values
+        more (split cells with textured interiors). > 0.
+    tissue_mask : (ny, nx) or (n_frames, ny, nx) array_like of bool, optional
+        True inside the tissue; pixels outside get 0 and no cell crosses the
+        mask's edge. A 2-D mask applies to every frame of a stack.
+    detect_outside : bool
+        Find the region outside the tissue (a colony's surroundings: a large
+        area without membrane lines) and set it to 0 (Notes).
+
+    Returns
+    -------
+    labels : (ny, nx) or (n_frames, ny, nx) ndarray of uint16 (uint32 if any frame has
+        more than 65 535 cells)
+        0 outside the tissue (only with ``tissue_mask`` or
+        ``detect_outside``), cells ``1..n`` per frame, numbered in raster
+        order of their first pixel. Without a mask every pixel belongs to a
+        cell. A frame with no contrast at all (constant) is all 0.
+
+    Raises
+    ------
+    InputError
+        ``image`` is not 2-D or 3-D, is empty, not real or not finite, or
+        looks like an RGB image; ``pixel_size`` or ``cell_diameter`` is not
+        a positive number or they give fewer than 4 pixels per cell
+        diameter; ``line_width``, ``min_area`` or ``seed_depth`` is not a
+        positive number; ``tissue_mask`` does not match the image.
+
+    Notes
+    -----
+    The default line width is found by scale selection (Lindeberg 1998):
+    for Gaussian blurs ``s`` from 0.5 px to ``0.15 d``, the ridge strength
+    ``s**1.5 * max(-lambda_min, 0)`` (``lambda_min`` the smaller Hessian
+    eigenvalue) is largest, in its 95th percentile over a central crop of at
+    most 512 x 512 px, at the standard deviation of the lines' profile. Pass
+    ``line_width`` when lines are much wider than ``0.35 d`` or the image is
+    dominated by other ridges.
+
+    Seeds are found at the blur ``d / 10`` (on every ``k``-th pixel,
+    ``k = floor(d / 15)``, for speed): a cell much smaller than ``d`` (below
+    about ``d / 3`` across) may get no seed of its own and join a
+    neighbour, and a cell much longer than ``d``, or with a textured
+    interior, may get two. The flood uses the ridge image quantised to
+    65 536 levels between its minimum and maximum; pixels of equal level are
+    taken first in, first out.
+
+    With ``detect_outside``, membrane lines are the pixels where the ridge
+    image exceeds 0.3 of the membrane contrast; connected areas of pixels
+    farther than ``d`` from any of them (inside ``tissue_mask``, if given)
+    and of at least two expected cell areas seed one "outside" basin, which
+    is flooded with the cells; regions whose boundary with it averages below
+    0.15 of the contrast (basins of the medium's noise) join it, and it is
+    set to 0. A medium narrower than about ``2.5 d`` is not found; a cell
+    more than about ``2 d`` across can be taken for medium; a very noisy
+    medium (speckle above 0.3 of the lines) can hide it.
+
+    Cost: about 1.5 s of CPU time for a 2048 x 2048 frame of 5 000 cells
+    (``benchmarks/segment_speed.py``), plus a one-time numba compilation
+    cached on disk.
+    """
+    frames = _image(image)
+    h = _positive(pixel_size, "pixel_size", "length per pixel")
+    diameter = _positive(cell_diameter, "cell_diameter", "length")
+    d_px = diameter / h
+    if d_px < MIN_PIXELS_PER_DIAMETER:
+        raise InputError(
+            f"cell_diameter={cell_diameter!r} with pixel_size={pixel_size!r} gives {d_px:.3g} px "
+            f"per cell diameter; segment needs at least {MIN_PIXELS_PER_DIAMETER:g} to resolve "
+            f"cells: check that both are in the same unit, or use an image with pixel_size <= "
+            f"{diameter / MIN_PIXELS_PER_DIAMETER:.4g}"
+        )
+    line_px = None
+    if line_width is not None:
+        line_px = _positive(line_width, "line_width", "length") / h
+    if min_area is None:
+        min_area_px = _MIN_AREA_FRACTION * math.pi * d_px * d_px / 4.0
+    else:
+        min_area_px = _positive(min_area, "min_area", "length^2") / (h * h)
+    depth = _positive(seed_depth, "seed_depth", "noise standard deviations")
+    if not isinstance(detect_outside, (bool, np.bool_)):
+        raise InputError(f"detect_outside must be True or False; got {detect_outside!r}")
+    masks = _tissue_mask(tissue_mask, frames.shape)
+    out = []
+    for k, frame in enumerate(frames):
+        mask = None if masks is None else masks[min(k, len(masks) - 1)]
+        out.append(_segment_frame(frame, d_px, line_px, min_area_px, depth, mask,
+                                  bool(detect_outside)))
+    dtype = np.uint32 if max(int(o.max()) for o in out) > np.iinfo(np.uint16).max else np.uint16
+    labels = np.stack([o.astype(dtype) for o in out])
+    return labels[0] if np.ndim(image) == 2 else labels
+
+
+def _segment_frame(frame, d_px, line_px, min_area_px, depth, mask, detect_outside):
+    """Labels (ny, nx) int32 of one validated float32 frame."""
+    ny, nx = frame.shape
+    corrected = _normalised(_background_corrected(frame, d_px), mask)
+    if corrected is None:
+        return np.zeros((ny, nx), dtype=np.int32)
+    sigma_line = _line_sigma(corrected, d_px) if line_px is None else line_px / _FWHM_PER_SIGMA
+    sigma_line = max(sigma_line, _LINE_SIGMA_RANGE_PX[0])
+    ridge = _blur(corrected, sigma_line)
+    sigma_seed = _SEED_SIGMA_PER_DIAMETER * d_px
+    smooth = _blur(corrected, sigma_seed)
+    # White noise of standard deviation s_n has s_n / (2 sqrt(pi) s) after a blur of s.
+    noise = _noise_sigma(corrected) / (2.0 * math.sqrt(math.pi) * sigma_seed)
+    dynamic = max(depth * noise, _MIN_SEED_DYNAMIC)
+    inside = np.ones((ny, nx), dtype=bool) if mask is None else mask
+    flat_inside = np.ascontiguousarray(inside).reshape(-1).view(np.uint8)
+    seeds = _seeds(smooth, inside, sigma_seed, dynamic)
+    markers = np.zeros(ny * nx, dtype=np.int32)
+    markers[seeds] = np.arange(1, seeds.size + 1, dtype=np.int32)
+    outside_label = 0
+    if detect_outside:
+        far = _far_from_lines(ridge, d_px) & inside
+        if far.any():
+            outside_label = seeds.size + 1
+            flat_far = far.reshape(-1)
+            markers[flat_far] = outside_label
+    ridge_levels, _ = _quantised(ridge, inside)
+    labels = _flood(ridge_levels, markers, flat_inside, ny, nx)
+    # Small regions: drop their seeds and flood again.
+    areas = np.bincount(labels, minlength=seeds.size + 2)
+    limit = np.full(areas.size, min_area_px)
+    grid = labels.reshape(ny, nx)
+    on_border = np.unique(np.concatenate([grid[0], grid[-1], grid[:, 0], grid[:, -1]]))
+    limit[on_border] *= _BORDER_AREA_FACTOR
+    small = areas < limit
+    small[0] = False
+    if outside_label:
+        small[outside_label] = False
+    if small[markers].any():
+        markers[small[markers]] = 0
+        labels = _flood(ridge_levels, markers, flat_inside, ny, nx)
+    if outside_label:
+        labels = _absorb_weakly_bounded(labels.reshape(ny, nx), ridge, outside_label)
+        labels[labels == outside_label] = 0
+    return _raster_order(labels.reshape(-1)).reshape(ny, nx)
+
+
+def _absorb_weakly_bounded(labels, ridge, outside_label):
+    """Merge into the outside every region whose boundary with it has no membrane line.
+
+    A cell meets the medium along its outer membrane, where the ridge image is
+    high; a basin of the medium's noise meets the outside region at noise
+    level. Regions whose mean ridge level along the shared boundary is below
+    0.15 of the membrane contrast join the outside, repeatedly (basins behind
+    basins).
+    """
+    labels = labels.copy()
+    top = int(labels.max()) + 1
+    for _ in range(100):
+        pairs = []
+        for a, b, va, vb in (
+            (labels[:, :-1], labels[:, 1:], ridge[:, :-1], ridge[:, 1:]),
+            (labels[:-1, :], labels[1:, :], ridge[:-1, :], ridge[1:, :]),
+        ):
+            meet = (a != b) & ((a == outside_label) | (b == outside_label))
+            other = np.where(a[meet] == outside_label, b[meet], a[meet])
+            pairs.append((other, np.maximum(va[meet], vb[meet])))
+        other = np.concatenate([o for o, _ in pairs]).astype(np.int64)
+        level = np.concatenate([v for _, v in pairs])
+        count = np.bincount(other, minlength=top)
+        total = np.bincount(other, weights=level, minlength=top)
+        weak = (count > 0) & (total < _ABSORB_LEVEL * count)
+        weak[0] = False
+        if not weak.any():
+            break
+        labels[weak[labels]] = outside_label
+    return labels.reshape(-1)
+
+
+# ------------------------------------------------------------------ image processing
+def _blur(image, sigma):
+    import cv2
+
+    if sigma <= 0:
+        return image
+    return cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                            borderType=cv2.BORDER_REFLECT)
+
+
+def _background_corrected(frame, d_px):
+    """Frame minus its background: a grey opening by a square of side d/2, blurred by d/2."""
+    import cv2
+
+    side = max(3, 2 * int(round(_BACKGROUND_SIZE * d_px / 2.0)) + 1)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (side, side))
+    background = cv2.morphologyEx(frame, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REFLECT)
+    return frame - _blur(background, _BACKGROUND_SIZE * d_px)
+
+
+def _subsample(values, mask):
+    """At most ~1e6 values of an image (inside ``mask``) for robust statistics."""
+    stride = max(1, int(math.sqrt(values.size / 1.0e6)))
+    sub = values[::stride, ::stride]
+    if mask is not None:
+        sub = sub[mask[::stride, ::stride]]
+        if sub.size == 0:
+            sub = values[mask]
+    return sub.reshape(-1)
+
+
+def _normalised(corrected, mask):
+    """Scale to median 0 and 99.5th percentile 1 (inside ``mask``); None without contrast."""
+    sample = _subsample(corrected, mask)
+    if sample.size == 0:
+        return None
+    low, high = np.percentile(sample, [50.0, 99.5])
+    if not high > low:
+        high = float(sample.max())
+        if not high > low:
+            return None
+    return ((corrected - np.float32(low)) * np.float32(1.0 / (high - low))).astype(np.float32)
+
+
+def _noise_sigma(image):
+    """Pixel noise standard deviation from the median absolute Laplacian (Immerkaer 1996)."""
+    import cv2
+
+    kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
+    response = cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REFLECT)
+    # The kernel has norm 6; the median of |N(0, 1)| is 0.6745.
+    return float(np.median(np.abs(_subsample(response, None)))) / (0.6745 * 6.0)
+
+
+def _line_sigma(image, d_px):
+    """Standard deviation [px] of the lines' profile by ridge scale selection (gamma = 3/4)."""
+    import cv2
+
+    ny, nx = image.shape
+    r0 = max(0, (ny - _LINE_CROP_PX) // 2)
+    c0 = max(0, (nx - _LINE_CROP_PX) // 2)
+    crop = np.ascontiguousarray(image[r0:r0 + _LINE_CROP_PX, c0:c0 + _LINE_CROP_PX])
+    low, frac = _LINE_SIGMA_RANGE_PX
+    sigmas = np.geomspace(low, max(1.2 * low, frac * d_px), _LINE_SIGMA_STEPS)
+    strengths = []
+    for s in sigmas:
+        g = _blur(crop, float(s))
+        gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, borderType=cv2.BORDER_REFLECT)
+        gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, borderType=cv2.BORDER_REFLECT)
+        gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, borderType=cv2.BORDER_REFLECT)
+        # Sobel's 3x3 second derivatives carry a factor 4 (gxy: 4 as well).
+        half_trace = 0.125 * (gxx + gyy)
+        radius = np.sqrt((0.125 * (gxx - gyy)) ** 2 + (0.25 * gxy) ** 2)
+        lam_min = half_trace - radius
+        strengths.append(float(np.percentile(s**1.5 * np.maximum(-lam_min, 0.0), 95.0)))
+    return float(sigmas[int(np.argmax(strengths))])
+
+
+def _far_from_lines(ridge, d_px):
+    """Large areas farther than ``d`` from any membrane line (ridge above 0.3 of the contrast).
+
+    Only connected areas of at least two expected cell areas count, so that a
+    cell with faint boundaries in a confluent tissue is not taken for medium.
+    """
+    import cv2
+
+    not_line = (ridge <= _OUTSIDE_LINE_LEVEL).astype(np.uint8)
+    distance = cv2.distanceTransform(not_line, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    far = (distance > _OUTSIDE_DISTANCE * d_px).astype(np.uint8)
+    n, components, stats, _ = cv2.connectedComponentsWithStats(far, connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= _OUTSIDE_MIN_CELLS * math.pi * d_px * d_px / 4.0
+    big[0] = False
+    return big[components]
+
+
+def _seeds(smooth, inside, sigma_seed, dynamic):
+    """Flat pixel indices of the seeds: minima of ``smooth`` with at least this dynamic.
+
+    Blurred by ``sigma_seed`` px, the image is searched on every ``k``-th pixel,
+    ``k = floor(sigma_seed / 1.5)`` (>= 1), which moves a seed by less than
+    ``k`` px inside its cell.
+    """
+    ny, nx = smooth.shape
+    k = max(1, int(sigma_seed / 1.5))
+    coarse = np.ascontiguousarray(smooth[::k, ::k])
+    coarse_inside = np.ascontiguousarray(inside[::k, ::k])
+    levels, step = _quantised(coarse, coarse_inside)
+    found = _dynamic_minima(levels, coarse_inside.reshape(-1).view(np.uint8), *coarse.shape,
+                            max(1, int(math.ceil(dynamic / step))))
+    rows, cols = np.divmod(found, coarse.shape[1])
+    return rows * k * nx + cols * k
+
+
+def _quantised(image, inside):
+    """``image`` mapped to integer levels 0..65535 (flattened int32) and the level step."""
+    values = image[inside] if not inside.all() else image
+    low, high = float(values.min()), float(values.max())
+    if not high > low:
+        return np.zeros(image.size, dtype=np.int32), 1.0
+    step = (high - low) / (_LEVELS - 1)
+    levels = np.clip((image - low) * (1.0 / step), 0, _LEVELS - 1).astype(np.int32)
+    return levels.reshape(-1), step
+
+
+# ---------------------------------------------------------------------- numba kernels
+@njit(cache=True, inline="always")
+def _find(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@njit(cache=True)
+def _dynamic_minima(levels, inside, ny, nx, dynamic):
+    """Pixel indices of the minima of ``levels`` whose dynamic is at least ``dynamic``.
+
+    Pixels (8-connected, ``inside`` only) are merged in increasing level into
+    components (union-find); when two components meet at level ``v``, the one
+    with the higher minimum ``m`` ends, and its minimum is a seed if
+    ``v - m >= dynamic``. The deepest minimum of every connected region of
+    ``inside`` is a seed. These are the regional minima the h-minima
+    transform keeps for ``h = dynamic``.
+    """
+    n = ny * nx
+    counts = np.zeros(_LEVELS + 1, dtype=np.int64)
+    for i in range(n):
+        if inside[i]:
+            counts[levels[i] + 1] += 1
+    for k in range(1, _LEVELS + 1):
+        counts[k] += counts[k - 1]
+    order = np.empty(counts[_LEVELS], dtype=np.int64)
+    fill = counts[:_LEVELS].copy()
+    for i in range(n):
+        if inside[i]:
+            order[fill[levels[i]]] = i
+            fill[levels[i]] += 1
+    parent = np.full(n, -1, dtype=np.int64)
+    lowest = np.empty(n, dtype=np.int64)
+    is_seed = np.zeros(n, dtype=np.uint8)
+    for k in range(order.size):
+        p = order[k]
+        parent[p] = p
+        lowest[p] = p
+        root = p
+        v = levels[p]
+        r = p // nx
+        c = p - r * nx
+        for dr in range(-1, 2):
+            rr = r + dr
+            if rr < 0 or rr >= ny:
+                continue
+            for dc in range(-1, 2):
+                cc = c + dc
+                if (dr == 0 and dc == 0) or cc < 0 or cc >= nx:
+                    continue
+                q = rr * nx + cc
+                if parent[q] < 0:
+                    continue
+                a = _find(parent, q)
+                if a == root:
+                    continue
+                la, lb = lowest[a], lowest[root]
+                if levels[la] < levels[lb] or (levels[la] == levels[lb] and la < lb):
+                    old, young = a, root
+                else:
+                    old, young = root, a
+                if v - levels[lowest[young]] >= dynamic:
+                    is_seed[lowest[young]] = 1
+                parent[young] = old
+                root = old
+    for k in range(order.size):
+        p = order[k]
+        if parent[p] == p:
+            is_seed[lowest[p]] = 1
+    return np.flatnonzero(is_seed)
+
+
+@njit(cache=True)
+def _flood(levels, markers, inside, ny, nx):
+    """Seeded watershed without lines: priority flood with a bucket queue (FIFO per level).
+
+    A pixel takes the label of the first labelled 4-neighbour to reach it and
+    enters the queue at ``max(its level, current level)``; pixels with
+    ``inside == 0`` stay 0, as do regions without a marker.
+    """
+    n = ny * nx
+    head = np.full(_LEVELS, -1, dtype=np.int64)
+    tail = np.full(_LEVELS, -1, dtype=np.int64)
+    nxt = np.full(n, -1, dtype=np.int64)
+    out = np.zeros(n, dtype=np.int32)
+    lowest = _LEVELS
+    for i in range(n):
+        if markers[i] > 0 and inside[i]:
+            out[i] = markers[i]
+            lv = levels[i]
+            if tail[lv] < 0:
+                head[lv] = i
+            else:
+                nxt[tail[lv]] = i
+            tail[lv] = i
+            lowest = min(lowest, lv)
+    cur = lowest
+    while cur < _LEVELS:
+        p = head[cur]
+        if p < 0:
+            cur += 1
+            continue
+        head[cur] = nxt[p]
+        if head[cur] < 0:
+            tail[cur] = -1
+        r = p // nx
+        c = p - r * nx
+        for k in range(4):
+            if k == 0:
+                if r == 0:
+                    continue
+                q = p - nx
+            elif k == 1:
+                if r == ny - 1:
+                    continue
+                q = p + nx
+            elif k == 2:
+                if c == 0:
+                    continue
+                q = p - 1
+            else:
+                if c == nx - 1:
+                    continue
+                q = p + 1
+            if out[q] != 0 or not inside[q]:
+                continue
+            out[q] = out[p]
+            lv = max(levels[q], cur)
+            nxt[q] = -1
+            if tail[lv] < 0:
+                head[lv] = q
+            else:
+                nxt[tail[lv]] = q
+            tail[lv] = q
+    return out
+
+
+@njit(cache=True)
+def _raster_order(labels):
+    """Relabel 1..n in raster order of each label's first pixel; 0 stays 0."""
+    top = 0
+    for i in range(labels.size):
+        top = max(top, labels[i])
+    new = np.zeros(top + 1, dtype=np.int32)
+    count = 0
+    out = np.empty_like(labels)
+    for i in range(labels.size):
+        lab = labels[i]
+        if lab == 0:
+            out[i] = 0
+            continue
+        if new[lab] == 0:
+            count += 1
+            new[lab] = count
+        out[i] = new[lab]
+    return out
+
+
+# ---------------------------------------------------------------------------- imports
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """A segmentation read from a file.
+
+    Attributes
+    ----------
+    labels : (ny, nx) or (n_frames, ny, nx) ndarray of uint16 or uint32
+        0 = no cell, cells ``1..n`` (consecutive over the whole file, so in
+        a stack a label is the same id in every frame).
+    original_ids : (n,) ndarray of int64
+        ``original_ids[k - 1]`` is the id that label ``k`` had in the file;
+        for skeletons and boundary masks, which have no ids, ``1..n``.
+    kind : str
+        What the file was read as: ``"labels"``, ``"cellpose"``,
+        ``"skeleton"`` or ``"boundaries"``.
+    source : str
+        The path read.
+
+    ``numpy.asarray(segmentation)`` is ``segmentation.labels``.
+    """
+
+    labels: np.ndarray
+    original_ids: np.ndarray
+    kind: str
+    source: str
+
+    @property
+    def n_cells(self) -> int:
+        """Number of labels ``n``."""
+        return int(self.original_ids.size)
+
+    def __array__(self, dtype=None, copy=None):
+        if dtype is None and not copy:
+            return self.labels
+        return np.array(self.labels, dtype=dtype, copy=True)
+
+
+def relabel(labels):
+    """Relabel an instance label image to consecutive ``1..n``, keeping the original ids.
+
+    Parameters
+    ----------
+    labels : (ny, nx) or (n_frames, ny, nx) array_like of int (or float holding integers)
+        0 = background, any other value an instance; ids need not be
+        consecutive. A stack is relabelled with one map for all frames.
+
+    Returns
+    -------
+    labels : ndarray of uint16 (uint32 above 65 535 cells), the input's shape
+        Label ``k`` is the ``k``-th smallest nonzero id of the input.
+    original_ids : (n,) ndarray of int64
+        The input id of label ``k`` at index ``k - 1``.
+
+    Raises
+    ------
+    InputError
+        Not 2-D or 3-D, empty, not integer-valued, or negative ids.
+
+    Examples
+    --------
+    >>> new, ids = relabel(np.array([[0, 7], [30, 7]]))
+    >>> new.tolist(), ids.tolist()
+    ([[0, 1], [2, 1]], [7, 30])
+    """
+    arr = _integer_labels(np.asarray(labels), "labels")
+    ids, inverse = np.unique(arr, return_inverse=True)
+    has_background = ids.size > 0 and ids[0] == 0
+    new = inverse.reshape(arr.shape) + (0 if has_background else 1)
+    original = ids[1:] if has_background else ids
+    return new.astype(_label_dtype(original.size)), original.astype(np.int64)
+
+
+def labels_from_boundaries(boundaries, *, max_gap=0, max_area=None, border_outside=False):
+    """Confluent labels from a boundary image: a 1-px skeleton or a mask of thicker lines.
+
+    Parameters
+    ----------
+    boundaries : (ny, nx) array_like of bool
+        True on cell boundaries (including a colony's outline).
+    max_gap : int
+        Close gaps in the lines up to this many pixels first (a binary closing
+        with a disk of radius ``ceil(max_gap / 2)``; it also fills cells
+        narrower than about ``max_gap``). 0 for none.
+    max_area : float, optional
+        Components of the non-boundary pixels larger than this [px] are
+        outside (0). Default: 5 times the median component area, which
+        catches the medium around a colony but no cell of a confluent field.
+    border_outside : bool
+        Also treat every component touching the image border as outside
+        (for images where the tissue does not reach the border but its
+        surroundings are broken up by stray lines).
+
+    Returns
+    -------
+    labels : (ny, nx) ndarray of uint16 (uint32 above 65 535 cells)
+        Cells are the 4-connected components of the non-boundary pixels,
+        numbered in raster order; components smaller than 5 % of the median
+        area are taken as specks of the boundary. Boundary pixels then go to
+        the nearest cell or outside region (Euclidean distance to its nearest
+        pixel; ties as ``scipy.ndimage.distance_transform_edt`` breaks
+        them), so neighbouring cells touch and a line ``w`` px wide is split
+        down its middle. Outside is 0.
+
+    Raises
+    ------
+    InputError
+        Not 2-D, empty, ``max_gap`` not an integer >= 0, ``max_area`` not
+        positive.
+
+    Examples
+    --------
+    >>> b = np.zeros((5, 7), dtype=bool)
+    >>> b[:, 3] = True
+    >>> labels_from_boundaries(b, max_area=100)[0].tolist()
+    [1, 1, 1, 1, 2, 2, 2]
+    """
+    from scipy import ndimage
+
+    arr = np.asarray(boundaries)
+    if arr.ndim != 2 or arr.size == 0:
+        raise InputError(
+            f"boundaries must be a non-empty (ny, nx) boolean image; got shape {arr.shape}"
+        )
+    if not isinstance(max_gap, (int, np.integer)) or isinstance(max_gap, bool) or max_gap < 0:
+        raise InputError(f"max_gap must be an integer >= 0 [px]; got {max_gap!r}")
+    if max_area is not None:
+        max_area = _positive(max_area, "max_area", "px")
+    if not isinstance(border_outside, (bool, np.bool_)):
+        raise InputError(f"border_outside must be True or False; got {border_outside!r}")
+    lines = arr.astype(bool)
+    if max_gap > 0:
+        lines = _closed(lines, int(math.ceil(max_gap / 2.0)))
+    four = ndimage.generate_binary_structure(2, 1)
+    components, n = ndimage.label(~lines, structure=four)
+    if n == 0:
+        return np.zeros(arr.shape, dtype=np.uint16)
+    areas = np.bincount(components.reshape(-1), minlength=n + 1)
+    median = float(np.median(areas[1:]))
+    limit = _OUTSIDE_AREA_FACTOR * median if max_area is None else max_area
+    outside = areas > limit
+    if border_outside:
+        edge = np.concatenate([components[0], components[-1], components[:, 0],
+                               components[:, -1]])
+        outside[edge] = True
+    outside[0] = False
+    speck = (areas < _SPECK_AREA_FRACTION * median) & ~outside
+    speck[0] = True
+    # One region for all the outside; specks join the boundary; then grow over it.
+    region = np.arange(n + 1)
+    region[outside] = n + 1
+    region[speck] = 0
+    grown = region[components]
+    unassigned = grown == 0
+    if unassigned.all():
+        return np.zeros(arr.shape, dtype=np.uint16)
+    if unassigned.any():
+        _, (rows, cols) = ndimage.distance_transform_edt(unassigned, return_indices=True)
+        grown = grown[rows, cols]
+    grown[grown == n + 1] = 0
+    flat = _raster_order(grown.reshape(-1).astype(np.int32))
+    return flat.reshape(arr.shape).astype(_label_dtype(int(flat.max())))
+
+
+def read_segmentation(
+    path,
+    *,
+    kind="auto",
+    trust=False,
+    key=None,
+    boundary_value=None,
+    max_gap=None,
+    max_area=None,
+    border_outside=False,
+):
+    """Read a segmentation made elsewhere as consecutive, confluent labels.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A TIFF (``.tif``, ``.tiff``; one frame or a ``(n_frames, ny, nx)``
+        stack), PNG, ``.npy`` or ``.npz`` file. RGB(A) images must be grey
+        (R = G = B).
+    kind : {"auto", "labels", "cellpose", "skeleton", "boundaries"}
+        ``"labels"``: instance labels, 0 = background (Cellpose ``_masks``
+        files, any tool's label image). ``"cellpose"``: a Cellpose
+        ``_seg.npy`` (needs ``trust=True``). ``"skeleton"``: 1-px cell
+        boundaries. ``"boundaries"``: boundary lines of any width, with small
+        gaps. ``"auto"``: a pickled ``.npy`` is ``"cellpose"``; an image
+        with ``boundary_value`` given, or with exactly two values (0 and one
+        other, on at most half the pixels) is ``"skeleton"`` when its lines
+        are 1 px wide, else ``"boundaries"``; any other integer image is
+        ``"labels"``, unless neighbouring pixels differ so often that it
+        must be an intensity image (then InputError).
+    trust : bool
+        Allow unpickling (``numpy.load(allow_pickle=True)``), needed for
+        ``_seg.npy`` files. Unpickling runs code stored in the file: pass
+        True only for files you made yourself or got from someone you trust.
+    key : str, optional
+        Array to read from a ``.npz`` archive; default its only array, or
+        the first of ``"mask"``, ``"masks"``, ``"labels"`` it holds.
+    boundary_value : int or sequence of int, optional
+        For skeletons and boundary masks, the pixel value(s) that are
+        boundaries (pyTFM masks: 2). Default: every nonzero pixel.
+    max_gap : int, optional
+        Gaps in the lines [px] closed before labelling (see
+        :func:`labels_from_boundaries`). Default 3 for ``"boundaries"``, 0
+        for ``"skeleton"``. Not used for labels, which are kept as they are
+        (only renumbered).
+    max_area, border_outside
+        What counts as outside for skeletons and boundary masks, as in
+        :func:`labels_from_boundaries`.
+
+    Returns
+    -------
+    Segmentation
+        ``labels`` renumbered ``1..n`` (0 = none), ``original_ids`` the
+        file's ids, ``kind`` as read, ``source`` the path. A stack of
+        skeletons or boundary masks is labelled frame by frame, each frame
+        ``1..n_k`` (``original_ids`` is then ``1..max n_k``).
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, unknown format or kind, a pickled file
+        without ``trust=True``, an image that is not 2-D or a 3-D stack (or
+        their grey RGB), a float image with non-integer values or an integer
+        intensity image (use :func:`segment`), a ``_seg.npy`` without
+        ``"masks"``, or an ambiguous binary image.
+
+    Examples
+    --------
+    >>> import tempfile, tifffile
+    >>> path = Path(tempfile.mkdtemp()) / "masks.tif"
+    >>> ids = np.array([[0, 5, 5], [9, 9, 5]], dtype=np.uint16)
+    >>> tifffile.imwrite(path, np.kron(ids, np.ones((8, 8), dtype=np.uint16)))
+    >>> seg = read_segmentation(path)
+    >>> seg.kind, seg.labels[::8, ::8].tolist(), seg.original_ids.tolist()
+    ('labels', [[0, 1, 1], [2, 2, 1]], [5, 9])
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"path must be a file path (str or os.PathLike); got "
+                         f"{type(path).__name__}")
+    p = Path(os.fspath(path))
+    if kind not in KINDS:
+        raise InputError(f"kind must be one of {KINDS}; got {kind!r}")
+    if not isinstance(trust, (bool, np.bool_)):
+        raise InputError(f"trust must be True or False; got {trust!r}")
+    if not p.exists():
+        raise InputError(f"{p}: no such file; check the path (relative paths start from "
+                         f"{Path.cwd()})")
+    if not p.is_file():
+        raise InputError(f"{p}: not a file; pass the path of a TIFF, PNG, .npy or .npz file")
+    suffix = p.suffix.lower()
+    pickled = False
+    if suffix in (".tif", ".tiff"):
+        data = _read_tiff(p)
+    elif suffix == ".png":
+        data = _read_png(p)
+    elif suffix == ".npy":
+        data, pickled = _read_npy(p, trust=bool(trust))
+    elif suffix == ".npz":
+        data = _read_npz(p, key)
+    else:
+        raise InputError(f"{p}: unknown file type {p.suffix!r}; read_segmentation reads TIFF "
+                         "(.tif, .tiff), PNG (.png), .npy and .npz files")
+    if pickled:
+        if kind not in ("auto", "cellpose"):
+            raise InputError(f"{p}: holds a pickled object (a Cellpose _seg.npy?), not an "
+                             f"array; read it with kind='cellpose' or 'auto', not {kind!r}")
+        data = _cellpose_masks(data, p)
+        kind = "cellpose"
+    elif kind == "cellpose":
+        raise InputError(f"{p}: kind='cellpose' expects a Cellpose _seg.npy (a pickled dict "
+                         "with 'masks'); this file holds a plain array: use kind='labels'")
+    image = _grey(data, p)
+    if kind == "auto":
+        kind = _guess_kind(image, boundary_value, p)
+    if kind in ("labels", "cellpose"):
+        try:
+            labels, ids = relabel(image)
+        except InputError as exc:
+            raise InputError(f"{p}: {exc}") from None
+        return Segmentation(labels=labels, original_ids=ids, kind=kind, source=str(p))
+    if max_gap is None:
+        max_gap = _BOUNDARY_GAP_PX if kind == "boundaries" else 0
+    frames = [
+        labels_from_boundaries(_boundary_pixels(frame, boundary_value, p), max_gap=max_gap,
+                               max_area=max_area, border_outside=border_outside)
+        for frame in image.reshape((-1, *image.shape[-2:]))
+    ]
+    n = max(int(f.max()) for f in frames)
+    labels = np.stack([f.astype(_label_dtype(n)) for f in frames]).reshape(image.shape)
+    return Segmentation(labels=labels, original_ids=np.arange(1, n + 1, dtype=np.int64),
+                        kind=kind, source=str(p))
+
+
+# ---------------------------------------------------------------------------- readers
+def _read_tiff(p):
+    import tifffile
+
+    try:
+        return tifffile.imread(p)
+    except (tifffile.TiffFileError, ValueError, OSError, KeyError, IndexError) as exc:
+        raise InputError(f"{p}: not a readable TIFF file ({exc}); check that the file is "
+                         "complete and really a TIFF") from None
+
+
+def _read_png(p):
+    import cv2
+
+    raw = np.fromfile(p, dtype=np.uint8)
+    image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    if image is None:
+        raise InputError(f"{p}: not a readable PNG file; check that the file is complete and "
+                         "really a PNG")
+    return image  # colour comes as BGR(A); only grey colour images are accepted
+
+
+def _read_npy(p, *, trust):
+    with open(p, "rb") as fh:
+        magic = fh.read(6)
+    if magic != b"\x93NUMPY":
+        raise InputError(f"{p}: not a readable .npy file (no NumPy header); check that the "
+                         "file is complete and was written by numpy.save")
+    try:
+        return np.load(p, allow_pickle=False), False
+    except ValueError as exc:
+        if "allow_pickle" not in str(exc):
+            raise InputError(f"{p}: not a readable .npy file ({exc}); check that the file is "
+                             "complete and was written by numpy.save") from None
+    except (OSError, EOFError) as exc:
+        raise InputError(f"{p}: not a readable .npy file ({exc}); check that the file is "
+                         "complete and was written by numpy.save") from None
+    if not trust:
+        raise InputError(
+            f"{p}: holds a pickled Python object (a Cellpose _seg.npy is one). Loading it "
+            "(numpy.load with allow_pickle=True) runs code stored in the file, so a file from "
+            "someone else could do anything your account can. Pass trust=True (command line: "
+            "--trust-pickle) only for files you made yourself or fully trust; otherwise export "
+            "the masks from Cellpose as a TIFF or PNG (the _masks file) and read that"
+        )
+    try:
+        return np.load(p, allow_pickle=True), True
+    except Exception as exc:  # unpickling can raise anything
+        raise InputError(f"{p}: could not unpickle ({type(exc).__name__}: {exc})") from None
+
+
+def _read_npz(p, key):
+    import zipfile
+
+    if not zipfile.is_zipfile(p):
+        raise InputError(f"{p}: not a readable .npz archive (not a zip file); check that the "
+                         "file is complete and was written by numpy.savez")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            names = list(z.files)
+            if key is None:
+                common = [k for k in ("mask", "masks", "labels") if k in names]
+                if len(names) == 1:
+                    key = names[0]
+                elif common:
+                    key = common[0]
+                else:
+                    raise InputError(f"{p}: holds arrays {names}; pass key= to choose one")
+            if key not in names:
+                raise InputError(f"{p}: has no array {key!r}; it holds {names}")
+            return z[key]
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise InputError(f"{p}: not a readable .npz archive ({exc}); check that the file is "
+                         "complete and was written by numpy.savez") from None
+    except ValueError as exc:
+        raise InputError(f"{p}: array {key!r} cannot be read without unpickling ({exc}); "
+                         "save it as a plain numeric array") from None
+
+
+def _cellpose_masks(obj, p):
+    item = obj
+    if isinstance(obj, np.ndarray) and obj.dtype == object and obj.ndim == 0:
+        item = obj.item()
+    if not isinstance(item, dict) or "masks" not in item:
+        what = f"keys {sorted(map(str, item))}" if isinstance(item, dict) else \
+            type(item).__name__
+        raise InputError(f"{p}: a Cellpose _seg.npy is a dict with key 'masks'; this file "
+                         f"holds {what}")
+    return np.asarray(item["masks"])
+
+
+def _grey(data, p):
+    """The image as (ny, nx) or (n_frames, ny, nx) integer or float array."""
+    arr = np.asarray(data)
+    if arr.ndim in (3, 4) and arr.shape[-1] in (3, 4) and arr.shape[-2] > 4:
+        rgb = arr[..., :3]
+        if not ((rgb[..., 0] == rgb[..., 1]).all() and (rgb[..., 0] == rgb[..., 2]).all()):
+            raise InputError(f"{p}: a colour image (R, G, B differ), shape {arr.shape}; "
+                             "read_segmentation reads grey label or boundary images: convert "
+                             "it to one channel first")
+        arr = rgb[..., 0]
+    if arr.ndim not in (2, 3) or arr.size == 0:
+        raise InputError(f"{p}: expected a 2-D (ny, nx) image or a (n_frames, ny, nx) stack "
+                         f"(or their grey RGB); got shape {arr.shape}; save one channel, "
+                         "or one z-plane, per frame")
+    if arr.dtype == bool:
+        return arr.astype(np.uint8)
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(f"{p}: expected an integer image; got dtype {arr.dtype}")
+    return arr
+
+
+def _boundary_pixels(image, boundary_value, p):
+    if boundary_value is None:
+        return image != 0
+    values = np.atleast_1d(np.asarray(boundary_value))
+    if values.size == 0 or not np.issubdtype(values.dtype, np.integer):
+        raise InputError(f"boundary_value must be an integer or a sequence of integers; got "
+                         f"{boundary_value!r}")
+    mask = np.isin(image, values)
+    if not mask.any():
+        raise InputError(f"{p}: no pixel has boundary_value {boundary_value!r}; the image "
+                         f"holds values {np.unique(image)[:10].tolist()}")
+    return mask
+
+
+def _guess_kind(image, boundary_value, p):
+    """The kind of an image read with ``kind="auto"``."""
+    if boundary_value is None:
+        values = np.unique(image)
+        if values.size > 2 or (values.size == 2 and values[0] != 0):
+            changes = _neighbour_changes(image)
+            if changes > _INTENSITY_CHANGES:
+                raise InputError(
+                    f"{p}: {100 * changes:.0f} % of neighbouring pixels differ, so this looks "
+                    "like an intensity image, not labels (in a label image most neighbours "
+                    "share a cell); segment it with tfminfer.segment.segment, or pass "
+                    "kind='labels' if it really holds instance labels"
+                )
+            return "labels"
+        lines = image != 0
+        if lines.mean() > 0.5:
+            raise InputError(
+                f"{p}: a binary image with {100 * lines.mean():.0f} % nonzero pixels: is it a "
+                "foreground mask (cells nonzero) or a boundary image? Pass kind='skeleton' or "
+                "'boundaries' with boundary_value=0 if the zero pixels are the boundaries, or "
+                "kind='labels' if the nonzero pixels are one cell"
+            )
+    else:
+        lines = _boundary_pixels(image, boundary_value, p)
+    if not lines.any():
+        return "labels"
+    return "skeleton" if _is_thin(lines) else "boundaries"
+
+
+def _neighbour_changes(image):
+    """Fraction of 4-neighbour pixel pairs (within a frame) whose values differ."""
+    dx = image[..., :, 1:] != image[..., :, :-1]
+    dy = image[..., 1:, :] != image[..., :-1, :]
+    return float(dx.sum() + dy.sum()) / max(1, dx.size + dy.size)
+
+
+def _is_thin(lines):
+    """Whether boundary pixels form 1-px lines: a 3x3 cross erosion leaves (almost) nothing."""
+    import cv2
+
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    kept = 0
+    for frame in lines.reshape((-1, *lines.shape[-2:])):
+        kept += int(cv2.erode(frame.astype(np.uint8), cross,
+                              borderType=cv2.BORDER_REPLICATE).sum())
+    return kept < _SKELETON_ERODED_FRACTION * int(lines.sum())
+
+
+def _closed(lines, radius):
+    """Binary closing of a boolean image by a disk (gaps up to ~2 radius px bridged)."""
+    import cv2
+
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    closed = cv2.morphologyEx(lines.astype(np.uint8), cv2.MORPH_CLOSE, disk,
+                              borderType=cv2.BORDER_REPLICATE)
+    return closed.astype(bool)
+
+
+# ------------------------------------------------------------------------ input checks
+def _positive(value, name, unit):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if isinstance(value, bool) or not (math.isfinite(v) and v > 0):
+        raise InputError(f"{name} must be a positive finite number [{unit}]; got {value!r}")
+    return v
+
+
+def _image(image):
+    """Frames (n_frames, ny, nx) float32 of a validated 2-D image or 3-D stack."""
+    arr = np.asarray(image)
+    if arr.ndim not in (2, 3) or arr.size == 0:
+        raise InputError(
+            f"image must be a non-empty (ny, nx) frame or (n_frames, ny, nx) stack; got shape "
+            f"{arr.shape}; pass one channel of a multi-channel image"
+        )
+    if arr.ndim == 3 and arr.shape[-1] in (3, 4) and arr.shape[0] > 4:
+        raise InputError(
+            f"image has shape {arr.shape}, which looks like an RGB(A) image (ny, nx, channels); "
+            "pass the membrane channel only (e.g. image[..., 1]), or a stack as "
+            "(n_frames, ny, nx)"
+        )
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
+                                 or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(f"image must hold real numbers (8/16-bit integers or float); got "
+                         f"dtype {arr.dtype}")
+    frames = arr.reshape((-1, *arr.shape[-2:])).astype(np.float32)
+    if not np.isfinite(frames).all():
+        raise InputError("image holds NaN or infinite values; replace them (e.g. with the "
+                         "background level) before segmenting")
+    if min(frames.shape[1:]) < 2:
+        raise InputError(f"image frames must be at least 2 x 2 pixels; got {frames.shape[1:]}")
+    return frames
+
+
+def _tissue_mask(mask, shape):
+    """List of (ny, nx) bool masks (one, or one per frame), or None."""
+    if mask is None:
+        return None
+    arr = np.asarray(mask)
+    n, ny, nx = shape
+    if arr.shape == (ny, nx):
+        masks = [arr]
+    elif arr.shape == (n, ny, nx):
+        masks = list(arr)
+    else:
+        raise InputError(f"tissue_mask must have the frame shape {(ny, nx)} (or the stack's "
+                         f"{(n, ny, nx)}); got {arr.shape}")
+    if arr.dtype != bool and not np.isin(np.unique(arr), (0, 1)).all():
+        raise InputError("tissue_mask must be boolean (True inside the tissue) or 0/1; got "
+                         f"values {np.unique(arr)[:5].tolist()}...")
+    return [np.ascontiguousarray(m, dtype=bool) for m in masks]
+
+
+def _integer_labels(arr, name):
+    if arr.ndim not in (2, 3) or arr.size == 0:
+        raise InputError(f"{name} must be a non-empty (ny, nx) label image or "
+                         f"(n_frames, ny, nx) stack; got shape {arr.shape}")
+    if arr.dtype == bool:
+        arr = arr.astype(np.uint8)
+    if np.issubdtype(arr.dtype, np.floating):
+        if not (np.isfinite(arr).all() and (arr == np.round(arr)).all()):
+            raise InputError(f"{name} is a float image with non-integer values, which is an "
+                             "intensity image rather than labels; segment it with "
+                             "tfminfer.segment.segment, or pass integer labels")
+        arr = arr.astype(np.int64)
+    elif not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(f"{name} must hold integer ids; got dtype {arr.dtype}")
+    if arr.min() < 0:
+        raise InputError(f"{name} has negative ids (min {int(arr.min())}); labels are 0 for "
+                         "background and positive ids for cells")
+    return arr
+
+
+def _label_dtype(n):
+    return np.uint32 if n > np.iinfo(np.uint16).max else np.uint16
