@@ -15,8 +15,11 @@ Area tolerance used throughout, ``|A_polygon - A_pixels| <= c * (boundary cracks
   outside stretches stay within 1 px of their sides too. We allow ``c = 0.5``; the largest
   ratio seen on 300 random Voronoi images is 0.29.
 - Merging vertices closer than 2 px moves each by up to ~1 px, which changes a cell's area
-  by at most (shift) x (its two sides) / 2 per moved vertex: a rigorous but loose extra 1 px^2
-  per crack. Observed: at most 0.45 on the same images; we allow ``c = 0.75`` with merging.
+  by at most (shift) x (its two sides) / 2 per moved vertex, summed over the cell at most
+  (shift) x (perimeter): a loose extra 1 px^2 per crack. Observed: at most 0.45 on the same
+  images; we allow ``c = 0.75`` with merging. Both figures are for cells of 40 px and more;
+  in cells of a few pixels a 1 px shift is a large fraction of the cell, so the random
+  images with smaller cells are checked without merging.
 """
 
 import math
@@ -189,8 +192,11 @@ def check_invariants(net, labels_in, *, pixel_size, periodic=False, outline=True
     near0 = ndimage.binary_dilation(pad == 0, structure=ndimage.generate_binary_structure(2, 1))
     touching[np.unique(pad[near0])] = True
     assert (net.boundary == touching[1:]).all()
-    # Interior vertices are junctions of at least three cells.
-    assert (vertex_degrees(net)[~on_outside(net)] >= 3).all()
+    # Interior junctions join at least three cells; added vertices sit on one edge.
+    added = net.metadata["vertex_added"]
+    assert added.shape == (net.n_vertices,)
+    assert (vertex_degrees(net)[~on_outside(net) & ~added] >= 3).all()
+    assert (vertex_degrees(net)[added] == 2).all()
     # Euler: V - E + F = 1 + K (planar, F with the unbounded face) or V - E + F = 0 (torus
     # with every face a disc), F = cells + enclosed 0-regions.
     zero, n_zero = ndimage.label(cells == 0)
@@ -637,6 +643,85 @@ def test_vertex_positions_are_pixel_corners():
     assert np.allclose(cell_areas(net), [15 * 0.25, 20 * 0.25])
 
 
+def test_thin_medium_channel_between_two_cells_stays_two_edges():
+    """Without gap closing, a 1-px 0-channel between cells 1 and 2 ends at two junctions:
+    both stretches along it join the same two vertices and each gets an extra vertex."""
+    labels = np.kron([[1, 2]], np.ones((20, 10), dtype=int))
+    labels[5:15, 10] = 0
+    net = extract_network(labels, pixel_size=1.0, close_gaps=False)
+    check_invariants(net, labels, pixel_size=1.0, outline=False)
+    assert net.metadata["extraction"]["parallel_edges_split"] == 2
+    assert net.metadata["medium_edges"].sum() >= 3
+    assert net.metadata["extraction"]["medium_holes"] == 1
+    assert neighbour_pairs(net, net.cell_ids) == {(1, 2)}
+
+
+# A noisy 17 x 18 image (found by a randomised search) whose cell 10 is a thin shape with
+# a polygon that folds: the repairs go up the ladder to vertices at every boundary turn.
+NOISY = [
+    "661111333337770707",
+    "661113323327777777",
+    "661133333322777777",
+    "061333033222777777",
+    "663633373222277777",
+    "634633332222227777",
+    "033333332222212770",
+    "333303322222222777",
+    "333333122202222447",
+    "333033222244474444",
+    "330333444444444544",
+    "303344444444344444",
+    "333444447444444440",
+    "334444446444444444",
+    "355555555555555555",
+    "545555555555515055",
+    "555555155555556155",
+]
+
+
+def test_invalid_polygon_repairs():
+    labels = np.array([[int(ch) for ch in row] for row in NOISY])
+    net = extract_network(labels, pixel_size=1.0, close_gaps=False, min_cell_area=0)
+    check_invariants(net, labels, pixel_size=1.0, area_per_crack=np.inf)
+    actions = [e["action"] for e in net.metadata["extraction"]["invalid_repaired"]]
+    assert actions[0] == "vertices not merged"
+    assert "merged" not in actions  # no cell was lost
+    assert net.metadata["extraction"]["passes"] > len(actions)  # one pass per repair
+    assert net.metadata["vertex_added"].any()
+    assert len(set(net.cell_ids.tolist())) == net.n_cells
+
+
+def test_outline_tolerance_follows_a_curved_colony_edge():
+    r, c = np.mgrid[0:80, 0:80]
+    disk = (r - 40) ** 2 + (c - 40) ** 2 < 30**2
+    labels = np.where(disk, 1 + (c > 40) + 2 * (r > 40), 0)
+    plain = extract_network(labels, pixel_size=1.0)
+    traced = extract_network(labels, pixel_size=1.0, outline_tolerance=1.0)
+    check_invariants(traced, labels, pixel_size=1.0)
+    assert plain.n_vertices == 5  # the centre and the 4 rim junctions
+    err_plain = np.abs(cell_areas(plain) - plain.metadata["pixel_areas"])
+    err_traced = np.abs(cell_areas(traced) - traced.metadata["pixel_areas"])
+    assert err_traced.max() < 0.1 * err_plain.max()
+    added = traced.metadata["vertex_added"]
+    assert added.sum() == traced.metadata["extraction"]["outline_vertices"] > 10
+    assert (vertex_degrees(traced)[added] == 2).all()
+    assert traced.metadata["medium_edges"].sum() == traced.n_edges - 4
+
+
+def test_medium_edges_fit_the_inference():
+    from tfminfer.inference import _medium_edges
+
+    labels = np.zeros((30, 30), dtype=int)
+    labels[5:25, 3:15] = 1
+    labels[5:25, 15:27] = 2
+    labels[:5, 3:27] = 3
+    net = extract_network(labels, pixel_size=0.5)
+    medium = net.metadata["medium_edges"]
+    assert (_medium_edges(net, medium) == medium).all()
+    border = net.metadata["edge_outside"] == "border"
+    assert border.any() and not (medium & border).any()
+
+
 def test_periodic_cell_spanning_the_box_is_an_error():
     stripes = np.kron([[1], [2]], np.ones((10, 20), dtype=int))
     with pytest.raises(InputError, match="wrap around the whole periodic box"):
@@ -657,6 +742,7 @@ def test_periodic_cell_spanning_the_box_is_an_error():
         (np.array([[1, -1], [2, 2]]), ">= 0"),
         (np.zeros((5, 5), dtype=int), "no cell"),
         ([["a", "b"]], "integers"),
+        (np.array([[2**63, 1]], dtype=np.uint64), "int64"),
     ],
 )
 def test_bad_labels(labels, match):

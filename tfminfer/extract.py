@@ -65,10 +65,11 @@ The pipeline (:func:`extract_network`), in this order:
 10. **Vertex merging**: polygon sides shorter than ``merge_distance`` pixels
     are contracted, shortest first, so a four-fold junction or a staircase of
     junction corners becomes one vertex at the mean position of the merged
-    corners (a corner on the image border wins, so border vertices stay on
-    the border). A contraction is skipped when it would reduce a cell below
-    three vertices, make a polygon touch itself or join two vertices that have
-    a common neighbour (which would double an edge).
+    corners (of those on the image border, if any, and of an image corner if
+    one is merged, so border vertices stay on the border). A contraction is
+    skipped when it would reduce a cell below three vertices, make a polygon
+    touch itself, join two vertices that have a common neighbour (which would
+    double an edge) or join border vertices on two different image sides.
 11. **Validation**: a cell whose straight-sided polygon is not simple or not
     positively oriented (a thin or strongly non-convex cell) is repaired and
     the extraction redone, trying in turn: no vertex merging on that cell;
@@ -104,8 +105,8 @@ periodic with that ``box``.
 [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
 >>> net.cell_ids.tolist(), net.boundary.tolist()
 ([1, 2, 3], [True, True, True])
->>> net.metadata["edge_outside"].tolist().count("border"), net.metadata["medium_edges"].any()
-(7, np.False_)
+>>> net.metadata["edge_outside"].tolist().count("border"), bool(net.metadata["medium_edges"].any())
+(7, False)
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ DEFAULT_MERGE_DISTANCE = 2.0
 DEFAULT_MIN_CELL_AREA = 10
 # Label-level repairs (hole filling, degenerate or invalid cells) redo the tracing; a
 # pathological image that still needs repairs after this many passes is an error.
-_MAX_PASSES = 12
+_MAX_PASSES = 20
 _BORDER = -1  # value of the pixels beyond the image border (open images)
 _BORDERS = ("unknown", "medium")
 
@@ -162,7 +163,8 @@ def extract_network(
         Unit of ``pixel_size``, stored as the network's ``length_unit``.
     periodic : bool
         The image is one period of a periodic tissue: the lattice wraps and
-        the network gets ``box = (nx, ny) * pixel_size``.
+        the network gets ``box = (nx, ny) * pixel_size``. Every edge must be
+        shorter than half the box (as for any periodic CellNetwork).
     border : {"unknown", "medium"}
         What lies beyond the image border of an open image: ``"unknown"``
         (the field of view cuts the tissue; border edges are not medium) or
@@ -196,6 +198,9 @@ def extract_network(
         - ``"medium_edges"`` ``(E,)`` bool: pass as ``outside=`` to the inference;
         - ``"border_cells"`` ``(C,)`` bool: cells cut by the image border (a pixel
           on it), i.e. next to the unknown outside when ``border="unknown"``;
+        - ``"vertex_added"`` ``(V,)`` bool: vertices added on a boundary stretch
+          (``outline_tolerance``, degenerate cells, repairs; degree 2) rather
+          than found at a junction;
         - ``"pixel_areas"`` ``(C,)`` int: pixels of each cell after the repairs [px];
         - ``"labels"`` ``(ny, nx)`` int32: the repaired label image, cell index
           + 1 (0 = medium), as :func:`tfminfer.synthetic.images.label_image` numbers cells;
@@ -223,20 +228,26 @@ def extract_network(
 
     Area accuracy: a polygon joins vertices that lie on the crack boundary, so
     its area differs from the pixel count only where the boundary between two
-    vertices is not straight (digital staircases, curved membranes): by less
-    than about half a pixel per boundary pixel side for straight cell edges.
+    vertices is not straight (digital staircases, curved outlines) and where
+    vertices were merged. For straight cell edges (Voronoi or SPV tissues) the
+    tests bound it by 0.5 px^2 per boundary pixel side without merging and 0.75
+    with the default merging (observed at most 0.29 and 0.45); a curved medium
+    outline drawn as one chord needs ``outline_tolerance`` for that bound.
 
-    The cost is a few passes over the pixels plus one over the boundary: about
-    1 s for 2048 x 2048 pixels and 5 000 cells (``benchmarks/extract_speed.py``),
-    after a one-time numba compilation cached on disk.
+    The cost is a few passes over the pixels plus one over the boundary: for
+    2048 x 2048 pixels and 5 000 cells about 0.9 s for confluent labels and
+    1.8 s with one-pixel lines between them (``benchmarks/extract_speed.py``,
+    one core), after a one-time numba compilation of the tracer (~5 s) cached
+    on disk.
 
     Raises
     ------
     InputError
-        ``labels`` is not a 2-D integer array, has negative values or no cell;
-        ``pixel_size`` is not a positive number; ``border``, ``merge_distance``,
-        ``min_cell_area``, ``periodic`` or ``close_gaps`` is malformed; a
-        periodic image has a cell that wraps around the whole box.
+        ``labels`` is not a 2-D integer array, has negative values or no cell
+        (also after removing tiny pieces); ``pixel_size`` is not a positive
+        number; another option is malformed; a periodic image has a cell that
+        wraps around the box (touches its own image) or an edge longer than
+        half the box; the repairs do not converge (a pathological image).
 
     Examples
     --------
@@ -348,6 +359,11 @@ def _check_labels(labels):
     if not arr.any():
         raise InputError(
             "labels hold no cell (all pixels are 0); need at least one positive label"
+        )
+    if arr.dtype == np.uint64 and int(arr.max()) > np.iinfo(np.int64).max:
+        raise InputError(
+            f"labels must fit in int64 (cell_ids are int64); got maximum {arr.max()}; "
+            "renumber the labels"
         )
     return arr
 
@@ -861,7 +877,7 @@ class _Built:
     """Polygons ready for the network, in pixel units."""
 
     vertices: np.ndarray  # (V, 2) (col, row) [px], wrapped into the box if periodic
-    on_border: np.ndarray  # (V,) bool
+    added: np.ndarray  # (V,) bool: added on a boundary stretch, not a junction
     offsets: np.ndarray  # (C + 1,)
     corners: np.ndarray  # (S,) vertex ids
     side_nb: np.ndarray  # (S,) value across the side leaving each corner
@@ -872,7 +888,10 @@ def _build(lab, tr, cell_ids, periodic, merge_px, outline_px, report, repairs):
     """Polygons of the traced cells, or None after recording repairs in ``repairs``."""
     path_i, path_j, path_nb, loop_cell, loop_off, _, _ = tr
     ny, nx = lab.shape
+    report["vertices_added"] = []  # describes the last pass, like the vertex counts
+    pixels = _PixelCounts(lab)
     vmap, v_rows, v_cols = _vertex_map(lab, periodic)
+    n_junctions = v_rows.size  # lattice vertices; the forced ones after them are added
     if repairs.forced:
         extra = np.array(repairs.forced, dtype=np.int64).reshape(-1, 2)
         extra = np.unique(extra[vmap[extra[:, 0], extra[:, 1]] < 0], axis=0)
@@ -919,7 +938,7 @@ def _build(lab, tr, cell_ids, periodic, merge_px, outline_px, report, repairs):
             report["degenerate_merged"].append({
                 "cell_id": int(cell_ids[v]),
                 "into": int(cell_ids[target]) if target else None,
-                "pixels": _pixel_count(lab, v),
+                "pixels": pixels[v],
             })
             continue
         outline, needed = found
@@ -998,15 +1017,15 @@ def _build(lab, tr, cell_ids, periodic, merge_px, outline_px, report, repairs):
     on_border = sides > 0
     report["vertices_merged"] = int(np.unique(poly_v).size - np.unique(roots[poly_v]).size)
 
-    # Cluster positions: mean of the members, border corners first (they stay on the border).
+    # Cluster positions: mean of the members (of the border members, if any).
     rv = roots[poly_v]
     keep = rv != rv[_next(voff)]
     owner = np.repeat(np.arange(nv.size), nv)
     counts = np.bincount(owner, weights=keep, minlength=nv.size).astype(np.int64)
     used, inverse = np.unique(roots, return_inverse=True)
     new_pos = _cluster_positions(pos, inverse, used.size, on_border, box_px, nx, ny)
-    new_border = np.zeros(used.size, dtype=bool)
-    np.logical_or.at(new_border, inverse, on_border)
+    junction = np.zeros(used.size, dtype=bool)
+    np.logical_or.at(junction, inverse, np.arange(pos.shape[0]) < n_junctions)
     corners = inverse[poly_v[keep]]
     side_nb = poly_nb[keep]
     offsets = np.concatenate([[0], np.cumsum(counts)])
@@ -1015,36 +1034,10 @@ def _build(lab, tr, cell_ids, periodic, merge_px, outline_px, report, repairs):
     bad = _invalid_cells(new_pos, offsets, corners, box_px)
     if bad.size:
         for k in bad.tolist():
-            v = int(loop_cell[k])
             s0, s1 = loop_off[k], loop_off[k + 1]
-            entry = {"cell_id": int(cell_ids[v])}
-            if v not in repairs.frozen:
-                # First try without merging this cell's vertices ...
-                repairs.frozen.add(v)
-                entry["action"] = "vertices not merged"
-            elif repairs.refined.get(v, 0) < 2:
-                # ... then with vertices along its whole boundary, shared with the neighbours:
-                # within 1 px, then at every turn (the pixel outline itself, always simple).
-                level = repairs.refined.get(v, 0) + 1
-                repairs.refined[v] = level
-                ks = (ventry[voff_raw[k]:voff_raw[k + 1]] - s0).tolist()
-                added = _boundary_vertices(path_i[s0:s1], path_j[s0:s1], ks,
-                                           1.0 if level == 1 else 0.0)
-                qi, qj = path_i[s0 + np.array(added, dtype=np.int64)], path_j[
-                    s0 + np.array(added, dtype=np.int64)]
-                if periodic:
-                    qi, qj = qi % ny, qj % nx
-                repairs.forced += list(zip(qi.tolist(), qj.tolist(), strict=True))
-                entry["action"] = ("vertices added along the boundary" if level == 1
-                                   else "vertices at every boundary turn")
-                entry["count"] = len(added)
-            else:
-                target = _longest_neighbour(v, path_nb[s0:s1])
-                repairs.merges[v] = target
-                entry["action"] = "merged"
-                entry["into"] = int(cell_ids[target]) if target else None
-                entry["pixels"] = _pixel_count(lab, v)
-            report["invalid_repaired"].append(entry)
+            ks = ventry[voff_raw[k]:voff_raw[k + 1]] - s0
+            _repair_invalid(int(loop_cell[k]), path_i[s0:s1], path_j[s0:s1], path_nb[s0:s1],
+                            ks, lab.shape, periodic, cell_ids, pixels, repairs, report)
         return None
     # Drop vertices no polygon uses (merged-away inverse ids are all used by construction).
     used_v = np.unique(corners)
@@ -1052,7 +1045,7 @@ def _build(lab, tr, cell_ids, periodic, merge_px, outline_px, report, repairs):
     remap[used_v] = np.arange(used_v.size)
     return _Built(
         vertices=new_pos[used_v],
-        on_border=new_border[used_v],
+        added=~junction[used_v],
         offsets=offsets,
         corners=remap[corners],
         side_nb=side_nb.astype(np.int64),
@@ -1060,8 +1053,49 @@ def _build(lab, tr, cell_ids, periodic, merge_px, outline_px, report, repairs):
     )
 
 
-def _pixel_count(lab, v):
-    return int(np.count_nonzero(lab == v))
+class _PixelCounts:
+    """Pixels per label value, counted on first use."""
+
+    def __init__(self, lab):
+        self._lab, self._counts = lab, None
+
+    def __getitem__(self, v):
+        if self._counts is None:
+            self._counts = np.bincount(self._lab.reshape(-1))
+        return int(self._counts[v])
+
+
+def _repair_invalid(v, pi, pj, nb, ks, shape, periodic, cell_ids, pixels, repairs, report):
+    """Record the next repair of cell ``v`` whose polygon is invalid (module step 11).
+
+    ``pi, pj, nb``: its boundary loop; ``ks``: positions of its vertices in the loop.
+    """
+    entry = {"cell_id": int(cell_ids[v])}
+    if v not in repairs.frozen:
+        # First try without merging this cell's vertices ...
+        repairs.frozen.add(v)
+        entry["action"] = "vertices not merged"
+    elif repairs.refined.get(v, 0) < 2:
+        # ... then with vertices along its whole boundary, shared with the neighbours: within
+        # 1 px, then at every turn (the pixel outline itself, always a simple polygon).
+        level = repairs.refined.get(v, 0) + 1
+        repairs.refined[v] = level
+        added = np.array(_boundary_vertices(pi, pj, ks.tolist(), 1.0 if level == 1 else 0.0),
+                         dtype=np.int64)
+        qi, qj = pi[added], pj[added]
+        if periodic:
+            qi, qj = qi % shape[0], qj % shape[1]
+        repairs.forced += list(zip(qi.tolist(), qj.tolist(), strict=True))
+        entry["action"] = ("vertices added along the boundary" if level == 1
+                           else "vertices at every boundary turn")
+        entry["count"] = int(added.size)
+    else:
+        target = _longest_neighbour(v, nb)
+        repairs.merges[v] = target
+        entry["action"] = "merged"
+        entry["into"] = int(cell_ids[target]) if target else None
+        entry["pixels"] = pixels[v]
+    report["invalid_repaired"].append(entry)
 
 
 def _border_sides(pos, ny, nx, periodic):
@@ -1375,6 +1409,7 @@ def _network(built, lab, cell_ids, h, periodic, border, length_unit, report):
         "edge_outside": outside,
         "medium_edges": medium,
         "border_cells": border_cells,
+        "vertex_added": built.added,
         "pixel_areas": pixel_areas.astype(np.int64),
         "labels": cells,
         "extraction": report,

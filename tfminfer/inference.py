@@ -623,6 +623,8 @@ def _choose_weight(system, prior_rows, rule):
         return float(weights[best]), {"rule": "gcv", "scores": np.asarray(scores).tolist(),
                                       "weights": weights.tolist()}
     if rule == "lcurve":
+        # Each point is one LSMR solve: a coarser grid of weights than for GCV.
+        weights = np.logspace(-6, 1, 15)
         rho, eta = [], []
         for lam in weights:
             x, _ = _lsmr(a, b, damp_rows=prior_rows, weight=lam)
