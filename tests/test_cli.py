@@ -48,6 +48,13 @@ def test_demo_runs_and_tells_solid_from_fluid(tmp_path, capsys):
     assert summary["synthetic"]["n_frames"] == 3
     for name in ("membrane.tif", "labels.tif", "traction_0000.csv", "truth_cells.csv"):
         assert (tmp_path / "synthetic" / name).exists()
+    # The whole pipeline ran on the synthetic files and agrees with the truth
+    # (measured R^2 0.76 for sigma_n with GCV; docs/pipeline.md).
+    agreement = summary["pipeline_agreement"]
+    assert agreement["cells_matched"] > 100 and agreement["sigma_n_r2"] > 0.5
+    for name in ("cells.csv", "sigma_n.tif", "stress_map_0000.png", "metadata.json"):
+        assert (tmp_path / "pipeline" / name).exists()
+    assert "pipeline" in text
 
 
 def test_synthesize_writes_an_experiment(tmp_path, capsys):

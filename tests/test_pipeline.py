@@ -14,12 +14,13 @@ import pytest
 import scipy.io
 import tifffile
 
+from tests.test_traction import write_mat73
 from tfminfer import InputError
 from tfminfer.cli import main
 from tfminfer.demo import agreement
 from tfminfer.pipeline import coarsen, run
 from tfminfer.synthetic import experiment as ex
-from tfminfer.traction import TractionField, write_traction_csv
+from tfminfer.traction import TractionField, write_traction_csv, write_traction_tiff
 
 LENGTH_UM = 10.0  # one simulation length unit in µm (cells ~11 µm across)
 TRACTION_PA = 100.0  # one simulation traction unit in Pa
@@ -56,6 +57,14 @@ def physical_inputs(experiment, tmp_path_factory):
         cells_x[k, 0], cells_y[k, 0] = tx[k], ty[k]
     xx, yy = np.meshgrid(fields[0].x, fields[0].y)
     scipy.io.savemat(out / "t.mat", {"Tx": cells_x, "Ty": cells_y, "x_TFM": xx, "y_TFM": yy})
+    write_mat73(out / "t73.mat", {"Tx": list(tx), "Ty": list(ty), "x_TFM": xx, "y_TFM": yy})
+    for k, f in enumerate(fields):  # paired TIFF maps per frame, as tfminfer writes them
+        write_traction_tiff(f, out / f"t{k}.tif", paired=True)
+    pytfm = out / "pytfm"  # pyTFM-style folders of bare npy pairs on a regular grid
+    for k, f in enumerate(fields):
+        (pytfm / f"{k}").mkdir(parents=True)
+        np.save(pytfm / f"{k}" / "05tx.npy", f.tx)
+        np.save(pytfm / f"{k}" / "05ty.npy", f.ty)
     labels = np.stack([f.labels for f in exp.frames])
     tifffile.imwrite(out / "labels.tif", labels, photometric="minisblack")
     return exp, out, fields, exp.pixel_size * LENGTH_UM
@@ -67,13 +76,20 @@ def physical_inputs(experiment, tmp_path_factory):
 def test_infer_from_labels_in_every_format(physical_inputs, tmp_path):
     exp, src, fields, px = physical_inputs
     results = {}
+    h = fields[0].element_size
     inputs = {
         "csv": [src / f"t{k}.csv" for k in range(3)],
         "npz": src / "t.npz",
         "mat": src / "t.mat",
+        "mat73": src / "t73.mat",
+        "tiff": [src / f"t{k}_tx.tif" for k in range(3)],
+        "pytfm": [src / "pytfm" / f"{k}" for k in range(3)],
     }
     for name, traction in inputs.items():
-        extra = {"traction_pixel_size": 1.0} if name in ("npz", "mat") else {}
+        # Coordinates given in um are read as pixels of 1 um; bare pyTFM grids need their step.
+        extra = {"traction_pixel_size": 1.0} if name in ("npz", "mat", "mat73") else {}
+        if name == "pytfm":
+            extra = {"traction_pixel_size": h, "traction_grid_step": 1.0}
         run(labels=src / "labels.tif", traction=traction, out=tmp_path / name, pixel_size=px,
             figures=False, regularization=None, **extra)
         results[name] = pd.read_csv(tmp_path / name / "cells.csv")
@@ -81,11 +97,13 @@ def test_infer_from_labels_in_every_format(physical_inputs, tmp_path):
     assert {"track_id", "pressure_nN_per_um", "tension_nN", "sigma_n_nN_per_um",
             "area_um2", "shape_index", "uncertain"} <= set(base.columns)
     for name, table in results.items():
-        np.testing.assert_allclose(table["tension_nN"], base["tension_nN"], rtol=1e-6,
+        # TIFF maps store float32 (7 digits), amplified by the system's condition number.
+        rtol = 2e-5 if name == "tiff" else 1e-6
+        np.testing.assert_allclose(table["tension_nN"], base["tension_nN"], rtol=rtol,
                                    err_msg=name)
     # Units: tension [nN] = sim tension x traction [Pa] x length^2 [um^2] x 1e-3.
     meta = json.loads((tmp_path / "csv" / "metadata.json").read_text())
-    assert meta["units"]["tension"] == "nN" and len(meta["inputs"]) == 4
+    assert meta["units"]["tension"] == "nN" and len(meta["inputs"]) == 4  # labels + 3 CSV
 
 
 @pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")

@@ -66,6 +66,7 @@ def _pipeline(args) -> int:
         cell_diameter=getattr(args, "cell_diameter", None),
         traction_pixel_size=args.traction_pixel_size, traction_units=args.traction_units,
         traction_sign=-1 if args.substrate_on_cells else 1,
+        traction_grid_step=args.traction_grid_step,
         offset=None if args.offset is None else tuple(args.offset), grid=args.grid,
         frame_interval=args.frame_interval, outside=args.outside,
         tension_model=args.tension_model, method=args.method, regularization=regularization,
@@ -82,6 +83,8 @@ def _add_inference_options(p):
                    help="pixel size [µm] of the traction coordinates (default: --pixel-size)")
     p.add_argument("--traction-units", default=None,
                    help="traction units (Pa, kPa, nN/um2); default from the file, else Pa")
+    p.add_argument("--traction-grid-step", type=float, default=None,
+                   help="pixels between grid points of bare grids without coordinates (pyTFM)")
     p.add_argument("--substrate-on-cells", action="store_true",
                    help="the file stores the substrate's force on the cells (flip the sign)")
     p.add_argument("--offset", type=float, nargs=2, default=None, metavar=("DX", "DY"),

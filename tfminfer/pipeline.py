@@ -191,7 +191,8 @@ def _read_stack(path, what):
 
 
 def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=None,
-        traction_pixel_size=None, traction_units=None, traction_sign=1, offset=None,
+        traction_pixel_size=None, traction_units=None, traction_sign=1,
+        traction_grid_step=None, offset=None,
         grid=None, frame_interval=None, outside="auto", tension_model="cell", method="lsmr",
         regularization="auto", prior="smooth", trust_pickle=False, figures=True,
         progress=False) -> RunReport:
@@ -217,8 +218,9 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
     traction_pixel_size : float, optional
         Pixel size [µm] of the traction file's coordinates when they are in
         pixels (default ``pixel_size``).
-    traction_units, traction_sign
-        Passed to the reader (``units=``, ``sign=``).
+    traction_units, traction_sign, traction_grid_step
+        Passed to the reader (``units=``, ``sign=``, ``grid_step=``: pixels
+        between the points of a bare grid without coordinates, e.g. pyTFM).
     offset : (2,) float, optional
         Shift [µm] added to the traction coordinates.
     grid : float, optional
@@ -288,7 +290,8 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
     traction_pixels = traction_pixel_size
     try:
         fields = read_traction_series(source, units=traction_units,
-                                      pixel_size=traction_pixel_size, sign=traction_sign)
+                                      pixel_size=traction_pixel_size, sign=traction_sign,
+                                      grid_step=traction_grid_step)
     except InputError as exc:
         if traction_pixel_size is not None or "pixel" not in str(exc):
             raise
@@ -296,7 +299,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
         # computed on images of the same camera (recorded in the metadata).
         traction_pixels = pixel_size
         fields = read_traction_series(source, units=traction_units, pixel_size=pixel_size,
-                                      sign=traction_sign)
+                                      sign=traction_sign, grid_step=traction_grid_step)
     if len(fields) != len(stack):
         raise InputError(
             f"the image stack has {len(stack)} frame(s) but the traction input has "
@@ -365,6 +368,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
         "pixel_size": pixel_size, "cell_diameter": cell_diameter,
         "traction_pixel_size": traction_pixels,
         "traction_units": traction_units, "traction_sign": traction_sign,
+        "traction_grid_step_px": traction_grid_step,
         "offset_um": None if offset is None else list(map(float, offset)),
         "grid_um": grid, "coarsening_factor": factor, "frame_interval_s": frame_interval,
         "outside": outside, "tension_model": tension_model, "method": method,
