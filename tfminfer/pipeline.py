@@ -344,7 +344,12 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
         for name, v in values.items():
             maps[name].append(export.per_cell_map(repaired, v))
         if figures:
-            report.files.append(_figure(out / f"stress_map_{k:04d}.png", net, inf, f))
+            from tfminfer.plot import save_stress_map
+
+            unit = "nN/µm" if f.length_unit == "um" else "sim"
+            report.files.append(save_stress_map(
+                out / f"stress_map_{k:04d}.png", net, inf.cell_stress, field=f,
+                title=f"frame {k}: inferred normal stress [{unit}], tractions (arrows)"))
         report.frames.append({
             "frame": k, "n_cells": net.n_cells, "sigma_n": inf.tissue_stress.normal,
             "stress_unit": "nN/µm" if f.length_unit == "um" else "sim", "rank": inf.rank,
@@ -388,23 +393,3 @@ def _components(stress):
     from tfminfer.stress import stress_components
 
     return stress_components(stress)
-
-
-def _figure(path, network, inf, field):
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from tfminfer import plot
-    from tfminfer._atomic import atomic_write_bytes
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    plot.stress_map(network, inf.cell_stress, field=field, component="normal", ax=ax)
-    ax.set_title("inferred normal stress [nN/µm], tractions (arrows)")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())

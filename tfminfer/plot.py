@@ -358,3 +358,32 @@ def curve(x, ys, *, ax=None, xlabel=None, ylabel=None, logy=False, logx=False, e
         ax.set_ylabel(ylabel)
     ax.legend(fontsize="small")
     return ax
+
+
+def save_stress_map(path, network: CellNetwork, stress, *, field=None, component="normal",
+                    title=None, dpi=110):
+    """Write :func:`stress_map` as a PNG atomically, without timestamps (byte-reproducible).
+
+    Parameters
+    ----------
+    path : path
+        Output ``.png``.
+    network, stress, field, component
+        As in :func:`stress_map`.
+    title : str, optional
+    dpi : int
+    """
+    import io
+
+    from matplotlib.figure import Figure
+
+    from tfminfer._atomic import atomic_write_bytes
+
+    fig = Figure(figsize=(6, 6))
+    ax = fig.add_subplot()
+    stress_map(network, stress, field=field, component=component, ax=ax)
+    if title:
+        ax.set_title(title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    return atomic_write_bytes(path, buf.getvalue())
