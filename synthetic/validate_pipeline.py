@@ -75,6 +75,10 @@ def main():
         "force into the neighbouring element. Tissue-level stresses are far less sensitive than",
         "per-cell values.",
         "",
+        "Regularisation is not uniformly better: in these runs it raises every tension R², and",
+        "the σn R² of the `ci` and `liquid` cases, but lowers the σn R² of the `solid` case;",
+        "compare both on your data (`--regularization none`).",
+        "",
     ]
     out = Path(__file__).resolve().parents[1] / "docs" / "validation" / "pipeline.md"
     out.write_text("\n".join(lines))
