@@ -766,8 +766,6 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
             diag = np.where(determined, col_norm**2, np.inf)
             info["stderr"] = np.sqrt(np.clip(sigma2 / diag, 0, None))
             info["stderr_method"] = "diagonal"
-    if dense is None and uncertainty == "none":
-        pass
     return x, info
 
 
