@@ -31,7 +31,8 @@ __all__ = ["DemoReport", "agreement", "run_demo"]
 
 CASES = {
     # name: (p0, what the literature reports for v0 = 0.1, dr = 1)
-    "solid": (3.6, "solid: MSD plateaus, D_eff <~ 1e-3, q ~ 3.81 whatever p0"),
+    "solid": (3.6, "solid: q ~ 3.81 whatever p0; D_eff <~ 1e-3 once aged (~1500 time "
+                   "units; this short run from random centres is still ageing)"),
     "fluid": (4.0, "fluid: D_eff > 5e-2, q slightly above p0"),
 }
 
