@@ -4,6 +4,20 @@ The package turns cell-boundary images and traction-force-microscopy fields into
 per-cell pressures, tensions and stress tensors, and ships a Self-Propelled
 Voronoi (SPV) simulator whose tissues have exact answers to check against.
 
+Modules, in the order data flows through them:
+
+- :mod:`tfminfer.segment`, :mod:`tfminfer.extract`: boundary images -> labels ->
+  :class:`CellNetwork`; :mod:`tfminfer.spv`: simulated tissues; :mod:`tfminfer.evolver`:
+  Surface Evolver meshes;
+- :mod:`tfminfer.traction`: traction fields and their file formats;
+- :mod:`tfminfer.forcebalance`, :mod:`tfminfer.inference`: force balance and its
+  inversion; :mod:`tfminfer.stress`: cell, tissue and swim stresses;
+- :mod:`tfminfer.synthetic`: synthetic experiments with ground truth;
+- :mod:`tfminfer.tracking`, :mod:`tfminfer.pipeline`, :mod:`tfminfer.export`:
+  whole experiments; :mod:`tfminfer.rheology`, :mod:`tfminfer.sweep`: time series
+  and parameter sweeps; :mod:`tfminfer.plot`: figures (the only module that uses
+  matplotlib).
+
 Importing the package has no side effects; submodules are imported on use.
 """
 
