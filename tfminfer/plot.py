@@ -387,3 +387,156 @@ def save_stress_map(path, network: CellNetwork, stress, *, field=None, component
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     return atomic_write_bytes(path, buf.getvalue())
+
+
+# ---- sweep tables and correlation curves (rheology) -------------------------------------------
+def _edges_index(n):
+    return np.arange(n + 1) - 0.5
+
+
+def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=False,
+                  contour_q=3.813, label=None, vmin=None, vmax=None):
+    """Heat map of one column of a sweep table over a ``(x, y)`` grid, paper Fig. 1B style.
+
+    Grid cells are drawn with equal size (one per distinct ``x`` and ``y`` value,
+    ticks labelled with the values), so uneven or logarithmic grids read well.
+    Several rows at one grid point (seeds) are averaged. Cells whose value is NaN,
+    or where a ``<value>_reached`` column is False for any row, are drawn white
+    and hatched: the paper's "diverged" (not reached within the record) regions.
+    The ``q = contour_q`` line is drawn from the table's ``q`` column.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Sweep table (``tfminfer.sweep.run_sweep``) with columns ``x``, ``y``,
+        ``value`` and, for the contour, ``q``.
+    value : str
+        Column to map.
+    x, y : str
+        Grid columns (default ``p0`` across, ``v0`` up).
+    ax : matplotlib.axes.Axes, optional
+    cmap : str or Colormap
+    log : bool
+        Logarithmic colour scale (non-positive values are treated as missing).
+    contour_q : float or None
+        Level of the shape-index contour; None for no contour.
+    label : str, optional
+        Colour-bar label (default ``value``).
+    vmin, vmax : float, optional
+        Colour limits.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    from matplotlib.colors import LogNorm, Normalize
+
+    for col in (x, y, value):
+        if col not in getattr(table, "columns", ()):
+            raise InputError(f"table has no column {col!r}; columns: "
+                             f"{list(getattr(table, 'columns', []))}")
+    xs = np.array(sorted(set(np.asarray(table[x], dtype=float))))
+    ys = np.array(sorted(set(np.asarray(table[y], dtype=float))))
+    ix = np.searchsorted(xs, np.asarray(table[x], dtype=float))
+    iy = np.searchsorted(ys, np.asarray(table[y], dtype=float))
+
+    def grid(values):
+        total = np.zeros((ys.size, xs.size))
+        count = np.zeros((ys.size, xs.size))
+        values = np.asarray(values, dtype=float)
+        ok = np.isfinite(values)
+        np.add.at(total, (iy[ok], ix[ok]), values[ok])
+        np.add.at(count, (iy[ok], ix[ok]), 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+    z = grid(table[value])
+    bad = ~np.isfinite(z)
+    reached_col = f"{value}_reached"
+    if reached_col in table.columns:
+        not_reached = np.zeros_like(bad)
+        flags = ~np.asarray(table[reached_col]).astype(bool)
+        np.logical_or.at(not_reached, (iy, ix), flags)
+        bad |= not_reached
+    if log:
+        bad |= ~(z > 0)
+    z = np.ma.masked_array(np.where(bad, np.nan, z), mask=bad)
+    ax = _axes(ax)
+    good = z.compressed()
+    if log:
+        lo = vmin if vmin is not None else (good.min() if good.size else 1.0)
+        hi = vmax if vmax is not None else (good.max() if good.size else 10.0)
+        norm = LogNorm(vmin=lo, vmax=hi if hi > lo else lo * 10)
+    else:
+        lo, hi = _limits(good, vmin, vmax, symmetric=False)
+        norm = Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1)
+    mesh = ax.pcolormesh(_edges_index(xs.size), _edges_index(ys.size), z, cmap=cmap, norm=norm,
+                         shading="flat")
+    for j, i in zip(*np.nonzero(bad), strict=True):
+        ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, facecolor="white", edgecolor="0.6",
+                               hatch="//", linewidth=0.0))
+    ax.figure.colorbar(mesh, ax=ax, label=value if label is None else label)
+    if contour_q is not None and "q" in table.columns and xs.size > 1 and ys.size > 1:
+        qz = grid(table["q"])
+        if np.isfinite(qz).all() and qz.min() < contour_q < qz.max():
+            ax.contour(np.arange(xs.size), np.arange(ys.size), qz, levels=[contour_q],
+                       colors="w", linewidths=2.5)
+            ax.contour(np.arange(xs.size), np.arange(ys.size), qz, levels=[contour_q],
+                       colors="k", linewidths=1.0, linestyles="--")
+    ax.set_xticks(np.arange(xs.size), [f"{v:g}" for v in xs])
+    ax.set_yticks(np.arange(ys.size), [f"{v:g}" for v in ys])
+    ax.set_xlim(-0.5, xs.size - 0.5)
+    ax.set_ylim(-0.5, ys.size - 0.5)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    return ax
+
+
+def correlation_curves(curves, *, ax=None, normalise=True, logx=False):
+    """Time correlation functions ``C(tau)`` of several runs on one Axes (paper Fig. 4A).
+
+    Parameters
+    ----------
+    curves : dict of str -> (lags, C)
+        Legend label to lag times and correlation values (same length).
+    ax : matplotlib.axes.Axes, optional
+    normalise : bool
+        Plot ``C(tau) / C(0)`` (the value at the first lag).
+    logx : bool
+        Logarithmic lag axis (the zero lag is left out).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    if not isinstance(curves, dict) or not curves:
+        raise InputError("curves must be a non-empty dict of label -> (lags, C)")
+    ax = _axes(ax)
+    for name, pair in curves.items():
+        try:
+            lags, c = pair
+        except (TypeError, ValueError):
+            raise InputError(f"curves[{name!r}] must be a pair (lags, C)") from None
+        lags = np.asarray(lags, dtype=float).ravel()
+        c = np.asarray(c, dtype=float).ravel()
+        if lags.shape != c.shape or lags.size == 0:
+            raise InputError(f"curves[{name!r}]: lags and C must have the same non-zero length; "
+                             f"got {lags.size} and {c.size}")
+        if normalise:
+            if not np.isfinite(c[0]) or c[0] == 0:
+                raise InputError(f"curves[{name!r}]: C(0) = {c[0]} cannot normalise")
+            c = c / c[0]
+        if logx:
+            keep = lags > 0
+            lags, c = lags[keep], c[keep]
+        ax.plot(lags, c, label=name)
+    ax.axhline(0.0, color="k", linewidth=0.6)
+    if logx:
+        ax.set_xscale("log")
+    ax.set_xlabel(r"lag $\tau$")
+    ax.set_ylabel(r"$C(\tau)/C(0)$" if normalise else r"$C(\tau)$")
+    ax.legend(fontsize="small")
+    return ax
+
+
+__all__ += ["correlation_curves", "phase_diagram"]

@@ -1,0 +1,95 @@
+"""Rheology plots: phase diagrams of sweep tables and correlation curves (no simulation)."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib.collections import QuadMesh  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from tfminfer import InputError  # noqa: E402
+from tfminfer import plot as tp  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("error")
+
+
+@pytest.fixture
+def table():
+    """A 4 x 3 (p0, v0) grid, two seeds each; q rises with p0 and v0 across 3.813."""
+    rows = []
+    for seed in (0, 1):
+        for v0 in (0.05, 0.2, 0.8):
+            for p0 in (3.5, 3.7, 3.9, 4.1):
+                q = 3.7 + 0.3 * (p0 - 3.5) + 0.1 * v0 + 0.001 * seed
+                solid = q < 3.813
+                rows.append({"v0": v0, "p0": p0, "seed": seed, "q": q,
+                             "tau_m": np.nan if solid else 10.0 / (q - 3.8),
+                             "tau_m_reached": not solid, "d_eff": 10 ** (20 * (q - 3.85))})
+    return pd.DataFrame(rows)
+
+
+def _mesh(ax):
+    return next(c for c in ax.collections if isinstance(c, QuadMesh))
+
+
+def test_phase_diagram_grid_mean_and_contour(table):
+    ax = tp.phase_diagram(table, "q")
+    z = _mesh(ax).get_array()
+    assert z.shape == (3, 4)  # v0 up, p0 across
+    expected = 3.7 + 0.3 * (3.9 - 3.5) + 0.1 * 0.2 + 0.0005  # mean of the two seeds
+    assert z[1, 2] == pytest.approx(expected)
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["3.5", "3.7", "3.9", "4.1"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["0.05", "0.2", "0.8"]
+    assert ax.get_xlabel() == "p0" and ax.get_ylabel() == "v0"
+    # the q = 3.813 contour is drawn (white halo + dashed black)
+    assert len(ax.collections) >= 2 or len(ax.lines) > 0
+    plt.close(ax.figure)
+
+
+def test_phase_diagram_hatches_not_reached(table):
+    ax = tp.phase_diagram(table, "tau_m", log=True, label="tau")
+    z = _mesh(ax).get_array()
+    solid = (table.groupby(["v0", "p0"]).tau_m_reached.all().values == False)  # noqa: E712
+    assert np.all(np.ma.getmaskarray(z).ravel() == solid)
+    hatched = [p for p in ax.patches if isinstance(p, Rectangle) and p.get_hatch()]
+    assert len(hatched) == solid.sum() > 0
+    assert ax.figure.axes[-1].get_ylabel() == "tau"
+    plt.close(ax.figure)
+
+
+def test_phase_diagram_into_given_axes_and_errors(table):
+    fig, axs = plt.subplots(1, 2)
+    out = tp.phase_diagram(table, "d_eff", ax=axs[1], log=True, contour_q=None, cmap="magma")
+    assert out is axs[1]
+    with pytest.raises(InputError, match="no column"):
+        tp.phase_diagram(table, "eta_eff", ax=axs[0])
+    plt.close(fig)
+
+
+def test_correlation_curves_normalised_and_logx():
+    t = np.arange(50) * 0.5
+    curves = {"liquid": (t, 2.0 * np.exp(-t)), "solid": (t, 3.0 * np.ones_like(t))}
+    ax = tp.correlation_curves(curves, logx=True)
+    lines = [ln for ln in ax.get_lines() if ln.get_label() in curves]
+    assert len(lines) == 2
+    x, y = lines[0].get_data()
+    assert x[0] > 0 and y[0] == pytest.approx(np.exp(-0.5))
+    assert np.allclose(lines[1].get_ydata(), 1.0)
+    assert ax.get_xscale() == "log"
+    plt.close(ax.figure)
+    ax = tp.correlation_curves(curves, normalise=False)
+    assert ax.get_lines()[0].get_ydata()[0] == pytest.approx(2.0)
+    plt.close(ax.figure)
+
+
+def test_correlation_curves_rejects_bad_input():
+    with pytest.raises(InputError):
+        tp.correlation_curves({})
+    with pytest.raises(InputError, match="same non-zero length"):
+        tp.correlation_curves({"a": (np.arange(3), np.arange(4))})
+    with pytest.raises(InputError, match="normalise"):
+        tp.correlation_curves({"a": (np.arange(3), np.zeros(3))})
