@@ -67,8 +67,7 @@ def run_series(v0, p0, a0, seed, run, fixed_box):
     """One SPV run reduced like ``sweep.run_point`` plus its shear/traction correlations."""
     from tfminfer import rheology, spv
     from tfminfer import stress as st
-    from tfminfer.sweep import observe, patch_tractions
-    from tfminfer.synthetic.tractions import vertex_tractions
+    from tfminfer.sweep import observe, sample_run
 
     params = spv.Params(v0=v0, p0=p0, dr=1.0, a0=a0, dt=run["dt"])
     rng = np.random.default_rng([seed, int(round(1000 * p0)), int(round(1000 * v0)),
@@ -77,28 +76,8 @@ def run_series(v0, p0, a0, seed, run, fixed_box):
     state = spv.init(run["n_cells"], params, rng=rng, box=box)
     state = spv.run(state, params, run["relax_steps"])
     box = state.box
-    side = float(np.sqrt(np.prod(box)))
-    centres = rng.random((7, 2)) * box
-    radius = 0.1 * side
-    d0 = state.positions
-    start = [np.flatnonzero(np.hypot(*(np.mod(d0 - c + box / 2, box) - box / 2).T) <= radius)
-             for c in centres]
-    s = {k: [] for k in ("disp", "pol", "areas", "perims", "stress", "euler", "lagrange")}
-
-    def sample(state_now):
-        net = spv.to_network(state_now)
-        shape = st.shape_stress(net, ka=params.ka, kp=params.kp, a0=params.a0, p0=params.p0)
-        t = vertex_tractions(net, shape.pressure, shape.edge_tension)
-        s["disp"].append(state_now.displacements.copy())
-        s["pol"].append(state_now.polarity)
-        s["areas"].append(shape.areas)
-        s["perims"].append(shape.perimeters)
-        s["stress"].append(st.tissue_stress(net, shape.stress).tensor)
-        s["euler"].append(patch_tractions(net, t, centres, radius))
-        s["lagrange"].append(patch_tractions(net, t, centres, radius, cells=start))
-
-    spv.run(state, params, run["n_steps"], on_chunk=sample, chunk=run["sample_every"])
-    arrays = {k: np.array(v) for k, v in s.items()}
+    arrays = sample_run(state, params, run["n_steps"], sample_every=run["sample_every"],
+                        rng=rng)
     fi = run["sample_every"] * run["dt"]
     row = {"v0": v0, "p0": p0, "a0": a0, "seed": seed, "fixed_box": fixed_box}
     row.update(observe(arrays, params=params, frame_interval=fi, area=float(np.prod(box))))

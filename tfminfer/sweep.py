@@ -32,7 +32,8 @@ import numpy as np
 
 from tfminfer.errors import InputError
 
-__all__ = ["SweepSpec", "observe", "patch_tractions", "run_point", "run_sweep"]
+__all__ = ["SweepSpec", "observe", "patch_tractions", "run_point", "run_sweep",
+           "sample_run"]
 
 _KEY = ("v0", "p0", "dr", "a0", "seed")
 
@@ -122,25 +123,25 @@ def patch_tractions(network, vertex_tractions, centres, radius, *, cells=None):
     return out
 
 
-def _patch_centres(box, n_patches, rng):
-    return rng.random((n_patches, 2)) * box
+def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
+    """Run from ``state`` and sample what :func:`observe` needs every ``sample_every`` steps.
 
+    The ``n_patches`` circular patches (radius 0.1 L) are placed at random
+    from ``rng``; the Lagrangian patches hold the cells inside them at the start.
 
-def run_point(point, spec: SweepSpec) -> dict:
-    """Simulate one grid point and reduce it to a row of observables."""
+    Returns
+    -------
+    dict of ndarray
+        ``disp``, ``pol (F, N, 2)``, ``areas``, ``perims (F, N)``, ``stress
+        (F, 2, 2)``, ``euler``, ``lagrange (F, P, 2)``.
+    """
     from tfminfer import spv
     from tfminfer import stress as st
     from tfminfer.synthetic.tractions import vertex_tractions
 
-    params = spv.Params(v0=point["v0"], p0=point["p0"], dr=point["dr"], a0=point["a0"],
-                        dt=spec.dt)
-    rng = np.random.default_rng([spec.seed, point["seed"]])
-    state = spv.init(spec.n_cells, params, rng=rng)
-    state = spv.run(state, params, spec.relax_steps)
     box = state.box
-    side = float(np.sqrt(np.prod(box)))
-    centres = _patch_centres(box, 7, rng)
-    radius = 0.1 * side
+    radius = 0.1 * float(np.sqrt(np.prod(box)))
+    centres = rng.random((n_patches, 2)) * box
     d0 = state.positions
     start_cells = [np.flatnonzero(np.hypot(*(np.mod(d0 - c + box / 2, box) - box / 2).T)
                                   <= radius) for c in centres]
@@ -159,10 +160,23 @@ def run_point(point, spec: SweepSpec) -> dict:
         samples["euler"].append(patch_tractions(net, t, centres, radius))
         samples["lagrange"].append(patch_tractions(net, t, centres, radius, cells=start_cells))
 
-    spv.run(state, params, spec.n_steps, on_chunk=sample, chunk=spec.sample_every)
+    spv.run(state, params, n_steps, on_chunk=sample, chunk=sample_every)
+    return {k: np.array(v) for k, v in samples.items()}
+
+
+def run_point(point, spec: SweepSpec) -> dict:
+    """Simulate one grid point and reduce it to a row of observables."""
+    from tfminfer import spv
+
+    params = spv.Params(v0=point["v0"], p0=point["p0"], dr=point["dr"], a0=point["a0"],
+                        dt=spec.dt)
+    rng = np.random.default_rng([spec.seed, point["seed"]])
+    state = spv.init(spec.n_cells, params, rng=rng)
+    state = spv.run(state, params, spec.relax_steps)
+    samples = sample_run(state, params, spec.n_steps, sample_every=spec.sample_every, rng=rng)
     row = dict(point)
-    row.update(observe({k: np.array(v) for k, v in samples.items()}, params=params,
-                       frame_interval=spec.sample_every * spec.dt, area=float(np.prod(box))))
+    row.update(observe(samples, params=params, frame_interval=spec.sample_every * spec.dt,
+                       area=float(np.prod(state.box))))
     row.update({"n_cells": spec.n_cells, "n_steps": spec.n_steps,
                 "relax_steps": spec.relax_steps, "sample_every": spec.sample_every,
                 "dt": spec.dt})
