@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 import tifffile
 
-from tfminfer import InputError, spv
+from tfminfer import InputError
 from tfminfer import stress as st
 from tfminfer.synthetic import experiment as ex
 from tfminfer.traction import read_traction
@@ -109,4 +109,3 @@ def test_experiment_is_reproducible():
     a, b = ex.make_experiment(case), ex.make_experiment(case)
     np.testing.assert_array_equal(a.frames[0].membrane, b.frames[0].membrane)
     np.testing.assert_array_equal(a.frames[0].network.vertices, b.frames[0].network.vertices)
-    assert spv.Params() == spv.Params()
