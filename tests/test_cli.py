@@ -63,3 +63,18 @@ def test_synthesize_writes_an_experiment(tmp_path, capsys):
     assert (tmp_path / "metadata.json").exists()
     assert main(["synthesize", "nope", "--out", str(tmp_path)]) == 2
     assert "bundled cases" in capsys.readouterr().err
+
+
+def test_sweep_writes_a_table_and_refuses_bad_grids(tmp_path, capsys):
+    import pandas as pd
+
+    out = tmp_path / "sweep.csv"
+    args = ["sweep", "--v0", "0.3", "--p0", "3.7", "3.9", "--cells", "36", "--steps", "1000",
+            "--relax", "100", "--sample-every", "25", "--mean-area", "2", "--workers", "1",
+            "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    assert "2 points" in capsys.readouterr().out
+    table = pd.read_csv(out)
+    assert sorted(table.p0) == [3.7, 3.9] and (table.area == 72).all()
+    assert main([*args[:4], "-3.7", *args[6:]]) == 2
+    assert "p0" in capsys.readouterr().err

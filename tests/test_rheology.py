@@ -508,3 +508,127 @@ def test_input_errors_shape_index():
 def test_docstring_examples_run():
     result = doctest.testmod(rheology, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0
+
+
+# --------------------------------------------------------------------------- time axes
+
+
+def test_times_give_the_same_results_as_the_interval():
+    rng = np.random.default_rng(21)
+    pos = np.cumsum(rng.normal(size=(120, 5, 2)), axis=0)
+    times = 30.0 + 15.0 * np.arange(120)  # an experiment: frames every 15 s from t = 30 s
+    lt, mt = msd(pos, times=times)
+    lf, mf = msd(pos, frame_interval=15.0)
+    np.testing.assert_array_equal(lt, lf)
+    np.testing.assert_array_equal(mt, mf)
+    sigma = lfilter([1.0], [1.0, -0.8], rng.normal(size=4000))
+    a = green_kubo_viscosity(sigma, times=2.0 * np.arange(4000), area=1.0, v0=1.0, dr=1.0)
+    b = green_kubo_viscosity(sigma, dt=2.0, area=1.0, v0=1.0, dr=1.0)
+    assert a.viscosity == b.viscosity and a.reached
+
+
+def test_non_uniform_times_are_refused_with_the_frame():
+    times = np.array([0.0, 10.0, 20.0, 35.0, 40.0])
+    with pytest.raises(InputError, match="not uniformly spaced.*after frame 2"):
+        rheology.uniform_interval(times)
+    with pytest.raises(InputError, match="not uniformly spaced"):
+        msd(np.zeros((5, 2, 2)), times=times)
+    with pytest.raises(InputError, match="strictly increasing.*frame 2"):
+        rheology.uniform_interval([0.0, 1.0, 1.0])
+    with pytest.raises(InputError, match="NaN"):
+        rheology.uniform_interval([0.0, np.nan, 2.0])
+    with pytest.raises(InputError, match="4 entries but the series has 5"):
+        msd(np.zeros((5, 2, 2)), times=[0.0, 1.0, 2.0, 3.0])
+    with pytest.raises(InputError, match="not both"):
+        msd(np.zeros((5, 2, 2)), times=np.arange(5.0), frame_interval=1.0)
+    with pytest.raises(InputError, match="frame interval"):
+        green_kubo_viscosity(np.ones(5), area=1.0, v0=1.0, dr=1.0)
+    # jitter of time stamps within the tolerance is accepted (rounded stamps)
+    assert rheology.uniform_interval([0.0, 10.004, 20.0, 29.997]) == pytest.approx(29.997 / 3)
+
+
+def test_regular_series_masks_dropped_frames_in_the_correlation():
+    rng = np.random.default_rng(22)
+    full = lfilter([1.0], [1.0, -0.7], rng.normal(size=300))
+    keep = np.sort(rng.choice(300, size=240, replace=False))
+    keep[0], keep[-1] = 0, 299
+    keep = np.unique(keep)
+    t, s = rheology.regular_series(5.0 * keep, full[keep])
+    np.testing.assert_allclose(t, 5.0 * np.arange(300))
+    gappy = np.full(300, np.nan)
+    gappy[keep] = full[keep]
+    np.testing.assert_array_equal(s, gappy)
+    np.testing.assert_allclose(autocorrelation(s, max_lag=20),
+                               direct_autocorrelation(gappy, 21), rtol=1e-10, atol=1e-12)
+    with pytest.raises(InputError, match="not on the uniform grid"):
+        rheology.regular_series([0.0, 10.0, 25.0], [1.0, 2.0, 3.0])
+    with pytest.raises(InputError, match="same grid frame"):
+        rheology.regular_series([0.0, 10.0, 20.0, 21.0], np.ones(4), interval=10.0, rtol=0.2)
+
+
+def test_track_array_lays_out_a_cell_table():
+    # two tracks, track 5 missing from frame 1, an untracked row (-1) ignored
+    frames = np.array([0, 0, 1, 2, 2, 1])
+    tracks = np.array([5, 8, 8, 5, 8, -1])
+    xy = np.arange(12.0).reshape(6, 2)
+    ids, arr = rheology.track_array(frames, tracks, xy)
+    assert ids.tolist() == [5, 8] and arr.shape == (3, 2, 2)
+    np.testing.assert_array_equal(arr[0], xy[[0, 1]])
+    assert np.isnan(arr[1, 0]).all()
+    np.testing.assert_array_equal(arr[1, 1], xy[2])
+    np.testing.assert_array_equal(arr[2], xy[[3, 4]])
+    with pytest.raises(InputError, match="twice in one frame"):
+        rheology.track_array([0, 0], [1, 1], [1.0, 2.0])
+    with pytest.raises(InputError, match="one entry per row"):
+        rheology.track_array([0, 1], [1], [1.0, 2.0])
+
+
+def test_block_mean_error_matches_the_standard_error_of_white_noise():
+    # 400 independent records of 1000 N(0, 1) samples: the block error estimates
+    # 1/sqrt(1000) = 0.0316; its mean over records is within 3 % of it (5 blocks give
+    # a chi(4)-distributed estimate, mean c4(5) = 0.940 of the truth, sd 0.34: 400
+    # records put the mean at 0.940 +- 0.017), and the mean is the plain mean.
+    rng = np.random.default_rng(23)
+    x = rng.normal(size=(400, 1000))
+    got = np.array([rheology.block_mean(r) for r in x])
+    np.testing.assert_allclose(got[:, 0], x.mean(axis=1), rtol=1e-12)
+    assert got[:, 1].mean() / (1 / np.sqrt(1000)) == pytest.approx(0.940, abs=0.03)
+    with pytest.raises(InputError, match="n_blocks"):
+        rheology.block_mean(np.ones(3))
+    with pytest.raises(InputError, match="n_blocks must be an integer"):
+        rheology.block_mean(np.ones(30), n_blocks=1)
+
+
+# --------------------------------------------------------------------------- tractions
+
+
+def test_patch_members_use_the_minimum_image():
+    rng = np.random.default_rng(24)
+    box = np.array([10.0, 8.0])
+    pts = rng.random((500, 2)) * box
+    centres = np.array([[0.5, 0.5], [5.0, 4.0], [9.8, 7.9]])
+    members = rheology.patch_members(pts, centres, 1.5, box=box)
+    for c, m in zip(centres, members, strict=True):
+        # brute force over the nine periodic images
+        shifts = np.array([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)]) * box
+        d = np.min(np.linalg.norm(pts[:, None, :] + shifts[None] - c, axis=2), axis=1)
+        assert m.tolist() == np.flatnonzero(d <= 1.5).tolist()
+    open_members = rheology.patch_members(pts, centres[:1], 1.5)
+    assert set(open_members[0]) < set(members[0])
+    means = rheology.patch_means(pts, members + [np.array([], int)])
+    np.testing.assert_allclose(means[1], pts[members[1]].mean(axis=0))
+    assert np.isnan(means[3]).all()
+
+
+def test_traction_autocorrelation_is_the_patch_average_of_direct_sums():
+    rng = np.random.default_rng(25)
+    t = rng.normal(size=(200, 7, 2)) + 0.5
+    t[50:60, 3] = np.nan  # a patch empty for a while
+    got = rheology.traction_autocorrelation(t, max_lag=30)
+    want = np.nanmean(direct_autocorrelation(t[:, :, 0], 31), axis=1)
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    got_y = rheology.traction_autocorrelation(t, component=1, subtract_mean=True, max_lag=30)
+    want_y = np.nanmean(direct_autocorrelation(t[:, :, 1], 31, subtract_mean=True), axis=1)
+    np.testing.assert_allclose(got_y, want_y, rtol=1e-10, atol=1e-12)
+    with pytest.raises(InputError, match="component"):
+        rheology.traction_autocorrelation(t, component=2)

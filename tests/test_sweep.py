@@ -34,6 +34,37 @@ def test_points_do_not_depend_on_the_worker(tmp_path):
     pd.testing.assert_frame_equal(serial, parallel)
 
 
+def test_a_point_does_not_depend_on_the_rest_of_the_grid(tmp_path):
+    # the seed follows the parameters, not the position in the grid
+    both = sw.run_sweep(sw.SweepSpec(**SPEC), out=tmp_path / "a.csv", workers=1)
+    alone = sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (4.0,)}), out=tmp_path / "b.csv",
+                         workers=1)
+    pd.testing.assert_frame_equal(both[both.p0 == 4.0].reset_index(drop=True), alone)
+    other = sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (4.0,), "seed": 1}),
+                         out=tmp_path / "c.csv", workers=1)
+    assert other.q[0] != alone.q[0]
+
+
+def test_a0_changes_the_preferred_area_not_the_density(tmp_path):
+    spec = sw.SweepSpec(**{**SPEC, "p0": (3.8,), "a0": (0.8, 1.2), "mean_area": 1.5})
+    table = sw.run_sweep(spec, out=tmp_path / "s.csv", workers=1)
+    np.testing.assert_allclose(table["area"], 36 * 1.5)
+    # A0 only offsets the pressure (Pi = -2 K_A (A - A0)): at the same mean area a larger
+    # A0 raises the mean pressure, so the interaction normal stress (-Pi + ...) falls.
+    lo, hi = table.sort_values("a0").sigma_n_int
+    assert hi < lo
+    with pytest.raises(InputError, match="mean_area"):
+        sw.SweepSpec(**{**SPEC, "mean_area": 0.0})
+
+
+def test_block_errors_are_reported(tmp_path):
+    table = sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (4.0,)}), out=tmp_path / "s.csv",
+                         workers=1)
+    for col in ("q", "sigma_n_int", "sigma_n_swim", "sigma_n_total"):
+        err = table[f"{col}_err"][0]
+        assert 0 < err < abs(table[col][0])
+
+
 def test_dask_local_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     spec = sw.SweepSpec(**{**SPEC, "p0": (3.8,)})

@@ -113,7 +113,8 @@ def _sweep(args) -> int:
     from tfminfer.sweep import SweepSpec, run_sweep
 
     spec = SweepSpec(v0=tuple(args.v0), p0=tuple(args.p0), dr=tuple(args.dr), a0=tuple(args.a0),
-                     n_cells=args.cells, n_steps=args.steps, relax_steps=args.relax,
+                     n_cells=args.cells, mean_area=args.mean_area, n_steps=args.steps,
+                     relax_steps=args.relax,
                      sample_every=args.sample_every, dt=args.dt, seed=args.seed)
     table = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
                       progress=not args.quiet)
@@ -171,6 +172,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--dr", type=float, nargs="+", default=[1.0], help="rotational diffusion")
     sw.add_argument("--a0", type=float, nargs="+", default=[1.0], help="preferred areas")
     sw.add_argument("--cells", type=int, default=100)
+    sw.add_argument("--mean-area", type=float, default=1.0,
+                    help="mean cell area setting the box, L = sqrt(cells * mean-area)")
     sw.add_argument("--steps", type=int, default=100000, help="recorded steps per point")
     sw.add_argument("--relax", type=int, default=10000, help="relaxation steps per point")
     sw.add_argument("--sample-every", type=int, default=50)

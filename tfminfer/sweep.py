@@ -1,19 +1,24 @@
 """Parameter sweeps of the SPV: a grid of (v0, p0[, dr, a0]) reduced to rheological observables.
 
-Every point of the grid is an independent SPV simulation with its own seed
-(derived from the sweep seed and the point's index, so a point's result does
-not depend on which worker ran it or in what order). A run is relaxed, then
-sampled every ``sample_every`` steps and reduced by :func:`observe` to one row:
+Every point of the grid is an independent SPV simulation in a square box of
+fixed mean cell area ``mean_area`` (so ``a0`` changes the preferred area, not
+the density, as in the paper). Its seed is derived from the sweep seed and the
+point's parameter values, so a point's result depends neither on which worker
+ran it nor on what else is in the grid. A run is relaxed, then sampled every
+``sample_every`` steps and reduced by :func:`observe` to one row:
 
 - ``q``: mean shape index; ``d_eff``: effective diffusivity ``D_s / D_0``;
 - ``sigma_n_int``, ``sigma_n_swim``, ``sigma_n_total``: mean interaction, swim
   and total normal stress (swim stress from unwrapped displacements over a lag
-  of ``10 / dr``, ``tfminfer.stress.swim_stress``);
+  of ``10 / dr``, ``tfminfer.stress.swim_stress``); ``q_err`` and
+  ``sigma_n_*_err`` are block-averaged standard errors within the run
+  (:func:`tfminfer.rheology.block_mean`, 5 blocks);
 - ``tau_m`` and ``eta_eff``: correlation time (1 %) of the interaction shear
-  stress and the Green-Kubo viscosity, NaN with ``*_reached = False`` when the
-  correlation does not decay within the record;
+  stress and the Green-Kubo viscosity, NaN with ``tau_m_reached = False`` when
+  the correlation does not decay within the record;
 - ``tau_traction_euler`` and ``tau_traction_lagrange``: correlation time (2 %)
-  of the x traction averaged over 7 circular patches of radius 0.1 L, fixed in
+  of the paper's ``C_tt = <t_x(t0) t_x(t0 + tau)>`` (no mean removed) of the
+  vertex traction averaged over 7 circular patches of radius 0.1 L, fixed in
   space (Eulerian) or following the cells first inside them (Lagrangian).
 
 :func:`run_sweep` runs the points on local processes or on a
@@ -32,8 +37,7 @@ import numpy as np
 
 from tfminfer.errors import InputError
 
-__all__ = ["SweepSpec", "observe", "patch_tractions", "run_point", "run_sweep",
-           "sample_run"]
+__all__ = ["SweepSpec", "observe", "point_seed", "run_point", "run_sweep", "sample_run"]
 
 _KEY = ("v0", "p0", "dr", "a0", "seed")
 
@@ -49,6 +53,9 @@ class SweepSpec:
     dr, a0 : sequence of float
         Rotational diffusion rates and preferred areas (default one value each).
     n_cells : int
+    mean_area : float
+        Mean cell area ``A_bar`` setting the box, ``L = sqrt(n_cells mean_area)``
+        [length^2]; the same for every point (default 1, the SPV unit).
     n_steps : int
         Recorded steps per point (after ``relax_steps``).
     relax_steps : int
@@ -56,7 +63,9 @@ class SweepSpec:
         Steps between samples of the observables.
     dt : float
     seed : int
-        Sweep seed; point ``k`` uses ``[seed, k]``.
+        Sweep seed; a point's generator is seeded by :func:`point_seed`.
+    options : dict
+        Recorded with the spec (free-form notes); not used by the runs.
     """
 
     v0: tuple = (0.1,)
@@ -64,6 +73,7 @@ class SweepSpec:
     dr: tuple = (1.0,)
     a0: tuple = (1.0,)
     n_cells: int = 100
+    mean_area: float = 1.0
     n_steps: int = 100_000
     relax_steps: int = 10_000
     sample_every: int = 50
@@ -81,6 +91,11 @@ class SweepSpec:
             object.__setattr__(self, name, values)
         for v0, p0, dr, a0 in itertools.product(self.v0, self.p0, self.dr, self.a0):
             Params(v0=v0, p0=p0, dr=dr, a0=a0, dt=self.dt)  # validates every point
+        if isinstance(self.mean_area, bool) or not isinstance(self.mean_area, (int, float)) \
+                or not np.isfinite(self.mean_area) or self.mean_area <= 0:
+            raise InputError(f"sweep mean_area must be a finite number > 0; got "
+                             f"{self.mean_area!r}")
+        object.__setattr__(self, "mean_area", float(self.mean_area))
         for name, low in (("n_cells", 16), ("n_steps", 1), ("relax_steps", 0),
                           ("sample_every", 1)):
             value = getattr(self, name)
@@ -92,35 +107,25 @@ class SweepSpec:
                              "longer (at least 20 samples)")
 
     def points(self):
-        """Every grid point as a dict with its seed, in a fixed order."""
+        """Every grid point as a dict of its parameters and the sweep seed, in a fixed order."""
         grid = itertools.product(self.v0, self.p0, self.dr, self.a0)
-        return [{"v0": v0, "p0": p0, "dr": dr, "a0": a0, "seed": k}
-                for k, (v0, p0, dr, a0) in enumerate(grid)]
+        return [{"v0": v0, "p0": p0, "dr": dr, "a0": a0, "seed": self.seed}
+                for v0, p0, dr, a0 in grid]
 
 
-def patch_tractions(network, vertex_tractions, centres, radius, *, cells=None):
-    """Mean vertex traction in circular patches, ``(P, 2)``.
+def point_seed(point):
+    """Seed entropy of one point: the sweep seed and the parameters in units of 1e-9.
 
-    Eulerian (``cells=None``): the vertices within ``radius`` of each centre
-    (minimum image). Lagrangian: the vertices of the given cells of each patch
-    (a list of cell-index arrays).
+    Integer-valued so that ``numpy.random.default_rng`` accepts it; the same
+    parameters give the same stream whatever grid they belong to.
     """
-    from tfminfer.network import minimum_image
+    return [int(point["seed"])] + [int(round(point[k] * 1e9)) for k in ("v0", "p0", "dr", "a0")]
 
-    out = np.zeros((len(centres), 2))
-    for k, centre in enumerate(centres):
-        if cells is None:
-            d = minimum_image(network.vertices - centre, network.box)
-            chosen = np.hypot(d[:, 0], d[:, 1]) <= radius
-            idx = np.flatnonzero(chosen)
-        else:
-            owner = network.cell_of_corner
-            idx = np.unique(network.cell_vertices[np.isin(owner, cells[k])])
-        if idx.size:
-            out[k] = vertex_tractions[idx].mean(axis=0)
-        else:
-            out[k] = np.nan
-    return out
+
+def _lagrangian_vertices(network, cells):
+    """Vertices of the given cells, one array per patch."""
+    owner = network.cell_of_corner
+    return [np.unique(network.cell_vertices[np.isin(owner, c)]) for c in cells]
 
 
 def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
@@ -135,16 +140,14 @@ def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
         ``disp``, ``pol (F, N, 2)``, ``areas``, ``perims (F, N)``, ``stress
         (F, 2, 2)``, ``euler``, ``lagrange (F, P, 2)``.
     """
-    from tfminfer import spv
+    from tfminfer import rheology, spv
     from tfminfer import stress as st
     from tfminfer.synthetic.tractions import vertex_tractions
 
     box = state.box
     radius = 0.1 * float(np.sqrt(np.prod(box)))
     centres = rng.random((n_patches, 2)) * box
-    d0 = state.positions
-    start_cells = [np.flatnonzero(np.hypot(*(np.mod(d0 - c + box / 2, box) - box / 2).T)
-                                  <= radius) for c in centres]
+    start_cells = rheology.patch_members(state.positions, centres, radius, box=box)
     samples = {"disp": [], "pol": [], "areas": [], "perims": [], "stress": [],
                "euler": [], "lagrange": []}
 
@@ -157,8 +160,10 @@ def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
         samples["areas"].append(shape.areas)
         samples["perims"].append(shape.perimeters)
         samples["stress"].append(st.tissue_stress(net, shape.stress).tensor)
-        samples["euler"].append(patch_tractions(net, t, centres, radius))
-        samples["lagrange"].append(patch_tractions(net, t, centres, radius, cells=start_cells))
+        euler = rheology.patch_members(net.vertices, centres, radius, box=net.box)
+        samples["euler"].append(rheology.patch_means(t, euler))
+        samples["lagrange"].append(rheology.patch_means(t, _lagrangian_vertices(net,
+                                                                                 start_cells)))
 
     spv.run(state, params, n_steps, on_chunk=sample, chunk=sample_every)
     return {k: np.array(v) for k, v in samples.items()}
@@ -170,17 +175,28 @@ def run_point(point, spec: SweepSpec) -> dict:
 
     params = spv.Params(v0=point["v0"], p0=point["p0"], dr=point["dr"], a0=point["a0"],
                         dt=spec.dt)
-    rng = np.random.default_rng([spec.seed, point["seed"]])
-    state = spv.init(spec.n_cells, params, rng=rng)
+    rng = np.random.default_rng(point_seed(point))
+    state = spv.init(spec.n_cells, params, rng=rng,
+                     box=float(np.sqrt(spec.n_cells * spec.mean_area)))
     state = spv.run(state, params, spec.relax_steps)
     samples = sample_run(state, params, spec.n_steps, sample_every=spec.sample_every, rng=rng)
     row = dict(point)
     row.update(observe(samples, params=params, frame_interval=spec.sample_every * spec.dt,
                        area=float(np.prod(state.box))))
-    row.update({"n_cells": spec.n_cells, "n_steps": spec.n_steps,
+    row.update({"n_cells": spec.n_cells, "area": float(np.prod(state.box)),
+                "n_steps": spec.n_steps,
                 "relax_steps": spec.relax_steps, "sample_every": spec.sample_every,
                 "dt": spec.dt})
     return row
+
+
+def _mean_err(series):
+    """Mean and block error; the error is NaN when the series is too short for 5 blocks."""
+    from tfminfer import rheology
+
+    if len(series) < 5:
+        return float(np.mean(series)), np.nan
+    return rheology.block_mean(series)
 
 
 def observe(samples, *, params, frame_interval, area) -> dict:
@@ -202,7 +218,8 @@ def observe(samples, *, params, frame_interval, area) -> dict:
     from tfminfer import stress as st
 
     n_frames = len(samples["disp"])
-    q = float(np.mean(rheology.shape_index_series(samples["areas"], samples["perims"])))
+    q, q_err = rheology.block_mean(rheology.shape_index_series(samples["areas"],
+                                                               samples["perims"]))
     lags, msd = rheology.msd(samples["disp"], frame_interval=frame_interval)
     try:
         d_eff = rheology.effective_diffusivity(lags, msd, v0=params.v0, dr=params.dr).d_eff \
@@ -214,11 +231,17 @@ def observe(samples, *, params, frame_interval, area) -> dict:
     if lag < n_frames and params.v0 > 0:
         swim = st.swim_stress(samples["pol"], samples["disp"], v0=params.v0, mu=params.mu,
                               total_area=area, lag=lag)
-        sigma_swim = float(np.mean(st.stress_components(swim)[0]))
+        swim_n = st.stress_components(swim)[0]
+        sigma_swim, swim_err = _mean_err(swim_n)
+        # the error of the sum from the aligned sum series: int and swim fluctuations correlate
+        total_err = _mean_err(normal[lag:] + swim_n)[1]
     else:
-        sigma_swim = np.nan
-    row = {"q": q, "d_eff": d_eff, "sigma_n_int": float(normal.mean()),
-           "sigma_n_swim": sigma_swim, "sigma_n_total": float(normal.mean()) + sigma_swim}
+        sigma_swim, swim_err, total_err = np.nan, np.nan, np.nan
+    sigma_int, int_err = rheology.block_mean(normal)
+    row = {"q": q, "q_err": q_err, "d_eff": d_eff,
+           "sigma_n_int": sigma_int, "sigma_n_int_err": int_err,
+           "sigma_n_swim": sigma_swim, "sigma_n_swim_err": swim_err,
+           "sigma_n_total": sigma_int + sigma_swim, "sigma_n_total_err": total_err}
     if params.v0 > 0 and params.dr > 0:
         gk = rheology.green_kubo_viscosity(shear, dt=frame_interval, area=area, v0=params.v0,
                                            dr=params.dr, mu=params.mu)
@@ -228,8 +251,7 @@ def observe(samples, *, params, frame_interval, area) -> dict:
     else:
         row.update({"tau_m": np.nan, "tau_m_reached": False, "eta_eff": np.nan})
     for frame_name in ("euler", "lagrange"):
-        tx = samples[frame_name][:, :, 0]  # (F, P)
-        corr = np.nanmean(rheology.autocorrelation(tx, subtract_mean=True), axis=1)
+        corr = rheology.traction_autocorrelation(samples[frame_name])
         t = np.arange(corr.size) * frame_interval
         ct = rheology.correlation_time(t, corr, threshold=rheology.TRACTION_THRESHOLD)
         row[f"tau_traction_{frame_name}"] = np.nan if ct.value is None else ct.value
@@ -243,10 +265,16 @@ def _read_done(path):
     if not path.exists():
         return pd.DataFrame()
     try:
-        return pd.read_csv(path)
+        table = pd.read_csv(path)
     except Exception as exc:  # a corrupt table must not be silently overwritten
         raise InputError(f"{path}: not a readable sweep table ({exc}); move it away to start "
                          "afresh") from None
+    missing = [k for k in _KEY if k not in table.columns]
+    if missing:
+        raise InputError(f"{path}: not a sweep table (no column {', '.join(missing)}); move it "
+                         "away or choose another output file")
+    # "%.10g" writes 4.0 as 4: read the parameters back as floats whatever the grid holds
+    return table.astype({k: float for k in ("v0", "p0", "dr", "a0")})
 
 
 def _write(path, rows):
