@@ -15,7 +15,7 @@ import scipy.io
 import tifffile
 
 from tests.test_traction import write_mat73
-from tfminfer import InputError
+from tfminfer import InputError, rheology
 from tfminfer.cli import main
 from tfminfer.demo import agreement
 from tfminfer.pipeline import coarsen, run
@@ -144,6 +144,26 @@ def test_run_segments_tracks_and_is_reproducible(experiment, tmp_path):
     assert score["tissue_sigma_n"] == pytest.approx(score["tissue_sigma_n_true"], rel=0.15)
     with tifffile.TiffFile(tmp_path / "a" / "sigma_n.tif") as tif:
         assert tif.asarray().dtype == np.float32 and tif.asarray().shape[0] == 3
+    # The exported tables feed the rheology directly: frame times and tracked centroids.
+    tissue = pd.read_csv(tmp_path / "a" / "tissue.csv")
+    time = next(c for c in tissue.columns if c.startswith("time_"))
+    assert rheology.uniform_interval(tissue[time]) == pytest.approx(0.5)
+    xy = cells[[next(c for c in cells.columns if c.startswith(f"centroid_{a}_"))
+                for a in "xy"]].to_numpy()
+    _, tracks = rheology.track_array(cells["frame"].to_numpy(), cells["track_id"].to_numpy(),
+                                       xy)
+    lags, m = rheology.msd(tracks, times=tissue[time])
+    # lag 1 by hand: every track present in two consecutive frames, each pair once
+    direct = []
+    for k in (0, 1):
+        a = cells[cells.frame == k].set_index("track_id")
+        b = cells[cells.frame == k + 1].set_index("track_id")
+        common = a.index.intersection(b.index)
+        cols = [c for c in cells.columns if c.startswith("centroid_")]
+        direct.append(((b.loc[common, cols].to_numpy() - a.loc[common, cols].to_numpy()) ** 2)
+                      .sum(axis=1))
+    assert lags[1] == pytest.approx(0.5)
+    assert m[1] == pytest.approx(np.concatenate(direct).mean(), rel=1e-9)
 
 
 @pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
