@@ -4,13 +4,14 @@ A design that fits about an hour on 2 cores (the report
 ``docs/validation/rheology.md`` says what is reduced against the paper):
 
 - main grid: 10 ``v0`` x 10 ``p0`` with :func:`tfminfer.sweep.run_sweep`, 100
-  cells, ``dr = 1``, 10^5 steps per point, two seeds (two resumable tables;
-  the first one's wall time is the issue's 10 x 10 speed figure);
-- C_ss(tau) and C_tt(tau) curves at one ``p0`` for several ``v0`` (own loop that
-  keeps the series, longer runs);
+  cells, ``dr = 1``, 10^5 steps per point, three seeds (resumable tables; the
+  first one's wall time is the issue's 10 x 10 speed figure);
+- the same grid at 5 x 10^5 steps (T = 5000), one seed, for the correlation
+  times of Fig 4 and the SI, and as a record-length check of the main grid;
+- C_ss(tau) and C_tt(tau) curves at one ``p0`` for several ``v0`` over
+  T = 10^4 (own loop that keeps the series);
 - ``A0`` at ``v0 = 0.2`` (run_sweep, the box fixed at mean area 1);
-- the normal stresses at the paper's ``D_r = 0.1``, and a record-length check
-  at 3x the main record on a subset.
+- the normal stresses at the paper's ``D_r = 0.1``.
 
 Usage::
 
@@ -42,13 +43,13 @@ V0 = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.45, 0.6, 0.9, 1.2)
 P0 = (3.4, 3.5, 3.6, 3.65, 3.7, 3.75, 3.8, 3.85, 3.9, 4.0)
 MAIN = dict(v0=V0, p0=P0, dr=(1.0,), a0=(1.0,), n_cells=100, n_steps=100_000,
             relax_steps=5_000, sample_every=50, dt=0.01)
-SEEDS = (0, 1)
+SEEDS = (0, 1, 2)
 CURVE_P0 = 3.5
 CURVE_V0 = (0.05, 0.2, 0.45, 0.9, 1.2)
-CURVE_RUN = dict(n_cells=100, n_steps=200_000, relax_steps=5_000, sample_every=50, dt=0.01)
+CURVE_RUN = dict(n_cells=100, n_steps=1_000_000, relax_steps=5_000, sample_every=50, dt=0.01)
 A0 = dict(v0=(0.2,), p0=(3.6, 3.7, 3.8, 3.9, 4.0), a0=(0.8, 1.0, 1.2), n_steps=30_000)
 DR01 = dict(v0=(0.2, 0.5, 1.0), p0=(3.4, 3.7, 4.0), dr=(0.1,))  # the paper's Fig 3 D_r
-LONG = dict(v0=(0.05, 0.2, 0.6), p0=(3.5, 3.7, 3.85), n_steps=300_000)  # record length x3
+LONG = dict(n_steps=500_000)  # the main grid over a 5x longer record
 
 
 def _spec(seed, **over):
@@ -101,8 +102,15 @@ def _series_job(args):
 
 
 def _series_jobs():
-    return [(f"curve_v{v0:g}_p{CURVE_P0:g}", dict(v0=v0, p0=CURVE_P0, seed=0, run=CURVE_RUN))
-            for v0 in CURVE_V0]
+    return [(_curve_name(v0), dict(v0=v0, p0=CURVE_P0, seed=0, run=CURVE_RUN)) for v0 in CURVE_V0]
+
+
+def _curve_name(v0):
+    return f"curve_v{v0:g}_p{CURVE_P0:g}_T{CURVE_RUN['n_steps'] * CURVE_RUN['dt']:g}"
+
+
+def _long_name(seed):
+    return f"long_T{LONG['n_steps'] * MAIN['dt']:g}_seed{seed}.csv"
 
 
 def _load_series(name):
@@ -138,19 +146,19 @@ def simulate(workers=2):
 
     stage("main grid 10 x 10, 1e5 steps, seed 0",
           lambda: run_sweep(_spec(0), out=CACHE / "main_seed0.csv", workers=workers))
-    stage("C_ss / C_tt curve runs", series)
+    stage("C_ss / C_tt curve runs, T = 1e4", series)
     stage("A0 at fixed mean area",
           lambda: run_sweep(_spec(0, **A0), out=CACHE / "a0_seed0.csv", workers=workers))
-    for seed in SEEDS[1:]:
-        stage(f"main grid 10 x 10, 1e5 steps, seed {seed}",
-              lambda seed=seed: run_sweep(_spec(seed), out=CACHE / f"main_seed{seed}.csv",
-                                          workers=workers))
     for seed in SEEDS:
         stage(f"normal stress at D_r = 0.1, seed {seed}",
               lambda seed=seed: run_sweep(_spec(seed, **DR01), out=CACHE / f"dr0.1_seed{seed}.csv",
                                           workers=workers))
-    stage("record-length check T = 3000",
-          lambda: run_sweep(_spec(0, **LONG), out=CACHE / "long_seed0.csv", workers=workers))
+    for seed in SEEDS[1:]:
+        stage(f"main grid 10 x 10, 1e5 steps, seed {seed}",
+              lambda seed=seed: run_sweep(_spec(seed), out=CACHE / f"main_seed{seed}.csv",
+                                          workers=workers))
+    stage("long grid 10 x 10, 5e5 steps, seed 0",
+          lambda: run_sweep(_spec(0, **LONG), out=CACHE / _long_name(0), workers=workers))
     return log
 
 
@@ -189,9 +197,9 @@ def _md_table(header, rows):
 def _error(sel, col):
     """Statistical error of the seed mean of ``col`` at one point.
 
-    Half the seed difference (the standard error of a two-seed mean), or the
-    within-run block error / sqrt(n) when that is larger: two seeds can agree by
-    chance. NaN for one run without a block error.
+    The seed-to-seed standard error ``std / sqrt(n)``, or the within-run block
+    error / sqrt(n) when that is larger: a few seeds can agree by chance. NaN for
+    one run without a block error.
     """
     vals = sel[col].to_numpy(float)
     spread = np.std(vals, ddof=1) / np.sqrt(len(vals)) if len(vals) > 1 else np.nan
@@ -199,6 +207,19 @@ def _error(sel, col):
         block = float(np.sqrt(np.nanmean(sel[f"{col}_err"].to_numpy(float) ** 2) / len(vals)))
         return float(np.nanmax([spread, block]))
     return float(spread)
+
+
+def _along_p0(table, col, p0s, **where):
+    """``col`` at each p0 of ``p0s`` for the rows matching ``where``; NaN where missing."""
+    sel = table
+    for k, v in where.items():
+        sel = sel[sel[k] == v]
+    return sel.groupby("p0")[col].mean().reindex(p0s).to_numpy(float)
+
+
+def _curves(table, col, key, values, p0s):
+    """Curves for plot.curve: one per value of ``key``, aligned on ``p0s``."""
+    return {f"{key}={v:g}": _along_p0(table, col, p0s, **{key: v}) for v in values}
 
 
 def _grid_table(table, col, fmt=".3g", reached=None):
@@ -256,6 +277,9 @@ def report():
 
     main = load("main_seed*.csv")
     small = _seed_mean(main)
+    long = load(_long_name("*"))
+    # correlation times come from the longest records there are
+    slow = _seed_mean(long) if not long.empty else small
     figs = {}
 
     def save(fig, name):
@@ -282,12 +306,10 @@ def report():
         plot.phase_diagram(small, col, ax=axs[0, k], cmap="RdBu_r", vmin=-m, vmax=m,
                            label=col)
         axs[0, k].set_title(title + " (red contractile)")
-        shown = [v for v in sorted(small.v0.unique())][::2]
-        ys = {f"v0={v:g}": small[small.v0 == v].sort_values("p0")[col].values for v in shown}
-        errs = {f"v0={v:g}": small[small.v0 == v].sort_values("p0")[f"{col}_se"].values
-                for v in shown}
-        plot.curve(sorted(small.p0.unique()), ys, ax=axs[1, k], xlabel="p0", ylabel=col,
-                   errors=errs)
+        shown = sorted(small.v0.unique())[::2]
+        p0s = sorted(small.p0.unique())
+        plot.curve(p0s, _curves(small, col, "v0", shown, p0s), ax=axs[1, k], xlabel="p0",
+                   ylabel=col, errors=_curves(small, f"{col}_se", "v0", shown, p0s))
         axs[1, k].axhline(0, color="k", lw=0.7)
     save(fig, "normal_stress")
 
@@ -296,7 +318,7 @@ def report():
     traction_curves = {}
     curve_rows = []
     for v0 in CURVE_V0:
-        got = _load_series(f"curve_v{v0:g}_p{CURVE_P0:g}")
+        got = _load_series(_curve_name(v0))
         if got is None:
             continue
         row, ser = got
@@ -315,10 +337,11 @@ def report():
         plot.correlation_curves(curves, ax=axs[0], logx=True)
         axs[0].axhline(0.01, color="grey", ls=":", lw=0.8)
         axs[0].set_title(rf"$C_{{ss}}(\tau)/C_{{ss}}(0)$ at p0 = {CURVE_P0:g}")
-    plot.phase_diagram(small, "tau_m", ax=axs[1], log=True, label=r"$\tau_m$")
-    axs[1].set_title(r"$\tau_m$ (hatched: not reached in the record)")
-    plot.phase_diagram(small, "eta_eff", ax=axs[2], log=True, label=r"$\eta_\mathrm{eff}$")
-    axs[2].set_title(r"$\eta_\mathrm{eff}$ (hatched: not reached)")
+    t_slow = (LONG if not long.empty else MAIN)["n_steps"] * MAIN["dt"]
+    plot.phase_diagram(slow, "tau_m", ax=axs[1], log=True, label=r"$\tau_m$")
+    axs[1].set_title(rf"$\tau_m$, T = {t_slow:g} (hatched: not reached)")
+    plot.phase_diagram(slow, "eta_eff", ax=axs[2], log=True, label=r"$\eta_\mathrm{eff}$")
+    axs[2].set_title(rf"$\eta_\mathrm{{eff}}$, T = {t_slow:g} (hatched: not reached)")
     save(fig, "viscosity")
 
     fig, axs = plt.subplots(2, 2, figsize=(11, 8), layout="constrained")
@@ -334,10 +357,10 @@ def report():
     save(fig, "traction_curves")
     fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     for k, frame in enumerate(("euler", "lagrange")):
-        plot.phase_diagram(small, f"tau_traction_{frame}", ax=axs[k], log=True,
+        plot.phase_diagram(slow, f"tau_traction_{frame}", ax=axs[k], log=True,
                            label=r"$\tau_{tt}$")
-        axs[k].set_title(f"{frame.capitalize()} traction correlation time (2 %)",
-                         fontsize="medium")
+        axs[k].set_title(f"{frame.capitalize()} traction correlation time (2 %), "
+                         f"T = {t_slow:g}", fontsize="medium")
     save(fig, "traction_maps")
 
     # (e) A0 at fixed mean area
@@ -345,11 +368,9 @@ def report():
     if not a0.empty:
         fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
         for ax, col in zip(axs, ("q", "sigma_n_int"), strict=True):
-            ys = {f"A0={a:g}": a0[a0.a0 == a].sort_values("p0")[col].values
-                  for a in sorted(a0.a0.unique())}
-            er = {f"A0={a:g}": a0[a0.a0 == a].sort_values("p0")[f"{col}_err"].values
-                  for a in sorted(a0.a0.unique())}
-            plot.curve(sorted(a0.p0.unique()), ys, ax=ax, xlabel="p0", ylabel=col, errors=er)
+            p0s, a0s = sorted(a0.p0.unique()), sorted(a0.a0.unique())
+            plot.curve(p0s, _curves(a0, col, "a0", a0s, p0s), ax=ax, xlabel="p0", ylabel=col,
+                       errors=_curves(a0, f"{col}_err", "a0", a0s, p0s))
             if col == "q":
                 ax.axhline(Q_STAR, color="k", ls="--", lw=0.8)
             ax.set_title(f"{col}, v0 = {A0['v0'][0]:g}, mean cell area 1")
@@ -360,15 +381,12 @@ def report():
         dmean = _seed_mean(dr01)
         fig, axs = plt.subplots(1, 3, figsize=(15, 3.9), layout="constrained")
         for ax, col in zip(axs, ("sigma_n_int", "sigma_n_swim", "sigma_n_total"), strict=True):
-            ys = {f"v0={v:g}": dmean[dmean.v0 == v].sort_values("p0")[col].values
-                  for v in sorted(dmean.v0.unique())}
-            er = {f"v0={v:g}": dmean[dmean.v0 == v].sort_values("p0")[f"{col}_se"].values
-                  for v in sorted(dmean.v0.unique())}
-            plot.curve(sorted(dmean.p0.unique()), ys, ax=ax, xlabel="p0", ylabel=col, errors=er)
+            p0s, v0s = sorted(dmean.p0.unique()), sorted(dmean.v0.unique())
+            plot.curve(p0s, _curves(dmean, col, "v0", v0s, p0s), ax=ax, xlabel="p0",
+                       ylabel=col, errors=_curves(dmean, f"{col}_se", "v0", v0s, p0s))
             ax.axhline(0, color="k", lw=0.7)
             ax.set_title(f"{col}, D_r = 0.1")
         save(fig, "normal_stress_dr01")
-    long = load("long_seed*.csv")
     # run settings are in the report's design table; the rows keep parameters and observables
     drop = ["n_cells", "relax_steps", "sample_every", "dt", "area"]
     parts = [main.assign(table="main")]
@@ -376,11 +394,12 @@ def report():
         if not tab.empty:
             parts.append(tab.assign(table=name))
     allrows = pd.concat(parts, ignore_index=True)
-    csv_text = allrows.drop(columns=drop).to_csv(index=False, float_format="%.5g")
+    csv_text = allrows.drop(columns=drop, errors="ignore").to_csv(index=False,
+                                                                  float_format="%.5g")
     keep_csv = len(csv_text.encode()) < 200_000
     if keep_csv:
         (DOCS / "rheology_sweep.csv").write_text(csv_text)
-    _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01)
+    _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01)
 
 
 def _timing():
@@ -390,11 +409,11 @@ def _timing():
     out = {}
     for line in path.read_text().strip().splitlines():
         name, sec = line.split("\t")
-        out[name] = float(sec)  # the last run of a stage wins (an interrupted run is resumed)
+        out[name] = out.get(name, 0.0) + float(sec)  # a resumed stage adds its runs
     return out
 
 
-def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
+def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01):
     timing = _timing()
     v0s, p0s = sorted(small.v0.unique()), sorted(small.p0.unique())
     n_seeds = main.groupby(["v0", "p0"]).size()
@@ -418,27 +437,32 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
          f"{MAIN['n_cells']} cells, T = {T:g} recorded (after {MAIN['relax_steps'] * MAIN['dt']:g} "
          "relaxation), **D_r = 1**"],
         ["Fig 3 at the paper's D_r", "D_r = 0.1",
-         f"D_r = 0.1 on v0 {DR01['v0']} x p0 {DR01['p0']}, 2 seeds, T = {T:g}"],
+         f"D_r = 0.1 on v0 {DR01['v0']} x p0 {DR01['p0']}, {len(SEEDS)} seeds, T = {T:g}"],
         ["Fig 4 (C_ss, tau_m, eta)", "100 cells, T = 40000, D_r = 1",
-         f"grid: T = {T:g}; curves at p0 = {CURVE_P0:g}: T = {T_curve:g}"],
-        ["SI traction_corr", "100 cells, T = 10000, D_r = 1", f"the grid runs, T = {T:g}"],
+         f"the grid at T = {T_long:g} (seed 0) and T = {T:g} (all seeds); curves at "
+         f"p0 = {CURVE_P0:g}: T = {T_curve:g}"],
+        ["SI traction_corr", "100 cells, T = 10000, D_r = 1",
+         f"the grid at T = {T_long:g} (seed 0) and T = {T:g}"],
         ["SI A0", "400 cells, T = 1000, v0 = 0.2",
          f"100 cells, T = {A0['n_steps'] * MAIN['dt']:g}, A0 {A0['a0']} x p0 {A0['p0']}"],
-        ["record-length check", "–", f"{len(LONG['v0']) * len(LONG['p0'])} grid points again "
-                                     f"at T = {T_long:g}, seed 0"],
+        ["record-length check", "–", f"T = {T:g} against T = {T_long:g} at every grid point, "
+                                     "seed 0"],
         ["box, dt, sampling", "L = sqrt(N)", f"L = sqrt(N) (mean cell area 1) everywhere; "
                                              f"dt = {MAIN['dt']}, sampled every "
                                              f"{MAIN['sample_every']} steps "
                                              f"({MAIN['sample_every'] * MAIN['dt']:g} time units)"]
     ]))
     w("")
-    w(f"Consequences: the grid record (T = {T:g}) is 10–40x shorter than the paper's Fig 4 and "
-      "SI runs, so (i) a correlation time is reported only if C/C(0) drops below its threshold "
-      "within the record, else *not reached* (n.r.): 'diverged' here means 'longer than the "
-      f"record', and values approaching T/2 = {T / 2:g} are unreliable; (ii) D_eff below ~1e-3 "
-      "cannot be told from 0 (the caged MSD plateau dominates the fit); (iii) D_r = 1 instead "
-      "of 0.1 on the normal-stress maps lowers the swim stress (swim pressure ∝ v0²/D_r for "
-      "free particles), which is why D_r = 0.1 is run separately.\n")
+    w(f"Consequences: the records (T = {T:g} and {T_long:g}) are up to 40x shorter than the "
+      f"paper's Fig 4 and SI runs, so (i) a correlation time is reported only if C/C(0) drops "
+      f"below its threshold within the record, else *not reached* (n.r.): 'diverged' here "
+      f"means 'longer than the record', and values approaching T/2 are unreliable; (ii) D_eff "
+      f"below ~1e-3 cannot be told from 0 (the caged MSD plateau dominates the fit); (iii) D_r"
+      f" = 1 instead of 0.1 on the normal-stress maps lowers the swim stress (swim pressure ∝ "
+      f"v0²/D_r for free particles), which is why D_r = 0.1 is run separately.\n")
+    w("The T = " + f"{T_long:g} grid and the curve runs use the seed-0 points' seeds: they "
+      "continue the seed-0 trajectories of the main grid (same initial state and noise), so "
+      "they test the record length, and are not extra samples.\n")
     w("**Errors.** `a ± b`: mean over the seeds ± its standard error, taken as the larger of "
       "the seed-to-seed standard error and the within-run block error "
       "(`tfminfer.rheology.block_mean`, 5 blocks) / sqrt(seeds). `x (k/n)`: only k of n "
@@ -457,25 +481,31 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
     w("**Paper:** the boundary from q = 3.813 coincides with the vanishing of D_eff "
       "(Bi et al. 2016). PHYSICS.md: q* ≈ 3.813 is a finite-activity crossover, and D_eff = "
       "1e-3 needs ≥ 1e5 steps.\n")
+    # q from all seeds; D_eff from the longest record, where 1e-3 is best resolved
     rows, agree = [], []
     for v0 in v0s:
         sel = small[small.v0 == v0].sort_values("p0")
+        dsel = slow[slow.v0 == v0].sort_values("p0")
         pq = _crossing(sel.p0, sel.q, Q_STAR)
-        pd3 = _crossing(sel.p0, sel.d_eff, 1e-3, logy=True)
-        pd2 = _crossing(sel.p0, sel.d_eff, 1e-2, logy=True)
+        pd3 = _crossing(dsel.p0, dsel.d_eff, 1e-3, logy=True)
+        pd2 = _crossing(dsel.p0, dsel.d_eff, 1e-2, logy=True)
         rows.append([f"{v0:g}", _fmt_list(pq), _fmt_list(pd3), _fmt_list(pd2),
-                     _fmt(sel.d_eff.min(), ".2g"), _fmt(sel.d_eff.max(), ".2g")])
+                     _fmt(dsel.d_eff.min(), ".2g"), _fmt(dsel.d_eff.max(), ".2g")])
         if pq and pd3:
             agree.append((v0, pq[-1], pd3[-1]))
-    w(_md_table(["v0", "p0 at q = 3.813", "p0 at D_eff = 1e-3", "p0 at D_eff = 1e-2",
-                 "min D_eff", "max D_eff"], rows))
+    t_d = T_long if not long.empty else T
+    w(_md_table(["v0", f"p0 at q = 3.813 (T = {T:g})", f"p0 at D_eff = 1e-3 (T = {t_d:g})",
+                 "p0 at D_eff = 1e-2", "min D_eff", "max D_eff"], rows))
     w("\n(– : no crossing inside the p0 range; several numbers: the curve crosses several "
       "times, i.e. it is not monotonic in p0 within the noise.) q per point:\n")
     w(_grid_table(main, "q", ".4f"))
-    w("\nD_eff per point (± half the seed difference):\n")
+    w("\nD_eff per point (T = " + f"{T:g}, ± seed standard error):\n")
     w(_grid_table(main, "d_eff", ".2g"))
+    if not long.empty:
+        w(f"\nD_eff per point (T = {T_long:g}, seed 0):\n")
+        w(_grid_table(long, "d_eff", ".2g"))
     w(f"\n![phase]({'figures/' + figs['phase']})\n")
-    w("**Verdict:** " + _verdict_a(small, rows, agree) + "\n")
+    w("**Verdict:** " + _verdict_a(small, slow, rows, agree) + "\n")
 
     # (b)
     w("## (b) Normal stresses (Fig 3, SI int_swim)\n")
@@ -516,18 +546,25 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
                       _fmt(r['tau_traction_lagrange']) if r['tau_traction_lagrange_reached']
                       else "n.r."] for r in curve_rows]))
         w(f"\n(curve runs: T = {T_curve:g}, one seed)\n")
-    w("tau_m on the grid:\n")
-    w(_grid_table(main, "tau_m", ".3g", reached="tau_m_reached"))
-    w("\neta_eff on the grid:\n")
-    w(_grid_table(main, "eta_eff", ".3g", reached="tau_m_reached"))
-    w(f"\n![viscosity]({'figures/' + figs['viscosity']})\n")
-    w("**Verdict:** " + _verdict_c(small, curve_rows) + "\n")
+    for tab, what in ((slow, f"T = {T_long:g}, seed 0"), (main, f"T = {T:g}, all seeds")):
+        if tab is slow and long.empty:
+            continue
+        src = long if tab is slow else main
+        w(f"tau_m on the grid ({what}):\n")
+        w(_grid_table(src, "tau_m", ".3g", reached="tau_m_reached"))
+        w(f"\neta_eff on the grid ({what}):\n")
+        w(_grid_table(src, "eta_eff", ".3g", reached="tau_m_reached"))
+        w("")
+    w(f"![viscosity]({'figures/' + figs['viscosity']})\n")
+    w("**Verdict:** " + _verdict_c(slow, curve_rows) + "\n")
     if not long.empty:
-        w(f"### Record-length check: T = {T:g} versus T = {T_long:g} (seed 0, same points)\n")
+        w(f"### Record-length check: T = {T:g} versus T = {T_long:g} (seed 0, every point)\n")
         w("If 'not reached' were only the record length, the longer runs would reach it; "
-          "where tau_m grows with T the 1 % level sits in the noise of C/C(0).\n")
+          "where tau_m grows with T the 1 % level sits in the noise of C/C(0). Points whose "
+          "status changes with the record:\n")
+        rows = _long_check(main, long)
         w(_md_table(["v0", "p0", f"q ({T:g} / {T_long:g})", "D_eff", "tau_m", "tau_tt Lagrange",
-                     "tau_tt Euler"], _long_check(main, long)))
+                     "tau_tt Euler"], rows) if rows else "(none)")
         w("")
         w("**Record length:** " + _verdict_long(main, long) + "\n")
 
@@ -538,9 +575,10 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
       "it, more clearly in the Lagrangian frame, where the Eulerian frame has a second time "
       "scale from cells crossing the patch. The sweep uses exactly this estimator "
       "(`tfminfer.rheology.traction_autocorrelation`).\n")
+    src, what = (long, f"T = {T_long:g}, seed 0") if not long.empty else (main, f"T = {T:g}")
     for frame in ("euler", "lagrange"):
-        w(f"`tau_traction_{frame}`:\n")
-        w(_grid_table(main, f"tau_traction_{frame}", ".3g",
+        w(f"`tau_traction_{frame}` ({what}):\n")
+        w(_grid_table(src, f"tau_traction_{frame}", ".3g",
                       reached=f"tau_traction_{frame}_reached"))
         w("")
     if curve_rows:
@@ -562,7 +600,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
         w("")
     w(f"![traction curves]({'figures/' + figs['traction_curves']})\n")
     w(f"![traction maps]({'figures/' + figs['traction_maps']})\n")
-    w("**Verdict:** " + _verdict_d(small) + "\n")
+    w("**Verdict:** " + _verdict_d(slow) + "\n")
 
     # (e)
     w("## (e) A0 does not affect the transition (SI A0)\n")
@@ -574,11 +612,12 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
       "so the q differences below are sample-to-sample scatter.\n")
     if not a0.empty:
         a0s = sorted(a0.a0.unique())
+        p0s = sorted(a0.p0.unique())
+        q = {a: _along_p0(a0, "q", p0s, a0=a) for a in a0s}
+        sn = {a: _along_p0(a0, "sigma_n_int", p0s, a0=a) for a in a0s}
         w(_md_table(["p0"] + [f"q, A0={a:g}" for a in a0s] + [f"σ_n^int, A0={a:g}" for a in a0s],
-                    [[f"{p0:g}"] + [_fmt(float(a0[(a0.p0 == p0) & (a0.a0 == a)].q.iloc[0]), ".4f")
-                                    for a in a0s]
-                     + [_fmt(float(a0[(a0.p0 == p0) & (a0.a0 == a)].sigma_n_int.iloc[0]), ".4g")
-                        for a in a0s] for p0 in sorted(a0.p0.unique())]))
+                    [[f"{p0:g}"] + [_fmt(q[a][i], ".4f") for a in a0s]
+                     + [_fmt(sn[a][i], ".4g") for a in a0s] for i, p0 in enumerate(p0s)]))
         w(f"\n![a0]({'figures/' + figs['a0']})\n")
     w("**Verdict:** " + _verdict_e(a0) + "\n")
     w("## Files\n")
@@ -610,8 +649,11 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, dr01):
 
 
 # ---- verdicts: computed from the numbers, with the criterion stated ---------------------------
-def _verdict_a(small, rows, agree):
+def _verdict_a(small, slow, rows, agree):
     n_q = sum(r[1] != "–" for r in rows)
+    small = small.merge(slow[["v0", "p0", "tau_m_reached", "d_eff"]], on=["v0", "p0"],
+                        how="left", suffixes=("_short", ""))
+    small["tau_m_reached"] = small["tau_m_reached"].fillna(small["tau_m_reached_short"])
     arrested = small[~small.tau_m_reached.astype(bool)]
     flowing = small[small.tau_m_reached.astype(bool)]
     txt = f"q = 3.813 is crossed inside the p0 range at {n_q}/{len(rows)} speeds. "
@@ -629,7 +671,7 @@ def _verdict_a(small, rows, agree):
     if len(liquid):
         txt += (f"above q = 3.833 ({len(liquid)} points) D_eff ≥ {liquid.d_eff.min():.2g} "
                 f"(median {liquid.d_eff.median():.2g}). ")
-    spacing = np.diff(sorted(small.p0.unique())).min()
+    spacing = np.diff(sorted(small.p0.unique())).min() if small.p0.nunique() > 1 else np.nan
     if agree:
         d = [abs(a - b) for _, a, b in agree]
         txt += (f"Where both are crossed ({len(agree)} speeds), the last crossing of "
@@ -694,10 +736,17 @@ def _zeros(table):
 
 def _verdict_c(small, curve_rows):
     arrested = small[~small.tau_m_reached.astype(bool)]
-    txt = ("tau_m not reached within T by every seed at " + ", ".join(
-        f"(v0={a:g}, p0={b:g})" for a, b in zip(arrested.v0, arrested.p0, strict=True))
-        + f" — q there {arrested.q.min():.3f}–{arrested.q.max():.3f}. " if len(arrested)
-        else "tau_m reached everywhere. ")
+    if len(arrested) > 8:
+        per_row = arrested.groupby("v0").size()
+        txt = (f"tau_m not reached within T at {len(arrested)}/{len(small)} points (per v0 row: "
+               + ", ".join(f"{v:g}: {n}" for v, n in per_row.items())
+               + f"), q there {arrested.q.min():.3f}–{arrested.q.max():.3f}. ")
+    elif len(arrested):
+        txt = ("tau_m not reached within T at " + ", ".join(
+            f"(v0={a:g}, p0={b:g})" for a, b in zip(arrested.v0, arrested.p0, strict=True))
+            + f" — q there {arrested.q.min():.3f}–{arrested.q.max():.3f}. ")
+    else:
+        txt = "tau_m reached everywhere. "
     mono, rows = 0, 0
     for _v0, g in small[small.tau_m_reached.astype(bool)].groupby("v0"):
         g = g.sort_values("p0")
@@ -741,6 +790,9 @@ def _long_check(main, long):
         if sr.empty:
             continue
         sr = sr.iloc[0]
+        if all(bool(sr[f"{c}_reached"]) == bool(lr[f"{c}_reached"])
+               for c in ("tau_m", "tau_traction_lagrange", "tau_traction_euler")):
+            continue
         rows.append([f"{lr.v0:g}", f"{lr.p0:g}", f"{sr.q:.4f} / {lr.q:.4f}",
                      f"{_fmt(sr.d_eff, '.2g')} / {_fmt(lr.d_eff, '.2g')}",
                      f"{tau(sr, 'tau_m')} / {tau(lr, 'tau_m')}",
@@ -813,8 +865,8 @@ def _verdict_e(a0):
     txt = (f"max spread of q over A0 at fixed p0 = {spread.max():.2g} (within-run block error "
            f"of q up to {err.max():.2g}); p0 at q = 3.813: " + "; ".join(
                f"A0={a:g}: {_fmt_list(c)}" for a, c in crossing.items())
-           + f". σ_n^int changes with A0 at a rate {slope:.3g} per unit A0 (expected −2 K_A Ā "
-           "= −2 for the pressure offset). ")
+           + f". σ_n^int changes with A0 at a rate {slope:.3g} per unit A0 (expected −2 K_A = −2 "
+           "from the pressure offset: σ_n^int = (1/A_T) Σ 2 K_A A_i (A_i − A0) + ...). ")
     good = spread.max() < 0.02
     txt += ("**Agrees**: the transition does not move with A0 (q differs by less than 0.02 "
             "between A0 values at every p0); only the pressure shifts."

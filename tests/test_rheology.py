@@ -541,8 +541,10 @@ def test_non_uniform_times_are_refused_with_the_frame():
         msd(np.zeros((5, 2, 2)), times=[0.0, 1.0, 2.0, 3.0])
     with pytest.raises(InputError, match="not both"):
         msd(np.zeros((5, 2, 2)), times=np.arange(5.0), frame_interval=1.0)
-    with pytest.raises(InputError, match="frame interval"):
+    with pytest.raises(InputError, match=r"frame interval \(dt="):
         green_kubo_viscosity(np.ones(5), area=1.0, v0=1.0, dr=1.0)
+    with pytest.raises(InputError, match="give dt or times"):
+        green_kubo_viscosity(np.ones(5), dt=1.0, times=np.arange(5.0), area=1.0, v0=1.0, dr=1.0)
     # jitter of time stamps within the tolerance is accepted (rounded stamps)
     assert rheology.uniform_interval([0.0, 10.004, 20.0, 29.997]) == pytest.approx(29.997 / 3)
 
@@ -560,6 +562,12 @@ def test_regular_series_masks_dropped_frames_in_the_correlation():
     np.testing.assert_array_equal(s, gappy)
     np.testing.assert_allclose(autocorrelation(s, max_lag=20),
                                direct_autocorrelation(gappy, 21), rtol=1e-10, atol=1e-12)
+    # time stamps rounded to 1 ms on a 10/3 s interval: no frame is dropped, and the
+    # rounding must not add up to a frame slip along the 1000 frames
+    stamps = np.round(np.arange(1000) * 10 / 3, 3)
+    t, s = rheology.regular_series(stamps, np.arange(1000.0))
+    assert t.size == 1000 and not np.isnan(s).any()
+    assert rheology.uniform_interval(stamps) == pytest.approx(10 / 3, rel=1e-6)
     with pytest.raises(InputError, match="not on the uniform grid"):
         rheology.regular_series([0.0, 10.0, 25.0], [1.0, 2.0, 3.0])
     with pytest.raises(InputError, match="same grid frame"):
@@ -577,6 +585,17 @@ def test_track_array_lays_out_a_cell_table():
     assert np.isnan(arr[1, 0]).all()
     np.testing.assert_array_equal(arr[1, 1], xy[2])
     np.testing.assert_array_equal(arr[2], xy[[3, 4]])
+    # pandas reads a track column with gaps as floats: NaN and -1.0 are untracked, and a
+    # last frame holding only untracked cells still counts
+    ids_f, arr_f = rheology.track_array([0, 0, 1, 2], [5.0, np.nan, 5.0, -1.0],
+                                        [1.0, 2.0, 3.0, 4.0])
+    assert ids_f.tolist() == [5.0] and arr_f[:, 0].tolist()[:2] == [1.0, 3.0]
+    assert arr_f.shape == (3, 1) and np.isnan(arr_f[2, 0])
+    ids_s, _ = rheology.track_array([0, 1], np.array(["b", "a"], dtype=object), [1.0, 2.0])
+    assert ids_s.tolist() == ["a", "b"]
+    assert rheology.track_array([], [], np.zeros((0, 2)))[1].shape == (0, 0, 2)
+    with pytest.raises(InputError, match="all numbers or all strings"):
+        rheology.track_array([0, 1], np.array(["a", None], dtype=object), [1.0, 2.0])
     with pytest.raises(InputError, match="twice in one frame"):
         rheology.track_array([0, 0], [1, 1], [1.0, 2.0])
     with pytest.raises(InputError, match="one entry per row"):
@@ -597,6 +616,8 @@ def test_block_mean_error_matches_the_standard_error_of_white_noise():
         rheology.block_mean(np.ones(3))
     with pytest.raises(InputError, match="n_blocks must be an integer"):
         rheology.block_mean(np.ones(30), n_blocks=1)
+    with pytest.raises(InputError, match="inf"):
+        rheology.block_mean(np.r_[np.ones(29), np.inf])
 
 
 # --------------------------------------------------------------------------- tractions
@@ -618,6 +639,13 @@ def test_patch_members_use_the_minimum_image():
     means = rheology.patch_means(pts, members + [np.array([], int)])
     np.testing.assert_allclose(means[1], pts[members[1]].mean(axis=0))
     assert np.isnan(means[3]).all()
+    # a member without a value (NaN) is left out of its patch's mean
+    gappy = pts.copy()
+    gappy[members[1][0]] = np.nan
+    np.testing.assert_allclose(rheology.patch_means(gappy, members)[1],
+                               pts[members[1][1:]].mean(axis=0))
+    with pytest.raises(InputError, match="box must be"):
+        rheology.patch_members(pts, centres, 1.5, box=[10.0, 0.0])
 
 
 def test_traction_autocorrelation_is_the_patch_average_of_direct_sums():
@@ -630,5 +658,6 @@ def test_traction_autocorrelation_is_the_patch_average_of_direct_sums():
     got_y = rheology.traction_autocorrelation(t, component=1, subtract_mean=True, max_lag=30)
     want_y = np.nanmean(direct_autocorrelation(t[:, :, 1], 31, subtract_mean=True), axis=1)
     np.testing.assert_allclose(got_y, want_y, rtol=1e-10, atol=1e-12)
-    with pytest.raises(InputError, match="component"):
-        rheology.traction_autocorrelation(t, component=2)
+    for bad in (2, True, 0.5):
+        with pytest.raises(InputError, match="component"):
+            rheology.traction_autocorrelation(t, component=bad)

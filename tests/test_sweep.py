@@ -49,10 +49,13 @@ def test_a0_changes_the_preferred_area_not_the_density(tmp_path):
     spec = sw.SweepSpec(**{**SPEC, "p0": (3.8,), "a0": (0.8, 1.2), "mean_area": 1.5})
     table = sw.run_sweep(spec, out=tmp_path / "s.csv", workers=1)
     np.testing.assert_allclose(table["area"], 36 * 1.5)
-    # A0 only offsets the pressure (Pi = -2 K_A (A - A0)): at the same mean area a larger
-    # A0 raises the mean pressure, so the interaction normal stress (-Pi + ...) falls.
-    lo, hi = table.sort_values("a0").sigma_n_int
-    assert hi < lo
+    # A0 only offsets the pressure: sigma_n = (1/A_T) sum 2 K_A A_i (A_i - A0) + (perimeter
+    # terms independent of A0), so d sigma_n / d A0 = -2 K_A whatever the density. The runs
+    # differ in their seeds too: the slope holds within the block errors of the two means.
+    t = table.sort_values("a0")
+    slope = np.diff(t.sigma_n_int)[0] / 0.4
+    tol = 3 * np.hypot(*t.sigma_n_int_err) / 0.4
+    assert slope == pytest.approx(-2.0, abs=max(tol, 0.05))
     with pytest.raises(InputError, match="mean_area"):
         sw.SweepSpec(**{**SPEC, "mean_area": 0.0})
 
@@ -60,9 +63,29 @@ def test_a0_changes_the_preferred_area_not_the_density(tmp_path):
 def test_block_errors_are_reported(tmp_path):
     table = sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (4.0,)}), out=tmp_path / "s.csv",
                          workers=1)
+    # 40 samples fill 5 blocks: every mean, the swim and total ones included, gets a finite,
+    # positive error (NaN would mean the series was too short, 0 a constant series)
     for col in ("q", "sigma_n_int", "sigma_n_swim", "sigma_n_total"):
         err = table[f"{col}_err"][0]
-        assert 0 < err < abs(table[col][0])
+        assert np.isfinite(err) and err > 0
+
+
+def test_resume_recognises_grids_with_long_decimals(tmp_path, monkeypatch):
+    p0 = tuple(np.linspace(3.6, 4.0, 3) + 1e-12)  # values that "%.10g" would not round-trip
+    spec = sw.SweepSpec(**{**SPEC, "p0": p0})
+    table = sw.run_sweep(spec, out=tmp_path / "s.csv", workers=1)
+    assert sorted(table.p0) == sorted(p0)
+    monkeypatch.setattr(sw, "run_point", lambda p, s: pytest.fail("recomputed a point"))
+    assert len(sw.run_sweep(spec, out=tmp_path / "s.csv", workers=1)) == 3
+
+
+def test_point_seeds_are_distinct_fixed_width_words():
+    base = {"v0": 0.2, "p0": 4.5, "dr": 1.0, "a0": 1.0, "seed": 0}
+    words = sw.point_seed(base)
+    assert len(words) == 10 and all(0 <= w < 2**32 for w in words)
+    others = [{**base, "p0": 4.5 + 1e-15}, {**base, "v0": 1e-12}, {**base, "v0": 0.0},
+              {**base, "seed": 2**40}, {**base, "dr": 1.0 + 2**-40}]
+    assert len({tuple(sw.point_seed(p)) for p in [base, *others]}) == 1 + len(others)
 
 
 def test_dask_local_cluster(tmp_path):
@@ -83,6 +106,9 @@ def test_bad_sweeps(tmp_path):
         sw.SweepSpec(**{**SPEC, "p0": (-3.0,)})
     with pytest.raises(InputError, match="samples"):
         sw.SweepSpec(**{**SPEC, "n_steps": 100})
+    for seed in (-1, 1.7, True):
+        with pytest.raises(InputError, match="seed"):
+            sw.SweepSpec(**{**SPEC, "seed": seed})
     sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv", workers=1)
     with pytest.raises(InputError, match="different sweep"):
         sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.9,)}), out=tmp_path / "s.csv")

@@ -615,7 +615,7 @@ def green_kubo_viscosity(
     if times is None and dt is not None:
         dt = _scalar("dt", dt)
     else:
-        dt = _frame_interval(dt, times, s.size, "green_kubo_viscosity")
+        dt = _frame_interval(dt, times, s.size, "green_kubo_viscosity", keyword="dt")
     n_lags = _n_lags(max_lag, s.size, name="shear_stress")
     c = autocorrelation(s, subtract_mean=subtract_mean, max_lag=n_lags - 1)
     if not (np.isfinite(c[0]) and c[0] > 0):
@@ -681,8 +681,8 @@ def uniform_interval(times, *, rtol=1e-3):
     if not (steps > 0).all():
         k = int(np.flatnonzero(steps <= 0)[0])
         raise InputError(
-            f"times must be strictly increasing; frame {k + 1} (t = {t[k + 1]!r}) does not "
-            f"come after frame {k} (t = {t[k]!r}); sort the frames or drop duplicates"
+            f"times must be strictly increasing; frame {k + 1} (t = {float(t[k + 1]):g}) does "
+            f"not come after frame {k} (t = {float(t[k]):g}); sort the frames or drop duplicates"
         )
     mean = float((t[-1] - t[0]) / (t.size - 1))
     bad = np.flatnonzero(np.abs(steps - mean) > rtol * mean)
@@ -698,19 +698,18 @@ def uniform_interval(times, *, rtol=1e-3):
     return mean
 
 
-def _frame_interval(frame_interval, times, n_frames, name):
+def _frame_interval(frame_interval, times, n_frames, name, keyword="frame_interval"):
     """The frame interval from a scalar or from frame times (exactly one given)."""
     if times is None:
         if frame_interval is None:
             raise InputError(
-                f"{name}: give the frame interval (frame_interval=...) or the frame times "
+                f"{name}: give the frame interval ({keyword}=...) or the frame times "
                 "(times=...)"
             )
-        return _scalar("frame_interval", frame_interval)
+        return _scalar(keyword, frame_interval)
     if frame_interval is not None:
         raise InputError(
-            f"{name}: give frame_interval or times, not both; the interval follows from "
-            "the times"
+            f"{name}: give {keyword} or times, not both; the interval follows from the times"
         )
     interval = uniform_interval(times)
     if np.size(times) != n_frames:
@@ -732,7 +731,8 @@ def regular_series(times, values, *, interval=None, rtol=1e-3):
     values : (n, ...) array_like
         The samples at those times [any unit].
     interval : float, optional
-        Frame interval [time]. Default: the smallest interval in ``times``.
+        Frame interval [time]. Default: the smallest interval in ``times``,
+        refined over the whole record (jittered time stamps stay on the grid).
     rtol : float, optional
         Tolerance on the grid positions, relative to the interval. Default 1e-3.
 
@@ -768,13 +768,21 @@ def regular_series(times, values, *, interval=None, rtol=1e-3):
             "times must be finite and strictly increasing; sort the frames and drop "
             "duplicates or frames without a time stamp"
         )
-    step = float(np.diff(t).min()) if interval is None else _scalar("interval", interval)
+    if interval is None:
+        # the smallest step is a first guess; refitting over the whole record keeps
+        # time-stamp jitter from adding up along it
+        guess = float(np.diff(t).min())
+        k = np.rint((t - t[0]) / guess).astype(np.int64)
+        step = float((t[-1] - t[0]) / k[-1])
+    else:
+        step = _scalar("interval", interval)
     k = np.rint((t - t[0]) / step).astype(np.int64)
     off = np.abs(t - t[0] - k * step)
     if (off > rtol * step).any():
         j = int(np.flatnonzero(off > rtol * step)[0])
         raise InputError(
-            f"frame time {t[j]!r} (entry {j}) is not on the uniform grid t0 + k * {step:.6g}; "
+            f"frame time {float(t[j]):g} (entry {j}) is not on the uniform grid "
+            f"t0 + k * {step:.6g}; "
             "the series is not uniformly sampled with missing frames: resample it, or pass "
             "the right interval="
         )
@@ -801,8 +809,9 @@ def track_array(frames, track_ids, values):
     frames : (n_rows,) array_like of int
         Frame index of each row, >= 0.
     track_ids : (n_rows,) array_like
-        Track identity of each row (any hashable values; sorted order defines
-        the track axis). Rows with a negative integer id (untracked) are skipped.
+        Track identity of each row (integers, floats or strings of one kind;
+        sorted order defines the track axis). Rows with a negative or NaN id
+        (untracked; pandas reads a column with gaps as floats) are skipped.
     values : (n_rows, ...) array_like
         What to lay out, e.g. the centroid ``(n_rows, 2)`` [length] or the area.
 
@@ -835,11 +844,21 @@ def track_array(frames, track_ids, values):
         )
     if f.size and (not np.issubdtype(f.dtype, np.integer) or f.min() < 0):
         raise InputError("frames must be integer frame indices >= 0 (the 'frame' column)")
-    if np.issubdtype(ids.dtype, np.integer):
-        keep = ids >= 0
+    f = f.astype(np.int64)
+    n_frames = int(f.max()) + 1 if f.size else 0  # frames with untracked cells only count
+    if ids.dtype == object and all(isinstance(i, str) for i in ids):
+        ids = ids.astype(str)  # pandas holds string columns as objects
+    if ids.dtype == object or not (np.issubdtype(ids.dtype, np.number)
+                                   or np.issubdtype(ids.dtype, np.str_)):
+        raise InputError(
+            f"track_ids must be all numbers or all strings; got dtype {ids.dtype}; "
+            "convert the column first, e.g. table['track_id'].astype(int)"
+        )
+    if np.issubdtype(ids.dtype, np.number):
+        keep = ~np.isnan(ids) & (ids >= 0) if np.issubdtype(ids.dtype, np.floating) \
+            else ids >= 0
         f, ids, v = f[keep], ids[keep], v[keep]
     uniq, col = np.unique(ids, return_inverse=True)
-    n_frames = int(f.max()) + 1 if f.size else 0
     flat = f.astype(np.int64) * max(uniq.size, 1) + col
     if np.unique(flat).size != flat.size:
         raise InputError(
@@ -877,7 +896,7 @@ def block_mean(series, *, n_blocks=5):
     Raises
     ------
     InputError
-        Fewer samples than blocks, or a block with no valid sample.
+        Fewer samples than blocks, inf, or a block with no valid sample.
 
     Examples
     --------
@@ -893,6 +912,8 @@ def block_mean(series, *, n_blocks=5):
             f"series must be 1-D with at least n_blocks = {n_blocks} samples; got shape "
             f"{x.shape}; pass a longer series or fewer blocks"
         )
+    if np.isinf(x).any():
+        raise InputError("series contains inf; pass finite values (NaN marks missing samples)")
     size = x.size // n_blocks
     blocks = x[: size * n_blocks].reshape(n_blocks, size)
     valid = ~np.isnan(blocks)
@@ -937,18 +958,27 @@ def patch_members(points, centres, radius, *, box=None):
         raise InputError(
             f"points and centres must have shape (n, 2); got {p.shape} and {c.shape}"
         )
+    if box is not None:
+        b = _real_array("box", box)
+        if b.shape != (2,) or not (np.isfinite(b).all() and (b > 0).all()):
+            raise InputError(
+                f"box must be the two positive side lengths (Lx, Ly) of the periodic box; "
+                f"got {np.asarray(box).tolist()}"
+            )
     out = []
     for centre in c:
         d = p - centre
         if box is not None:
-            b = _real_array("box", box)
             d = d - b * np.round(d / b)
         out.append(np.flatnonzero(np.einsum("ij,ij->i", d, d) <= r * r))
     return out
 
 
 def patch_means(values, members):
-    """Mean of ``values`` over each patch's members, ``(P, ...)``; NaN for an empty patch.
+    """Mean of ``values`` over each patch's members, ``(P, ...)``.
+
+    NaN members (a point without a value) are left out; a patch with no valid
+    member is NaN.
 
     Parameters
     ----------
@@ -962,8 +992,12 @@ def patch_means(values, members):
     v = _real_array("values", values)
     out = np.full((len(members), *v.shape[1:]), np.nan)
     for k, idx in enumerate(members):
-        if len(idx):
-            out[k] = v[np.asarray(idx)].mean(axis=0)
+        chosen = v[np.asarray(idx, dtype=np.int64)]
+        valid = ~np.isnan(chosen)
+        counts = valid.sum(axis=0)
+        mean = np.full(counts.shape, np.nan)
+        np.divide(np.where(valid, chosen, 0.0).sum(axis=0), counts, out=mean, where=counts > 0)
+        out[k] = mean
     return out
 
 
@@ -982,7 +1016,8 @@ def traction_autocorrelation(patch_tractions, *, component=0, subtract_mean=Fals
         Mean traction of each patch per frame [force or stress], uniformly
         sampled; NaN (an empty patch) is masked.
     component : int, optional
-        Which traction component for 3-D input: 0 = x (paper), 1 = y.
+        Which traction component for 3-D input: 0 = x (paper), 1 = y; 2-D
+        input is one component already.
     subtract_mean, max_lag :
         As in :func:`autocorrelation`.
 
@@ -993,11 +1028,13 @@ def traction_autocorrelation(patch_tractions, *, component=0, subtract_mean=Fals
         patches with a value at that lag.
     """
     t = _real_array("patch_tractions", patch_tractions)
+    if isinstance(component, (bool, np.bool_)) or component not in (0, 1):
+        raise InputError(f"component must be 0 (x) or 1 (y); got {component!r}")
     if t.ndim == 3:
-        if t.shape[2] != 2 or component not in (0, 1):
+        if t.shape[2] != 2:
             raise InputError(
-                f"patch_tractions of shape {t.shape} need a last axis of 2 (x, y) and "
-                f"component 0 or 1; got component={component!r}"
+                f"patch_tractions of shape {t.shape} need a last axis of 2 (x, y); pass "
+                "(n_frames, P, 2) patch tractions or one component (n_frames, P)"
             )
         t = t[:, :, component]
     if t.ndim != 2 or t.shape[1] < 1:

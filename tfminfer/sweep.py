@@ -96,6 +96,9 @@ class SweepSpec:
             raise InputError(f"sweep mean_area must be a finite number > 0; got "
                              f"{self.mean_area!r}")
         object.__setattr__(self, "mean_area", float(self.mean_area))
+        if isinstance(self.seed, (bool, np.bool_)) or not isinstance(self.seed, (int, np.integer)) \
+                or not 0 <= self.seed < 2**63:
+            raise InputError(f"sweep seed must be an integer in 0 .. 2**63 - 1; got {self.seed!r}")
         for name, low in (("n_cells", 16), ("n_steps", 1), ("relax_steps", 0),
                           ("sample_every", 1)):
             value = getattr(self, name)
@@ -114,12 +117,16 @@ class SweepSpec:
 
 
 def point_seed(point):
-    """Seed entropy of one point: the sweep seed and the parameters in units of 1e-9.
+    """Seed entropy of one point: the sweep seed and the exact bits of its parameters.
 
-    Integer-valued so that ``numpy.random.default_rng`` accepts it; the same
-    parameters give the same stream whatever grid they belong to.
+    Ten 32-bit words (the seed's two, then the float64 bit patterns of v0, p0,
+    dr and a0), a fixed-width encoding, so two different points never share a
+    stream; the same parameters give the same stream whatever grid they
+    belong to.
     """
-    return [int(point["seed"])] + [int(round(point[k] * 1e9)) for k in ("v0", "p0", "dr", "a0")]
+    seed = int(point["seed"])
+    values = np.array([point[k] for k in ("v0", "p0", "dr", "a0")], dtype="<f8")
+    return [seed & 0xFFFFFFFF, seed >> 32] + values.view("<u4").tolist()
 
 
 def _lagrangian_vertices(network, cells):
@@ -273,7 +280,7 @@ def _read_done(path):
     if missing:
         raise InputError(f"{path}: not a sweep table (no column {', '.join(missing)}); move it "
                          "away or choose another output file")
-    # "%.10g" writes 4.0 as 4: read the parameters back as floats whatever the grid holds
+    # a grid of whole numbers reads back as integers: the parameters are floats
     return table.astype({k: float for k in ("v0", "p0", "dr", "a0")})
 
 
@@ -283,6 +290,9 @@ def _write(path, rows):
     from tfminfer._atomic import atomic_write_text
 
     table = pd.DataFrame(rows).sort_values(list(_KEY)).reset_index(drop=True)
+    # the parameters round-trip exactly (repr), so a resumed sweep recognises its points
+    for k in ("v0", "p0", "dr", "a0"):
+        table[k] = table[k].map(lambda x: repr(float(x)))
     atomic_write_text(path, table.to_csv(index=False, float_format="%.10g"))
 
 
