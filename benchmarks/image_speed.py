@@ -39,7 +39,8 @@ def main(argv=None) -> int:
 
     from tfminfer import spv
     from tfminfer.network import cell_areas
-    from tfminfer.synthetic.images import label_image, membrane_image
+    from tfminfer.raster import label_image
+    from tfminfer.synthetic.images import membrane_image
 
     warm = spv.to_network(spv.run(spv.init(64, spv.Params(), rng=0), spv.Params(v0=0), 20))
     membrane_image(label_image(warm, pixel_size=0.1), pixel_size=0.1, rng=0)

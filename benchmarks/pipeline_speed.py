@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from tfminfer import spv
+from tfminfer import raster, spv
 from tfminfer import stress as st
 from tfminfer.extract import extract_network
 from tfminfer.inference import infer
@@ -32,7 +32,7 @@ def frame(n, px):
     truth = st.shape_stress(net, ka=1, kp=1, a0=1, p0=3.8)
     side = net.box[0]
     pixel = side / px
-    labels = images.label_image(net, pixel_size=pixel)
+    labels = raster.label_image(net, pixel_size=pixel)
     image = images.membrane_image(labels, pixel_size=pixel, rng=2, periodic=True)
     d = np.sqrt(4 / np.pi)
     h = side / round(side / (0.5 * d))

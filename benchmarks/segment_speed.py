@@ -1,7 +1,7 @@
 """Segmentation speed: seconds for ``segment`` on a 2048 x 2048 synthetic membrane frame.
 
 The tissue is an SPV monolayer (``spv.init(N, spv.Params(), rng=1)`` relaxed for 200
-steps at ``v0 = 0``), rasterised with ``images.label_image(net, pixel_size=L / 2048)``
+steps at ``v0 = 0``), rasterised with ``raster.label_image(net, pixel_size=L / 2048)``
 (about 33 px per cell diameter for N = 5 000) and imaged with the default
 ``images.membrane_image`` noise (periodic). ``segment`` gets the true mean cell
 diameter. One warm-up call on a crop first, so numba compilation is excluded; each
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
 
-    from tfminfer import spv
+    from tfminfer import raster, spv
     from tfminfer.segment import segment
     from tfminfer.synthetic import images
 
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
         length = net.box[0]
         h = length / args.side
         diameter = math.sqrt(4.0 * length * net.box[1] / n / math.pi)
-        truth = images.label_image(net, pixel_size=h)
+        truth = raster.label_image(net, pixel_size=h)
         image = images.membrane_image(truth, pixel_size=h, rng=1, periodic=True)
         if not warmed:
             segment(image[:256, :256], pixel_size=h, cell_diameter=diameter)

@@ -36,7 +36,7 @@ from tests.networks import window_network
 from tfminfer import CellNetwork, InputError, spv
 from tfminfer.extract import _trace, extract_network
 from tfminfer.network import cell_areas, cell_polygons, edge_lengths, minimum_image
-from tfminfer.synthetic.images import label_image
+from tfminfer.raster import label_image
 
 AREA_PER_CRACK = 0.5  # px^2 per boundary crack without vertex merging (module docstring)
 AREA_PER_CRACK_MERGED = 0.75  # the same with the default 2 px vertex merging

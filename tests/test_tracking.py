@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tfminfer import InputError, spv
-from tfminfer.synthetic import images
+from tfminfer.raster import label_image
 from tfminfer.tracking import match_labels, track_labels
 
 
@@ -16,7 +16,7 @@ def spv_stack(n_frames=4, every=40):
         frames.append(spv.to_network(state))
         state = spv.run(state, params, every)
     side = state.box[0]
-    return np.stack([images.label_image(net, pixel_size=side / 160) for net in frames])
+    return np.stack([label_image(net, pixel_size=side / 160) for net in frames])
 
 
 def test_tracks_follow_spv_cells():

@@ -9,6 +9,8 @@ Modules, in the order data flows through them:
 - :mod:`tfminfer.segment`, :mod:`tfminfer.extract`: boundary images -> labels ->
   :class:`CellNetwork`; :mod:`tfminfer.spv`: simulated tissues; :mod:`tfminfer.evolver`:
   Surface Evolver meshes;
+- :mod:`tfminfer.raster`: the way back, cell polygons on pixel grids (exact label
+  images, the pixel convention);
 - :mod:`tfminfer.traction`: traction fields and their file formats;
 - :mod:`tfminfer.forcebalance`, :mod:`tfminfer.inference`: force balance and its
   inversion; :mod:`tfminfer.stress`: cell, tissue and swim stresses;

@@ -203,7 +203,7 @@ def extract_network(
           than found at a junction;
         - ``"pixel_areas"`` ``(C,)`` int: pixels of each cell after the repairs [px];
         - ``"labels"`` ``(ny, nx)`` int32: the repaired label image, cell index
-          + 1 (0 = medium), as :func:`tfminfer.synthetic.images.label_image` numbers cells;
+          + 1 (0 = medium), as :func:`tfminfer.raster.label_image` numbers cells;
         - ``"extraction"`` dict: options and everything changed (see Notes).
 
     Notes
@@ -252,7 +252,7 @@ def extract_network(
     Examples
     --------
     >>> from tfminfer import spv
-    >>> from tfminfer.synthetic.images import label_image
+    >>> from tfminfer.raster import label_image
     >>> state = spv.run(spv.init(36, spv.Params(), rng=3), spv.Params(v0=0), 50)
     >>> truth = spv.to_network(state)
     >>> labels = label_image(truth, pixel_size=0.05)

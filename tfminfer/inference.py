@@ -319,7 +319,7 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     diagnostics["medium_reach"] = reach
     moved = np.zeros(n_el, dtype=bool)
     if medium.any() and network.box is None:
-        from tfminfer.synthetic.images import cells_on_grid
+        from tfminfer.raster import cells_on_grid
 
         inside = (cells_on_grid(network, spacing=h, shape=grid.shape, origin=grid.origin)
                   >= 0).ravel()

@@ -54,7 +54,8 @@ is labelled like cells.
 
 >>> import numpy as np
 >>> from tfminfer import spv
->>> from tfminfer.synthetic.images import label_image, membrane_image
+>>> from tfminfer.raster import label_image
+>>> from tfminfer.synthetic.images import membrane_image
 >>> positions, box = spv.hexagonal_lattice(6, 6)
 >>> net = spv.to_network(spv.from_positions(positions, box))
 >>> truth = label_image(net, pixel_size=0.05)

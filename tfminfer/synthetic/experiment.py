@@ -11,8 +11,8 @@ every frame, produces
   side ``element_size`` (``tfminfer.synthetic.tractions``), and the
   "observed" field after optional smoothing (like FTTC regularisation) and
   Gaussian noise at a chosen signal-to-noise ratio;
-- an exact label image and a membrane-stain image at ``px_per_diameter``
-  pixels per cell diameter (``tfminfer.synthetic.images``).
+- an exact label image (``tfminfer.raster``) and a membrane-stain image
+  (``tfminfer.synthetic.images``) at ``px_per_diameter`` pixels per cell diameter.
 
 :func:`write_experiment` writes it as files a user's pipeline reads: TIFF
 images with calibration, the traction field as CSV and a TIFF pair, and the
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from tfminfer import spv
+from tfminfer import raster, spv
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from tfminfer.errors import InputError
@@ -291,7 +291,7 @@ def make_experiment(case: Case, *, progress=False) -> Experiment:
         observed = smooth_tractions(exact, sigma=case.traction_smoothing * d, periodic=True)
         if case.traction_snr is not None:
             observed = add_traction_noise(observed, snr=case.traction_snr, rng=rng)
-        labels = images.label_image(net, pixel_size=pixel_size)
+        labels = raster.label_image(net, pixel_size=pixel_size)
         membrane = images.membrane_image(
             labels, pixel_size=pixel_size, rng=rng, line_width=case.line_width * d,
             psf_sigma=case.psf_sigma * d, background=case.background, peak=case.peak,

@@ -11,7 +11,7 @@ import numpy as np
 import tifffile
 
 from tfminfer import spv
-from tfminfer.synthetic.images import label_image
+from tfminfer.raster import label_image
 
 HERE = Path(__file__).parent
 N_CELLS = 100
