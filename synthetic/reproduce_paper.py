@@ -47,7 +47,7 @@ SEEDS = (0, 1, 2)
 CURVE_P0 = 3.5
 CURVE_V0 = (0.05, 0.2, 0.45, 0.9, 1.2)
 CURVE_RUN = dict(n_cells=100, n_steps=1_000_000, relax_steps=5_000, sample_every=50, dt=0.01)
-A0 = dict(v0=(0.2,), p0=(3.6, 3.7, 3.8, 3.9, 4.0), a0=(0.8, 1.0, 1.2), n_steps=30_000)
+A0 = dict(v0=(0.2,), p0=(3.6, 3.7, 3.8, 3.9, 4.0), a0=(0.8, 1.0, 1.2))  # all seeds
 DR01 = dict(v0=(0.2, 0.5, 1.0), p0=(3.4, 3.7, 4.0), dr=(0.1,))  # the paper's Fig 3 D_r
 LONG = dict(n_steps=500_000)  # the main grid over a 5x longer record
 
@@ -79,12 +79,14 @@ def run_series(v0, p0, seed, run):
     row.update(observe(arrays, params=params, frame_interval=fi,
                        area=float(np.prod(state.box))))
     shear = st.stress_components(arrays["stress"])[2]
-    series = {"lags": np.arange(shear.size) * fi, "c_ss": rheology.autocorrelation(shear)}
+    half = shear.size // 2  # as sweep.observe: lags beyond half the record are not trusted
+    series = {"lags": np.arange(half + 1) * fi,
+              "c_ss": rheology.autocorrelation(shear, max_lag=half)}
     for frame in ("euler", "lagrange"):
         # the paper's C_tt (no mean removed), and the autocovariance for comparison
-        series[f"c_{frame}"] = rheology.traction_autocorrelation(arrays[frame])
-        series[f"c_{frame}_cov"] = rheology.traction_autocorrelation(arrays[frame],
-                                                                     subtract_mean=True)
+        series[f"c_{frame}"] = rheology.traction_autocorrelation(arrays[frame], max_lag=half)
+        series[f"c_{frame}_cov"] = rheology.traction_autocorrelation(
+            arrays[frame], subtract_mean=True, max_lag=half)
     return row, series
 
 
@@ -147,8 +149,10 @@ def simulate(workers=2):
     stage("main grid 10 x 10, 1e5 steps, seed 0",
           lambda: run_sweep(_spec(0), out=CACHE / "main_seed0.csv", workers=workers))
     stage("C_ss / C_tt curve runs, T = 1e4", series)
-    stage("A0 at fixed mean area",
-          lambda: run_sweep(_spec(0, **A0), out=CACHE / "a0_seed0.csv", workers=workers))
+    for seed in SEEDS:
+        stage(f"A0 at fixed mean area, seed {seed}",
+              lambda seed=seed: run_sweep(_spec(seed, **A0), out=CACHE / f"a0_seed{seed}.csv",
+                                          workers=workers))
     for seed in SEEDS:
         stage(f"normal stress at D_r = 0.1, seed {seed}",
               lambda seed=seed: run_sweep(_spec(seed, **DR01), out=CACHE / f"dr0.1_seed{seed}.csv",
@@ -247,9 +251,9 @@ def _grid_table(table, col, fmt=".3g", reached=None):
 _REACHED = ("tau_m_reached", "tau_traction_euler_reached", "tau_traction_lagrange_reached")
 
 
-def _seed_mean(table):
-    """Mean over seeds per (v0, p0); a time counts as reached only if every seed reached it."""
-    keys = ["v0", "p0"]
+def _seed_mean(table, keys=("v0", "p0")):
+    """Mean over seeds per point; a time counts as reached only if every seed reached it."""
+    keys = list(keys)
     mean = table.groupby(keys, as_index=False).mean(numeric_only=True)
     for c in _REACHED:
         mean[c] = table.groupby(keys)[c].apply(lambda s: bool(s.astype(bool).all())).values
@@ -322,11 +326,10 @@ def report():
         if got is None:
             continue
         row, ser = got
-        half = ser["lags"].size // 2  # the unbiased estimator is too noisy beyond T/2
-        lags = ser["lags"][:half]
-        curves[f"v0={v0:g} (q={row['q']:.3f})"] = (lags, ser["c_ss"][:half])
+        lags = ser["lags"]  # up to half the record, as the sweep searches them
+        curves[f"v0={v0:g} (q={row['q']:.3f})"] = (lags, ser["c_ss"])
         for key in ("euler", "lagrange", "euler_cov", "lagrange_cov"):
-            traction_curves.setdefault(key, {})[f"v0={v0:g}"] = (lags, ser[f"c_{key}"][:half])
+            traction_curves.setdefault(key, {})[f"v0={v0:g}"] = (lags, ser[f"c_{key}"])
         for key in ("euler_cov", "lagrange_cov"):
             ct = rheology.correlation_time(ser["lags"], ser[f"c_{key}"],
                                            threshold=rheology.TRACTION_THRESHOLD)
@@ -444,7 +447,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01)
         ["SI traction_corr", "100 cells, T = 10000, D_r = 1",
          f"the grid at T = {T_long:g} (seed 0) and T = {T:g}"],
         ["SI A0", "400 cells, T = 1000, v0 = 0.2",
-         f"100 cells, T = {A0['n_steps'] * MAIN['dt']:g}, A0 {A0['a0']} x p0 {A0['p0']}"],
+         f"100 cells, T = {T:g}, A0 {A0['a0']} x p0 {A0['p0']}, {len(SEEDS)} seeds"],
         ["record-length check", "–", f"T = {T:g} against T = {T_long:g} at every grid point, "
                                      "seed 0"],
         ["box, dt, sampling", "L = sqrt(N)", f"L = sqrt(N) (mean cell area 1) everywhere; "
@@ -608,16 +611,23 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01)
       "A0, because A0 only offsets the pressure by 2 K_A A0 (SI).\n")
     w("At fixed box (mean area Ā = 1, as every sweep runs), Σ A_i = N is conserved, so "
       "Σ (A_i − A0)² = Σ (A_i − 1)² + const: forces and dynamics are exactly independent of A0 "
-      "and only the pressure, hence σ_n^int, shifts by −2 K_A ΔA0. Each A0 has its own seed, "
-      "so the q differences below are sample-to-sample scatter.\n")
+      "and only the pressure, hence σ_n^int, shifts by −2 K_A ΔA0. Each A0 has its own seeds "
+      "(the A0 = 1 runs are the main grid's v0 = 0.2 points), so q differs between A0 values "
+      "by sample-to-sample scatter only; the table gives seed means ± standard errors.\n")
     if not a0.empty:
         a0s = sorted(a0.a0.unique())
-        p0s = sorted(a0.p0.unique())
-        q = {a: _along_p0(a0, "q", p0s, a0=a) for a in a0s}
-        sn = {a: _along_p0(a0, "sigma_n_int", p0s, a0=a) for a in a0s}
+        means = {a: _seed_mean(a0[a0.a0 == a]).set_index("p0") for a in a0s}
+
+        def cell(a, p0, col, fmt):
+            m = means[a]
+            if p0 not in m.index:
+                return ""
+            return f"{_fmt(m.loc[p0, col], fmt)} ± {_fmt(m.loc[p0, col + '_se'], '.2g')}"
+
         w(_md_table(["p0"] + [f"q, A0={a:g}" for a in a0s] + [f"σ_n^int, A0={a:g}" for a in a0s],
-                    [[f"{p0:g}"] + [_fmt(q[a][i], ".4f") for a in a0s]
-                     + [_fmt(sn[a][i], ".4g") for a in a0s] for i, p0 in enumerate(p0s)]))
+                    [[f"{p0:g}"] + [cell(a, p0, "q", ".4f") for a in a0s]
+                     + [cell(a, p0, "sigma_n_int", ".4g") for a in a0s]
+                     for p0 in sorted(a0.p0.unique())]))
         w(f"\n![a0]({'figures/' + figs['a0']})\n")
     w("**Verdict:** " + _verdict_e(a0) + "\n")
     w("## Files\n")
@@ -713,17 +723,20 @@ def _verdict_b(small):
     ok_swim = bool((ss.dropna() < 0).all())
     small_in_solid = (not arrested.any() or not (~arrested).any()
                       or ss[arrested].abs().mean() < ss[~arrested].abs().mean())
-    deep = neg[(neg.v0 >= np.median(small.v0)) & (neg.p0 >= np.median(small.p0))]
-    txt = "; ".join(parts) + ". Criterion: signs beyond 2 standard errors. "
+    deep = neg[neg.q >= 3.85]
+    txt = ("; ".join(parts) + ". Criterion: signs beyond 2 standard errors; 'deep in the "
+           "liquid' = q ≥ 3.85. ")
     if ok_int and ok_swim and small_in_solid and len(neg) and len(deep) == len(neg):
         txt += ("**Agrees**: interaction contractile, swim extensile and small in the solid, "
-                "total extensile only deep in the liquid (large v0 and p0).")
+                "total extensile only deep in the liquid"
+                + (" (at p0 = 4, where the interaction stress vanishes, even a small swim "
+                   "stress makes the total extensile)." if (neg.p0 == neg.p0.max()).all()
+                   and neg.p0.max() >= 4 else "."))
     elif ok_int and ok_swim and small_in_solid:
         txt += ("**Partly**: interaction contractile and swim extensile, smaller in the solid, "
                 "as in the paper; " + ("but the total does not turn extensile in this range."
                                        if not len(neg) else
-                                       "but the total turns extensile also outside the "
-                                       "deep-liquid corner."))
+                                       "but the total turns extensile also at q < 3.85."))
     else:
         txt += "**Not reproduced** (see the signs above)."
     return txt
@@ -855,22 +868,28 @@ def _verdict_d(small):
 def _verdict_e(a0):
     if a0.empty:
         return "not run."
-    spread = a0.groupby("p0").q.agg(lambda s: s.max() - s.min())
-    err = a0.groupby("p0").q_err.max()
-    shift = a0.groupby("a0").sigma_n_int.mean()
-    a_lo, a_hi = shift.index.min(), shift.index.max()
-    slope = (shift[a_hi] - shift[a_lo]) / (a_hi - a_lo)
+    means = _seed_mean(a0, keys=("a0", "p0"))
+    ref = means[means.a0 == 1.0].set_index("p0")
+    worst, where = 0.0, None
+    for _, r in means[means.a0 != 1.0].iterrows():
+        if r.p0 not in ref.index:
+            continue
+        z = abs(r.q - ref.loc[r.p0, "q"]) / np.hypot(r.q_se, ref.loc[r.p0, "q_se"])
+        if z > worst:
+            worst, where = float(z), (r.a0, r.p0)
+    shift = means.groupby("a0").sigma_n_int.mean()
+    slope = (shift.iloc[-1] - shift.iloc[0]) / (shift.index[-1] - shift.index[0])
     crossing = {a: _crossing(g.sort_values("p0").p0, g.sort_values("p0").q, Q_STAR)
-                for a, g in a0.groupby("a0")}
-    txt = (f"max spread of q over A0 at fixed p0 = {spread.max():.2g} (within-run block error "
-           f"of q up to {err.max():.2g}); p0 at q = 3.813: " + "; ".join(
-               f"A0={a:g}: {_fmt_list(c)}" for a, c in crossing.items())
-           + f". σ_n^int changes with A0 at a rate {slope:.3g} per unit A0 (expected −2 K_A = −2 "
-           "from the pressure offset: σ_n^int = (1/A_T) Σ 2 K_A A_i (A_i − A0) + ...). ")
-    good = spread.max() < 0.02
-    txt += ("**Agrees**: the transition does not move with A0 (q differs by less than 0.02 "
-            "between A0 values at every p0); only the pressure shifts."
-            if good else "**Partly**: q differs by 0.02 or more between A0 values at some p0.")
+                for a, g in means.groupby("a0")}
+    txt = ("p0 at q = 3.813 (seed means): " + "; ".join(
+        f"A0={a:g}: {_fmt_list(c)}" for a, c in crossing.items())
+        + f". The largest difference of q from its A0 = 1 value is {worst:.2g} standard errors"
+        + (f" (A0 = {where[0]:g}, p0 = {where[1]:g})" if where else "")
+        + f". σ_n^int changes with A0 at a rate {slope:.3g} per unit A0 (expected −2 K_A = −2 "
+        "from the pressure offset: σ_n^int = (1/A_T) Σ 2 K_A A_i (A_i − A0) + ...). "
+        "Criterion: q at every p0 within 3 standard errors of its A0 = 1 value. ")
+    txt += ("**Agrees**: the transition does not move with A0; only the pressure shifts."
+            if worst < 3 else "**Partly**: q differs by more than 3 standard errors at some p0.")
     return txt
 
 

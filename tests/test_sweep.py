@@ -17,6 +17,11 @@ def test_rows_and_resume(tmp_path, monkeypatch):
     assert len(table) == 2 and set(table["p0"]) == {3.6, 4.0}
     assert {"q", "d_eff", "sigma_n_int", "sigma_n_swim", "tau_m", "eta_eff",
             "tau_traction_euler", "tau_traction_lagrange"} <= set(table.columns)
+    # Correlation times are only searched within half the record.
+    half = SPEC["n_steps"] * 0.01 / 2
+    for col in ("tau_m", "tau_traction_euler", "tau_traction_lagrange"):
+        reached = table[f"{col}_reached"].astype(bool)
+        assert (table.loc[reached, col] <= half).all() and table.loc[~reached, col].isna().all()
     # The swim stress is extensile, the interaction stress of these tissues contractile.
     assert (table["sigma_n_swim"] < 0).all() and (table["sigma_n_int"] > 0).all()
     # A rerun computes nothing: finished points are read back from the table.

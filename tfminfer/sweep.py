@@ -15,11 +15,13 @@ ran it nor on what else is in the grid. A run is relaxed, then sampled every
   (:func:`tfminfer.rheology.block_mean`, 5 blocks);
 - ``tau_m`` and ``eta_eff``: correlation time (1 %) of the interaction shear
   stress and the Green-Kubo viscosity, NaN with ``tau_m_reached = False`` when
-  the correlation does not decay within the record;
+  the correlation does not decay within half the record (longer lags average
+  too few time origins to be trusted);
 - ``tau_traction_euler`` and ``tau_traction_lagrange``: correlation time (2 %)
-  of the paper's ``C_tt = <t_x(t0) t_x(t0 + tau)>`` (no mean removed) of the
-  vertex traction averaged over 7 circular patches of radius 0.1 L, fixed in
-  space (Eulerian) or following the cells first inside them (Lagrangian).
+  (within half the record) of the paper's ``C_tt = <t_x(t0) t_x(t0 + tau)>``
+  (no mean removed) of the vertex traction averaged over 7 circular patches of
+  radius 0.1 L, fixed in space (Eulerian) or following the cells first inside
+  them (Lagrangian).
 
 :func:`run_sweep` runs the points on local processes or on a
 ``dask.distributed`` cluster and writes one row per finished point to a CSV
@@ -225,6 +227,9 @@ def observe(samples, *, params, frame_interval, area) -> dict:
     from tfminfer import stress as st
 
     n_frames = len(samples["disp"])
+    # correlation times are searched over lags up to half the record: beyond it the
+    # unbiased estimator averages so few time origins that its noise crosses any threshold
+    half = n_frames // 2
     q, q_err = rheology.block_mean(rheology.shape_index_series(samples["areas"],
                                                                samples["perims"]))
     lags, msd = rheology.msd(samples["disp"], frame_interval=frame_interval)
@@ -251,14 +256,14 @@ def observe(samples, *, params, frame_interval, area) -> dict:
            "sigma_n_total": sigma_int + sigma_swim, "sigma_n_total_err": total_err}
     if params.v0 > 0 and params.dr > 0:
         gk = rheology.green_kubo_viscosity(shear, dt=frame_interval, area=area, v0=params.v0,
-                                           dr=params.dr, mu=params.mu)
+                                           dr=params.dr, mu=params.mu, max_lag=half)
         row.update({"tau_m": np.nan if gk.correlation_time.value is None
                     else gk.correlation_time.value, "tau_m_reached": gk.reached,
                     "eta_eff": np.nan if gk.viscosity is None else gk.viscosity})
     else:
         row.update({"tau_m": np.nan, "tau_m_reached": False, "eta_eff": np.nan})
     for frame_name in ("euler", "lagrange"):
-        corr = rheology.traction_autocorrelation(samples[frame_name])
+        corr = rheology.traction_autocorrelation(samples[frame_name], max_lag=half)
         t = np.arange(corr.size) * frame_interval
         ct = rheology.correlation_time(t, corr, threshold=rheology.TRACTION_THRESHOLD)
         row[f"tau_traction_{frame_name}"] = np.nan if ct.value is None else ct.value
