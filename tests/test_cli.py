@@ -72,8 +72,9 @@ def test_sweep_writes_a_table_and_refuses_bad_grids(tmp_path, capsys):
     args = ["sweep", "--v0", "0.3", "--p0", "3.7", "3.9", "--cells", "36", "--steps", "1000",
             "--relax", "100", "--sample-every", "25", "--mean-area", "2", "--workers", "1",
             "--out", str(out), "--quiet"]
-    assert main(args) == 0
+    assert main([*args, "--figure", str(tmp_path / "maps.png")]) == 0
     assert "2 points" in capsys.readouterr().out
+    assert (tmp_path / "maps.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = pd.read_csv(out)
     assert sorted(table.p0) == [3.7, 3.9] and (table.area == 72).all()
     assert main([*args[:4], "-3.7", *args[6:]]) == 2

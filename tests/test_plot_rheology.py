@@ -93,3 +93,16 @@ def test_correlation_curves_rejects_bad_input():
         tp.correlation_curves({"a": (np.arange(3), np.arange(4))})
     with pytest.raises(InputError, match="normalise"):
         tp.correlation_curves({"a": (np.arange(3), np.zeros(3))})
+
+
+def test_save_phase_diagrams_draws_the_columns_present(table, tmp_path):
+    import matplotlib.image as mpimg
+
+    path = tp.save_phase_diagrams(tmp_path / "maps.png", table)
+    image = mpimg.imread(path)
+    # q, d_eff and tau_m are in the table: one row of three panels (wider than tall)
+    assert image.shape[1] > 2 * image.shape[0]
+    again = tp.save_phase_diagrams(tmp_path / "again.png", table)
+    assert again.read_bytes() == path.read_bytes()  # no timestamps: reproducible
+    with pytest.raises(InputError, match="none of the columns"):
+        tp.save_phase_diagrams(tmp_path / "x.png", table[["v0", "p0"]])

@@ -119,6 +119,10 @@ def _sweep(args) -> int:
     table = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
                       progress=not args.quiet)
     print(f"{len(table)} points in {args.out}")
+    if args.figure:
+        from tfminfer.plot import save_phase_diagrams
+
+        print(f"phase diagrams in {save_phase_diagrams(args.figure, table)}")
     return 0
 
 
@@ -183,6 +187,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", default=None,
                     help="dask.distributed scheduler address (needs tfminfer[dask])")
     sw.add_argument("--out", required=True, help="results table (CSV); resumes if it exists")
+    sw.add_argument("--figure", default=None,
+                    help="also write heat maps of q, D_eff, stresses, tau_m, eta_eff (PNG)")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(func=_sweep)
 

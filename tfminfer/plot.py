@@ -492,6 +492,64 @@ def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=
     return ax
 
 
+#: Heat maps :func:`save_phase_diagrams` draws by default: column, colour map, log scale.
+SWEEP_MAPS = (("q", "viridis", False), ("d_eff", "magma", True), ("sigma_n_int", "RdBu_r", False),
+              ("sigma_n_total", "RdBu_r", False), ("tau_m", "viridis", True),
+              ("eta_eff", "viridis", True))
+
+
+def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
+    """Write heat maps of a sweep table over (v0, p0) as one PNG, atomically.
+
+    Each panel is :func:`phase_diagram` of one column (seeds averaged, not
+    reached or undefined points hatched, the q = 3.813 contour dashed); columns
+    the table lacks are skipped. Stress maps are centred on zero (red
+    contractile).
+
+    Parameters
+    ----------
+    path : path
+        Output ``.png``.
+    table : pandas.DataFrame
+        Rows of :func:`tfminfer.sweep.run_sweep`.
+    maps : sequence of (column, cmap, log)
+    dpi : int
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    InputError
+        When the table has none of the columns.
+    """
+    import io
+
+    from matplotlib.figure import Figure
+
+    from tfminfer._atomic import atomic_write_bytes
+
+    chosen = [m for m in maps if m[0] in getattr(table, "columns", ())]
+    if not chosen:
+        raise InputError(f"the sweep table has none of the columns {[m[0] for m in maps]}; "
+                         "pass the table run_sweep wrote")
+    cols = min(3, len(chosen))
+    rows = -(-len(chosen) // cols)
+    fig = Figure(figsize=(5.2 * cols, 4.2 * rows), layout="constrained")
+    for k, (col, cmap, log) in enumerate(chosen):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        values = np.asarray(table[col], dtype=float)
+        span = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 1.0
+        centred = cmap == "RdBu_r"
+        phase_diagram(table, col, ax=ax, cmap=cmap, log=log,
+                      vmin=-span if centred else None, vmax=span if centred else None)
+        ax.set_title(col)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    return atomic_write_bytes(path, buf.getvalue())
+
+
 def correlation_curves(curves, *, ax=None, normalise=True, logx=False):
     """Time correlation functions ``C(tau)`` of several runs on one Axes (paper Fig. 4A).
 
@@ -539,4 +597,4 @@ def correlation_curves(curves, *, ax=None, normalise=True, logx=False):
     return ax
 
 
-__all__ += ["correlation_curves", "phase_diagram"]
+__all__ += ["correlation_curves", "phase_diagram", "save_phase_diagrams"]
