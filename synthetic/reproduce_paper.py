@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -282,6 +283,12 @@ def report():
     main = load("main_seed*.csv")
     small = _seed_mean(main)
     long = load(_long_name("*"))
+    partial_long = 0
+    if not long.empty and long.groupby(["v0", "p0"]).ngroups < small.groupby(["v0", "p0"]).ngroups:
+        # a grid still running would mix record lengths point by point: leave it out
+        partial_long, long = len(long), long.iloc[0:0]
+        print(f"the T = {LONG['n_steps'] * MAIN['dt']:g} grid is incomplete ({partial_long} "
+              "points): reported without it; rerun --stage sim to finish it", file=sys.stderr)
     # correlation times come from the longest records there are
     slow = _seed_mean(long) if not long.empty else small
     figs = {}
@@ -687,12 +694,35 @@ def _verdict_a(small, slow, rows, agree):
         txt += (f"Where both are crossed ({len(agree)} speeds), the last crossing of "
                 f"D_eff = 1e-3 lies within {max(d):.2f} in p0 of the last crossing of q = 3.813 "
                 f"(median {np.median(d):.2f}; finest grid spacing {spacing:.2f}). ")
-        verdict = ("**Agrees**" if np.median(d) <= 2 * spacing else "**Partly**")
+    # point by point: does "q < 3.813" say the same as "D_eff below a threshold"? Balanced:
+    # the mean of the two recalls, so a threshold never crossed scores 0.5, not the share of
+    # liquid points
+    ok = small.d_eff.notna()
+    q_solid = small.q[ok] < Q_STAR
+    match = {}
+    for level in (1e-3, 1e-2):
+        d_solid = small.d_eff[ok] < level
+        recall_s = (q_solid & d_solid).sum() / max(int(q_solid.sum()), 1)
+        recall_l = (~q_solid & ~d_solid).sum() / max(int((~q_solid).sum()), 1)
+        match[level] = float((recall_s + recall_l) / 2)
+    best = max(match, key=match.get)
+    txt += ("Point by point, the balanced agreement (mean of the fractions of q-solid points "
+            "that D_eff calls solid and of q-liquid points it calls liquid) of q < 3.813 with "
+            f"D_eff < 1e-3 is {match[1e-3]:.0%}, with D_eff < 1e-2 {match[1e-2]:.0%}. "
+            "Criterion: Agrees at ≥ 90 % for either threshold, Partly at ≥ 70 %. ")
+    straddle = len(arrested) and arrested.q.min() < Q_STAR < arrested.q.max()
+    if match[best] >= 0.9:
+        txt += ("**Agrees**: the structural (q) and dynamical (D_eff) boundaries coincide "
+                "within the grid.")
+    elif match[best] >= 0.7:
+        txt += ("**Partly**: the two criteria agree on most points"
+                + (f", but the arrested points have q = {arrested.q.min():.3f}–"
+                   f"{arrested.q.max():.3f}, on both sides of 3.813, so the q line does not "
+                   "separate them from the flowing ones" if straddle else "")
+                + "; q* is a finite-activity crossover, not a sharp line (PHYSICS.md).")
     else:
-        verdict = "**Partly**"
-    txt += (verdict + ": both criteria put the boundary in the same place within the criteria "
-            "stated here; q* is a crossover at finite activity (PHYSICS.md), so agreement "
-            "within a grid step or two is what can be asked of it.")
+        txt += ("**Not reproduced** at this record length: q and D_eff classify the points "
+                "differently.")
     return txt
 
 
@@ -840,56 +870,80 @@ def _verdict_long(main, long):
 def _verdict_d(small):
     out = []
     solid = small.q < Q_STAR
-    nr = {}
+    nr, corr = {}, {}
     for frame in ("euler", "lagrange"):
         col = f"tau_traction_{frame}"
         ok = small[f"{col}_reached"].astype(bool)
         reached = small[ok]
         r = np.corrcoef(reached.q, np.log(reached[col]))[0, 1] if len(reached) > 3 else np.nan
+        corr[frame] = r
         nr[frame] = int((~ok & solid).sum())
         out.append(f"{frame}: reached at {int(ok.sum())}/{len(small)} points, n.r. at "
                    f"{nr[frame]}/{int(solid.sum())} points with q < 3.813; median tau where "
                    f"reached {reached[col].median():.3g}; corr(q, log tau) over reached points "
                    f"= {r:.2f}")
     txt = "; ".join(out) + ". "
-    if nr["lagrange"] > nr["euler"]:
-        txt += ("**Agrees**: the traction correlation slows toward the solid and is frozen "
-                "(n.r.) there at more points in the Lagrangian frame than in the Eulerian one, "
-                "where cells crossing the fixed patch keep decorrelating it.")
-    elif nr["lagrange"] == nr["euler"]:
+    # which frame decorrelates more slowly, point by point, near and in the solid
+    near = small[small.q < 3.85]
+    e_ok = near.tau_traction_euler_reached.astype(bool)
+    l_ok = near.tau_traction_lagrange_reached.astype(bool)
+    both = e_ok & l_ok
+    l_slower = int((~l_ok & e_ok).sum() + (both & (near.tau_traction_lagrange
+                                                   > near.tau_traction_euler)).sum())
+    e_slower = int((~e_ok & l_ok).sum() + (both & (near.tau_traction_euler
+                                                   > near.tau_traction_lagrange)).sum())
+    txt += (f"Of the {len(near)} points with q < 3.85, the Lagrangian correlation is the slower "
+            f"one (n.r. where the Eulerian is reached, or a longer time) at {l_slower}, the "
+            f"Eulerian at {e_slower}. Criterion: slowing = corr(q, log tau) < −0.5 in both "
+            "frames; Agrees if, in addition, the Lagrangian frame is the slower one at twice as "
+            "many points or more. ")
+    slows = all(np.isfinite(c) and c < -0.5 for c in corr.values())
+    if l_slower >= 2 * max(e_slower, 1) and slows:
+        txt += ("**Agrees**: the traction correlation slows toward the solid in both frames, "
+                "more clearly in the Lagrangian one: cells crossing a fixed patch keep "
+                "decorrelating the Eulerian traction.")
+    elif slows:
         txt += ("**Partly**: the correlation slows toward the solid in both frames, but the "
-                "Lagrangian frame is not clearly slower at this record length.")
+                "Lagrangian frame is not clearly the slower one here.")
     else:
-        txt += ("**Partly**: the correlation slows toward the solid, but here the Eulerian "
-                "frame is frozen at more points than the Lagrangian one.")
+        txt += "**Not reproduced**: the traction correlation does not slow toward the solid."
     return txt
 
 
 def _verdict_e(a0):
+    from scipy import stats
+
     if a0.empty:
         return "not run."
     means = _seed_mean(a0, keys=("a0", "p0"))
+    n_seeds = int(a0.groupby(["a0", "p0"]).size().min())
     ref = means[means.a0 == 1.0].set_index("p0")
-    worst, where = 0.0, None
+    tests = []
     for _, r in means[means.a0 != 1.0].iterrows():
-        if r.p0 not in ref.index:
-            continue
-        z = abs(r.q - ref.loc[r.p0, "q"]) / np.hypot(r.q_se, ref.loc[r.p0, "q_se"])
-        if z > worst:
-            worst, where = float(z), (r.a0, r.p0)
+        if r.p0 in ref.index:
+            t = abs(r.q - ref.loc[r.p0, "q"]) / np.hypot(r.q_se, ref.loc[r.p0, "q_se"])
+            tests.append((float(t), r.a0, r.p0))
+    df = max(2 * (n_seeds - 1), 1)  # two means of n seeds each
+    worst = max(tests) if tests else None
+    # two-sided p of the largest difference, Bonferroni-corrected for the comparisons made
+    p_adj = min(1.0, len(tests) * 2 * stats.t.sf(worst[0], df)) if worst else np.nan
     shift = means.groupby("a0").sigma_n_int.mean()
     slope = (shift.iloc[-1] - shift.iloc[0]) / (shift.index[-1] - shift.index[0])
     crossing = {a: _crossing(g.sort_values("p0").p0, g.sort_values("p0").q, Q_STAR)
                 for a, g in means.groupby("a0")}
     txt = ("p0 at q = 3.813 (seed means): " + "; ".join(
-        f"A0={a:g}: {_fmt_list(c)}" for a, c in crossing.items())
-        + f". The largest difference of q from its A0 = 1 value is {worst:.2g} standard errors"
-        + (f" (A0 = {where[0]:g}, p0 = {where[1]:g})" if where else "")
-        + f". σ_n^int changes with A0 at a rate {slope:.3g} per unit A0 (expected −2 K_A = −2 "
-        "from the pressure offset: σ_n^int = (1/A_T) Σ 2 K_A A_i (A_i − A0) + ...). "
-        "Criterion: q at every p0 within 3 standard errors of its A0 = 1 value. ")
+        f"A0={a:g}: {_fmt_list(c)}" for a, c in crossing.items()) + ". ")
+    if worst:
+        txt += (f"The largest difference of q from its A0 = 1 value is {worst[0]:.2g} standard "
+                f"errors (A0 = {worst[1]:g}, p0 = {worst[2]:g}); with {n_seeds} seeds per mean "
+                f"(t with {df} degrees of freedom) and {len(tests)} comparisons, the "
+                f"Bonferroni-corrected p = {p_adj:.2g}. ")
+    txt += (f"σ_n^int changes with A0 at a rate {slope:.3g} per unit A0 (expected −2 K_A = −2 "
+            "from the pressure offset: σ_n^int = (1/A_T) Σ 2 K_A A_i (A_i − A0) + ...). "
+            "Criterion: no q differs from its A0 = 1 value at corrected p < 0.05. ")
     txt += ("**Agrees**: the transition does not move with A0; only the pressure shifts."
-            if worst < 3 else "**Partly**: q differs by more than 3 standard errors at some p0.")
+            if worst is None or p_adj >= 0.05 else
+            "**Partly**: q differs significantly between A0 values at some p0.")
     return txt
 
 

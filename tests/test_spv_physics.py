@@ -85,3 +85,25 @@ def test_free_active_particles_follow_the_persistent_random_walk():
     exact = rheology.free_abp_msd(t, v0=1.0, dr=1.0)
     # 5 standard errors, plus 1 % for the O(dr dt) bias of holding n fixed over a step.
     assert np.all(np.abs(mean - exact) < 5 * sem + 0.01 * exact)
+
+
+def test_preferred_area_does_not_change_the_dynamics_at_fixed_box():
+    # At fixed box the cell areas sum to A_T, so sum_i (A_i - A0)^2 = sum_i (A_i - 1)^2 +
+    # const: the forces, hence the trajectory, do not depend on A0 (the SI's A0 figure), and
+    # the virial normal stress sigma_n = (1/A_T) sum [2 K_A A_i (A_i - A0) + ...] shifts by
+    # exactly -2 K_A dA0. Same initial state and noise; 2000 steps of a fluid keep the
+    # round-off of the A0 terms (~1e-16 per step) far below the 1e-8 tolerance.
+    from tfminfer import stress as st
+
+    states = []
+    for a0 in (0.8, 1.2):
+        params = spv.Params(v0=0.3, p0=3.9, dr=1.0, a0=a0)
+        start = spv.init(64, params, rng=11, box=8.0)
+        states.append((spv.run(start, params, 2000), params))
+    (s1, p1), (s2, p2) = states
+    np.testing.assert_allclose(s1.displacements, s2.displacements, atol=1e-8)
+    sn = []
+    for s, p in states:
+        areas, perims = spv.geometry(s)
+        sn.append(st.virial_normal_stress(areas, perims, ka=p.ka, kp=p.kp, a0=p.a0, p0=p.p0))
+    assert sn[1] - sn[0] == pytest.approx(-2.0 * 0.4, abs=1e-8)
