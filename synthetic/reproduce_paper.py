@@ -412,6 +412,14 @@ def report():
     _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01)
 
 
+def _main_q(table, small):
+    """``table`` with q replaced by the seed-mean q of the main grid (one classification)."""
+    if table is small:
+        return table
+    return table.drop(columns=["q"]).merge(small[["v0", "p0", "q"]], on=["v0", "p0"],
+                                           how="left")
+
+
 def _timing():
     path = CACHE / "timing.txt"
     if not path.exists():
@@ -489,7 +497,8 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01)
     # (a)
     w("## (a) Phase boundary: q = 3.813 versus D_eff (Fig 1B)\n")
     w("**Paper:** the boundary from q = 3.813 coincides with the vanishing of D_eff "
-      "(Bi et al. 2016). PHYSICS.md: q* ≈ 3.813 is a finite-activity crossover, and D_eff = "
+      "(Bi et al. 2016). Later work finds q* ≈ 3.813 to be a finite-activity crossover rather "
+      "than a sharp transition, and resolving D_eff = "
       "1e-3 needs ≥ 1e5 steps.\n")
     # q from all seeds; D_eff from the longest record, where 1e-3 is best resolved
     rows, agree = [], []
@@ -566,7 +575,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01)
         w(_grid_table(src, "eta_eff", ".3g", reached="tau_m_reached"))
         w("")
     w(f"![viscosity]({'figures/' + figs['viscosity']})\n")
-    w("**Verdict:** " + _verdict_c(slow, curve_rows) + "\n")
+    w("**Verdict:** " + _verdict_c(_main_q(slow, small), curve_rows) + "\n")
     if not long.empty:
         w(f"### Record-length check: T = {T:g} versus T = {T_long:g} (seed 0, every point)\n")
         w("If 'not reached' were only the record length, the longer runs would reach it; "
@@ -610,7 +619,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01)
         w("")
     w(f"![traction curves]({'figures/' + figs['traction_curves']})\n")
     w(f"![traction maps]({'figures/' + figs['traction_maps']})\n")
-    w("**Verdict:** " + _verdict_d(slow) + "\n")
+    w("**Verdict:** " + _verdict_d(_main_q(slow, small)) + "\n")
 
     # (e)
     w("## (e) A0 does not affect the transition (SI A0)\n")
@@ -719,10 +728,16 @@ def _verdict_a(small, slow, rows, agree):
                 + (f", but the arrested points have q = {arrested.q.min():.3f}–"
                    f"{arrested.q.max():.3f}, on both sides of 3.813, so the q line does not "
                    "separate them from the flowing ones" if straddle else "")
-                + "; q* is a finite-activity crossover, not a sharp line (PHYSICS.md).")
+                + "; q* is a finite-activity crossover, not a sharp line.")
     else:
         txt += ("**Not reproduced** at this record length: q and D_eff classify the points "
-                "differently.")
+                "differently"
+                + (f". The arrested points have q = {arrested.q.min():.3f}–"
+                   f"{arrested.q.max():.3f}: q sits on a plateau around 3.81 there instead of "
+                   "falling below it, so the sign of q − 3.813 in the arrested region is set by "
+                   "sample noise, while D_eff there stays at "
+                   f"{arrested.d_eff.min():.1e}–{arrested.d_eff.max():.1e} (not ≪ 1e-3) even "
+                   "at the longer record" if straddle else "") + ".")
     return txt
 
 
@@ -806,7 +821,8 @@ def _verdict_c(small, curve_rows):
     n_solid = int((small.q < Q_STAR).sum())
     liquid = small[small.q > Q_STAR + 0.02]
     liquid_r = int(liquid.tau_m_reached.astype(bool).sum())
-    txt += (f"Below q = 3.813, tau_m is n.r. at {solid_nr}/{n_solid} points; above q = 3.833 "
+    txt += (f"Below q = 3.813 (q: seed mean at the main record), tau_m is n.r. at "
+            f"{solid_nr}/{n_solid} points; above q = 3.833 "
             f"it is reached at {liquid_r}/{len(liquid)}. ")
     if curve_rows:
         txt += (f"C_ss curves at p0 = {CURVE_P0:g}: " + ", ".join(

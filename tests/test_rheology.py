@@ -373,7 +373,7 @@ def test_free_abp_msd_limits_and_forms():
     tau = 1 / dr
     t = np.array([0.0, 1e-6, 1e-4, 9.99e-4 / dr, 1.001e-3 / dr, 0.3, 2.0, 50.0])
     got = free_abp_msd(t, v0=v0, dr=dr)
-    # Second form of the paper/PHYSICS.md, evaluated in extended precision.
+    # Second (persistence-time) form of the MSD, evaluated in extended precision.
     tl = t.astype(np.longdouble)
     ref = 2 * v0**2 * tau**2 * (tl / tau - 1 + np.exp(-tl / tau))
     np.testing.assert_allclose(got[3:], ref[3:].astype(float), rtol=1e-9)

@@ -38,7 +38,7 @@ def test_dilated_hexagons_have_the_analytic_isotropic_stress(area, p0):
     np.testing.assert_allclose(s.stress, np.broadcast_to(expect * np.eye(2), s.stress.shape),
                                atol=1e-12)
     if area == 1.0 and p0 == 3.5:
-        assert expect == pytest.approx(0.82794, abs=1e-5)  # PHYSICS.md reference value
+        assert expect == pytest.approx(0.82794, abs=1e-5)  # unit-area regular hexagon at p0 = 3.5
 
 
 def test_square_cells_by_hand():
