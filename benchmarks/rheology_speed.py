@@ -1,6 +1,6 @@
 """Speed of the rheology: FFT correlations and MSD against record length, one sweep point.
 
-The issue's targets: the autocorrelation of 10^6 samples under 1 s, and a
+Targets: the autocorrelation of 10^6 samples under 1 s, and a
 10 x 10 (v0, p0) sweep of 100-cell tissues over 10^5 steps each in about an
 hour on 2 cores. The full sweep is timed by ``synthetic/reproduce_paper.py``
 (its wall time goes into ``docs/validation/rheology.md``); here one point is

@@ -650,6 +650,8 @@ def main(argv=None) -> int:
     parser.add_argument("--evolver", type=Path, default=None,
                         help=f"a Surface Evolver dump for section d ({EVOLVER_NAME})")
     args = parser.parse_args(argv)
+    if args.evolver is not None and not args.evolver.is_file():
+        parser.error(f"--evolver {args.evolver}: no such file")
     out = args.out
     (out / "figures").mkdir(parents=True, exist_ok=True)
     quick = args.quick
@@ -689,7 +691,7 @@ def main(argv=None) -> int:
     axes = axes.ravel()
     spv_rows = equilibrium_spv(100, 2, axes[:2])
     se = None
-    if args.evolver is not None and args.evolver.is_file():
+    if args.evolver is not None:
         se = evolver_checks(args.evolver, axes[2:])
     else:
         log(f"d. no Surface Evolver dump (--evolver, e.g. {EVOLVER_NAME}): check skipped")

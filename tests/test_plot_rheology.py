@@ -100,9 +100,13 @@ def test_save_phase_diagrams_draws_the_columns_present(table, tmp_path):
 
     path = tp.save_phase_diagrams(tmp_path / "maps.png", table)
     image = mpimg.imread(path)
-    # q, d_eff and tau_m are in the table: one row of three panels (wider than tall)
-    assert image.shape[1] > 2 * image.shape[0]
+    # q, d_eff and tau_m are in the table: one row of three 5.2 x 4.2 in panels at 100 dpi
+    assert image.shape[:2] == (420, 1560)
     again = tp.save_phase_diagrams(tmp_path / "again.png", table)
     assert again.read_bytes() == path.read_bytes()  # no timestamps: reproducible
     with pytest.raises(InputError, match="none of the columns"):
         tp.save_phase_diagrams(tmp_path / "x.png", table[["v0", "p0"]])
+    with pytest.raises(InputError, match="empty"):
+        tp.save_phase_diagrams(tmp_path / "x.png", table.iloc[0:0])
+    with pytest.raises(InputError, match="2 values of dr"):
+        tp.save_phase_diagrams(tmp_path / "x.png", table.assign(dr=table.seed * 0.9 + 0.1))

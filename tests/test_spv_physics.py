@@ -89,21 +89,30 @@ def test_free_active_particles_follow_the_persistent_random_walk():
 
 def test_preferred_area_does_not_change_the_dynamics_at_fixed_box():
     # At fixed box the cell areas sum to A_T, so sum_i (A_i - A0)^2 = sum_i (A_i - 1)^2 +
-    # const: the forces, hence the trajectory, do not depend on A0 (the SI's A0 figure), and
-    # the virial normal stress sigma_n = (1/A_T) sum [2 K_A A_i (A_i - A0) + ...] shifts by
-    # exactly -2 K_A dA0. Same initial state and noise; 2000 steps of a fluid keep the
-    # round-off of the A0 terms (~1e-16 per step) far below the 1e-8 tolerance.
+    # const: the forces do not depend on A0 (the SI's A0 figure), and the virial normal
+    # stress sigma_n = (1/A_T) sum [2 K_A A_i (A_i - A0) + ...] shifts by exactly
+    # -2 K_A dA0. Forces on several states, to round-off (the A0 terms cancel between the
+    # cells around a vertex, 1e-15 relative); then a fluid trajectory over 100 steps. The
+    # round-off grows exponentially in a fluid (up to 3e-10 over 30 seeds at 100 steps),
+    # while an A0-dependent force of the size of the area term, 2 K_A dA0 ~ 0.8, would move
+    # cells by ~0.8 over these 100 steps of dt = 0.01: 1e-7 tells the two apart.
     from tfminfer import stress as st
 
-    states = []
+    base = spv.Params(v0=0.3, p0=3.9, dr=1.0)
+    state = spv.run(spv.init(64, base, rng=11, box=8.0), base, 300)
+    for _ in range(3):
+        state = spv.run(state, base, 200)
+        f = [spv.forces(state.positions, state.box, spv.Params(v0=0.3, p0=3.9, a0=a0))
+             for a0 in (0.8, 1.2)]
+        np.testing.assert_allclose(f[1], f[0], rtol=1e-10, atol=1e-12 * np.abs(f[0]).max())
+    runs = []
     for a0 in (0.8, 1.2):
         params = spv.Params(v0=0.3, p0=3.9, dr=1.0, a0=a0)
-        start = spv.init(64, params, rng=11, box=8.0)
-        states.append((spv.run(start, params, 2000), params))
-    (s1, p1), (s2, p2) = states
-    np.testing.assert_allclose(s1.displacements, s2.displacements, atol=1e-8)
+        runs.append((spv.run(spv.init(64, params, rng=11, box=8.0), params, 100), params))
+    (s1, p1), (s2, p2) = runs
+    np.testing.assert_allclose(s1.displacements, s2.displacements, atol=1e-7)
     sn = []
-    for s, p in states:
+    for s, p in runs:
         areas, perims = spv.geometry(s)
         sn.append(st.virial_normal_stress(areas, perims, ka=p.ka, kp=p.kp, a0=p.a0, p0=p.p0))
-    assert sn[1] - sn[0] == pytest.approx(-2.0 * 0.4, abs=1e-8)
+    assert sn[1] - sn[0] == pytest.approx(-2.0 * p1.ka * (p2.a0 - p1.a0), abs=1e-6)

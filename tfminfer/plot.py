@@ -492,10 +492,11 @@ def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=
     return ax
 
 
-#: Heat maps :func:`save_phase_diagrams` draws by default: column, colour map, log scale.
-SWEEP_MAPS = (("q", "viridis", False), ("d_eff", "magma", True), ("sigma_n_int", "RdBu_r", False),
-              ("sigma_n_total", "RdBu_r", False), ("tau_m", "viridis", True),
-              ("eta_eff", "viridis", True))
+#: Heat maps :func:`save_phase_diagrams` draws by default: column, colour map, log scale,
+#: centred on zero.
+SWEEP_MAPS = (("q", "viridis", False, False), ("d_eff", "magma", True, False),
+              ("sigma_n_int", "RdBu_r", False, True), ("sigma_n_total", "RdBu_r", False, True),
+              ("tau_m", "viridis", True, False), ("eta_eff", "viridis", True, False))
 
 
 def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
@@ -512,7 +513,8 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
         Output ``.png``.
     table : pandas.DataFrame
         Rows of :func:`tfminfer.sweep.run_sweep`.
-    maps : sequence of (column, cmap, log)
+    maps : sequence of (column, cmap, log, centred)
+        ``centred``: symmetric colour limits about zero (stresses).
     dpi : int
 
     Returns
@@ -522,7 +524,9 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
     Raises
     ------
     InputError
-        When the table has none of the columns.
+        When the table is empty, has none of the columns, or holds several
+        values of ``dr`` or ``a0`` (a map over (v0, p0) would average them as if
+        they were seeds: draw each value's rows separately).
     """
     import io
 
@@ -530,6 +534,14 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
 
     from tfminfer._atomic import atomic_write_bytes
 
+    if len(table) == 0:
+        raise InputError("the sweep table is empty: run the sweep first")
+    for extra in ("dr", "a0"):
+        if extra in table.columns and table[extra].nunique() > 1:
+            raise InputError(
+                f"the sweep table holds {table[extra].nunique()} values of {extra}; the maps "
+                f"are over (v0, p0): draw each {extra} separately, e.g. "
+                f"save_phase_diagrams(path, table[table.{extra} == value])")
     chosen = [m for m in maps if m[0] in getattr(table, "columns", ())]
     if not chosen:
         raise InputError(f"the sweep table has none of the columns {[m[0] for m in maps]}; "
@@ -537,11 +549,11 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
     cols = min(3, len(chosen))
     rows = -(-len(chosen) // cols)
     fig = Figure(figsize=(5.2 * cols, 4.2 * rows), layout="constrained")
-    for k, (col, cmap, log) in enumerate(chosen):
+    for k, (col, cmap, log, centred) in enumerate(chosen):
         ax = fig.add_subplot(rows, cols, k + 1)
         values = np.asarray(table[col], dtype=float)
-        span = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 1.0
-        centred = cmap == "RdBu_r"
+        finite = np.abs(values[np.isfinite(values)])
+        span = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
         phase_diagram(table, col, ax=ax, cmap=cmap, log=log,
                       vmin=-span if centred else None, vmax=span if centred else None)
         ax.set_title(col)
