@@ -635,7 +635,9 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
       "Σ (A_i − A0)² = Σ (A_i − 1)² + const: forces and dynamics are exactly independent of A0 "
       "and only the pressure, hence σ_n^int, shifts by −2 K_A ΔA0. Each A0 has its own seeds "
       "(the A0 = 1 runs are the main grid's v0 = 0.2 points), so q differs between A0 values "
-      "by sample-to-sample scatter only; the table gives seed means ± standard errors.\n")
+      "by sample-to-sample scatter only; the table gives seed means ± standard errors. The "
+      "exact statement, forces and trajectories independent of A0 at fixed box for the same "
+      "seed, is a unit test (`tests/test_spv_physics.py`).\n")
     if not a0.empty:
         a0s = sorted(a0.a0.unique())
         means = {a: _seed_mean(a0[a0.a0 == a]).set_index("p0") for a in a0s}
