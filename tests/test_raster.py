@@ -23,17 +23,6 @@ from tfminfer.raster import (
 
 # ------------------------------------------------------------------------- tissues
 @pytest.fixture(scope="module")
-def spv_state():
-    """400 relaxed SPV cells in a 20 x 20 periodic box (unit mean area)."""
-    return spv.run(spv.init(400, spv.Params(), rng=1), spv.Params(v0=0), 300)
-
-
-@pytest.fixture(scope="module")
-def spv_tissue(spv_state):
-    return spv.to_network(spv_state)
-
-
-@pytest.fixture(scope="module")
 def small_tissue():
     """36 relaxed SPV cells in a 6 x 6 periodic box, for the slow reference rasterisers."""
     state = spv.init(36, spv.Params(), rng=3)
