@@ -117,4 +117,12 @@ def test_bad_sweeps(tmp_path):
     sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv", workers=1)
     with pytest.raises(InputError, match="different sweep"):
         sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.9,)}), out=tmp_path / "s.csv")
+    # a table from a tfminfer that computed the observables differently is not resumed
+    import json
+
+    meta = json.loads((tmp_path / "s.json").read_text())
+    del meta["observables"]
+    (tmp_path / "s.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="other definitions of the observables"):
+        sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv")
     assert np.isfinite(pd.read_csv(tmp_path / "s.csv")["q"]).all()

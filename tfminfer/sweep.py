@@ -42,6 +42,10 @@ from tfminfer.errors import InputError
 __all__ = ["SweepSpec", "observe", "point_seed", "run_point", "run_sweep", "sample_run"]
 
 _KEY = ("v0", "p0", "dr", "a0", "seed")
+#: Version of what :func:`observe` computes, recorded beside every table: rows computed
+#: under other definitions must not be mixed into it on resume. 2: correlation times
+#: within half the record, the paper's C_tt, block errors, fixed mean area.
+OBSERVABLES = 2
 
 
 @dataclass(frozen=True)
@@ -309,7 +313,8 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
     spec : SweepSpec
     out : path
         Results table (CSV); finished points found in it are not recomputed.
-        A ``sweep.json`` beside it records the spec.
+        A ``.json`` beside it records the spec and the observables' version
+        (:data:`OBSERVABLES`); a table of another spec or version is refused.
     workers : int
         Local worker processes (ignored with ``scheduler``).
     scheduler : str or distributed.Client, optional
@@ -330,11 +335,16 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     spec_file = out.with_suffix(".json")
-    description = {k: v for k, v in asdict(spec).items()}
+    description = {**asdict(spec), "observables": OBSERVABLES}
     if spec_file.exists():
         import json
 
         old = json.loads(spec_file.read_text())
+        if old.get("observables") != OBSERVABLES:
+            raise InputError(f"{out} was computed with other definitions of the observables "
+                             f"(version {old.get('observables', 1)}, this tfminfer computes "
+                             f"version {OBSERVABLES}); its rows cannot be resumed: choose "
+                             "another output file")
         if old != json.loads(json.dumps(description)):
             raise InputError(f"{out} belongs to a different sweep ({spec_file} differs); "
                              "choose another output file to run a new sweep")
