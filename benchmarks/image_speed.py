@@ -15,17 +15,8 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 
-
-def best_of(repeats, fn, *args, **kwargs):
-    """Shortest wall time of ``repeats`` calls ``fn(*args, **kwargs)`` [s]."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(*args, **kwargs)
-        times.append(time.perf_counter() - t0)
-    return min(times)
+from _timing import best_of
 
 
 def main(argv=None) -> int:

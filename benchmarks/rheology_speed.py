@@ -19,17 +19,9 @@ import time
 from functools import partial
 
 import numpy as np
+from _timing import best_of
 
 from tfminfer import rheology
-
-
-def best_of(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main(argv=None):
@@ -53,7 +45,7 @@ def main(argv=None):
                 ("msd, 100 tracks x 2 (n / 100 frames)",
                  partial(rheology.msd, np.cumsum(rng.normal(size=(n // 100, 100, 2)), axis=0)))]
         for name, fn in rows:
-            print(f"{name:<44} {n:>9} {best_of(fn, args.repeats):>8.3f}", flush=True)
+            print(f"{name:<44} {n:>9} {best_of(args.repeats, fn):>8.3f}", flush=True)
     if args.point_steps:
         from tfminfer.sweep import SweepSpec, run_point
 

@@ -13,23 +13,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from functools import partial
 
 import numpy as np
+from _timing import best_of
 
 from tfminfer import spv
 from tfminfer import stress as st
 from tfminfer.synthetic import tractions
-
-
-def best_of(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main(argv=None):
@@ -47,12 +37,12 @@ def main(argv=None):
         s = st.shape_stress(net, ka=1, kp=1, a0=1, p0=3.8)
         d = np.sqrt(4 / np.pi)
         tractions.grid_tractions(net, s.pressure, s.edge_tension, element_size=d)  # compile
-        tv = best_of(partial(tractions.vertex_tractions, net, s.pressure, s.edge_tension),
-                     args.repeats)
+        tv = best_of(args.repeats, tractions.vertex_tractions, net, s.pressure,
+                     s.edge_tension)
         for e in args.element:
             h = e * d
-            tg = best_of(partial(tractions.grid_tractions, net, s.pressure, s.edge_tension,
-                                 element_size=h), args.repeats)
+            tg = best_of(args.repeats, tractions.grid_tractions, net, s.pressure,
+                         s.edge_tension, element_size=h)
             ng = int(np.ceil(net.box[0] / h))
             print(f"{n:>7} {e:>5.2f} {f'{ng}x{ng}':>9} {tv:>9.4f} {tg:>9.4f}", flush=True)
     return 0

@@ -768,7 +768,7 @@ def _verdict_b(small):
                 f"{ss[~arrested].abs().mean():.2g} (flowing), " if arrested.any()
                 and (~arrested).any() else "")
              + f"largest {ss.min():.3g} at v0 = {small.v0[ss.idxmin()]:g}"]
-    se = small.get("sigma_n_total_se", _zeros(small))
+    se = small.sigma_n_total_se  # every table here comes from _seed_mean
     neg = small[st + 2 * se < 0]
     if len(neg):
         parts.append("total σ_n < 0 (extensile) by more than 2 standard errors at " + ", ".join(
@@ -778,7 +778,7 @@ def _verdict_b(small):
         parts.append(f"total σ_n never below 0 by more than 2 standard errors (smallest "
                      f"{st.min():.3g} at v0 = {small.v0[st.idxmin()]:g}, p0 = "
                      f"{small.p0[st.idxmin()]:g})")
-    si_se = small.get("sigma_n_int_se", _zeros(small))
+    si_se = small.sigma_n_int_se
     ok_int = bool((si + 2 * si_se > 0).all())
     ok_swim = bool((ss.dropna() < 0).all())
     small_in_solid = (not arrested.any() or not (~arrested).any()
@@ -797,11 +797,6 @@ def _verdict_b(small):
     else:
         txt += "**Not reproduced** (see the signs above)."
     return txt
-
-
-def _zeros(table):
-    """A zero error column when a table has no standard errors (single runs)."""
-    return np.zeros(len(table))
 
 
 def _verdict_c(small, curve_rows):

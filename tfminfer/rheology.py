@@ -45,6 +45,7 @@ import numpy as np
 import scipy.fft
 
 from tfminfer.errors import InputError
+from tfminfer.network import minimum_image
 
 __all__ = [
     "STRESS_THRESHOLD",
@@ -612,10 +613,7 @@ def green_kubo_viscosity(
             f"shear_stress must be a 1-D series of at least 2 frames; got shape {s.shape}; "
             "pass the tissue-mean shear stress per frame, shape (n_frames,)"
         )
-    if times is None and dt is not None:
-        dt = _scalar("dt", dt)
-    else:
-        dt = _frame_interval(dt, times, s.size, "green_kubo_viscosity", keyword="dt")
+    dt = _frame_interval(dt, times, s.size, "green_kubo_viscosity", keyword="dt")
     n_lags = _n_lags(max_lag, s.size, name="shear_stress")
     c = autocorrelation(s, subtract_mean=subtract_mean, max_lag=n_lags - 1)
     if not (np.isfinite(c[0]) and c[0] > 0):
@@ -859,7 +857,7 @@ def track_array(frames, track_ids, values):
             else ids >= 0
         f, ids, v = f[keep], ids[keep], v[keep]
     uniq, col = np.unique(ids, return_inverse=True)
-    flat = f.astype(np.int64) * max(uniq.size, 1) + col
+    flat = f * max(uniq.size, 1) + col
     if np.unique(flat).size != flat.size:
         raise InputError(
             "a track appears twice in one frame; track ids must be unique per frame "
@@ -967,9 +965,7 @@ def patch_members(points, centres, radius, *, box=None):
             )
     out = []
     for centre in c:
-        d = p - centre
-        if box is not None:
-            d = d - b * np.round(d / b)
+        d = minimum_image(p - centre, box)
         out.append(np.flatnonzero(np.einsum("ij,ij->i", d, d) <= r * r))
     return out
 

@@ -193,10 +193,11 @@ def run_point(point, spec: SweepSpec) -> dict:
                      box=float(np.sqrt(spec.n_cells * spec.mean_area)))
     state = spv.run(state, params, spec.relax_steps)
     samples = sample_run(state, params, spec.n_steps, sample_every=spec.sample_every, rng=rng)
+    area = float(np.prod(state.box))
     row = dict(point)
     row.update(observe(samples, params=params, frame_interval=spec.sample_every * spec.dt,
-                       area=float(np.prod(state.box))))
-    row.update({"n_cells": spec.n_cells, "area": float(np.prod(state.box)),
+                       area=area))
+    row.update({"n_cells": spec.n_cells, "area": area,
                 "n_steps": spec.n_steps,
                 "relax_steps": spec.relax_steps, "sample_every": spec.sample_every,
                 "dt": spec.dt})
