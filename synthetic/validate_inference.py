@@ -109,7 +109,7 @@ def gauged(truth, result):
         "p_true": truth.pressure - p_shift, "p_inf": result.pressure - i_shift,
         "n_true": n_true + p_shift, "n_inf": n_inf + i_shift,
         "s_true": s_true, "s_inf": s_inf,
-        "t_true": truth.tension, "t_inf": result.tension,
+        "t_true": truth.tension, "t_inf": result.cell_tension,
     }
 
 
@@ -191,7 +191,7 @@ def fig2(cases, out, quick):
         d = case.diameter
         rows.append([name, net.n_cells, fmt(float(np.mean(shape_indices(net)))),
                      fmt(exp.element_size / d), f"{field.shape[1]} x {field.shape[0]}",
-                     f"{r.rank} / {r.tension.size + r.pressure.size}",
+                     f"{r.rank} / {r.cell_tension.size + r.pressure.size}",
                      fmt(float(truth.pressure.mean()), 2),
                      fmt(sc["r2_n"], 12), fmt(sc["r2_s"], 12), fmt(sc["max_n"]),
                      fmt(sc["max_s"]), fmt(sc["max_p"]), fmt(sc["max_t"]),
@@ -244,7 +244,7 @@ def transition(tissues, spacings, out):
                 field = tr.grid_tractions(net, truth.pressure, truth.edge_tension,
                                           element_size=h)
                 r, msgs = quiet_infer(net, field, method="pinv")
-                n = r.pressure.size + r.tension.size
+                n = r.pressure.size + r.cell_tension.size
                 # The worst pressure and how weakly the data see that cell (column norm).
                 g = gauged(truth, r)
                 err = np.abs(g["p_inf"] - g["p_true"])
@@ -493,11 +493,12 @@ def equilibrium_spv(n_cells, seed, out_axes):
         expect = true_t / scale
         p_expect = (truth.pressure - truth.pressure.mean()) / scale
         sol, nxt, imb = conditioning(r, np.concatenate([truth.pressure, true_t]))
-        rows.append([f"SPV {n_cells} cells, vertex-relaxed", model, r.tension.size,
-                     r.rank, fmt(r2(r.tension, expect), 6), fmt(med_rel(r.tension, expect)),
+        found = r.cell_tension if model == "cell" else r.edge_tension
+        rows.append([f"SPV {n_cells} cells, vertex-relaxed", model, found.size,
+                     r.rank, fmt(r2(found, expect), 6), fmt(med_rel(found, expect)),
                      fmt(r2(r.pressure, p_expect), 6), fmt(imb), fmt(nxt),
                      "yes" if msgs else "no"])
-        tp.comparison(expect, r.tension, ax=ax, label=f"{model} model",
+        tp.comparison(expect, found, ax=ax, label=f"{model} model",
                       xlabel="shape-based tension / mean", ylabel="inferred (mean 1)")
         ax.set_title(f"SPV {n_cells} cells, equilibrium, {model} tensions")
     return rows
@@ -560,7 +561,7 @@ def evolver_checks(path, axes):
                 if " short" in m:
                     short = m.split("is ")[1].split(" short")[0]
             common = [f"chords={chords}", outside, f"{net.n_cells} / {net.n_edges}",
-                      f"{r.rank} / {r.pressure.size + r.tension.size}", short, fmt(imb),
+                      f"{r.rank} / {r.pressure.size + r.edge_tension.size}", short, fmt(imb),
                       fmt(nxt)]
             for which, sel in (("all determined", ok), ("inner only", inner_ok)):
                 if which == "inner only" and np.array_equal(sel, ok):

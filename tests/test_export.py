@@ -24,7 +24,7 @@ def result():
 def test_tables_name_their_units(result):
     cells = export.cell_table(result, frame=3, track_ids=np.arange(36) + 100)
     assert len(cells) == 36 and (cells["frame"] == 3).all()
-    assert {"pressure_sim", "tension_sim", "sigma_n_sim", "sigma_s_sim", "area_sim",
+    assert {"pressure_sim", "tension_sim", "sigma_n_sim", "sigma_s_sim", "area_sim2",
             "shape_index", "track_id", "pressure_stderr_sim"} <= set(cells.columns)
     np.testing.assert_allclose(cells["pressure_sim"], result.pressure)
     edges = export.edge_table(result)

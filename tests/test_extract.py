@@ -186,12 +186,15 @@ def check_invariants(net, labels_in, *, pixel_size, periodic=False, outline=True
     err = np.abs(cell_areas(net) / h**2 - counts)
     check = slice(None) if outline else ~net.boundary
     assert (err[check] <= area_per_crack * perimeter[check]).all(), (err / perimeter).max()
-    # Boundary flags: cells on the image border or next to a 0-pixel.
+    # Boundary flags: cells with an outer edge, so on the image border or next to a 0-pixel
+    # (a contact shorter than merge_distance is contracted away and leaves no outer edge).
     touching = np.zeros(net.n_cells + 1, dtype=bool)
     pad = np.pad(cells, 1, mode="wrap") if periodic else np.pad(cells, 1)  # outside = 0
     near0 = ndimage.binary_dilation(pad == 0, structure=ndimage.generate_binary_structure(2, 1))
     touching[np.unique(pad[near0])] = True
-    assert (net.boundary == touching[1:]).all()
+    assert not (net.boundary & ~touching[1:]).any()
+    outer = ec[~interior]
+    assert (np.flatnonzero(net.boundary) == np.unique(outer[outer >= 0])).all()
     # Interior junctions join at least three cells; added vertices sit on one edge.
     added = net.metadata["vertex_added"]
     assert added.shape == (net.n_vertices,)
@@ -415,7 +418,10 @@ def test_cropped_field_of_view(tissue):
     on_border = np.unique(np.concatenate([cells[0], cells[-1], cells[:, 0], cells[:, -1]]))
     assert set(np.flatnonzero(net.metadata["border_cells"]).tolist()) == set(
         (on_border - 1).tolist())
-    assert (net.boundary == net.metadata["border_cells"]).all()
+    # Cells with an outer edge are border cells (one whose border contact is shorter than
+    # merge_distance has none), and every outer edge is the unknown beyond the field of view.
+    assert not (net.boundary & ~net.metadata["border_cells"]).any()
+    assert (net.boundary == net.uncertain).all()
     # border="medium": the same network, with the border edges counted as medium.
     as_medium = extract_network(labels, pixel_size=H, border="medium")
     assert (as_medium.metadata["medium_edges"]

@@ -53,7 +53,7 @@ def test_vertex_inference_is_exact(paper_case):
     net, truth = paper_case.network, paper_case.truth
     r = inf.infer(net, vertex_tractions=paper_case.vertex_tractions)
     assert rel(r.pressure, truth.pressure - truth.pressure.mean()) < 1e-8
-    assert rel(r.tension, truth.tension) < 1e-8
+    assert rel(r.cell_tension, truth.tension) < 1e-8
     assert "zero mean" in r.gauge
     # One tension per edge: 4N unknowns against 4N - 2 independent vertex equations
     # in a periodic tissue, so the edge model is underdetermined and says so.
@@ -66,7 +66,7 @@ def test_grid_inference_reproduces_shape_stresses(paper_case, method):
     net, truth = paper_case.network, paper_case.truth
     r = inf.infer(net, paper_case.exact_field, method=method)  # element side 0.5 diameters
     assert rel(r.pressure, truth.pressure - truth.pressure.mean()) < 1e-8
-    assert rel(r.tension, truth.tension) < 1e-8
+    assert rel(r.cell_tension, truth.tension) < 1e-8
     # Stresses depend on the pressure constant; compare with the truth in the same gauge.
     shift = truth.pressure.mean()
     n_inf, _, s_inf = st.stress_components(r.cell_stress)
@@ -105,7 +105,7 @@ def test_honeycomb_hides_a_uniform_tension():
         r = inf.infer(net, field, method="pinv")
     # Rank 2 short of the unknowns: the pressure gauge and the uniform tension.
     assert r.rank == 2 * net.n_cells - 2
-    np.testing.assert_allclose(r.tension, 0, atol=1e-12)  # minimum norm: the invisible part is 0
+    np.testing.assert_allclose(r.cell_tension, 0, atol=1e-12)  # minimum norm: the invisible part is 0
     # At the vertex level each regular hexagon also hides a Laplace mode
     # (dT = sqrt(3) l dPi / 2), one per cell.
     with pytest.warns(inf.InferenceWarning):
@@ -128,9 +128,11 @@ def test_equilibrium_mode_recovers_relative_tensions():
     truth = st.shape_stress(relaxed, ka=1, kp=1, a0=1, p0=3.7)
     for model, true_t in (("cell", truth.tension), ("edge", truth.edge_tension)):
         r = inf.infer(relaxed, tension_model=model)
-        assert r.tension.mean() == pytest.approx(1.0, abs=1e-12)
+        found = r.cell_tension if model == "cell" else r.edge_tension
+        assert (r.cell_tension is None) == (model == "edge")
+        assert found.mean() == pytest.approx(1.0, abs=1e-12)
         expect = true_t / true_t.mean()
-        r2 = 1 - np.sum((r.tension - expect) ** 2) / np.sum((expect - expect.mean()) ** 2)
+        r2 = 1 - np.sum((found - expect) ** 2) / np.sum((expect - expect.mean()) ** 2)
         assert r2 > 0.99
         assert "scale" in r.gauge
 
@@ -143,9 +145,9 @@ def test_standard_errors_match_the_scatter_under_noise():
     for _ in range(60):
         noisy = ex.add_traction_noise(field, snr=20.0, rng=rng)
         r = inf.infer(net, noisy, method="pinv")
-        runs.append(r.tension)
+        runs.append(r.cell_tension)
     scatter = np.std(runs, axis=0, ddof=1)
-    reported = r.tension_stderr
+    reported = r.cell_tension_stderr
     assert r.stderr_method == "exact"
     # 60 realisations: the sample std has a relative error of ~9 %, the reported
     # error (from one realisation's residual) ~5 %; 30 % covers both at 3 sigma.
@@ -187,7 +189,7 @@ def test_cropped_field_of_view_uses_only_known_elements():
     assert r.uncertain.any() and not r.uncertain.all()
     inner = ~r.uncertain
     # Tensions are absolute; pressures are known up to one constant over the window.
-    assert rel(r.tension[inner], truth.tension[keep][inner]) < 1e-8
+    assert rel(r.cell_tension[inner], truth.tension[keep][inner]) < 1e-8
     p_true = truth.pressure[keep]
     p_inf = r.pressure
     assert rel(p_inf[inner] - p_inf[inner].mean(), p_true[inner] - p_true[inner].mean()) < 1e-8
@@ -210,7 +212,7 @@ def test_free_colony_pressures_are_absolute():
     r = inf.infer(sub, field, outside="medium", method="direct")
     assert "medium" in r.gauge
     assert rel(r.pressure, truth.pressure) < 1e-8
-    assert rel(r.tension, truth.tension) < 1e-8
+    assert rel(r.cell_tension, truth.tension) < 1e-8
     # The mean stress of a free colony is minus the first moment of its tractions;
     # on the grid the moment uses element centres, an O(h / size) = 5 % quadrature.
     moment = -field.first_moment(origin=(0.0, 0.0)) / r.tissue_stress.area

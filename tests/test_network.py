@@ -102,3 +102,73 @@ def test_too_few_vertices_is_rejected():
 def test_minimum_image():
     d = nw.minimum_image([[1.6, -1.1], [0.2, 0.9]], (2.0, 2.0))
     np.testing.assert_allclose(d, [[-0.4, 0.9], [0.2, 0.9]])
+
+
+def test_outer_edges_default_to_medium_and_side_outside_sets_unknown():
+    net = two_squares()
+    interior = (net.edge_cells >= 0).all(axis=1)
+    assert (net.edge_outside[interior] == nw.Outside.INTERIOR).all()
+    assert (net.edge_outside[~interior] == nw.Outside.MEDIUM).all()
+    assert net.medium_edges.sum() == 6 and not net.uncertain.any()
+    # Cell 1's right side (2 -> 5) beyond the field of view; every other outer side medium.
+    sides = np.full(8, nw.Outside.MEDIUM)
+    sides[5] = nw.Outside.UNKNOWN
+    v = net.vertices
+    cut = CellNetwork.from_polygons(v, [0, 4, 8], [0, 1, 4, 3, 1, 2, 5, 4], side_outside=sides)
+    unknown = np.flatnonzero(cut.edge_outside == nw.Outside.UNKNOWN)
+    assert [tuple(cut.edges[e]) for e in unknown] == [(2, 5)]
+    assert cut.uncertain.tolist() == [False, True] and cut.boundary.all()
+    assert (cut.tables()["edges"]["outside"] == "unknown").sum() == 1
+
+
+def test_edge_outside_must_agree_with_edge_cells():
+    net = two_squares()
+    wrong = net.edge_outside.copy()
+    wrong[(net.edge_cells >= 0).all(axis=1)] = nw.Outside.MEDIUM
+    with pytest.raises(InputError, match="edge_outside disagrees"):
+        CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
+                    net.cell_vertices, net.cell_edges, edge_outside=wrong)
+
+
+def _bulged(kappa):
+    """Two unit squares whose shared edge 1 -> 4 is an arc of curvature ``kappa``."""
+    net = two_squares()
+    shared = np.flatnonzero((net.edge_cells >= 0).all(axis=1))
+    curvatures = np.zeros(net.n_edges)
+    curvatures[shared] = kappa
+    return CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
+                       net.cell_vertices, net.cell_edges, edge_curvatures=curvatures)
+
+
+def _dense_arc_polygon_area(kappa, n=200_000):
+    """Area of the left cell with the arc replaced by n chords (independent of the formulas)."""
+    radius = 1.0 / abs(kappa)
+    theta = np.arcsin(0.5 * abs(kappa))  # half the angle the unit chord subtends
+    phi = np.linspace(-theta, theta, n)
+    # The arc from (1, 0) to (1, 1); positive curvature: centre on the left (-x) side.
+    side = np.sign(kappa)
+    centre_x = 1.0 - side * radius * np.cos(theta)
+    arc = np.column_stack([centre_x + side * radius * np.cos(phi), 0.5 + radius * np.sin(phi)])
+    x, y = np.vstack([[0.0, 0.0], arc, [0.0, 1.0]]).T
+    area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    return area, np.sum(np.hypot(*np.diff(arc, axis=0).T))
+
+
+@pytest.mark.parametrize("kappa", [0.5, -0.5, 1.9, -1.9])
+def test_arcs_change_areas_and_perimeters_as_a_densely_sampled_arc(kappa):
+    net = _bulged(kappa)
+    left_area, arc_len = _dense_arc_polygon_area(kappa)
+    # 2e5 chords: the sampled arc's area and length are exact to ~1e-10.
+    np.testing.assert_allclose(nw.cell_areas(net), [left_area, 2.0 - left_area], atol=1e-8)
+    np.testing.assert_allclose(nw.cell_perimeters(net), 3.0 + arc_len, atol=1e-8)
+    # Positive curvature bulges into the right cell (the left cell grows).
+    assert (left_area > 1.0) == (kappa > 0)
+    np.testing.assert_allclose(nw.edge_lengths(net), 1.0)
+    assert nw.arc_lengths(net).max() == pytest.approx(arc_len, abs=1e-8)
+
+
+def test_a_curvature_no_arc_can_have_is_refused():
+    with pytest.raises(InputError, match="curvature larger than 2 / their chord"):
+        _bulged(2.5)
+    with pytest.raises(InputError, match="edge_curvatures must be"):
+        _bulged(np.nan)

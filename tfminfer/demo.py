@@ -188,7 +188,7 @@ def agreement(exp, results) -> dict:
         true_n += list(normal[idx] + frame.truth.pressure[idx].mean())
         inferred_t += list(got["tension_sim"])
         true_t += list(frame.truth.tension[idx])
-        areas += list(got["area_sim"])
+        areas += list(got["area_sim2"])
 
     def r2(a, b):
         a, b = np.asarray(a), np.asarray(b)

@@ -19,11 +19,9 @@ import numpy as np
 
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
-from tfminfer.errors import InputError
-from tfminfer.network import cell_areas, cell_centroids, cell_perimeters
+from tfminfer.network import cell_areas, cell_centroids, cell_perimeters, edge_lengths
 
 __all__ = [
-    "UNITS",
     "cell_table",
     "edge_table",
     "file_sha256",
@@ -35,20 +33,6 @@ __all__ = [
     "write_metadata",
 ]
 
-#: Column-name suffixes per length unit: length, area, force (tension), force/length (stress).
-UNITS = {
-    "um": {"length": "um", "area": "um2", "force": "nN", "stress": "nN_per_um"},
-    "sim": {"length": "sim", "area": "sim", "force": "sim", "stress": "sim"},
-}
-
-
-def _units(network):
-    if network.length_unit not in UNITS:
-        raise InputError(f"network length_unit must be one of {sorted(UNITS)}; got "
-                         f"{network.length_unit!r}")
-    return UNITS[network.length_unit]
-
-
 def cell_table(result, *, frame=0, track_ids=None):
     """Per-cell results of one frame as a DataFrame.
 
@@ -59,7 +43,7 @@ def cell_table(result, *, frame=0, track_ids=None):
     import pandas as pd
 
     net = result.system.network
-    u = _units(net)
+    u = net.units
     centroids = cell_centroids(net)
     areas = cell_areas(net)
     perims = cell_perimeters(net)
@@ -69,37 +53,34 @@ def cell_table(result, *, frame=0, track_ids=None):
         "cell": np.arange(net.n_cells),
         "cell_id": net.cell_ids,
         "track_id": net.cell_ids if track_ids is None else np.asarray(track_ids),
-        f"centroid_x_{u['length']}": centroids[:, 0],
-        f"centroid_y_{u['length']}": centroids[:, 1],
-        f"area_{u['area']}": areas,
-        f"perimeter_{u['length']}": perims,
+        u.column("centroid_x", "length"): centroids[:, 0],
+        u.column("centroid_y", "length"): centroids[:, 1],
+        u.column("area"): areas,
+        u.column("perimeter", "length"): perims,
         "shape_index": perims / np.sqrt(areas),
-        f"pressure_{u['stress']}": result.pressure,
-        f"pressure_stderr_{u['stress']}": result.pressure_stderr,
+        u.column("pressure"): result.pressure,
+        u.column("pressure_stderr", "pressure"): result.pressure_stderr,
     }
-    if result.tension.shape == (net.n_cells,):
-        data[f"tension_{u['force']}"] = result.tension
-        data[f"tension_stderr_{u['force']}"] = result.tension_stderr
-    data.update({
-        f"sigma_xx_{u['stress']}": result.cell_stress[:, 0, 0],
-        f"sigma_xy_{u['stress']}": result.cell_stress[:, 0, 1],
-        f"sigma_yy_{u['stress']}": result.cell_stress[:, 1, 1],
-        f"sigma_n_{u['stress']}": normal,
-        f"sigma_s_{u['stress']}": shear,
-        "boundary": net.boundary,
-        "uncertain": result.uncertain,
-    })
+    if result.cell_tension is not None:
+        data[u.column("tension")] = result.cell_tension
+        data[u.column("tension_stderr", "tension")] = result.cell_tension_stderr
+    data.update(_stress_columns(u, result.cell_stress[:, 0, 0], result.cell_stress[:, 0, 1],
+                                result.cell_stress[:, 1, 1], normal, shear))
+    data.update({"boundary": net.boundary, "uncertain": result.uncertain})
     return pd.DataFrame(data)
+
+
+def _stress_columns(units, xx, xy, yy, normal, shear):
+    names = ("sigma_xx", "sigma_xy", "sigma_yy", "sigma_n", "sigma_s")
+    return {units.column(n, "stress"): v for n, v in zip(names, (xx, xy, yy, normal, shear))}
 
 
 def edge_table(result, *, frame=0):
     """Per-edge results of one frame: vertices, cells on each side, length, tension."""
     import pandas as pd
 
-    from tfminfer.network import edge_lengths
-
     net = result.system.network
-    u = _units(net)
+    u = net.units
     data = {
         "frame": frame,
         "edge": np.arange(net.n_edges),
@@ -107,30 +88,27 @@ def edge_table(result, *, frame=0):
         "trgt": net.edges[:, 1],
         "cell_left": net.edge_cells[:, 0],
         "cell_right": net.edge_cells[:, 1],
-        f"length_{u['length']}": edge_lengths(net),
-        f"tension_{u['force']}": result.edge_tension,
+        u.column("length"): edge_lengths(net),
+        u.column("tension"): result.edge_tension,
         "medium": result.system.medium,
     }
-    if result.tension.shape == (net.n_edges,):
-        data[f"tension_stderr_{u['force']}"] = result.tension_stderr
+    if result.edge_tension_stderr is not None:
+        data[u.column("tension_stderr", "tension")] = result.edge_tension_stderr
     return pd.DataFrame(data)
 
 
 def tissue_row(result, *, frame=0, time=None):
     """Tissue-level mean stress of one frame as a dict (one row of the time series)."""
     net = result.system.network
-    u = _units(net)
+    u = net.units
     t = result.tissue_stress
     row = {"frame": frame}
     if time is not None:
-        row["time_s" if net.length_unit == "um" else "time_sim"] = time
+        row[u.column("time")] = time
+    row.update(_stress_columns(u, t.tensor[0, 0], t.tensor[0, 1], t.tensor[1, 1], t.normal,
+                               t.shear))
     row.update({
-        f"sigma_xx_{u['stress']}": t.tensor[0, 0],
-        f"sigma_xy_{u['stress']}": t.tensor[0, 1],
-        f"sigma_yy_{u['stress']}": t.tensor[1, 1],
-        f"sigma_n_{u['stress']}": t.normal,
-        f"sigma_s_{u['stress']}": t.shear,
-        f"area_{u['area']}": t.area,
+        u.column("area"): t.area,
         "n_cells": net.n_cells,
         "rank": -1 if result.rank is None else result.rank,
         "condition": result.condition,

@@ -121,7 +121,7 @@ from numba import njit
 from scipy import ndimage
 
 from tfminfer.errors import InputError
-from tfminfer.network import CellNetwork
+from tfminfer.network import CellNetwork, Outside
 
 __all__ = ["DEFAULT_MERGE_DISTANCE", "DEFAULT_MIN_CELL_AREA", "extract_network"]
 
@@ -1393,12 +1393,15 @@ def _network(built, lab, cell_ids, h, periodic, border, length_unit, report):
         medium_cells[a[b == 0]] = True
         medium_cells[b[a == 0]] = True
     border_cells, medium_cells = border_cells[1:], medium_cells[1:]
+    nb = side_nb
+    side_outside = np.full(nb.shape, Outside.MEDIUM, dtype=np.int8)
+    if border != "medium":
+        side_outside[nb == _BORDER] = Outside.UNKNOWN
     net = CellNetwork.from_polygons(
         built.vertices * h, offsets, corners, box=box, cell_ids=cell_ids[values],
-        boundary=border_cells | medium_cells, length_unit=length_unit,
+        side_outside=side_outside, length_unit=length_unit,
     )
     outside = np.full(net.n_edges, "", dtype="<U6")
-    nb = side_nb
     outside[net.cell_edges[nb == 0]] = "medium"
     outside[net.cell_edges[nb == _BORDER]] = "border"
     medium = outside == "medium"

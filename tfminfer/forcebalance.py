@@ -22,51 +22,16 @@ exist. Rows are ordered ``(x, y)`` per vertex, and per element ``k = iy * nx + i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from tfminfer import _checks
 from tfminfer.errors import InputError
+from tfminfer.grid import Grid
 from tfminfer.network import CellNetwork, edge_vectors
 
-__all__ = ["Grid", "edge_pieces", "grid_for", "grid_operator", "vertex_operator"]
-
-
-@dataclass(frozen=True)
-class Grid:
-    """A grid of square elements: element ``[iy, ix]`` covers
-    ``[ox + ix h, ox + (ix + 1) h) x [oy + iy h, oy + (iy + 1) h)``.
-
-    ``period`` is the box of a periodic network (element indices wrap beyond
-    it; the last row/column is partial when ``h`` does not divide it) or
-    ``None``.
-    """
-
-    h: float
-    origin: tuple[float, float]
-    shape: tuple[int, int]  # (ny, nx)
-    period: tuple[float, float] | None = None
-
-    @property
-    def n_elements(self) -> int:
-        return self.shape[0] * self.shape[1]
-
-    def coverage(self) -> np.ndarray:
-        """Fraction of each element inside the periodic box (1 for an open grid), ``(ny, nx)``."""
-        ny, nx = self.shape
-        if self.period is None:
-            return np.ones(self.shape)
-        fx = np.clip((self.period[0] - np.arange(nx) * self.h) / self.h, 0, 1)
-        fy = np.clip((self.period[1] - np.arange(ny) * self.h) / self.h, 0, 1)
-        return fy[:, None] * fx[None, :]
-
-    def centres(self):
-        """Element-centre coordinates ``x (nx,)``, ``y (ny,)``."""
-        ny, nx = self.shape
-        return (self.origin[0] + (np.arange(nx) + 0.5) * self.h,
-                self.origin[1] + (np.arange(ny) + 0.5) * self.h)
+__all__ = ["edge_pieces", "grid_for", "grid_operator", "vertex_operator"]
 
 
 def grid_for(network: CellNetwork, *, element_size, origin=None, shape=None) -> Grid:
@@ -76,19 +41,14 @@ def grid_for(network: CellNetwork, *, element_size, origin=None, shape=None) -> 
     network's starts at ``origin`` (default: the lowest vertex coordinates)
     and has ``shape`` ``(ny, nx)`` (default: enough to cover every vertex).
     """
-    try:
-        h = float(element_size)
-    except (TypeError, ValueError):
-        raise InputError(f"element_size must be a positive length; got {element_size!r}") from None
-    if not np.isfinite(h) or h <= 0:
-        raise InputError(f"element_size must be a positive length; got {element_size!r}")
+    h = _checks.positive_float(element_size, "element_size", unit="length")
     if network.box is not None:
         if origin is not None or shape is not None:
             raise InputError("a periodic network's grid covers its box from (0, 0); "
                              "leave origin and shape unset")
         box = np.asarray(network.box)
         nx, ny = np.ceil(box / h - 1e-9).astype(int)
-        grid = Grid(h, (0.0, 0.0), (int(ny), int(nx)), tuple(float(b) for b in box))
+        grid = Grid((0.0, 0.0), h, (int(ny), int(nx)), tuple(float(b) for b in box))
     else:
         v = network.vertices
         o = v.min(axis=0) if origin is None else np.asarray(origin, dtype=float).reshape(2)
@@ -96,7 +56,7 @@ def grid_for(network: CellNetwork, *, element_size, origin=None, shape=None) -> 
             nx, ny = np.floor((v.max(axis=0) - o) / h).astype(int) + 1
         else:
             ny, nx = (int(s) for s in shape)
-        grid = Grid(h, (float(o[0]), float(o[1])), (int(ny), int(nx)))
+        grid = Grid((float(o[0]), float(o[1])), h, (int(ny), int(nx)))
     if grid.n_elements > 2**26 or min(grid.shape) < 1:
         raise InputError(f"element_size {h:g} gives a grid of {grid.shape[1]} x {grid.shape[0]} "
                          "elements; choose an element size between the cell size and the tissue "
@@ -218,7 +178,7 @@ def edge_pieces(network: CellNetwork, grid: Grid):
     """
     starts = np.ascontiguousarray(network.vertices[network.edges[:, 0]], dtype=float)
     period = np.zeros(2) if grid.period is None else np.asarray(grid.period, dtype=float)
-    return _pieces(starts, np.ascontiguousarray(edge_vectors(network)), grid.h,
+    return _pieces(starts, np.ascontiguousarray(edge_vectors(network)), grid.spacing,
                    np.asarray(grid.origin, dtype=float), period, grid.shape[1], grid.shape[0])
 
 
@@ -227,7 +187,7 @@ def vertex_element(network: CellNetwork, grid: Grid) -> np.ndarray:
     pos = network.vertices - np.asarray(grid.origin)
     if grid.period is not None:
         pos = np.mod(pos, np.asarray(grid.period))
-    idx = np.floor(pos / grid.h).astype(np.int64)
+    idx = np.floor(pos / grid.spacing).astype(np.int64)
     ny, nx = grid.shape
     inside = (idx[:, 0] >= 0) & (idx[:, 0] < nx) & (idx[:, 1] >= 0) & (idx[:, 1] < ny)
     return np.where(inside, idx[:, 1] * nx + idx[:, 0], -1)

@@ -44,7 +44,8 @@ from threadpoolctl import threadpool_limits
 
 from tfminfer import stress as st
 from tfminfer.errors import InputError
-from tfminfer.forcebalance import Grid, edge_pieces, grid_operator, vertex_element, vertex_operator
+from tfminfer.forcebalance import edge_pieces, grid_operator, vertex_element, vertex_operator
+from tfminfer.grid import Grid
 from tfminfer.network import CellNetwork, cell_areas
 from tfminfer.traction import TractionField
 
@@ -136,14 +137,17 @@ def _check_network(network):
 
 
 def _medium_edges(network, outside):
+    """Edges with the medium beyond them: the network's own ``edge_outside`` unless overridden."""
     on_outside = (network.edge_cells == -1).any(axis=1)
+    if outside is None:
+        return network.medium_edges
     if isinstance(outside, str):
         if outside == "medium":
             return on_outside.copy()
         if outside == "unknown":
             return np.zeros(network.n_edges, dtype=bool)
-        raise InputError(f"outside must be 'medium', 'unknown' or a boolean array per edge; "
-                         f"got {outside!r}")
+        raise InputError(f"outside must be None (the network's edge_outside), 'medium', "
+                         f"'unknown' or a boolean array per edge; got {outside!r}")
     medium = np.asarray(outside, dtype=bool)
     if medium.shape != (network.n_edges,):
         raise InputError(f"outside as an array must have shape ({network.n_edges},), True where "
@@ -182,7 +186,7 @@ def _unknown_outside(network, medium):
 
 
 def vertex_system(network: CellNetwork, vertex_tractions=None, *, tension_model="cell",
-                  outside="medium") -> ForceBalanceSystem:
+                  outside=None) -> ForceBalanceSystem:
     """Two force-balance rows per vertex, ``F_a(Pi, T) = t_a``.
 
     Parameters
@@ -191,9 +195,12 @@ def vertex_system(network: CellNetwork, vertex_tractions=None, *, tension_model=
     vertex_tractions : (V, 2) array_like, optional
         Traction force at every vertex [force]; None for equilibrium (all zero).
     tension_model : {"cell", "edge"}
-    outside : {"medium", "unknown"} or (E,) bool array
-        What the outside (``-1``) is: the medium, beyond the field of view, or
-        per edge (True = medium). Vertices on an unknown outside are left out.
+    outside : {None, "medium", "unknown"} or (E,) bool array
+        What the outside (``-1``) is. None (default): the network's
+        ``edge_outside`` (the medium unless its producer said otherwise). To
+        override it: the medium everywhere, beyond the field of view
+        everywhere, or per edge (True = medium). Vertices on an unknown
+        outside are left out.
 
     Returns
     -------
@@ -227,14 +234,12 @@ def vertex_system(network: CellNetwork, vertex_tractions=None, *, tension_model=
 
 
 def _grid_of(network, field):
-    h = field.element_size
-    origin = (float(field.x[0] - h / 2), float(field.y[0] - h / 2))
     period = None if network.box is None else tuple(float(b) for b in network.box)
-    return Grid(h, origin, field.shape, period)
+    return Grid.from_centres(field.x, field.y, field.element_size, period=period)
 
 
 def grid_system(network: CellNetwork, field: TractionField, *, tension_model="cell",
-                outside="medium", medium_reach=None, moment_weight=10.0) -> ForceBalanceSystem:
+                outside=None, medium_reach=None, moment_weight=10.0) -> ForceBalanceSystem:
     """Two force-balance rows per grid element, ``F_S(Pi, T) = ∫_S t dA``.
 
     Parameters
@@ -312,7 +317,7 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
         "elements_dropped_unknown_outside": int((blocked & valid).sum()),
     }
     rhs = forces.copy()
-    h = grid.h
+    h = grid.spacing
     reach = 5.0 * h if medium_reach is None else float(medium_reach)
     if not np.isfinite(reach) or reach < 0:
         raise InputError(f"medium_reach must be a length >= 0; got {medium_reach!r}")
@@ -386,18 +391,23 @@ class Inference:
     ----------
     pressure : (C,) ndarray
         Cell pressures [force / length]; NaN where undetermined.
-    tension : (C,) or (E,) ndarray
-        Cortical tension per cell (``"cell"`` model) or per edge [force].
+    cell_tension : (C,) ndarray or None
+        Cortical tension per cell [force] (``"cell"`` model); None in the
+        ``"edge"`` model.
     edge_tension : (E,) ndarray
-        Tension of every edge.
+        Tension of every edge [force], in either model (``T_j + T_k`` from the
+        cells beside it in the ``"cell"`` model).
     cell_stress : (C, 2, 2) ndarray
         Cell interaction stress tensors from ``pressure`` and ``edge_tension``.
     tissue_stress : TissueStress
         Area-weighted mean over the determined cells.
     residual : (m,) ndarray
         ``matrix @ x - rhs`` per row of the system.
-    pressure_stderr, tension_stderr : ndarray
-        Standard errors from the least-squares covariance (see ``stderr_method``).
+    pressure_stderr : (C,) ndarray
+    cell_tension_stderr, edge_tension_stderr : ndarray or None
+        Standard errors from the least-squares covariance (see
+        ``stderr_method``) of the unknowns of the tension model: per cell in
+        the ``"cell"`` model, per edge in the ``"edge"`` model; the other is None.
     stderr_method : str
         ``"exact"`` (dense covariance), ``"diagonal"`` (a lower bound from the
         diagonal of the normal matrix, for large systems) or ``"none"``.
@@ -418,13 +428,14 @@ class Inference:
     """
 
     pressure: np.ndarray
-    tension: np.ndarray
+    cell_tension: np.ndarray | None
     edge_tension: np.ndarray
     cell_stress: np.ndarray
     tissue_stress: st.TissueStress
     residual: np.ndarray
     pressure_stderr: np.ndarray
-    tension_stderr: np.ndarray
+    cell_tension_stderr: np.ndarray | None
+    edge_tension_stderr: np.ndarray | None
     stderr_method: str
     rank: int | None
     condition: float
@@ -815,7 +826,7 @@ def _normalise_equilibrium(system):
 
 
 def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tractions=None,
-          tension_model="cell", outside="medium", medium_reach=None, moment_weight=10.0,
+          tension_model="cell", outside=None, medium_reach=None, moment_weight=10.0,
           method="lsmr", regularization=None, prior="smooth", uncertainty="auto") -> Inference:
     """Infer pressures, tensions and stresses of a network from tractions.
 
@@ -864,10 +875,13 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
     areas = cell_areas(network)
     tissue = st.tissue_stress(network, np.where(known[:, None, None], cell_stress, 0.0),
                               total_area=float(areas[known].sum()) if known.any() else 1.0)
+    cell_model = tension_model == "cell"
     return Inference(
-        pressure=pressure, tension=tension, edge_tension=edge_tension, cell_stress=cell_stress,
-        tissue_stress=tissue, residual=info["residual"], pressure_stderr=stderr[:c],
-        tension_stderr=stderr[c:], stderr_method=info["stderr_method"], rank=info["rank"],
+        pressure=pressure, cell_tension=tension if cell_model else None,
+        edge_tension=edge_tension, cell_stress=cell_stress, tissue_stress=tissue,
+        residual=info["residual"], pressure_stderr=stderr[:c],
+        cell_tension_stderr=stderr[c:] if cell_model else None,
+        edge_tension_stderr=None if cell_model else stderr[c:], stderr_method=info["stderr_method"], rank=info["rank"],
         condition=info["condition"], gauge=info["gauge"], determined=info["determined"],
         uncertain=system.uncertain, regularization=info["regularization"], system=system,
         parameters={"tension_model": tension_model, "outside": outside if isinstance(

@@ -17,7 +17,19 @@ vocabulary vertex / edge / cell used throughout tfminfer:
   vectors then use the minimum image, so every edge must be shorter than half
   the box.
 - ``cell_ids (C,)``: the label (or SPV particle index) each cell came from.
-- ``boundary (C,)``: cells cut by the image border or touching the outside.
+- ``edge_outside (E,)``: what lies beyond each edge, an :class:`Outside` code:
+  ``INTERIOR`` (a cell on both sides), ``MEDIUM`` (a traction-free medium:
+  pressure 0, no tension; the default for an outer edge) or ``UNKNOWN`` (the
+  field of view cuts the tissue there). Producers fill it (extraction from the
+  image border and the 0-label, Surface Evolver from its outer boundary, SPV
+  has none); the inference reads it.
+- ``edge_curvatures (E,)``: signed curvature of each edge [1/length], 0 for a
+  straight chord. A curved edge is the circular arc through its two vertices
+  whose centre of curvature lies on the left of ``srce -> trgt`` when the
+  curvature is positive, i.e. it bulges into the right cell (Young–Laplace:
+  ``P_left - P_right = T kappa``). Arc lengths and the areas and perimeters
+  of cells include the arcs; centroids are those of the polygons.
+- ``boundary (C,)`` (derived): cells with an outer edge (medium or unknown).
 
 Invariants are checked once, on construction. Geometry is computed by the
 pure functions of this module (``edge_vectors``, ``cell_areas``, ...), which
@@ -26,14 +38,18 @@ reduce over cells with ``np.bincount`` on the index arrays.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from tfminfer.errors import InputError
+from tfminfer.units import Units, units_of
 
 __all__ = [
     "CellNetwork",
+    "Outside",
+    "arc_lengths",
     "cell_areas",
     "cell_centroids",
     "cell_perimeters",
@@ -67,6 +83,14 @@ def minimum_image(vectors, box):
     return vectors - box * np.round(vectors / box)
 
 
+class Outside(enum.IntEnum):
+    """What lies beyond an edge (the codes of ``CellNetwork.edge_outside``)."""
+
+    INTERIOR = 0  #: a cell on both sides
+    MEDIUM = 1  #: traction-free medium beyond: pressure 0, no tension
+    UNKNOWN = 2  #: tissue beyond the field of view: nothing known
+
+
 @dataclass(frozen=True, eq=False)
 class CellNetwork:
     """A polygon network of cells; see the module docstring for the fields.
@@ -84,7 +108,8 @@ class CellNetwork:
     cell_edges: np.ndarray
     box: tuple[float, float] | None = None
     cell_ids: np.ndarray | None = None
-    boundary: np.ndarray | None = None
+    edge_outside: np.ndarray | None = None
+    edge_curvatures: np.ndarray | None = None
     length_unit: str = "sim"
     metadata: dict = field(default_factory=dict)
 
@@ -100,13 +125,16 @@ class CellNetwork:
             put("cell_ids", np.arange(max(n_cells, 0), dtype=np.int64))
         else:
             put("cell_ids", np.ascontiguousarray(self.cell_ids, dtype=np.int64))
-        if self.boundary is None:
-            on_outside = np.zeros(max(n_cells, 0), dtype=bool)
-            outer = self.edge_cells[(self.edge_cells == -1).any(axis=1)]
-            on_outside[outer[outer >= 0]] = True
-            put("boundary", on_outside)
+        outer = (self.edge_cells == -1).any(axis=1) if self.edge_cells.ndim == 2 else None
+        if self.edge_outside is None and outer is not None:
+            put("edge_outside", np.where(outer, Outside.MEDIUM, Outside.INTERIOR).astype(np.int8))
+        elif self.edge_outside is not None:
+            put("edge_outside", np.ascontiguousarray(self.edge_outside, dtype=np.int8))
+        if self.edge_curvatures is None:
+            put("edge_curvatures", np.zeros(len(self.edges), dtype=float))
         else:
-            put("boundary", np.ascontiguousarray(self.boundary, dtype=bool))
+            put("edge_curvatures", np.ascontiguousarray(self.edge_curvatures, dtype=float))
+        units_of(self.length_unit)
         if self.box is not None:
             box = tuple(float(b) for b in np.asarray(self.box, dtype=float).reshape(-1))
             if len(box) != 2 or not all(np.isfinite(b) and b > 0 for b in box):
@@ -140,8 +168,8 @@ class CellNetwork:
                 f"got {cv.shape} and {ce.shape}"
             )
         n_cells = off.size - 1
-        if self.cell_ids.shape != (n_cells,) or self.boundary.shape != (n_cells,):
-            raise InputError(f"cell_ids and boundary must have shape ({n_cells},)")
+        if self.cell_ids.shape != (n_cells,):
+            raise InputError(f"cell_ids must have shape ({n_cells},); got {self.cell_ids.shape}")
         if e.size and (e.min() < 0 or e.max() >= len(v)):
             raise InputError(f"edges refer to vertex ids outside 0..{len(v) - 1}")
         if ec.size and (ec.min() < -1 or ec.max() >= n_cells):
@@ -159,6 +187,7 @@ class CellNetwork:
             )
         if (ec == -1).all(axis=1).any():
             raise InputError("some edges have no cell on either side; drop them")
+        self._validate_edge_fields()
         # Each polygon side must be the edge joining consecutive vertices, and the
         # polygon must lie on that edge's recorded side.
         owner = np.repeat(np.arange(n_cells), np.diff(off))
@@ -180,7 +209,7 @@ class CellNetwork:
                 f"edge_cells disagree with the polygons of cells {bad[:5].tolist()}: the cell "
                 "going srce -> trgt must be edge_cells[:, 0] (left), the other [:, 1] (right)"
             )
-        areas = cell_areas(self)
+        areas = _polygon_areas(self)
         if (areas <= 0).any():
             bad = np.flatnonzero(areas <= 0)
             raise InputError(
@@ -188,7 +217,58 @@ class CellNetwork:
                 f"{areas[bad[:3]].tolist()}); list each cell's vertices counter-clockwise in (x, y)"
             )
 
+    def _validate_edge_fields(self):
+        n_edges = len(self.edges)
+        kinds = self.edge_outside
+        if kinds.shape != (n_edges,) or not np.isin(kinds, list(Outside)).all():
+            raise InputError(f"edge_outside must hold one Outside code (0 interior, 1 medium, "
+                             f"2 unknown) per edge, shape ({n_edges},); got shape {kinds.shape}")
+        outer = (self.edge_cells == -1).any(axis=1)
+        wrong = outer != (kinds != Outside.INTERIOR)
+        if wrong.any():
+            raise InputError(
+                f"edge_outside disagrees with edge_cells at edges {np.flatnonzero(wrong)[:5].tolist()}: "
+                "an edge with -1 on one side is MEDIUM or UNKNOWN, an edge between two cells "
+                "is INTERIOR")
+        kappa = self.edge_curvatures
+        if kappa.shape != (n_edges,) or not np.isfinite(kappa).all():
+            raise InputError(f"edge_curvatures must be {n_edges} finite numbers [1/length], one "
+                             f"per edge (0 = straight); got shape {kappa.shape}")
+        if kappa.any():
+            half = 0.5 * np.abs(kappa) * np.hypot(*edge_vectors(self).T)
+            if (half > 1 + 1e-12).any():
+                bad = np.flatnonzero(half > 1 + 1e-12)
+                raise InputError(f"edges {bad[:5].tolist()} have a curvature larger than 2 / "
+                                 "their chord length: no circular arc through their vertices "
+                                 "has it")
+
     # ------------------------------------------------------------- properties
+    @property
+    def units(self) -> Units:
+        """The unit system of the network's lengths (:mod:`tfminfer.units`)."""
+        return units_of(self.length_unit)
+
+    @property
+    def boundary(self) -> np.ndarray:
+        """Cells with an outer edge (medium or unknown beyond it), ``(C,)`` bool."""
+        on_outside = np.zeros(self.n_cells, dtype=bool)
+        outer = self.edge_cells[self.edge_outside != Outside.INTERIOR]
+        on_outside[outer[outer >= 0]] = True
+        return on_outside
+
+    @property
+    def medium_edges(self) -> np.ndarray:
+        """Edges with the medium beyond them, ``(E,)`` bool."""
+        return self.edge_outside == Outside.MEDIUM
+
+    @property
+    def uncertain(self) -> np.ndarray:
+        """Cells next to an unknown outside (beyond the field of view), ``(C,)`` bool."""
+        cells = self.edge_cells[self.edge_outside == Outside.UNKNOWN].ravel()
+        out = np.zeros(self.n_cells, dtype=bool)
+        out[cells[cells >= 0]] = True
+        return out
+
     @property
     def n_vertices(self) -> int:
         return len(self.vertices)
@@ -221,7 +301,7 @@ class CellNetwork:
         *,
         box=None,
         cell_ids=None,
-        boundary=None,
+        side_outside=None,
         length_unit="sim",
         metadata=None,
     ) -> CellNetwork:
@@ -235,9 +315,12 @@ class CellNetwork:
             CSR offsets into ``cell_vertices``.
         cell_vertices : (S,) array_like of int
             Each cell's vertex ids, counter-clockwise in (x, y).
-        box, cell_ids, boundary, length_unit, metadata
-            As the fields of :class:`CellNetwork`. ``boundary`` defaults to
-            the cells that touch the outside.
+        side_outside : (S,) array_like of Outside codes, optional
+            What lies beyond each polygon side (the side from each corner to
+            the next, CSR order), read where the side is an outer edge.
+            Default: the medium beyond every outer edge.
+        box, cell_ids, length_unit, metadata
+            As the fields of :class:`CellNetwork`.
 
         Returns
         -------
@@ -280,6 +363,16 @@ class CellNetwork:
                 "list every cell's vertices counter-clockwise in (x, y)"
             )
         edge_cells[inverse, side] = owner
+        edge_outside = None
+        if side_outside is not None:
+            codes = np.asarray(side_outside)
+            if codes.shape != cv.shape:
+                raise InputError(f"side_outside must give one Outside code per polygon side, "
+                                 f"shape {cv.shape}; got {codes.shape}")
+            edge_outside = np.full(n_edges, Outside.INTERIOR, dtype=np.int8)
+            outer = counts[inverse] == 1
+            edge_outside[inverse[outer]] = np.where(
+                codes[outer] == Outside.UNKNOWN, Outside.UNKNOWN, Outside.MEDIUM)
         return cls(
             vertices=vertices,
             edges=edges,
@@ -289,7 +382,7 @@ class CellNetwork:
             cell_edges=inverse.astype(np.int64),
             box=box,
             cell_ids=cell_ids,
-            boundary=boundary,
+            edge_outside=edge_outside,
             length_unit=length_unit,
             metadata={} if metadata is None else dict(metadata),
         )
@@ -302,18 +395,19 @@ class CellNetwork:
         -------
         dict of str -> pandas.DataFrame
             ``"vertices"`` (x, y), ``"edges"`` (srce, trgt, cell_left,
-            cell_right, length) and ``"cells"`` (cell_id, n_sides, area,
+            cell_right, chord length, outside, curvature) and ``"cells"`` (cell_id, n_sides, area,
             perimeter, shape_index, centroid_x, centroid_y, boundary), each
-            indexed by its id. Lengths in ``length_unit``.
+            indexed by its id. Units in the column names (:mod:`tfminfer.units`).
         """
         import pandas as pd
 
-        u = self.length_unit
+        u = self.units
         centroids = cell_centroids(self)
         areas = cell_areas(self)
         perimeters = cell_perimeters(self)
         vertices = pd.DataFrame(
-            {f"x_{u}": self.vertices[:, 0], f"y_{u}": self.vertices[:, 1]}
+            {u.column("x", "length"): self.vertices[:, 0],
+             u.column("y", "length"): self.vertices[:, 1]}
         ).rename_axis("vertex")
         edges = pd.DataFrame(
             {
@@ -321,18 +415,20 @@ class CellNetwork:
                 "trgt": self.edges[:, 1],
                 "cell_left": self.edge_cells[:, 0],
                 "cell_right": self.edge_cells[:, 1],
-                f"length_{u}": edge_lengths(self),
+                u.column("length"): edge_lengths(self),
+                "outside": [Outside(k).name.lower() for k in self.edge_outside],
+                u.column("curvature"): self.edge_curvatures,
             }
         ).rename_axis("edge")
         cells = pd.DataFrame(
             {
                 "cell_id": self.cell_ids,
                 "n_sides": self.cell_sizes,
-                f"area_{u}2": areas,
-                f"perimeter_{u}": perimeters,
+                u.column("area"): areas,
+                u.column("perimeter", "length"): perimeters,
                 "shape_index": perimeters / np.sqrt(areas),
-                f"centroid_x_{u}": centroids[:, 0],
-                f"centroid_y_{u}": centroids[:, 1],
+                u.column("centroid_x", "length"): centroids[:, 0],
+                u.column("centroid_y", "length"): centroids[:, 1],
                 "boundary": self.boundary,
             }
         ).rename_axis("cell")
@@ -356,8 +452,39 @@ def edge_vectors(network: CellNetwork) -> np.ndarray:
 
 
 def edge_lengths(network: CellNetwork) -> np.ndarray:
-    """Length of every edge, ``(E,)`` [length]."""
+    """Chord length of every edge (the straight distance srce -> trgt), ``(E,)`` [length]."""
     return np.hypot(*edge_vectors(network).T)
+
+
+def _arc_half_angles(network):
+    """Half the angle each edge's arc subtends at its centre of curvature, ``(E,)`` [rad]."""
+    half_chord = 0.5 * edge_lengths(network)
+    return np.arcsin(np.clip(np.abs(network.edge_curvatures) * half_chord, 0.0, 1.0))
+
+
+def arc_lengths(network: CellNetwork) -> np.ndarray:
+    """Length of every edge along its arc (its chord where straight), ``(E,)`` [length]."""
+    chords = edge_lengths(network)
+    kappa = np.abs(network.edge_curvatures)
+    curved = kappa > 0
+    out = chords.copy()
+    out[curved] = 2.0 * _arc_half_angles(network)[curved] / kappa[curved]
+    return out
+
+
+def _segment_areas(network):
+    """Signed area between each edge's arc and its chord, ``(E,)`` [length²].
+
+    Positive when the arc bulges to the right of ``srce -> trgt`` (positive
+    curvature): the left cell gains that area and the right cell loses it.
+    """
+    kappa = network.edge_curvatures
+    curved = kappa != 0
+    out = np.zeros(network.n_edges)
+    theta = _arc_half_angles(network)[curved]
+    out[curved] = np.sign(kappa[curved]) * (theta - np.sin(theta) * np.cos(theta)) / kappa[
+        curved] ** 2
+    return out
 
 
 def cell_polygons(network: CellNetwork) -> np.ndarray:
@@ -389,22 +516,36 @@ def _polygon_sums(network):
     return poly, p, q, cross, owner, origin
 
 
-def cell_areas(network: CellNetwork) -> np.ndarray:
-    """Signed polygon area of every cell (positive for CCW), ``(C,)`` [length²]."""
+def _polygon_areas(network):
     *_, cross, owner, _ = _polygon_sums(network)
     return 0.5 * np.bincount(owner, weights=cross, minlength=network.n_cells)
 
 
+def cell_areas(network: CellNetwork) -> np.ndarray:
+    """Signed area of every cell (positive for CCW), arcs included, ``(C,)`` [length²]."""
+    areas = _polygon_areas(network)
+    if network.edge_curvatures.any():
+        seg = _segment_areas(network)
+        ec = network.edge_cells
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            inside = ec[:, side] >= 0
+            areas += sign * np.bincount(ec[inside, side], weights=seg[inside],
+                                        minlength=network.n_cells)
+    return areas
+
+
 def cell_perimeters(network: CellNetwork) -> np.ndarray:
-    """Perimeter of every cell, ``(C,)`` [length]."""
-    poly = cell_polygons(network)
-    nxt = _next_in_cell(network.cell_offsets)
-    seg = np.hypot(*(poly[nxt] - poly).T)
+    """Perimeter of every cell along its edges' arcs, ``(C,)`` [length]."""
+    if network.edge_curvatures.any():
+        seg = arc_lengths(network)[network.cell_edges]
+    else:
+        poly = cell_polygons(network)
+        seg = np.hypot(*(poly[_next_in_cell(network.cell_offsets)] - poly).T)
     return np.bincount(network.cell_of_corner, weights=seg, minlength=network.n_cells)
 
 
 def cell_centroids(network: CellNetwork) -> np.ndarray:
-    """Area centroid of every cell, ``(C, 2)`` [length]; wrapped into the box if periodic."""
+    """Area centroid of every cell's polygon, ``(C, 2)`` [length]; wrapped into the box if periodic."""
     _, p, q, cross, owner, origin = _polygon_sums(network)
     n = network.n_cells
     area6 = 3.0 * np.bincount(owner, weights=cross, minlength=n)

@@ -339,7 +339,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
         repaired_stack.append(repaired)
         normal, _, shear = _components(inf.cell_stress)
         values = {"pressure": inf.pressure, "sigma_n": normal, "sigma_s": shear,
-                  "tension": inf.tension if inf.tension.shape == (net.n_cells,)
+                  "tension": inf.cell_tension if inf.cell_tension is not None
                   else np.full(net.n_cells, np.nan)}
         for name, v in values.items():
             maps[name].append(export.per_cell_map(repaired, v))

@@ -66,6 +66,7 @@ import numpy as np
 
 from tfminfer._atomic import atomic_write_bytes, atomic_write_text
 from tfminfer.errors import InputError
+from tfminfer.grid import Grid
 
 __all__ = [
     "COORDINATE_UNITS",
@@ -318,19 +319,15 @@ class TractionField:
         return (self.y.size, self.x.size)
 
     @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """``(xmin, xmax, ymin, ymax)`` of the element edges [``length_unit``].
+    def grid(self) -> Grid:
+        """The element grid (:class:`tfminfer.grid.Grid`) the field lives on."""
+        return Grid.from_centres(self.x, self.y, self.element_size)
 
-        For ``matplotlib.pyplot.imshow`` (row 0 at the top) pass
-        ``extent=(xmin, xmax, ymax, ymin)``.
-        """
-        half = 0.5 * self.element_size
-        return (
-            float(self.x[0] - half),
-            float(self.x[-1] + half),
-            float(self.y[0] - half),
-            float(self.y[-1] + half),
-        )
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(xmin, xmax, ymin, ymax)`` of the element edges [``length_unit``]; see
+        :attr:`tfminfer.grid.Grid.extent`."""
+        return self.grid.extent
 
     @property
     def element_area(self) -> float:

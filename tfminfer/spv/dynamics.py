@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tfminfer.errors import InputError
-from tfminfer.network import CellNetwork
+from tfminfer.network import CellNetwork, cell_areas
 from tfminfer.spv import kernels
 from tfminfer.spv.params import Params
 from tfminfer.spv.tessellation import (
@@ -312,11 +312,8 @@ def to_network(state: State) -> CellNetwork:
     offsets, triangles, _ = kernels.cell_cycles(tr.tri, tr.nbr, tr.nbr_corner, state.n_cells)
     net = CellNetwork.from_polygons(
         vertices, offsets, triangles, box=box, cell_ids=np.arange(state.n_cells),
-        boundary=np.zeros(state.n_cells, dtype=bool),
         metadata={"source": "spv", "step": int(state.step)},
     )
-    from tfminfer.network import cell_areas
-
     if not np.allclose(cell_areas(net), areas, rtol=1e-9, atol=1e-12 * box.prod()):
         raise InputError(
             "some Voronoi edge is longer than half the box, so minimum-image edge vectors are "

@@ -319,7 +319,7 @@ def truth_tables(frame: Frame, *, frame_index=0):
         "frame": frame_index,
         "cell": np.arange(net.n_cells),
         "label": np.arange(net.n_cells) + 1,
-        "area_sim": cell_areas(net),
+        "area_sim2": cell_areas(net),
         "perimeter_sim": cell_perimeters(net),
         "centroid_x_sim": centroids[:, 0],
         "centroid_y_sim": centroids[:, 1],
