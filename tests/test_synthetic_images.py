@@ -7,7 +7,7 @@ import pytest
 
 from tfminfer import InputError
 from tfminfer.raster import label_image
-from tfminfer.synthetic.images import membrane_image, membrane_stack
+from tfminfer.synthetic.images import membrane_image
 
 
 # --------------------------------------------------------------- membrane images
@@ -126,12 +126,12 @@ def test_membrane_bad_labels():
 
 
 # ------------------------------------------------------------------------- stacks
-def test_membrane_stack_independent_reproducible_frames(spv_labels):
+def test_label_stacks_give_independent_reproducible_frames(spv_labels):
     labels = np.stack([spv_labels, spv_labels, spv_labels])
     kw = dict(pixel_size=0.05, line_width=0.06, psf_sigma=0.03)
-    images, clean = membrane_stack(labels, rng=3, return_clean=True, **kw)
+    images, clean = membrane_image(labels, rng=3, return_clean=True, **kw)
     assert images.shape == labels.shape and images.dtype == np.uint16
-    np.testing.assert_array_equal(images, membrane_stack(labels, rng=3, **kw))
+    np.testing.assert_array_equal(images, membrane_image(labels, rng=3, **kw))
     # Frame k is membrane_image with the k-th spawned generator.
     child = np.random.default_rng(3).spawn(3)[2]
     np.testing.assert_array_equal(images[2], membrane_image(spv_labels, rng=child, **kw))
@@ -141,4 +141,4 @@ def test_membrane_stack_independent_reproducible_frames(spv_labels):
     assert abs(np.corrcoef(r[0], r[1])[0, 1]) < 0.02
     assert abs(np.corrcoef(r[1], r[2])[0, 1]) < 0.02
     with pytest.raises(InputError, match=r"\(n_frames, ny, nx\)"):
-        membrane_stack(spv_labels, rng=0, **kw)
+        membrane_image(labels[None], rng=0, **kw)

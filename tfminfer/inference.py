@@ -42,11 +42,13 @@ import scipy.sparse.linalg as spla
 from scipy import ndimage
 from threadpoolctl import threadpool_limits
 
+from tfminfer import _checks
 from tfminfer import stress as st
 from tfminfer.errors import InputError
 from tfminfer.forcebalance import edge_pieces, grid_operator, vertex_element, vertex_operator
 from tfminfer.grid import Grid
 from tfminfer.network import CellNetwork, cell_areas
+from tfminfer.raster import cells_on_grid
 from tfminfer.traction import TractionField
 
 __all__ = [
@@ -273,15 +275,7 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     ForceBalanceSystem
     """
     _check_network(network)
-    if not isinstance(field, TractionField):
-        raise InputError(f"field must be a TractionField; got {type(field).__name__}")
-    if field.length_unit != network.length_unit:
-        raise InputError(
-            f"the traction field is in {field.length_unit!r} but the network in "
-            f"{network.length_unit!r}; read both with the same length unit (pixel sizes)"
-        )
-    if not field.mask.any():
-        raise InputError("the traction field has no valid element (all masked or NaN)")
+    _check_field(network, field)
     medium = _medium_edges(network, outside)
     unknown, uncertain = _unknown_outside(network, medium)
     cmap, kind, index = _column_map(network, tension_model)
@@ -290,56 +284,23 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     velem = vertex_element(network, grid)
     operator, _ = grid_operator(network, grid, pieces=pieces, vertex_elements=velem)
     operator = (operator @ cmap).tocsr()
-    n_el = grid.n_elements
-    forces = field.forces().reshape(n_el, 2)
+    forces = field.forces().reshape(grid.n_elements, 2)
     valid = field.mask.ravel().copy()
-    # Elements that hold tissue: any edge piece or vertex inside.
-    edge, element, _ = pieces
-    has_tissue = np.zeros(n_el, dtype=bool)
-    has_tissue[element[element >= 0]] = True
-    has_tissue[velem[velem >= 0]] = True
-    if not has_tissue.any():
-        raise InputError(
-            f"the traction field (extent {field.extent}) does not overlap the network "
-            f"(vertices within {network.vertices.min(axis=0).tolist()} .. "
-            f"{network.vertices.max(axis=0).tolist()}); check the pixel sizes and origin"
-        )
-    blocked = np.zeros(n_el, dtype=bool)
-    if unknown.any():
-        bad_edges = np.flatnonzero(unknown)
-        on_bad = np.isin(edge, bad_edges) & (element >= 0)
-        blocked[element[on_bad]] = True
-        bad_vertices = velem[network.edges[unknown].ravel()]
-        blocked[bad_vertices[bad_vertices >= 0]] = True
+    has_tissue = _tissue_elements(network, field, grid, pieces, velem)
+    blocked = _blocked_elements(network, grid, unknown, pieces, velem)
     diagnostics = {
-        "elements": n_el,
+        "elements": grid.n_elements,
         "elements_masked": int((~valid).sum()),
         "elements_dropped_unknown_outside": int((blocked & valid).sum()),
     }
-    rhs = forces.copy()
-    h = grid.spacing
-    reach = 5.0 * h if medium_reach is None else float(medium_reach)
-    if not np.isfinite(reach) or reach < 0:
-        raise InputError(f"medium_reach must be a length >= 0; got {medium_reach!r}")
+    reach = _checks.nonnegative_float(5.0 * grid.spacing if medium_reach is None
+                                      else medium_reach, "medium_reach", unit="length")
     diagnostics["medium_reach"] = reach
-    moved = np.zeros(n_el, dtype=bool)
+    rhs = forces.copy()
+    moved = np.zeros(grid.n_elements, dtype=bool)
     if medium.any() and network.box is None:
-        from tfminfer.raster import cells_on_grid
-
-        inside = (cells_on_grid(network, spacing=h, shape=grid.shape, origin=grid.origin)
-                  >= 0).ravel()
-        in_medium = valid & ~has_tissue & ~inside
-        target = has_tissue & valid & ~blocked
-        dist, (iy, ix) = ndimage.distance_transform_edt(
-            ~target.reshape(grid.shape), return_indices=True)
-        nearest = (iy * grid.shape[1] + ix).ravel()
-        moved = in_medium & (dist.ravel() * h <= reach)
-        np.add.at(rhs, nearest[moved], forces[moved])
-        diagnostics["medium_elements_reassigned"] = int(moved.sum())
-        diagnostics["medium_force_reassigned"] = forces[moved].sum(axis=0).tolist()
-        dropped = in_medium & ~moved
-        diagnostics["medium_elements_beyond_reach"] = int(dropped.sum())
-        diagnostics["medium_force_beyond_reach"] = forces[dropped].sum(axis=0).tolist()
+        moved = _reassign_medium(network, grid, forces, rhs, valid & ~has_tissue,
+                                 has_tissue & valid & ~blocked, reach, diagnostics)
     keep = valid & has_tissue & ~blocked
     diagnostics["elements_without_tissue"] = int((valid & ~has_tissue).sum())
     diagnostics["elements_used"] = int(keep.sum())
@@ -348,24 +309,7 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     row_index, row_component = rows // 2, rows % 2
     free_colony = medium.any() and network.box is None and not unknown.any()
     if free_colony and moment_weight > 0:
-        # The first moment of the model's element forces must equal that of the
-        # measured field, every element at its own position (before reassignment):
-        # smoothing leaves the first moment unchanged, and with exact data the rows
-        # hold exactly, so they remove the blur's bias without adding any of their own.
-        used = valid & (has_tissue | moved)
-        xs, ys = grid.centres()
-        cx, cy = (c.ravel() for c in np.meshgrid(xs, ys))
-        origin = np.array([cx[used].mean(), cy[used].mean()])
-        dx, dy = cx - origin[0], cy - origin[1]
-        data = np.array([np.sum((dx * forces[:, 0])[used]), np.sum((dy * forces[:, 1])[used]),
-                         0.5 * np.sum((dx * forces[:, 1] + dy * forces[:, 0])[used])])
-        gx, gy = operator[0::2], operator[1::2]
-        k = keep.astype(float)
-        coef = sp.vstack([
-            sp.csr_matrix(k * dx) @ gx,
-            sp.csr_matrix(k * dy) @ gy,
-            0.5 * (sp.csr_matrix(k * dx) @ gy + sp.csr_matrix(k * dy) @ gx),
-        ]).tocsr()
+        coef, data, origin = _moment_rows(grid, operator, forces, keep, valid & (has_tissue | moved))
         scale = np.sqrt(matrix.multiply(matrix).sum() / max(matrix.shape[0], 1))
         scale /= np.sqrt(coef.multiply(coef).sum() / 3.0) or 1.0
         w = moment_weight * scale
@@ -381,6 +325,92 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
         tension_model=tension_model, network=network, grid=grid, medium=medium,
         uncertain=uncertain, diagnostics=diagnostics,
     )
+
+
+def _check_field(network, field):
+    if not isinstance(field, TractionField):
+        raise InputError(f"field must be a TractionField; got {type(field).__name__}")
+    if field.length_unit != network.length_unit:
+        raise InputError(
+            f"the traction field is in {field.length_unit!r} but the network in "
+            f"{network.length_unit!r}; read both with the same length unit (pixel sizes)"
+        )
+    if not field.mask.any():
+        raise InputError("the traction field has no valid element (all masked or NaN)")
+
+
+def _tissue_elements(network, field, grid, pieces, velem):
+    """Elements that hold tissue: any edge piece or vertex inside, ``(n_elements,)`` bool."""
+    _, element, _ = pieces
+    has_tissue = np.zeros(grid.n_elements, dtype=bool)
+    has_tissue[element[element >= 0]] = True
+    has_tissue[velem[velem >= 0]] = True
+    if not has_tissue.any():
+        raise InputError(
+            f"the traction field (extent {field.extent}) does not overlap the network "
+            f"(vertices within {network.vertices.min(axis=0).tolist()} .. "
+            f"{network.vertices.max(axis=0).tolist()}); check the pixel sizes and origin"
+        )
+    return has_tissue
+
+
+def _blocked_elements(network, grid, unknown, pieces, velem):
+    """Elements holding part of an edge or a vertex on an unknown outside, ``(n_elements,)``."""
+    blocked = np.zeros(grid.n_elements, dtype=bool)
+    if unknown.any():
+        edge, element, _ = pieces
+        on_bad = np.isin(edge, np.flatnonzero(unknown)) & (element >= 0)
+        blocked[element[on_bad]] = True
+        bad_vertices = velem[network.edges[unknown].ravel()]
+        blocked[bad_vertices[bad_vertices >= 0]] = True
+    return blocked
+
+
+def _reassign_medium(network, grid, forces, rhs, candidates, target, reach, diagnostics):
+    """Add medium elements' forces within ``reach`` to the nearest tissue element, in ``rhs``.
+
+    Returns the medium elements moved, ``(n_elements,)`` bool.
+    """
+    h = grid.spacing
+    inside = (cells_on_grid(network, spacing=h, shape=grid.shape, origin=grid.origin)
+              >= 0).ravel()
+    in_medium = candidates & ~inside
+    dist, (iy, ix) = ndimage.distance_transform_edt(
+        ~target.reshape(grid.shape), return_indices=True)
+    nearest = (iy * grid.shape[1] + ix).ravel()
+    moved = in_medium & (dist.ravel() * h <= reach)
+    np.add.at(rhs, nearest[moved], forces[moved])
+    dropped = in_medium & ~moved
+    diagnostics.update({
+        "medium_elements_reassigned": int(moved.sum()),
+        "medium_force_reassigned": forces[moved].sum(axis=0).tolist(),
+        "medium_elements_beyond_reach": int(dropped.sum()),
+        "medium_force_beyond_reach": forces[dropped].sum(axis=0).tolist(),
+    })
+    return moved
+
+
+def _moment_rows(grid, operator, forces, keep, used):
+    """Rows asking the model's first moment (xx, yy, xy) to equal the measured field's.
+
+    Every element counts at its own position (before reassignment): smoothing
+    leaves the first moment unchanged, and with exact data the rows hold
+    exactly, so they remove the blur's bias without adding any of their own.
+    """
+    xs, ys = grid.centres()
+    cx, cy = (c.ravel() for c in np.meshgrid(xs, ys))
+    origin = np.array([cx[used].mean(), cy[used].mean()])
+    dx, dy = cx - origin[0], cy - origin[1]
+    data = np.array([np.sum((dx * forces[:, 0])[used]), np.sum((dy * forces[:, 1])[used]),
+                     0.5 * np.sum((dx * forces[:, 1] + dy * forces[:, 0])[used])])
+    gx, gy = operator[0::2], operator[1::2]
+    k = keep.astype(float)
+    coef = sp.vstack([
+        sp.csr_matrix(k * dx) @ gx,
+        sp.csr_matrix(k * dy) @ gy,
+        0.5 * (sp.csr_matrix(k * dx) @ gy + sp.csr_matrix(k * dy) @ gx),
+    ]).tocsr()
+    return coef, data, origin
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,13 +1,14 @@
 """Cell polygons on pixel grids: the pixel convention and an exact rasteriser.
 
-Everything here lives on one pixel grid, the image convention of the project
-(``docs/conventions``): arrays are indexed ``(row, col)`` and pixel
-``(row, col)`` has its centre at
+Everything here lives on one pixel grid, the convention of
+:class:`tfminfer.grid.Grid` (``docs/conventions``): arrays are indexed
+``(row, col)`` and pixel ``(row, col)`` has its centre at
 
     x = origin_x + (col + 0.5) * pixel_size,    y = origin_y + (row + 0.5) * pixel_size,
 
 so ``y`` grows downward with the row index. :func:`pixel_to_physical` and
-:func:`physical_to_pixel` are that conversion and its inverse.
+:func:`physical_to_pixel` are that conversion and its inverse, for callers
+that have a pixel size rather than a grid.
 
 :func:`label_image` rasterises the cell polygons of a
 :class:`~tfminfer.network.CellNetwork` exactly: a pixel gets label
@@ -44,7 +45,9 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
+from tfminfer import _checks
 from tfminfer.errors import InputError
+from tfminfer.grid import Grid
 from tfminfer.network import CellNetwork, cell_areas, minimum_image
 
 __all__ = [
@@ -91,10 +94,7 @@ def pixel_to_physical(rows, cols, *, pixel_size, origin=(0.0, 0.0)):
     >>> pixel_to_physical([0, 1], [0, 2], pixel_size=2.0)
     (array([1., 5.]), array([1., 3.]))
     """
-    h = _pixel_size(pixel_size)
-    ox, oy = _origin(origin)
-    rows, cols = np.broadcast_arrays(np.asarray(rows, dtype=float), np.asarray(cols, dtype=float))
-    return ox + (cols + 0.5) * h, oy + (rows + 0.5) * h
+    return Grid(_origin(origin), _pixel_size(pixel_size), (0, 0)).to_physical(rows, cols)
 
 
 def physical_to_pixel(x, y, *, pixel_size, origin=(0.0, 0.0)):
@@ -121,10 +121,7 @@ def physical_to_pixel(x, y, *, pixel_size, origin=(0.0, 0.0)):
     >>> physical_to_pixel([1.0, 5.0], [3.0, 1.0], pixel_size=2.0)
     (array([1., 0.]), array([0., 2.]))
     """
-    h = _pixel_size(pixel_size)
-    ox, oy = _origin(origin)
-    x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-    return (y - oy) / h - 0.5, (x - ox) / h - 0.5
+    return Grid(_origin(origin), _pixel_size(pixel_size), (0, 0)).to_index(x, y)
 
 
 # ----------------------------------------------------------------------- label images
@@ -288,29 +285,11 @@ def _network(network, name="network"):
 
 
 def _pixel_size(pixel_size, name="pixel_size"):
-    try:
-        h = float(pixel_size)
-    except (TypeError, ValueError):
-        raise InputError(
-            f"{name} must be a positive number [length per pixel]; got {pixel_size!r}"
-        ) from None
-    if not (math.isfinite(h) and h > 0):
-        raise InputError(
-            f"{name} must be a positive finite number [length per pixel]; got {pixel_size!r}"
-        )
-    return h
+    return _checks.positive_float(pixel_size, name, unit="length per pixel")
 
 
 def _origin(origin):
-    try:
-        o = np.asarray(origin, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        o = np.array([])
-    if o.shape != (2,) or not np.isfinite(o).all():
-        raise InputError(
-            f"origin must be two finite numbers (x, y) [length]; got {origin!r}"
-        )
-    return float(o[0]), float(o[1])
+    return _checks.finite_pair(origin, "origin", unit="length")
 
 
 def _shape(shape):

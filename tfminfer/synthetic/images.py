@@ -4,8 +4,8 @@
 like in a widefield or confocal image of a tissue: bright lines of a given
 width on the boundaries of a label image, blurred by a Gaussian point spread
 function, on a background, with Poisson shot noise and Gaussian camera read
-noise. :func:`membrane_stack` does the same for a time-lapse on one fixed
-grid. The exact label images they start from, and the pixel convention, are
+noise; given a label stack it renders a time-lapse on one fixed grid, with
+independent noise in every frame. The exact label images they start from, and the pixel convention, are
 in :mod:`tfminfer.raster` (:func:`~tfminfer.raster.label_image`,
 :func:`~tfminfer.raster.label_stack`).
 
@@ -31,12 +31,11 @@ import math
 
 import numpy as np
 
+from tfminfer import _checks
 from tfminfer.errors import InputError
-from tfminfer.raster import _pixel_size
 
 __all__ = [
     "membrane_image",
-    "membrane_stack",
 ]
 
 # Default membrane line width (FWHM) and PSF sigma as fractions of the mean cell diameter.
@@ -62,7 +61,7 @@ def membrane_image(
     dtype=np.uint16,
     return_clean=False,
 ):
-    """A junction-stain (membrane) image of a label image, with camera noise.
+    """A junction-stain (membrane) image of a label image (or stack), with camera noise.
 
     The noise-free image is ``background + PSF * line``: ``line`` is
     ``peak * exp(-d**2 / (2 s**2))`` with ``d`` the distance from the cell
@@ -77,17 +76,22 @@ def membrane_image(
 
     Parameters
     ----------
-    labels : (ny, nx) array_like of int
-        Label image, e.g. from :func:`tfminfer.raster.label_image`; 0 is no cell.
+    labels : (ny, nx) or (n_frames, ny, nx) array_like of int
+        Label image, e.g. from :func:`tfminfer.raster.label_image`, or a label
+        stack (:func:`tfminfer.raster.label_stack`); 0 is no cell.
     pixel_size : float
         Side of a square pixel [length].
     rng : int, numpy.random.Generator or None
         Source of the noise, normalised by :func:`numpy.random.default_rng`:
         the same seed gives the same image; ``None`` draws fresh OS entropy.
+        Frame ``k`` of a stack draws its noise from
+        ``np.random.default_rng(rng).spawn(n_frames)[k]``, so one seed
+        reproduces the stack and any single frame of it.
     line_width : float, optional
         Full width at half maximum of a membrane line before blurring
         [length]. Default ``0.05 d``, ``d = sqrt(4 mean_area / pi)`` the mean
-        cell diameter measured from the labels.
+        cell diameter measured from the labels (of the whole stack, so the
+        same in every frame).
     psf_sigma : float, optional
         Standard deviation of the Gaussian point spread function [length];
         0 for none. Default ``0.025 d`` (a diffraction-limited ~0.25 µm for
@@ -113,9 +117,10 @@ def membrane_image(
 
     Returns
     -------
-    image : (ny, nx) ndarray of ``dtype``
-        [counts].
-    clean : (ny, nx) ndarray of float64
+    image : ndarray of ``dtype``, the shape of ``labels``
+        [counts]; frame ``k`` of a stack equals ``membrane_image(labels[k],
+        rng=child_k, ...)`` with the same (explicit) widths.
+    clean : ndarray of float64, the shape of ``labels``
         The noise-free mean [counts]; only when ``return_clean``.
 
     Raises
@@ -133,66 +138,15 @@ def membrane_image(
     >>> bool(clean[0, 19] > 500 and abs(clean[0, 0] - 100.0) < 1e-9)
     True
     """
-    labels = _labels(labels, ndim=2)
+    labels = _labels(labels)
     opts = _membrane_options(
         labels, pixel_size, line_width, psf_sigma, background, peak, read_noise, poisson,
         periodic, dtype,
     )
-    clean = _membrane_signal(labels, opts)
-    image = _camera(clean, opts, np.random.default_rng(rng))
-    return (image, clean) if return_clean else image
-
-
-def membrane_stack(
-    labels,
-    *,
-    pixel_size,
-    rng,
-    line_width=None,
-    psf_sigma=None,
-    background=100.0,
-    peak=1000.0,
-    read_noise=5.0,
-    poisson=True,
-    periodic=False,
-    dtype=np.uint16,
-    return_clean=False,
-):
-    """Membrane images of a label stack, with independent noise in every frame.
-
-    Parameters
-    ----------
-    labels : (n_frames, ny, nx) array_like of int
-        Label stack, e.g. from :func:`tfminfer.raster.label_stack`.
-    rng : int, numpy.random.Generator or None
-        Normalised by :func:`numpy.random.default_rng`; frame ``k`` draws its
-        noise from ``np.random.default_rng(rng).spawn(n_frames)[k]``, so one
-        seed reproduces the stack and any single frame of it.
-    pixel_size, line_width, psf_sigma, background, peak, read_noise, poisson, periodic, dtype
-        As in :func:`membrane_image`. The default ``line_width`` and
-        ``psf_sigma`` use the mean cell diameter of the whole stack, so they
-        are the same in every frame.
-    return_clean : bool
-        Also return the noise-free stack.
-
-    Returns
-    -------
-    images : (n_frames, ny, nx) ndarray of ``dtype``
-        [counts]; frame ``k`` equals ``membrane_image(labels[k], rng=child_k, ...)``
-        with the same (explicit) widths.
-    clean : (n_frames, ny, nx) ndarray of float64
-        Noise-free means; only when ``return_clean``.
-
-    Raises
-    ------
-    InputError
-        As :func:`membrane_image`, or ``labels`` is not 3-D.
-    """
-    labels = _labels(labels, ndim=3)
-    opts = _membrane_options(
-        labels, pixel_size, line_width, psf_sigma, background, peak, read_noise, poisson,
-        periodic, dtype,
-    )
+    if labels.ndim == 2:
+        clean = _membrane_signal(labels, opts)
+        image = _camera(clean, opts, np.random.default_rng(rng))
+        return (image, clean) if return_clean else image
     children = np.random.default_rng(rng).spawn(labels.shape[0])
     images = np.empty(labels.shape, dtype=opts["dtype"])
     cleans = np.empty(labels.shape, dtype=float) if return_clean else None
@@ -205,27 +159,17 @@ def membrane_stack(
 
 
 # ------------------------------------------------------------------- input checks
-def _labels(labels, *, ndim):
+def _labels(labels):
     arr = np.asarray(labels)
-    if arr.ndim != ndim or not np.issubdtype(arr.dtype, np.integer) or arr.size == 0:
-        want = "(ny, nx)" if ndim == 2 else "(n_frames, ny, nx)"
+    if arr.ndim not in (2, 3) or not np.issubdtype(arr.dtype, np.integer) or arr.size == 0:
         raise InputError(
-            f"labels must be a non-empty {want} integer label image; got shape {arr.shape} "
-            f"dtype {arr.dtype}; make one with tfminfer.raster.label_image/label_stack"
+            f"labels must be a non-empty (ny, nx) integer label image or (n_frames, ny, nx) "
+            f"stack; got shape {arr.shape} dtype {arr.dtype}; make one with "
+            "tfminfer.raster.label_image/label_stack"
         )
     if np.issubdtype(arr.dtype, np.signedinteger) and arr.min() < 0:
         raise InputError("labels must be >= 0 (0 = no cell); got negative labels")
     return arr
-
-
-def _nonnegative(value, name, unit):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = float("nan")
-    if not (math.isfinite(v) and v >= 0):
-        raise InputError(f"{name} must be a finite number >= 0 [{unit}]; got {value!r}")
-    return v
 
 
 def _mean_diameter_px(labels):
@@ -241,7 +185,7 @@ def _membrane_options(
     labels, pixel_size, line_width, psf_sigma, background, peak, read_noise, poisson, periodic,
     dtype,
 ):
-    h = _pixel_size(pixel_size)
+    h = _checks.positive_float(pixel_size, "pixel_size", unit="length per pixel")
     diameter_px = None
     if line_width is None or psf_sigma is None:
         diameter_px = _mean_diameter_px(labels)
@@ -253,11 +197,11 @@ def _membrane_options(
     if line_width is None:
         width_px = _LINE_WIDTH_PER_DIAMETER * diameter_px
     else:
-        width_px = _pixel_size(line_width, "line_width") / h
+        width_px = _checks.positive_float(line_width, "line_width", unit="length") / h
     if psf_sigma is None:
         psf_px = _PSF_SIGMA_PER_DIAMETER * diameter_px
     else:
-        psf_px = _nonnegative(psf_sigma, "psf_sigma", "length") / h
+        psf_px = _checks.nonnegative_float(psf_sigma, "psf_sigma", unit="length") / h
     if not isinstance(poisson, (bool, np.bool_)):
         raise InputError(f"poisson must be True or False; got {poisson!r}")
     if not isinstance(periodic, (bool, np.bool_)):
@@ -271,9 +215,9 @@ def _membrane_options(
     return {
         "line_sigma_px": width_px / _FWHM_PER_SIGMA,
         "psf_sigma_px": psf_px,
-        "background": _nonnegative(background, "background", "counts"),
-        "peak": _nonnegative(peak, "peak", "counts"),
-        "read_noise": _nonnegative(read_noise, "read_noise", "counts"),
+        "background": _checks.nonnegative_float(background, "background", unit="counts"),
+        "peak": _checks.nonnegative_float(peak, "peak", unit="counts"),
+        "read_noise": _checks.nonnegative_float(read_noise, "read_noise", unit="counts"),
         "poisson": bool(poisson),
         "periodic": bool(periodic),
         "dtype": dt,
