@@ -47,6 +47,7 @@ from tfminfer import plot as tp  # noqa: E402
 from tfminfer import spv  # noqa: E402
 from tfminfer import stress as st  # noqa: E402
 from tfminfer import vertexmodel as vm  # noqa: E402
+from tfminfer.metrics import r_squared  # noqa: E402
 from tfminfer.evolver import read_surface_evolver  # noqa: E402
 from tfminfer.network import edge_lengths, shape_indices  # noqa: E402
 from tfminfer.synthetic import experiment as ex  # noqa: E402
@@ -65,16 +66,6 @@ def log(msg):
 
 
 # ----------------------------------------------------------------------------- metrics
-def r2(pred, true):
-    """Coefficient of determination of ``pred`` for ``true`` over finite pairs (about y = x)."""
-    ok = np.isfinite(pred) & np.isfinite(true)
-    if ok.sum() < 2:
-        return np.nan
-    p, t = pred[ok], true[ok]
-    ss = np.sum((t - t.mean()) ** 2)
-    return float(1 - np.sum((p - t) ** 2) / ss) if ss > 0 else np.nan
-
-
 def rel_l2(pred, true):
     """``|pred - true| / |true|`` (Euclidean norms) over finite pairs."""
     ok = np.isfinite(pred) & np.isfinite(true)
@@ -118,7 +109,7 @@ def scores(truth, result):
     return {
         "err_p": rel_l2(g["p_inf"], g["p_true"]), "err_t": rel_l2(g["t_inf"], g["t_true"]),
         "max_p": rel_max(g["p_inf"], g["p_true"]), "max_t": rel_max(g["t_inf"], g["t_true"]),
-        "r2_n": r2(g["n_inf"], g["n_true"]), "r2_s": r2(g["s_inf"], g["s_true"]),
+        "r2_n": r_squared(g["n_inf"], g["n_true"]), "r2_s": r_squared(g["s_inf"], g["s_true"]),
         "max_n": rel_max(g["n_inf"], g["n_true"]), "max_s": rel_max(g["s_inf"], g["s_true"]),
         "med_t": med_rel(g["t_inf"], g["t_true"]),
         "mean_t": float(np.nanmean(g["t_inf"]) / np.mean(g["t_true"])),
@@ -495,8 +486,8 @@ def equilibrium_spv(n_cells, seed, out_axes):
         sol, nxt, imb = conditioning(r, np.concatenate([truth.pressure, true_t]))
         found = r.cell_tension if model == "cell" else r.edge_tension
         rows.append([f"SPV {n_cells} cells, vertex-relaxed", model, found.size,
-                     r.rank, fmt(r2(found, expect), 6), fmt(med_rel(found, expect)),
-                     fmt(r2(r.pressure, p_expect), 6), fmt(imb), fmt(nxt),
+                     r.rank, fmt(r_squared(found, expect), 6), fmt(med_rel(found, expect)),
+                     fmt(r_squared(r.pressure, p_expect), 6), fmt(imb), fmt(nxt),
                      "yes" if msgs else "no"])
         tp.comparison(expect, found, ax=ax, label=f"{model} model",
                       xlabel="shape-based tension / mean", ylabel="inferred (mean 1)")
@@ -568,8 +559,8 @@ def evolver_checks(path, axes):
                     continue
                 a = r.edge_tension[sel] / r.edge_tension[sel].mean()
                 b = t.edge_tension[sel] / t.edge_tension[sel].mean()
-                rows.append(common + [which, int(sel.sum()), fmt(r2(a, b)), fmt(med_rel(a, b))])
-                summary[(chords, outside, which)] = (r2(a, b), med_rel(a, b), imb, nxt)
+                rows.append(common + [which, int(sel.sum()), fmt(r_squared(a, b)), fmt(med_rel(a, b))])
+                summary[(chords, outside, which)] = (r_squared(a, b), med_rel(a, b), imb, nxt)
             if not chords:
                 # Aggregate pieces to chords: length-weighted mean of the piece tensions.
                 agg = np.array([np.sum(r.edge_tension[m] * piece_len[m]) / piece_len[m].sum()
@@ -578,8 +569,8 @@ def evolver_checks(path, axes):
                 a = agg[sel] / agg[sel].mean()
                 b = chord_t.edge_tension[sel] / chord_t.edge_tension[sel].mean()
                 rows.append(common + ["pieces averaged per chord", int(sel.sum()),
-                                      fmt(r2(a, b)), fmt(med_rel(a, b))])
-                summary[(chords, outside, "per chord")] = (r2(a, b), med_rel(a, b), imb, nxt)
+                                      fmt(r_squared(a, b)), fmt(med_rel(a, b))])
+                summary[(chords, outside, "per chord")] = (r_squared(a, b), med_rel(a, b), imb, nxt)
                 if outside == "unknown":
                     tp.comparison(b, a, ax=axes[k], label="chords from pieces",
                                   xlabel="Evolver density / mean", ylabel="inferred / mean")

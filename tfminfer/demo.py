@@ -25,6 +25,7 @@ import numpy as np
 from tfminfer import pipeline, rheology, spv
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_json
+from tfminfer.metrics import r_squared
 from tfminfer.synthetic import experiment
 
 __all__ = ["DemoReport", "agreement", "run_demo"]
@@ -190,15 +191,11 @@ def agreement(exp, results) -> dict:
         true_t += list(frame.truth.tension[idx])
         areas += list(got["area_sim2"])
 
-    def r2(a, b):
-        a, b = np.asarray(a), np.asarray(b)
-        return float(1 - np.sum((a - b) ** 2) / np.sum((b - b.mean()) ** 2))
-
     w = np.asarray(areas)
     return {
         "cells_matched": len(true_n),
-        "sigma_n_r2": r2(inferred_n, true_n),
-        "tension_r2": r2(inferred_t, true_t),
+        "sigma_n_r2": r_squared(inferred_n, true_n),
+        "tension_r2": r_squared(inferred_t, true_t),
         "tissue_sigma_n": float(np.sum(w * np.asarray(inferred_n)) / w.sum()),
         "tissue_sigma_n_true": float(np.sum(w * np.asarray(true_n)) / w.sum()),
         "note": "sigma_n compared with the matched cells' mean pressure removed (tractions "

@@ -22,10 +22,12 @@ from tfminfer._atomic import atomic_write_bytes, atomic_write_json, atomic_write
 from tfminfer.network import cell_areas, cell_centroids, cell_perimeters, edge_lengths
 
 __all__ = [
+    "cell_columns",
     "cell_table",
     "edge_table",
     "file_sha256",
     "per_cell_map",
+    "tissue_columns",
     "tissue_row",
     "write_csv",
     "write_label_tiff",
@@ -36,38 +38,75 @@ __all__ = [
 def cell_table(result, *, frame=0, track_ids=None):
     """Per-cell results of one frame as a DataFrame.
 
-    Columns: frame, cell, cell_id (label), track_id, centroid, area, perimeter,
-    shape_index, pressure, tension (cell model) and their standard errors,
-    sigma_xx, sigma_xy, sigma_yy, sigma_n, sigma_s, boundary, uncertain.
+    Columns: frame, cell, cell_id (label), track_id, then :func:`cell_columns`
+    (geometry, pressure and tension (cell model) with their standard errors,
+    stresses), boundary, uncertain.
     """
     import pandas as pd
 
     net = result.system.network
-    u = net.units
-    centroids = cell_centroids(net)
-    areas = cell_areas(net)
-    perims = cell_perimeters(net)
-    normal, _, shear = st.stress_components(result.cell_stress)
     data = {
         "frame": frame,
         "cell": np.arange(net.n_cells),
         "cell_id": net.cell_ids,
         "track_id": net.cell_ids if track_ids is None else np.asarray(track_ids),
+    }
+    data.update(cell_columns(net, result.pressure, result.cell_stress,
+                             cell_tension=result.cell_tension,
+                             pressure_stderr=result.pressure_stderr,
+                             cell_tension_stderr=result.cell_tension_stderr))
+    data.update({"boundary": net.boundary, "uncertain": result.uncertain})
+    return pd.DataFrame(data)
+
+
+def cell_columns(network, pressure, stress, *, cell_tension=None, pressure_stderr=None,
+                 cell_tension_stderr=None):
+    """The per-cell columns shared by results and ground-truth tables, named with their units.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    pressure : (C,) array_like
+    stress : (C, 2, 2) array_like
+        Cell stress tensors.
+    cell_tension, pressure_stderr, cell_tension_stderr : (C,) array_like, optional
+        Left out when None.
+
+    Returns
+    -------
+    dict of str -> (C,) ndarray
+        centroid_x, centroid_y, area, perimeter, shape_index, pressure
+        (+ stderr), tension (+ stderr), sigma_xx, sigma_xy, sigma_yy,
+        sigma_n, sigma_s; units from ``network.units``.
+    """
+    u = network.units
+    centroids = cell_centroids(network)
+    areas = cell_areas(network)
+    perims = cell_perimeters(network)
+    stress = np.asarray(stress)
+    normal, _, shear = st.stress_components(stress)
+    data = {
         u.column("centroid_x", "length"): centroids[:, 0],
         u.column("centroid_y", "length"): centroids[:, 1],
         u.column("area"): areas,
         u.column("perimeter", "length"): perims,
         "shape_index": perims / np.sqrt(areas),
-        u.column("pressure"): result.pressure,
-        u.column("pressure_stderr", "pressure"): result.pressure_stderr,
+        u.column("pressure"): pressure,
     }
-    if result.cell_tension is not None:
-        data[u.column("tension")] = result.cell_tension
-        data[u.column("tension_stderr", "tension")] = result.cell_tension_stderr
-    data.update(_stress_columns(u, result.cell_stress[:, 0, 0], result.cell_stress[:, 0, 1],
-                                result.cell_stress[:, 1, 1], normal, shear))
-    data.update({"boundary": net.boundary, "uncertain": result.uncertain})
-    return pd.DataFrame(data)
+    optional = ((u.column("pressure_stderr", "pressure"), pressure_stderr),
+                (u.column("tension"), cell_tension),
+                (u.column("tension_stderr", "tension"), cell_tension_stderr))
+    data.update({name: v for name, v in optional if v is not None})
+    data.update(_stress_columns(u, stress[:, 0, 0], stress[:, 0, 1], stress[:, 1, 1], normal,
+                                shear))
+    return data
+
+
+def tissue_columns(units, tissue):
+    """The tissue-stress columns of a time-series row: tensor, normal, shear and area."""
+    t = tissue
+    return _stress_columns(units, t.tensor[0, 0], t.tensor[0, 1], t.tensor[1, 1], t.normal,
+                           t.shear) | {units.column("area"): t.area}
 
 
 def _stress_columns(units, xx, xy, yy, normal, shear):
@@ -105,10 +144,8 @@ def tissue_row(result, *, frame=0, time=None):
     row = {"frame": frame}
     if time is not None:
         row[u.column("time")] = time
-    row.update(_stress_columns(u, t.tensor[0, 0], t.tensor[0, 1], t.tensor[1, 1], t.normal,
-                               t.shear))
+    row.update(tissue_columns(u, t))
     row.update({
-        u.column("area"): t.area,
         "n_cells": net.n_cells,
         "rank": -1 if result.rank is None else result.rank,
         "condition": result.condition,

@@ -28,6 +28,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.patches import Rectangle
 
 from tfminfer.errors import InputError
+from tfminfer.metrics import r_squared
 from tfminfer.network import CellNetwork, cell_polygons
 from tfminfer.stress import stress_components
 from tfminfer.traction import TractionField
@@ -258,12 +259,6 @@ def stress_map(network: CellNetwork, stress, *, field=None, component="normal", 
     return ax
 
 
-def _r2(truth, inferred):
-    """Coefficient of determination of ``inferred`` as a predictor of ``truth``."""
-    ss_tot = np.sum((truth - truth.mean()) ** 2)
-    return 1.0 - np.sum((inferred - truth) ** 2) / ss_tot if ss_tot > 0 else np.nan
-
-
 def comparison(truth, inferred, *, ax=None, label=None, color=None, marker=".", size=12,
                xlabel="truth", ylabel="inferred"):
     """Scatter of inferred against true values with the line y = x and R² in the legend.
@@ -295,7 +290,7 @@ def comparison(truth, inferred, *, ax=None, label=None, color=None, marker=".", 
                          f"and {inferred.size}")
     ok = np.isfinite(truth) & np.isfinite(inferred)
     ax = _axes(ax)
-    r2 = _r2(truth[ok], inferred[ok]) if ok.any() else np.nan
+    r2 = r_squared(inferred[ok], truth[ok])
     text = f"R² = {r2:.4f}" if np.isfinite(r2) else "R² undefined"
     ax.scatter(truth[ok], inferred[ok], s=size, c=color, marker=marker,
                label=text if label is None else f"{label} ({text})")
