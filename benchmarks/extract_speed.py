@@ -48,9 +48,9 @@ def best_time(labels, repeats):
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        net = extract_network(labels, pixel_size=0.3)
+        net, report = extract_network(labels, pixel_size=0.3)
         best = min(best, time.perf_counter() - t0)
-    return best, net
+    return best, net, report
 
 
 def main(argv=None) -> int:
@@ -67,8 +67,8 @@ def main(argv=None) -> int:
     for size in args.sizes:
         for lines in (False, True):
             labels, n = voronoi_labels(size, 1, lines=lines)
-            seconds, net = best_time(labels, args.repeats)
-            gaps = net.metadata["extraction"]["gap_pixels_closed"]
+            seconds, net, report = best_time(labels, args.repeats)
+            gaps = report.repairs["gap_pixels_closed"]
             kind = "lines" if lines else "confluent"
             print(f"{size:>5}x{size:<5} {net.n_cells:>6} {kind:>10} {seconds:>9.2f} "
                   f"{net.n_vertices:>7} {net.n_edges:>7} {gaps:>11}")

@@ -4,8 +4,8 @@ The frame is synthetic: an SPV tissue of 5 000 cells rendered as a membrane
 image at 2048 x 2048 px (about 26 px per cell diameter) with its exact traction
 field at half a cell diameter. Timings exclude making the frame and the one-off
 numba compile (a warm-up frame runs first); inference as the pipeline runs it
-(outside "auto", regularisation "auto" = L-curve at this size) and also without
-regularisation.
+(the outside read from the network's edge_outside, regularisation "auto" =
+L-curve at this size) and also without regularisation.
 
     python benchmarks/pipeline_speed.py
 """
@@ -44,10 +44,9 @@ def analyse(image, field, pixel, d, regularization):
     t0 = time.perf_counter()
     labels = segment(image, pixel_size=pixel, cell_diameter=d)
     t1 = time.perf_counter()
-    net = extract_network(labels, pixel_size=pixel, length_unit="sim")
+    net, _ = extract_network(labels, pixel_size=pixel, length_unit="sim")
     t2 = time.perf_counter()
-    res = infer(net, field, outside=net.metadata["medium_edges"], regularization=regularization,
-                uncertainty="diagonal")
+    res = infer(net, field, regularization=regularization, uncertainty="diagonal")
     t3 = time.perf_counter()
     return net.n_cells, t1 - t0, t2 - t1, t3 - t2, res
 

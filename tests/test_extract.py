@@ -34,8 +34,9 @@ from scipy.sparse.csgraph import connected_components
 
 from tests.networks import window_network
 from tfminfer import CellNetwork, InputError, spv
-from tfminfer.extract import _trace, extract_network
-from tfminfer.network import cell_areas, cell_polygons, edge_lengths, minimum_image
+from tfminfer._crack_trace import trace_loops
+from tfminfer.extract import ExtractionReport, extract_network
+from tfminfer.network import Outside, cell_areas, cell_polygons, edge_lengths, minimum_image
 from tfminfer.raster import label_image
 
 AREA_PER_CRACK = 0.5  # px^2 per boundary crack without vertex merging (module docstring)
@@ -143,36 +144,45 @@ def on_outside(net):
     return out
 
 
-def check_invariants(net, labels_in, *, pixel_size, periodic=False, outline=True, euler=True,
-                     area_per_crack=AREA_PER_CRACK_MERGED):
-    """The invariants every extraction must satisfy (see the module docstring).
+def check_invariants(net, rep, labels_in, *, pixel_size, periodic=False, outline=True,
+                     euler=True, area_per_crack=AREA_PER_CRACK_MERGED):
+    """The invariants every extraction (network and report) must satisfy (docs/extract.md).
 
     ``euler=False`` skips the Euler check on a torus with medium, where a medium region
     may wrap around the box (a face that is not a disc).
     """
     h = pixel_size
-    cells = net.metadata["labels"]
-    assert cells.shape == np.shape(labels_in)
+    assert isinstance(rep, ExtractionReport) and net.metadata == {"source": "extract_network"}
+    cells = rep.labels
+    assert cells.shape == np.shape(labels_in) and cells.dtype == np.int32
     ny, nx = cells.shape
-    # Interior edges separate two distinct cells; outside edges are classified.
+    # Interior edges separate two distinct cells; outside edges are typed: along the image
+    # border UNKNOWN (MEDIUM with border="medium"), elsewhere (next to label 0) MEDIUM.
     ec = net.edge_cells
     interior = (ec >= 0).all(axis=1)
     assert (ec[interior, 0] != ec[interior, 1]).all()
-    kinds = net.metadata["edge_outside"]
-    assert kinds.shape == (net.n_edges,)
-    assert set(kinds[interior].tolist()) <= {""}
-    assert set(kinds[~interior].tolist()) <= ({"medium"} if periodic else {"medium", "border"})
-    medium = net.metadata["medium_edges"]
-    assert medium.dtype == bool and medium.shape == (net.n_edges,)
-    assert (medium == (kinds == "medium")).all()
+    kinds = net.edge_outside
+    assert ((kinds == Outside.INTERIOR) == interior).all()
+    border = rep.border_edges
+    assert border.dtype == bool and border.shape == (net.n_edges,)
+    assert not (border & interior).any() and not (periodic and border.any())
+    beyond = Outside.MEDIUM if rep.repairs["border"] == "medium" else Outside.UNKNOWN
+    assert (kinds[border] == beyond).all()
+    assert (kinds[~interior & ~border] == Outside.MEDIUM).all()
     # Border edges lie on one side of the image.
     if not periodic:
-        ends = net.vertices[net.edges[kinds == "border"]] / h  # (B, 2 ends, 2)
+        ends = net.vertices[net.edges[border]] / h  # (B, 2 ends, 2)
         on_x = np.isclose(ends[:, 0, 0], ends[:, 1, 0]) & np.isin(
             np.round(ends[:, 0, 0], 9), (0, nx))
         on_y = np.isclose(ends[:, 0, 1], ends[:, 1, 1]) & np.isin(
             np.round(ends[:, 0, 1], 9), (0, ny))
         assert (on_x | on_y).all()
+    # Border cells: exactly the cells with a pixel on the image border.
+    assert rep.border_cells.dtype == bool and rep.border_cells.shape == (net.n_cells,)
+    rim = np.zeros(net.n_cells + 1, dtype=bool)
+    if not periodic:
+        rim[np.concatenate([cells[0], cells[-1], cells[:, 0], cells[:, -1]])] = True
+    assert (rep.border_cells == rim[1:]).all()
     # Polygons: positive (also checked by CellNetwork) and simple.
     assert (cell_areas(net) > 0).all()
     poly = cell_polygons(net) / h
@@ -181,7 +191,7 @@ def check_invariants(net, labels_in, *, pixel_size, periodic=False, outline=True
         assert is_simple([tuple(p) for p in poly[off[c]:off[c + 1]].tolist()]), c
     # Areas against the pixel counts of the repaired label image.
     counts = np.bincount(cells.ravel(), minlength=net.n_cells + 1)[1:]
-    assert (counts == net.metadata["pixel_areas"]).all()
+    assert rep.pixel_areas.dtype == np.int64 and (counts == rep.pixel_areas).all()
     perimeter = crack_perimeters(cells, net.n_cells, periodic=periodic)
     err = np.abs(cell_areas(net) / h**2 - counts)
     check = slice(None) if outline else ~net.boundary
@@ -196,8 +206,8 @@ def check_invariants(net, labels_in, *, pixel_size, periodic=False, outline=True
     outer = ec[~interior]
     assert (np.flatnonzero(net.boundary) == np.unique(outer[outer >= 0])).all()
     # Interior junctions join at least three cells; added vertices sit on one edge.
-    added = net.metadata["vertex_added"]
-    assert added.shape == (net.n_vertices,)
+    added = rep.vertex_added
+    assert added.dtype == bool and added.shape == (net.n_vertices,)
     assert (vertex_degrees(net)[~on_outside(net) & ~added] >= 3).all()
     assert (vertex_degrees(net)[added] == 2).all()
     # Euler: V - E + F = 1 + K (planar, F with the unbounded face) or V - E + F = 0 (torus
@@ -205,12 +215,12 @@ def check_invariants(net, labels_in, *, pixel_size, periodic=False, outline=True
     zero, n_zero = ndimage.label(cells == 0)
     if periodic:
         if euler:
-            holes = net.metadata["extraction"]["medium_holes"]
+            holes = rep.repairs["medium_holes"]
             assert net.n_vertices - net.n_edges + net.n_cells == -holes
     else:
         edge = np.unique(np.concatenate([zero[0], zero[-1], zero[:, 0], zero[:, -1]]))
         holes = n_zero - np.count_nonzero(edge)
-        assert holes == net.metadata["extraction"]["medium_holes"]
+        assert holes == rep.repairs["medium_holes"]
         assert net.n_vertices - net.n_edges + net.n_cells == graph_components(net) - holes
 
 
@@ -285,7 +295,7 @@ label_images = st.integers(2, 14).flatmap(lambda ny: st.integers(2, 14).flatmap(
 @given(label_images, st.booleans())
 def test_tracer_matches_plain_python_reference(rows, periodic):
     lab = np.array(rows, dtype=np.int32)
-    path_i, path_j, path_nb, loop_cell, loop_off, loop_area2, closed = _trace(lab, periodic)
+    path_i, path_j, path_nb, loop_cell, loop_off, loop_area2, closed = trace_loops(lab, periodic)
     ref = reference_loops(lab, periodic)
     assert len(ref) == loop_cell.size
     for k, (cell, corners, rights) in enumerate(ref):
@@ -317,14 +327,14 @@ def test_invariants_on_random_voronoi_images(ny, nx, cell_px, seed, zero_fractio
         labels[:5, :5] = 3
     h = 0.25
     bound = AREA_PER_CRACK_MERGED if merge else AREA_PER_CRACK
-    net = extract_network(labels, pixel_size=h, outline_tolerance=1.0, merge_distance=merge,
+    net, rep = extract_network(labels, pixel_size=h, outline_tolerance=1.0, merge_distance=merge,
                           min_cell_area=4)
-    check_invariants(net, labels, pixel_size=h, area_per_crack=bound)
+    check_invariants(net, rep, labels, pixel_size=h, area_per_crack=bound)
     # Straight sides between junctions only: the interior cells obey the same bound.
-    plain = extract_network(labels, pixel_size=h, merge_distance=merge, min_cell_area=4)
-    check_invariants(plain, labels, pixel_size=h, outline=False, area_per_crack=bound)
+    plain, plain_rep = extract_network(labels, pixel_size=h, merge_distance=merge, min_cell_area=4)
+    check_invariants(plain, plain_rep, labels, pixel_size=h, outline=False, area_per_crack=bound)
     assert set(plain.cell_ids.tolist()) <= set(np.unique(labels).tolist()) | set(
-        r["new_id"] for r in plain.metadata["extraction"]["split"])
+        r["new_id"] for r in plain_rep.repairs["split"])
 
 
 @settings(max_examples=12, deadline=None)
@@ -334,14 +344,14 @@ def test_invariants_on_random_periodic_images(ny, nx, cell_px, seed, zero_fracti
     labels = voronoi_labels((ny, nx), ny * nx // cell_px, seed, zero_fraction=zero_fraction,
                             periodic=True)
     try:
-        net = extract_network(labels, pixel_size=0.5, periodic=True, outline_tolerance=1.0)
+        net, rep = extract_network(labels, pixel_size=0.5, periodic=True, outline_tolerance=1.0)
     except InputError as err:
         # Few seeds can make a cell touch its own image or span half the box: refused.
         assert "periodic box" in str(err)
         assume(False)
     assert net.box == (nx * 0.5, ny * 0.5)
-    check_invariants(net, labels, pixel_size=0.5, periodic=True, euler=zero_fraction == 0)
-    assert not net.metadata["border_cells"].any()
+    check_invariants(net, rep, labels, pixel_size=0.5, periodic=True, euler=zero_fraction == 0)
+    assert not rep.border_cells.any()
 
 
 # ------------------------------------------------------------- SPV round trips
@@ -371,8 +381,8 @@ def check_adjacency(truth, net, truth_ids, seen=None):
 def test_periodic_spv_round_trip(tissue):
     labels = label_image(tissue, pixel_size=H)
     assert labels.shape == (200, 200)
-    net = extract_network(labels, pixel_size=H, periodic=True, length_unit="sim")
-    check_invariants(net, labels, pixel_size=H, periodic=True)
+    net, rep = extract_network(labels, pixel_size=H, periodic=True, length_unit="sim")
+    check_invariants(net, rep, labels, pixel_size=H, periodic=True)
     assert net.box == tissue.box and net.length_unit == "sim"
     assert net.n_cells == tissue.n_cells
     assert (net.cell_ids == np.arange(1, 101)).all()  # label = SPV index + 1
@@ -388,7 +398,7 @@ def test_periodic_spv_round_trip(tissue):
     assert dist.max() < 1.5
     assert np.median(dist) < 0.6
     # Polygon areas against the exact cell areas.
-    perimeter = crack_perimeters(net.metadata["labels"], 100, periodic=True)
+    perimeter = crack_perimeters(rep.labels, 100, periodic=True)
     err = np.abs(cell_areas(net) - cell_areas(tissue)) / H**2
     assert (err <= AREA_PER_CRACK_MERGED * perimeter).all()
 
@@ -398,11 +408,12 @@ def test_cropped_field_of_view(tissue):
     origin = np.array([1.3, 2.1])
     shape = (150, 160)
     labels = label_image(tissue, pixel_size=H, shape=shape, origin=tuple(origin))
-    net = extract_network(labels, pixel_size=H)
-    check_invariants(net, labels, pixel_size=H)
+    net, rep = extract_network(labels, pixel_size=H)
+    check_invariants(net, rep, labels, pixel_size=H)
     assert net.box is None
-    assert set(net.metadata["edge_outside"].tolist()) == {"", "border"}
-    assert not net.metadata["medium_edges"].any()
+    assert set(net.edge_outside.tolist()) == {Outside.INTERIOR, Outside.UNKNOWN}
+    assert not net.medium_edges.any()
+    assert (rep.border_edges == (net.edge_outside == Outside.UNKNOWN)).all()
     # True vertices well inside the image are found within 1 px, and so are the true
     # neighbour pairs whose edge lies inside.
     local = np.mod(tissue.vertices - origin, tissue.box)
@@ -414,33 +425,36 @@ def test_cropped_field_of_view(tissue):
     d = (local[inside][:, None, :] - net.vertices[None]) / H
     assert np.hypot(d[..., 0], d[..., 1]).min(axis=1).max() < 1.0
     # Border cells are exactly those with pixels on the image border.
-    cells = net.metadata["labels"]
+    cells = rep.labels
     on_border = np.unique(np.concatenate([cells[0], cells[-1], cells[:, 0], cells[:, -1]]))
-    assert set(np.flatnonzero(net.metadata["border_cells"]).tolist()) == set(
+    assert set(np.flatnonzero(rep.border_cells).tolist()) == set(
         (on_border - 1).tolist())
     # Cells with an outer edge are border cells (one whose border contact is shorter than
     # merge_distance has none), and every outer edge is the unknown beyond the field of view.
-    assert not (net.boundary & ~net.metadata["border_cells"]).any()
+    assert not (net.boundary & ~rep.border_cells).any()
     assert (net.boundary == net.uncertain).all()
     # border="medium": the same network, with the border edges counted as medium.
-    as_medium = extract_network(labels, pixel_size=H, border="medium")
-    assert (as_medium.metadata["medium_edges"]
-            == (as_medium.metadata["edge_outside"] == "border")).all()
+    as_medium, as_medium_rep = extract_network(labels, pixel_size=H, border="medium")
+    assert (as_medium.medium_edges == as_medium_rep.border_edges).all()
+    assert (as_medium_rep.border_edges == rep.border_edges).all()
+    assert not as_medium.uncertain.any()
 
 
 def test_colony_on_medium(tissue):
     """The cells of a window as a colony on medium (0 around): medium edges, boundary cells."""
     colony, keep = window_network(tissue, 1.0, 8.5)
     labels = label_image(colony, pixel_size=H, shape=(190, 190))
-    net = extract_network(labels, pixel_size=H)
-    check_invariants(net, labels, pixel_size=H, outline=False)
+    net, rep = extract_network(labels, pixel_size=H)
+    check_invariants(net, rep, labels, pixel_size=H, outline=False)
     assert net.n_cells == colony.n_cells
     truth_ids = net.cell_ids - 1  # index into the colony
     assert check_adjacency(colony, net, truth_ids) == set()
-    assert set(net.metadata["edge_outside"].tolist()) == {"", "medium"}
+    assert set(net.edge_outside.tolist()) == {Outside.INTERIOR, Outside.MEDIUM}
+    assert not rep.border_edges.any() and not rep.border_cells.any()
     # Medium edges join the same cells to the outside as the true outer edges.
-    outer = lambda n, ids: set(ids[n.edge_cells[(n.edge_cells == -1).any(axis=1)].max(axis=1)]  # noqa: E731
-                               .tolist())
+    def outer(n, ids):
+        return set(ids[n.edge_cells[(n.edge_cells == -1).any(axis=1)].max(axis=1)].tolist())
+
     assert outer(net, truth_ids) == outer(colony, np.arange(colony.n_cells))
     assert (net.boundary[np.argsort(truth_ids)] == colony.boundary).all()
     # Junctions (degree >= 3) are found within ~1 px; the outline corners of single cells
@@ -448,18 +462,18 @@ def test_colony_on_medium(tissue):
     junction = vertex_degrees(colony) >= 3
     d = (colony.vertices[:, None, :] - net.vertices[None]) / H
     assert np.hypot(d[..., 0], d[..., 1]).min(axis=1)[junction].max() < 1.1
-    traced = extract_network(labels, pixel_size=H, outline_tolerance=1.0)
-    check_invariants(traced, labels, pixel_size=H)
+    traced, traced_rep = extract_network(labels, pixel_size=H, outline_tolerance=1.0)
+    check_invariants(traced, traced_rep, labels, pixel_size=H)
     d = (colony.vertices[:, None, :] - traced.vertices[None]) / H
     assert np.hypot(d[..., 0], d[..., 1]).min(axis=1).max() < 2.0
-    assert traced.metadata["extraction"]["outline_vertices"] > 0
+    assert traced_rep.repairs["outline_vertices"] > 0
 
 
 # ------------------------------------------------------------ the repair rules
 def test_four_fold_vertex_is_one_vertex():
     # Exactly on the pixel lattice: one corner with four labels.
     labels = np.kron([[1, 2], [3, 4]], np.ones((6, 6), dtype=int))
-    net = extract_network(labels, pixel_size=1.0)
+    net, rep = extract_network(labels, pixel_size=1.0)
     inner = ~on_outside(net)
     assert inner.sum() == 1 and vertex_degrees(net)[inner].tolist() == [4]
     assert net.vertices[inner].tolist() == [[6.0, 6.0]]
@@ -467,33 +481,33 @@ def test_four_fold_vertex_is_one_vertex():
     # 1 px edge between cells 2 and 3, merge into one vertex of degree 4 at their mean.
     r, c = np.mgrid[0:21, 0:21]
     labels = np.where(r < 10, np.where(c < 10, 1, 2), np.where(c < 11, 3, 4))
-    net = extract_network(labels, pixel_size=0.1)
+    net, rep = extract_network(labels, pixel_size=0.1)
     inner = ~on_outside(net)
     assert vertex_degrees(net)[inner].tolist() == [4]
     assert np.allclose(net.vertices[inner], [[1.05, 1.0]])
     assert (2, 3) not in neighbour_pairs(net, net.cell_ids)
-    assert net.metadata["extraction"]["vertices_merged"] == 1
-    unmerged = extract_network(labels, pixel_size=0.1, merge_distance=0)
+    assert rep.repairs["vertices_merged"] == 1
+    unmerged, _ = extract_network(labels, pixel_size=0.1, merge_distance=0)
     assert (~on_outside(unmerged)).sum() == 2
     assert (2, 3) in neighbour_pairs(unmerged, unmerged.cell_ids)
 
 
 def test_one_pixel_gap_is_closed():
     labels = np.array([[1, 1, 1, 0, 2, 2, 2]] * 6)
-    net = extract_network(labels, pixel_size=1.0, min_cell_area=0)
-    assert net.metadata["extraction"]["gap_pixels_closed"] == 6
-    assert not (net.metadata["labels"] == 0).any()
+    net, rep = extract_network(labels, pixel_size=1.0, min_cell_area=0)
+    assert rep.repairs["gap_pixels_closed"] == 6
+    assert not (rep.labels == 0).any()
     assert neighbour_pairs(net, net.cell_ids) == {(1, 2)}
-    assert set(net.metadata["edge_outside"].tolist()) == {"", "border"}
+    assert set(net.edge_outside.tolist()) == {Outside.INTERIOR, Outside.UNKNOWN}
     # Without gap closing the line is medium between the two cells.
-    kept = extract_network(labels, pixel_size=1.0, min_cell_area=0, close_gaps=False)
+    kept, _ = extract_network(labels, pixel_size=1.0, min_cell_area=0, close_gaps=False)
     assert neighbour_pairs(kept, kept.cell_ids) == set()
-    assert kept.metadata["medium_edges"].sum() == 2
+    assert kept.medium_edges.sum() == 2
     # A three-pixel gap is a 0-region, not a gap.
     wide = np.array([[1, 1, 1, 0, 0, 0, 2, 2, 2]] * 6)
-    net = extract_network(wide, pixel_size=1.0, min_cell_area=0)
-    assert net.metadata["extraction"]["gap_pixels_closed"] == 0
-    assert net.metadata["medium_edges"].sum() == 2
+    net, rep = extract_network(wide, pixel_size=1.0, min_cell_area=0)
+    assert rep.repairs["gap_pixels_closed"] == 0
+    assert net.medium_edges.sum() == 2
 
 
 def test_watershed_lines_give_the_confluent_network():
@@ -502,10 +516,10 @@ def test_watershed_lines_give_the_confluent_network():
     edge[:, 1:] |= confluent[:, 1:] != confluent[:, :-1]
     edge[1:, :] |= confluent[1:, :] != confluent[:-1, :]
     lined = np.where(edge, 0, confluent)
-    a = extract_network(confluent, pixel_size=1.0)
-    b = extract_network(lined, pixel_size=1.0)
-    check_invariants(b, lined, pixel_size=1.0, outline=False)
-    assert b.metadata["extraction"]["gap_pixels_closed"] >= edge.sum() - 2 * sum(edge.shape)
+    a, _ = extract_network(confluent, pixel_size=1.0)
+    b, b_rep = extract_network(lined, pixel_size=1.0)
+    check_invariants(b, b_rep, lined, pixel_size=1.0, outline=False)
+    assert b_rep.repairs["gap_pixels_closed"] >= edge.sum() - 2 * sum(edge.shape)
     assert set(b.cell_ids.tolist()) == set(a.cell_ids.tolist())
     # The same neighbours, except across near-four-fold junctions (edges < 4 px).
     pa, pb = pair_lengths(a, a.cell_ids), pair_lengths(b, b.cell_ids)
@@ -519,9 +533,9 @@ def test_watershed_lines_give_the_confluent_network():
 
 def test_non_contiguous_label_is_split():
     labels = np.kron([[5, 2], [3, 5]], np.ones((10, 10), dtype=int))
-    net = extract_network(labels, pixel_size=1.0)
+    net, rep = extract_network(labels, pixel_size=1.0)
     assert net.cell_ids.tolist() == [2, 3, 5, 6]
-    assert net.metadata["extraction"]["split"] == [{"label": 5, "new_id": 6, "pixels": 100}]
+    assert rep.repairs["split"] == [{"label": 5, "new_id": 6, "pixels": 100}]
     # The diagonal contact of the two pieces is a four-fold vertex.
     inner = ~on_outside(net)
     assert vertex_degrees(net)[inner].tolist() == [4]
@@ -530,45 +544,45 @@ def test_non_contiguous_label_is_split():
 def test_tiny_cell_is_merged_into_the_longest_neighbour():
     labels = np.kron([[1, 2]], np.ones((30, 15), dtype=int))
     labels[14:16, 13:16] = 9  # 6 px: 6 sides against cell 1, 4 against cell 2
-    net = extract_network(labels, pixel_size=1.0)
+    net, rep = extract_network(labels, pixel_size=1.0)
     assert net.cell_ids.tolist() == [1, 2]
-    assert net.metadata["extraction"]["tiny_merged"] == [
+    assert rep.repairs["tiny_merged"] == [
         {"label": 9, "pixels": 6, "into": 1, "fragment": False}]
     # Cell 1 lost 4 px to the tiny cell and gets all 6 back; cell 2 lost 2 px.
-    assert net.metadata["pixel_areas"].tolist() == [15 * 30 + 2, 15 * 30 - 2]
+    assert rep.pixel_areas.tolist() == [15 * 30 + 2, 15 * 30 - 2]
     # A speck alone in the medium is dropped; min_cell_area=0 keeps everything.
     specks = np.zeros((20, 20), dtype=int)
     specks[2:12, 2:12] = 1
     specks[15:17, 15:17] = 4
-    net = extract_network(specks, pixel_size=1.0)
+    net, rep = extract_network(specks, pixel_size=1.0)
     assert net.cell_ids.tolist() == [1]
-    assert net.metadata["extraction"]["tiny_dropped"] == [{"label": 4, "pixels": 4}]
-    assert extract_network(specks, pixel_size=1.0, min_cell_area=0).n_cells == 2
+    assert rep.repairs["tiny_dropped"] == [{"label": 4, "pixels": 4}]
+    assert extract_network(specks, pixel_size=1.0, min_cell_area=0)[0].n_cells == 2
 
 
 def test_holes():
     # A 0-hole inside one cell: the cell keeps its outer boundary.
     labels = np.kron([[1, 2]], np.ones((20, 20), dtype=int))
     labels[8:12, 5:9] = 0
-    net = extract_network(labels, pixel_size=0.5)
-    assert net.metadata["extraction"]["holes_filled"] == [
+    net, rep = extract_network(labels, pixel_size=0.5)
+    assert rep.repairs["holes_filled"] == [
         {"cell_id": 1, "medium_pixels": 16, "enclosed_cells": [], "enclosed_pixels": 0}]
     assert np.allclose(cell_areas(net), [100.0, 100.0])
-    assert not net.metadata["medium_edges"].any()
+    assert not net.medium_edges.any()
     # A cell inside another cell becomes part of it.
     labels[8:12, 5:9] = 7
-    net = extract_network(labels, pixel_size=0.5)
+    net, rep = extract_network(labels, pixel_size=0.5)
     assert net.cell_ids.tolist() == [1, 2]
-    assert net.metadata["extraction"]["holes_filled"][0]["enclosed_cells"] == [7]
+    assert rep.repairs["holes_filled"][0]["enclosed_cells"] == [7]
     # A 0-region enclosed by several cells is medium: a bounded outside face.
     labels = np.kron([[1, 2], [3, 4]], np.ones((10, 10), dtype=int))
     labels[8:12, 8:12] = 0
-    net = extract_network(labels, pixel_size=1.0)
-    assert net.metadata["extraction"]["holes_filled"] == []
-    assert net.metadata["extraction"]["medium_holes"] == 1
-    assert net.metadata["medium_edges"].sum() == 4
+    net, rep = extract_network(labels, pixel_size=1.0)
+    assert rep.repairs["holes_filled"] == []
+    assert rep.repairs["medium_holes"] == 1
+    assert net.medium_edges.sum() == 4
     assert net.n_vertices - net.n_edges + net.n_cells == 1 - 1
-    check_invariants(net, labels, pixel_size=1.0, outline=False)
+    check_invariants(net, rep, labels, pixel_size=1.0, outline=False)
 
 
 def test_degenerate_cells():
@@ -577,33 +591,33 @@ def test_degenerate_cells():
     labels = np.zeros((20, 30), dtype=int)
     labels[5:15, 5:15] = 1
     labels[5:15, 15:25] = 2
-    net = extract_network(labels, pixel_size=1.0)
+    net, rep = extract_network(labels, pixel_size=1.0)
     assert net.cell_sizes.tolist() == [3, 3]
-    assert net.metadata["extraction"]["vertices_added"] == [
+    assert rep.repairs["vertices_added"] == [
         {"cell_id": 1, "count": 1}, {"cell_id": 2, "count": 1}]
-    assert net.metadata["medium_edges"].sum() == 4
-    exact = extract_network(labels, pixel_size=1.0, outline_tolerance=0.5)
+    assert net.medium_edges.sum() == 4
+    exact, _ = extract_network(labels, pixel_size=1.0, outline_tolerance=0.5)
     assert exact.cell_sizes.tolist() == [4, 4] and np.allclose(cell_areas(exact), 100)
     # A lone cell on medium.
     lone = np.zeros((20, 20), dtype=int)
     lone[5:15, 5:15] = 3
-    net = extract_network(lone, pixel_size=1.0)
+    net, rep = extract_network(lone, pixel_size=1.0)
     assert net.cell_sizes.tolist() == [3]
-    assert net.metadata["extraction"]["vertices_added"] == [{"cell_id": 3, "count": 3}]
-    assert np.allclose(cell_areas(extract_network(lone, pixel_size=1.0, outline_tolerance=0.5)),
+    assert rep.repairs["vertices_added"] == [{"cell_id": 3, "count": 3}]
+    assert np.allclose(cell_areas(extract_network(lone, pixel_size=1.0, outline_tolerance=0.5)[0]),
                        100)
     # The whole image one cell: the four image corners.
-    net = extract_network(np.ones((7, 9), dtype=np.uint8), pixel_size=2.0)
+    net, rep = extract_network(np.ones((7, 9), dtype=np.uint8), pixel_size=2.0)
     assert net.n_vertices == 4 and np.allclose(cell_areas(net), 7 * 9 * 4)
-    assert net.metadata["border_cells"].tolist() == [True]
+    assert rep.border_cells.tolist() == [True]
     # A cell squeezed between two others meets only two junctions: merged away.
     labels = np.kron([[1], [2]], np.ones((20, 40), dtype=int))
     labels[17:23, 15:25] = 5
-    net = extract_network(labels, pixel_size=1.0)
+    net, rep = extract_network(labels, pixel_size=1.0)
     assert net.cell_ids.tolist() == [1, 2]
-    merged = net.metadata["extraction"]["degenerate_merged"]
+    merged = rep.repairs["degenerate_merged"]
     assert merged == [{"cell_id": 5, "into": 1, "pixels": 60}]
-    assert net.metadata["extraction"]["passes"] == 2
+    assert rep.repairs["passes"] == 2
 
 
 def test_border_and_medium_edges_of_a_colony_cut_by_the_border():
@@ -611,31 +625,33 @@ def test_border_and_medium_edges_of_a_colony_cut_by_the_border():
     labels[:15, :15] = 1
     labels[:15, 15:25] = 2
     labels[15:22, :20] = 3
-    net = extract_network(labels, pixel_size=1.0)
-    check_invariants(net, labels, pixel_size=1.0, outline=False)
-    kinds = net.metadata["edge_outside"]
-    assert {"medium", "border"} <= set(kinds.tolist())
+    net, rep = extract_network(labels, pixel_size=1.0)
+    check_invariants(net, rep, labels, pixel_size=1.0, outline=False)
+    kinds = net.edge_outside
+    assert rep.border_edges.any() and (net.medium_edges & ~rep.border_edges).any()
+    assert (kinds[rep.border_edges] == Outside.UNKNOWN).all()
     assert net.boundary.all()
-    assert net.metadata["border_cells"].tolist() == [True, True, True]
+    assert rep.border_cells.tolist() == [True, True, True]
     # Where the medium meets the image border there is a (degree-2) vertex.
     border_medium = np.isclose(net.vertices, [25.0, 0.0]).all(axis=1)
     assert border_medium.sum() == 1
     assert vertex_degrees(net)[border_medium].tolist() == [2]
-    with_medium = extract_network(labels, pixel_size=1.0, border="medium")
-    assert (with_medium.metadata["medium_edges"] == (kinds != "")).all()
+    with_medium, with_medium_rep = extract_network(labels, pixel_size=1.0, border="medium")
+    assert (with_medium.medium_edges == (kinds != Outside.INTERIOR)).all()
+    assert (with_medium_rep.border_edges == rep.border_edges).all()
 
 
 def test_label_ids_and_dtypes_are_kept():
     base = np.kron([[1, 2], [3, 3]], np.ones((6, 6), dtype=int))
-    ref = extract_network(base, pixel_size=1.0)
+    ref, _ = extract_network(base, pixel_size=1.0)
     for dtype in (np.uint8, np.int16, np.uint32, np.int64, np.uint64):
-        net = extract_network(base.astype(dtype), pixel_size=1.0)
+        net, rep = extract_network(base.astype(dtype), pixel_size=1.0)
         assert np.allclose(net.vertices, ref.vertices)
     big = np.where(base > 0, base * 10**12, 0)
-    net = extract_network(big, pixel_size=1.0)
+    net, rep = extract_network(big, pixel_size=1.0)
     assert net.cell_ids.tolist() == [10**12, 2 * 10**12, 3 * 10**12]
     assert isinstance(net, CellNetwork) and net.length_unit == "um"
-    assert net.metadata["extraction"]["pixel_size"] == 1.0
+    assert rep.repairs["pixel_size"] == 1.0
 
 
 def test_vertex_positions_are_pixel_corners():
@@ -643,7 +659,7 @@ def test_vertex_positions_are_pixel_corners():
     labels = np.zeros((10, 12), dtype=int)
     labels[2:7, 3:6] = 1
     labels[2:7, 6:10] = 2
-    net = extract_network(labels, pixel_size=0.5, outline_tolerance=0.1, merge_distance=0)
+    net, _ = extract_network(labels, pixel_size=0.5, outline_tolerance=0.1, merge_distance=0)
     assert {tuple(v) for v in (net.vertices / 0.5).tolist()} == {
         (3, 2), (6, 2), (10, 2), (10, 7), (6, 7), (3, 7)}
     assert np.allclose(cell_areas(net), [15 * 0.25, 20 * 0.25])
@@ -654,11 +670,11 @@ def test_thin_medium_channel_between_two_cells_stays_two_edges():
     both stretches along it join the same two vertices and each gets an extra vertex."""
     labels = np.kron([[1, 2]], np.ones((20, 10), dtype=int))
     labels[5:15, 10] = 0
-    net = extract_network(labels, pixel_size=1.0, close_gaps=False)
-    check_invariants(net, labels, pixel_size=1.0, outline=False)
-    assert net.metadata["extraction"]["parallel_edges_split"] == 2
-    assert net.metadata["medium_edges"].sum() >= 3
-    assert net.metadata["extraction"]["medium_holes"] == 1
+    net, rep = extract_network(labels, pixel_size=1.0, close_gaps=False)
+    check_invariants(net, rep, labels, pixel_size=1.0, outline=False)
+    assert rep.repairs["parallel_edges_split"] == 2
+    assert net.medium_edges.sum() >= 3
+    assert rep.repairs["medium_holes"] == 1
     assert neighbour_pairs(net, net.cell_ids) == {(1, 2)}
 
 
@@ -687,13 +703,13 @@ NOISY = [
 
 def test_invalid_polygon_repairs():
     labels = np.array([[int(ch) for ch in row] for row in NOISY])
-    net = extract_network(labels, pixel_size=1.0, close_gaps=False, min_cell_area=0)
-    check_invariants(net, labels, pixel_size=1.0, area_per_crack=np.inf)
-    actions = [e["action"] for e in net.metadata["extraction"]["invalid_repaired"]]
+    net, rep = extract_network(labels, pixel_size=1.0, close_gaps=False, min_cell_area=0)
+    check_invariants(net, rep, labels, pixel_size=1.0, area_per_crack=np.inf)
+    actions = [e["action"] for e in rep.repairs["invalid_repaired"]]
     assert actions[0] == "vertices not merged"
     assert "merged" not in actions  # no cell was lost
-    assert net.metadata["extraction"]["passes"] > len(actions)  # one pass per repair
-    assert net.metadata["vertex_added"].any()
+    assert rep.repairs["passes"] > len(actions)  # one pass per repair
+    assert rep.vertex_added.any()
     assert len(set(net.cell_ids.tolist())) == net.n_cells
 
 
@@ -701,17 +717,17 @@ def test_outline_tolerance_follows_a_curved_colony_edge():
     r, c = np.mgrid[0:80, 0:80]
     disk = (r - 40) ** 2 + (c - 40) ** 2 < 30**2
     labels = np.where(disk, 1 + (c > 40) + 2 * (r > 40), 0)
-    plain = extract_network(labels, pixel_size=1.0)
-    traced = extract_network(labels, pixel_size=1.0, outline_tolerance=1.0)
-    check_invariants(traced, labels, pixel_size=1.0)
+    plain, plain_rep = extract_network(labels, pixel_size=1.0)
+    traced, traced_rep = extract_network(labels, pixel_size=1.0, outline_tolerance=1.0)
+    check_invariants(traced, traced_rep, labels, pixel_size=1.0)
     assert plain.n_vertices == 5  # the centre and the 4 rim junctions
-    err_plain = np.abs(cell_areas(plain) - plain.metadata["pixel_areas"])
-    err_traced = np.abs(cell_areas(traced) - traced.metadata["pixel_areas"])
+    err_plain = np.abs(cell_areas(plain) - plain_rep.pixel_areas)
+    err_traced = np.abs(cell_areas(traced) - traced_rep.pixel_areas)
     assert err_traced.max() < 0.1 * err_plain.max()
-    added = traced.metadata["vertex_added"]
-    assert added.sum() == traced.metadata["extraction"]["outline_vertices"] > 10
+    added = traced_rep.vertex_added
+    assert added.sum() == traced_rep.repairs["outline_vertices"] > 10
     assert (vertex_degrees(traced)[added] == 2).all()
-    assert traced.metadata["medium_edges"].sum() == traced.n_edges - 4
+    assert traced.medium_edges.sum() == traced.n_edges - 4
 
 
 def test_medium_edges_fit_the_inference():
@@ -721,10 +737,11 @@ def test_medium_edges_fit_the_inference():
     labels[5:25, 3:15] = 1
     labels[5:25, 15:27] = 2
     labels[:5, 3:27] = 3
-    net = extract_network(labels, pixel_size=0.5)
-    medium = net.metadata["medium_edges"]
+    net, rep = extract_network(labels, pixel_size=0.5)
+    medium = net.medium_edges
+    assert (_medium_edges(net, None) == medium).all()  # outside=None reads edge_outside
     assert (_medium_edges(net, medium) == medium).all()
-    border = net.metadata["edge_outside"] == "border"
+    border = rep.border_edges
     assert border.any() and not (medium & border).any()
 
 
@@ -732,7 +749,7 @@ def test_periodic_cell_spanning_the_box_is_an_error():
     stripes = np.kron([[1], [2]], np.ones((10, 20), dtype=int))
     with pytest.raises(InputError, match="wrap around the whole periodic box"):
         extract_network(stripes, pixel_size=1.0, periodic=True)
-    net = extract_network(stripes, pixel_size=1.0)  # fine as an open image
+    net, _ = extract_network(stripes, pixel_size=1.0)  # fine as an open image
     assert net.n_cells == 2
 
 

@@ -46,6 +46,7 @@ class FrameResult:
     field: TractionField
     inference: object
     track_ids: np.ndarray
+    extraction: object  # tfminfer.extract.ExtractionReport: repaired labels, repairs
 
 
 @dataclass
@@ -162,14 +163,14 @@ def analyse_frame(labels, field: TractionField, *, pixel_size, frame=0, track_id
     unit = field.length_unit
     if unit == "um":
         _check_cell_size(labels, pixel_size, source)
-    network = extract_network(labels, pixel_size=pixel_size, length_unit=unit)
-    outside_edges = network.metadata["medium_edges"] if outside == "auto" else outside
+    network, extraction = extract_network(labels, pixel_size=pixel_size, length_unit=unit)
+    outside_edges = None if outside == "auto" else outside  # None: network.edge_outside
     _check_coverage(network, field, source)
     result = inference.infer(network, field, outside=outside_edges, tension_model=tension_model,
                              method=method, regularization=regularization, prior=prior,
                              medium_reach=medium_reach)
     ids = network.cell_ids if track_ids is None else np.asarray(track_ids)
-    return FrameResult(frame, np.asarray(labels), network, field, result, ids)
+    return FrameResult(frame, np.asarray(labels), network, field, result, ids, extraction)
 
 
 def _read_stack(path, what):
@@ -335,7 +336,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
         edges.append(export.edge_table(inf, frame=k))
         tissue.append(export.tissue_row(inf, frame=k, time=None if frame_interval is None
                                         else k * frame_interval))
-        repaired = net.metadata["labels"]  # cell index + 1, after the extraction's repairs
+        repaired = res.extraction.labels  # cell index + 1, after the extraction's repairs
         repaired_stack.append(repaired)
         normal, _, shear = _components(inf.cell_stress)
         values = {"pressure": inf.pressure, "sigma_n": normal, "sigma_s": shear,
