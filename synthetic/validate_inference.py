@@ -48,7 +48,7 @@ from tfminfer import spv  # noqa: E402
 from tfminfer import stress as st  # noqa: E402
 from tfminfer import vertexmodel as vm  # noqa: E402
 from tfminfer.metrics import r_squared  # noqa: E402
-from tfminfer.evolver import read_surface_evolver  # noqa: E402
+from tfminfer.io import read_surface_evolver  # noqa: E402
 from tfminfer.network import edge_lengths, shape_indices  # noqa: E402
 from tfminfer.synthetic import experiment as ex  # noqa: E402
 from tfminfer.synthetic import tractions as tr  # noqa: E402

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from tfminfer import InputError
-from tfminfer.evolver import EvolverTissue, read_surface_evolver
-from tfminfer.network import cell_areas, edge_lengths
+from tfminfer.io import EvolverTissue, read_surface_evolver
+from tfminfer.network import Outside, cell_areas, edge_lengths
 
 FIXTURE = Path(__file__).parent / "data" / "evolver" / "three_cells.dmp"
 
@@ -93,6 +93,17 @@ def test_counts(chords, pieces):
         assert n.boundary.all()
         assert n.metadata["source"] == str(FIXTURE)
     np.testing.assert_array_equal(net.cell_ids, [1, 2, 3])
+
+
+def test_the_outside_of_the_foam_is_medium(chords, pieces):
+    # Three cells around vertex 1: the three edges that meet there are interior.
+    for t in (chords, pieces):
+        n = t.network
+        outer = (n.edge_cells == -1).any(axis=1)
+        np.testing.assert_array_equal(n.edge_outside[outer], Outside.MEDIUM)
+        np.testing.assert_array_equal(n.edge_outside[~outer], Outside.INTERIOR)
+        assert "medium_edges" not in n.metadata and "outside" not in n.metadata
+    assert int((chords.network.edge_outside == Outside.MEDIUM).sum()) == 3
 
 
 def test_polygons_are_counter_clockwise_and_areas_match_face_loops(chords, pieces):

@@ -1,10 +1,7 @@
-"""Export: tables with units, calibrated float32 maps, metadata with hashes, byte-stable files."""
-
-import json
+"""Export: per-cell, per-edge and tissue tables with units; per-cell maps."""
 
 import numpy as np
 import pytest
-import tifffile
 
 from tfminfer import export, spv
 from tfminfer import inference as inf
@@ -41,28 +38,3 @@ def test_per_cell_map():
     np.testing.assert_array_equal(m, [[np.nan, 10, 10], [20, 20, 30]])
     m = export.per_cell_map(labels, [5.0], cell_of_label=[-1, -1, 0, -1])
     np.testing.assert_array_equal(m, [[np.nan, np.nan, np.nan], [5, 5, np.nan]])
-
-
-def test_map_tiff_is_calibrated_and_byte_stable(tmp_path):
-    stack = np.random.default_rng(0).random((2, 4, 5))
-    a = export.write_map_tiff(tmp_path / "a.tif", stack, pixel_size=0.5, unit="um",
-                              quantity="pressure")
-    b = export.write_map_tiff(tmp_path / "b.tif", stack, pixel_size=0.5, unit="um",
-                              quantity="pressure")
-    assert a.read_bytes() == b.read_bytes()
-    with tifffile.TiffFile(a) as tif:
-        data = tif.asarray()
-        res = tif.pages[0].tags["XResolution"].value
-        assert tif.imagej_metadata["unit"] == "micron"
-    assert data.dtype == np.float32 and data.shape == (2, 4, 5)
-    assert res[0] / res[1] == pytest.approx(2.0)
-
-
-def test_metadata_records_inputs(tmp_path):
-    src = tmp_path / "in.txt"
-    src.write_text("hello")
-    path = export.write_metadata(tmp_path / "m.json", parameters={"a": 1}, units={"l": "um"},
-                                 inputs=[src])
-    meta = json.loads(path.read_text())
-    assert meta["inputs"][str(src)] == export.file_sha256(src)
-    assert meta["parameters"] == {"a": 1} and "tfminfer_version" in meta

@@ -20,7 +20,8 @@ from tfminfer.cli import main
 from tfminfer.demo import agreement
 from tfminfer.pipeline import coarsen, run
 from tfminfer.synthetic import experiment as ex
-from tfminfer.traction import TractionField, write_traction_csv, write_traction_tiff
+from tfminfer.io import write_traction_csv, write_traction_tiff
+from tfminfer.traction import TractionField
 
 LENGTH_UM = 10.0  # one simulation length unit in µm (cells ~11 µm across)
 TRACTION_PA = 100.0  # one simulation traction unit in Pa

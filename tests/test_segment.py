@@ -16,7 +16,8 @@ from skimage.segmentation import watershed
 
 from tfminfer import InputError
 from tfminfer import segment as seg
-from tfminfer.segment import labels_from_boundaries, read_segmentation, relabel, segment
+from tfminfer.io import read_segmentation
+from tfminfer.segment import labels_from_boundaries, relabel, segment
 from tfminfer.synthetic import experiment as ex
 from tfminfer.synthetic import images
 

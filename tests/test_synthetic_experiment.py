@@ -10,7 +10,7 @@ import tifffile
 from tfminfer import InputError
 from tfminfer import stress as st
 from tfminfer.synthetic import experiment as ex
-from tfminfer.traction import read_traction
+from tfminfer.io import read_traction
 
 
 @pytest.fixture(scope="module")

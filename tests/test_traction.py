@@ -22,14 +22,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tfminfer import InputError
-from tfminfer.traction import (
-    TractionField,
-    TractionWarning,
-    read_traction,
-    read_traction_series,
-    write_traction_csv,
-    write_traction_tiff,
-)
+from tfminfer.io import read_traction, read_traction_series, write_traction_csv, write_traction_tiff
+from tfminfer.traction import TractionField, TractionWarning
 
 # --------------------------------------------------------------------------------------
 # helpers

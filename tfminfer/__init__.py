@@ -7,11 +7,12 @@ Voronoi (SPV) simulator whose tissues have exact answers to check against.
 Modules, in the order data flows through them:
 
 - :mod:`tfminfer.segment`, :mod:`tfminfer.extract`: boundary images -> labels ->
-  :class:`CellNetwork`; :mod:`tfminfer.spv`: simulated tissues; :mod:`tfminfer.evolver`:
-  Surface Evolver meshes;
+  :class:`CellNetwork`; :mod:`tfminfer.spv`: simulated tissues;
 - :mod:`tfminfer.raster`: the way back, cell polygons on pixel grids (exact label
   images, the pixel convention);
-- :mod:`tfminfer.traction`: traction fields and their file formats;
+- :mod:`tfminfer.traction`: traction fields; :mod:`tfminfer.io`: every file format
+  read or written (traction files, image and label stacks, other tools'
+  segmentations, Surface Evolver meshes, calibrated TIFF, metadata);
 - :mod:`tfminfer.forcebalance`, :mod:`tfminfer.inference`: force balance and its
   inversion; :mod:`tfminfer.stress`: cell, tissue and swim stresses;
 - :mod:`tfminfer.synthetic`: synthetic experiments with ground truth;

@@ -1,38 +1,28 @@
-"""Results a biologist can open: CSV tables, calibrated TIFF maps, metadata.
+"""Results a biologist can open: per-cell, per-edge and tissue tables, per-cell maps.
 
 Every table names its units in its column names (``_um``, ``_nN``,
-``_nN_per_um`` for physical data, ``_sim`` for simulation units). Per-cell maps
-are float32 TIFF stacks (one page per frame, NaN outside cells) with ImageJ
-calibration, so Fiji shows lengths in µm. ``metadata.json`` records the tfminfer
-version, every parameter, the units and the SHA-256 of every input file. All
-files are written atomically and contain no timestamps, so rerunning with the
-same inputs reproduces them byte for byte.
+``_nN_per_um`` for physical data, ``_sim`` for simulation units).
+:func:`per_cell_map` paints a per-cell quantity onto the label image (NaN
+outside cells). The files are written by :mod:`tfminfer.io`: tables with
+:func:`~tfminfer.io.write_csv`, maps with :func:`~tfminfer.io.write_map_tiff`
+(float32, ImageJ calibration, so Fiji shows lengths in µm), ``metadata.json``
+with :func:`~tfminfer.io.write_metadata`.
 """
 
 from __future__ import annotations
 
-import hashlib
-import io
-from pathlib import Path
-
 import numpy as np
 
 from tfminfer import stress as st
-from tfminfer._atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from tfminfer.network import cell_areas, cell_centroids, cell_perimeters, edge_lengths
 
 __all__ = [
     "cell_columns",
     "cell_table",
     "edge_table",
-    "file_sha256",
     "per_cell_map",
     "tissue_columns",
     "tissue_row",
-    "write_csv",
-    "write_label_tiff",
-    "write_map_tiff",
-    "write_metadata",
 ]
 
 def cell_table(result, *, frame=0, track_ids=None):
@@ -179,69 +169,3 @@ def per_cell_map(labels, values, *, cell_of_label=None):
     ok = (cell_of_label >= 0) & (cell_of_label < values.size)
     lookup[ok] = values[cell_of_label[ok]]
     return lookup[labels].astype(np.float32)
-
-
-def write_map_tiff(path, stack, *, pixel_size, unit, quantity):
-    """Float32 TIFF stack with ImageJ calibration (pixel size in ``unit``)."""
-    import tifffile
-
-    stack = np.asarray(stack, dtype=np.float32)
-    buf = io.BytesIO()
-    tifffile.imwrite(buf, stack, imagej=True,
-                     resolution=(1.0 / pixel_size, 1.0 / pixel_size),
-                     metadata={"unit": "micron" if unit == "um" else unit,
-                               "axes": "TYX" if stack.ndim == 3 else "YX",
-                               "Info": f"tfminfer per-cell map: {quantity}"})
-    return atomic_write_bytes(path, buf.getvalue())
-
-
-def write_label_tiff(path, labels, *, pixel_size, unit):
-    """The label images the results refer to, with calibration (label = cell index + 1)."""
-    import tifffile
-
-    labels = np.asarray(labels)
-    dtype = np.uint16 if labels.max(initial=0) <= np.iinfo(np.uint16).max else np.uint32
-    buf = io.BytesIO()
-    tifffile.imwrite(buf, labels.astype(dtype).squeeze(), imagej=dtype == np.uint16,
-                     photometric="minisblack", resolution=(1.0 / pixel_size, 1.0 / pixel_size),
-                     metadata={"unit": "micron" if unit == "um" else unit,
-                               "Info": "tfminfer labels: label = cell + 1, 0 = no cell"})
-    return atomic_write_bytes(path, buf.getvalue())
-
-
-def write_csv(path, table):
-    """A DataFrame as CSV, atomically, full float precision."""
-    return atomic_write_text(path, table.to_csv(index=False, float_format="%.17g"))
-
-
-def file_sha256(path) -> str:
-    """SHA-256 of a file, or of every file of a folder in name order."""
-    path = Path(path)
-    digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for file in files:
-        with open(file, "rb") as fh:
-            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
-
-
-def write_metadata(path, *, parameters, units, inputs, extra=None):
-    """``metadata.json``: tfminfer version, parameters, units and input file hashes."""
-    from tfminfer import __version__
-
-    meta = {
-        "tfminfer_version": __version__,
-        "parameters": parameters,
-        "units": units,
-        "inputs": {str(p): file_sha256(p) for p in inputs},
-        "conventions": {
-            "coordinates": "x = (col + 0.5) * pixel_size, y = (row + 0.5) * pixel_size; y down",
-            "traction": "force per area the tissue exerts on the substrate",
-            "stress": "positive = contractile (tensile)",
-            "pressure_gauge": "zero mean unless a medium boundary fixes it (see gauge)",
-        },
-    }
-    if extra:
-        meta.update(extra)
-    return atomic_write_json(path, meta)

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from tfminfer.errors import InputError
+from tfminfer.io import read_stack
 from tfminfer.traction import TractionField
 
 __all__ = ["FrameResult", "RunReport", "analyse_frame", "coarsen", "run"]
@@ -174,21 +175,7 @@ def analyse_frame(labels, field: TractionField, *, pixel_size, frame=0, track_id
 
 
 def _read_stack(path, what):
-    import tifffile
-
-    try:
-        data = tifffile.imread(path)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file ({what})") from None
-    except Exception as exc:  # tifffile raises many types for corrupt files
-        raise InputError(f"{path}: not a readable TIFF ({what}): {exc}") from None
-    data = np.asarray(data)
-    if data.ndim == 2:
-        data = data[None]
-    if data.ndim != 3:
-        raise InputError(f"{path}: expected a 2-D image or a (T, Y, X) stack for {what}; got "
-                         f"shape {data.shape}")
-    return data
+    return read_stack(path, what=what)
 
 
 def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=None,
@@ -203,7 +190,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
     ----------
     traction : path or list of paths
         One multi-frame traction file or one file per frame (any format of
-        :func:`tfminfer.traction.read_traction`).
+        :func:`tfminfer.io.read_traction`).
     out : path
         Output folder.
     pixel_size : float
@@ -213,7 +200,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
     labels : path, optional
         Label image(s) instead of ``images`` (TIFF/PNG labels, Cellpose
         ``_seg.npy`` with ``trust_pickle``, skeletons; see
-        :func:`tfminfer.segment.read_segmentation`).
+        :func:`tfminfer.io.read_segmentation`).
     cell_diameter : float, optional
         Expected cell diameter [µm] for segmentation; required with ``images``.
     traction_pixel_size : float, optional
@@ -250,8 +237,14 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
     from tqdm.auto import tqdm
 
     from tfminfer import export
+    from tfminfer.io import (
+        read_traction_series,
+        write_csv,
+        write_label_tiff,
+        write_map_tiff,
+        write_metadata,
+    )
     from tfminfer.tracking import track_labels
-    from tfminfer.traction import read_traction_series
 
     if (images is None) == (labels is None):
         raise InputError("give either images (to segment) or labels, not both or neither")
@@ -275,7 +268,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
         stack = np.stack([segment(frame, pixel_size=pixel_size, cell_diameter=cell_diameter)
                           for frame in tqdm(raw, disable=not progress, desc="segment")])
     else:
-        from tfminfer.segment import read_segmentation
+        from tfminfer.io import read_segmentation
 
         is_tiff = Path(labels).suffix.lower() in (".tif", ".tiff")
         raw = _read_stack(labels, "labels") if is_tiff else None
@@ -356,18 +349,18 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
             "stress_unit": "nN/µm" if f.length_unit == "um" else "sim", "rank": inf.rank,
             "elements_used": inf.system.diagnostics.get("elements_used"),
         })
-    report.files.append(export.write_label_tiff(out / "labels.tif", np.stack(repaired_stack),
+    report.files.append(write_label_tiff(out / "labels.tif", np.stack(repaired_stack),
                                                 pixel_size=pixel_size,
                                                 unit="um" if fields[0].length_unit == "um"
                                                 else "sim"))
-    report.files.append(export.write_csv(out / "cells.csv", pd.concat(cells)))
-    report.files.append(export.write_csv(out / "edges.csv", pd.concat(edges)))
-    report.files.append(export.write_csv(out / "tissue.csv", pd.DataFrame(tissue)))
+    report.files.append(write_csv(out / "cells.csv", pd.concat(cells)))
+    report.files.append(write_csv(out / "edges.csv", pd.concat(edges)))
+    report.files.append(write_csv(out / "tissue.csv", pd.DataFrame(tissue)))
     physical = fields[0].length_unit == "um"
     units = ({"pressure": "nN/um", "tension": "nN", "sigma_n": "nN/um", "sigma_s": "nN/um"}
              if physical else dict.fromkeys(maps, "sim"))
     for name, frames in maps.items():
-        report.files.append(export.write_map_tiff(
+        report.files.append(write_map_tiff(
             out / f"{name}.tif", np.stack(frames).squeeze(), pixel_size=pixel_size,
             unit="um" if physical else "sim", quantity=f"{name} [{units[name]}]"))
     parameters = {
@@ -381,7 +374,7 @@ def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=No
         "regularization": regularization, "prior": prior,
         "segmented": images is not None,
     }
-    report.files.append(export.write_metadata(
+    report.files.append(write_metadata(
         out / "metadata.json", parameters=parameters,
         units={"length": "um", "traction": "Pa", "force": "nN", "tension": "nN",
                "pressure": "nN/um (= mN/m)", "stress": "nN/um (= mN/m)", "time": "s"}

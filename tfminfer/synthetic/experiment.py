@@ -32,11 +32,12 @@ from scipy import ndimage
 
 from tfminfer import raster, spv
 from tfminfer import stress as st
-from tfminfer._atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from tfminfer._atomic import atomic_write_json, atomic_write_text
 from tfminfer.errors import InputError
+from tfminfer.io import write_calibrated_tiff, write_traction_csv, write_traction_tiff
 from tfminfer.network import CellNetwork, cell_areas, cell_centroids, cell_perimeters
 from tfminfer.synthetic import images, tractions
-from tfminfer.traction import TractionField, write_traction_csv, write_traction_tiff
+from tfminfer.traction import TractionField
 
 __all__ = [
     "Case",
@@ -351,18 +352,6 @@ def truth_tables(frame: Frame, *, frame_index=0):
     return {"cells": cells, "edges": edges, "vertices": vertices}
 
 
-def _write_tiff(path, stack, pixel_size, description):
-    import io
-
-    import tifffile
-
-    buf = io.BytesIO()
-    tifffile.imwrite(buf, stack, imagej=True, resolution=(1.0 / pixel_size, 1.0 / pixel_size),
-                     metadata={"unit": "sim", "axes": "TYX" if stack.ndim == 3 else "YX",
-                               "Info": description})
-    atomic_write_bytes(path, buf.getvalue())
-
-
 def write_experiment(exp: Experiment, out) -> dict:
     """Write a synthetic experiment to a folder; return the metadata written.
 
@@ -380,10 +369,12 @@ def write_experiment(exp: Experiment, out) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     frames = exp.frames
-    _write_tiff(out / "labels.tif", np.stack([f.labels for f in frames]).squeeze(),
-                exp.pixel_size, f"tfminfer synthetic case {exp.case.name}: labels (0 = none)")
-    _write_tiff(out / "membrane.tif", np.stack([f.membrane for f in frames]).squeeze(),
-                exp.pixel_size, f"tfminfer synthetic case {exp.case.name}: membrane stain")
+    for name, stack, what in (("labels", [f.labels for f in frames], "labels (0 = none)"),
+                              ("membrane", [f.membrane for f in frames], "membrane stain")):
+        stack = np.stack(stack).squeeze()
+        write_calibrated_tiff(out / f"{name}.tif", stack, pixel_size=exp.pixel_size, unit="sim",
+                              metadata={"axes": "TYX" if stack.ndim == 3 else "YX",
+                                        "Info": f"tfminfer synthetic case {exp.case.name}: {what}"})
     tables = {"cells": [], "edges": [], "vertices": []}
     tissue_rows = []
     for k, f in enumerate(frames):

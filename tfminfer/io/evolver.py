@@ -39,7 +39,9 @@ chord shortens the real interface. With ``chords=False`` every piece is a
 network edge.
 
 Conventions: lengths, tensions and pressures stay in the simulation's units
-(``length_unit="sim"``). Cells run counter-clockwise in (x, y) (a face loop
+(``length_unit="sim"``). The outside of the foam is traction-free, so every
+outer edge of the network is :attr:`~tfminfer.network.Outside.MEDIUM`
+(``network.edge_outside``). Cells run counter-clockwise in (x, y) (a face loop
 that runs clockwise is reversed). The pressure sign is that of tfminfer
 (positive pushes outward): the multiplier of a body whose signed face list
 encloses a negative area is negated, so that it is the pressure of the
@@ -47,7 +49,7 @@ positively oriented cell.
 
 Examples
 --------
->>> from tfminfer.evolver import read_surface_evolver
+>>> from tfminfer.io import read_surface_evolver
 >>> tissue = read_surface_evolver("step_0.dmp")  # doctest: +SKIP
 >>> tissue.network.n_cells, tissue.edge_tension.shape  # doctest: +SKIP
 (37, (108,))
@@ -63,42 +65,14 @@ from pathlib import Path
 import numpy as np
 
 from tfminfer.errors import InputError
-from tfminfer.network import CellNetwork
+from tfminfer.io._evolver_text import _logical_lines, _parse
+from tfminfer.network import CellNetwork, Outside
 
 __all__ = ["DEFAULT_DENSITY", "EvolverTissue", "read_surface_evolver"]
 
 #: Surface Evolver's edge tension when an edge has no ``density`` attribute.
 DEFAULT_DENSITY = 1.0
 
-_SECTIONS = {"vertices": "vertices", "edges": "edges", "faces": "faces", "facets": "faces",
-             "bodies": "bodies"}  # fmt: skip
-_ORDER = ["vertices", "edges", "faces", "bodies"]
-_SINGULAR = {"vertices": "vertex", "edges": "edge", "faces": "face", "bodies": "body"}
-_UNSUPPORTED = {
-    "SOAPFILM": "a SOAPFILM (surface) model",
-    "TORUS": "a periodic (TORUS) domain",
-    "TORUS_FILLED": "a periodic (TORUS_FILLED) domain",
-    "PERIODS": "a periodic domain (PERIODS)",
-    "SYMMETRY_GROUP": "a SYMMETRY_GROUP quotient space",
-    "QUADRATIC": "the QUADRATIC model (curved edges with midpoints)",
-    "LAGRANGE": "the LAGRANGE model (curved edges)",
-    "LAGRANGE_ORDER": "the LAGRANGE model (curved edges)",
-    "SIMPLEX_REPRESENTATION": "the simplex representation",
-}
-
-_SCAN = re.compile(
-    r"""
-    (?P<block>/\*.*?\*/)
-  | (?P<open>/\*)
-  | (?P<comment>//[^\n]*)
-  | (?P<string>"[^"\n]*")
-  | (?P<conteof>\\[ \t]*(?:\n[ \t]*)?\Z)
-  | (?P<cont>\\[ \t]*\n)
-  | (?P<nl>\n)
-  | (?P<text>[^/"\\\n]+|.)
-    """,
-    re.S | re.X,
-)
 _TOTAL_ENERGY = re.compile(r"^\s*//\s*Total energy:\s*(\S+)", re.M | re.I)
 
 
@@ -230,283 +204,6 @@ def read_surface_evolver(path: str | os.PathLike, *, chords: bool = True) -> Evo
 
 
 # --------------------------------------------------------------------------------------
-# Reading the text
-# --------------------------------------------------------------------------------------
-
-
-def _logical_lines(text, path):
-    """``(line number, tokens)`` of every non-empty logical line up to ``read``.
-
-    Comments are dropped, continued lines joined (numbered by their first
-    physical line), quoted strings kept as one token. Returns the lines and
-    whether a ``read`` line was met.
-    """
-    text = text.replace("\r\n", "\n").replace("\r", "\n")
-    out = []
-    buf = []
-    lineno = start = 1
-
-    def flush():
-        tokens = "".join(buf).split()
-        buf.clear()
-        if tokens:
-            out.append((start, tokens))
-        return tokens
-
-    for m in _SCAN.finditer(text):
-        kind = m.lastgroup
-        if kind == "nl":
-            tokens = flush()
-            lineno += 1
-            start = lineno
-            if tokens and tokens[0].lower() == "read":
-                out.pop()
-                return out, True
-        elif kind == "block":
-            buf.append(" ")
-            lineno += m.group().count("\n")
-        elif kind == "open":
-            raise InputError(
-                f"{path}: line {lineno}: a /* comment is never closed; the file is "
-                "truncated or damaged. Close the comment with */ or re-dump the file."
-            )
-        elif kind == "cont":
-            buf.append(" ")
-            lineno += 1
-        elif kind == "conteof":
-            raise InputError(
-                f"{path}: line {lineno}: the file ends with a continuation '\\'; it is "
-                "truncated. Re-dump the file."
-            )
-        elif kind != "comment":
-            buf.append(m.group())
-    tokens = flush()
-    if tokens and tokens[0].lower() == "read":
-        out.pop()
-        return out, True
-    return out, False
-
-
-@dataclass
-class _Dump:
-    """Parsed elements, keyed by Surface Evolver id, with their line numbers."""
-
-    vertices: dict
-    edges: dict
-    faces: dict
-    bodies: dict
-    sections: set
-    metadata: dict
-
-
-def _parse(scanned, path):
-    lines, found_read = scanned
-    header = []
-    section = None
-    sections = set()
-    elements = {"vertices": {}, "edges": {}, "faces": {}, "bodies": {}}
-    for lineno, tokens in lines:
-        key = tokens[0].lower()
-        if key in _SECTIONS:
-            section = _SECTIONS[key]
-            if section in sections:
-                raise InputError(
-                    f"{path}: line {lineno}: a second `{tokens[0]}` section; a dump has one "
-                    "of each. Merge the two sections."
-                )
-            sections.add(section)
-            if len(tokens) > 1:
-                raise InputError(
-                    f"{path}: line {lineno}: unexpected text after `{tokens[0]}`: "
-                    f"{' '.join(tokens[1:4])!r}; the section keyword stands alone on its line."
-                )
-            continue
-        if section is None:
-            header.append((lineno, tokens))
-            continue
-        where = f"{path}: {section} section, line {lineno}"
-        try:
-            ident = int(tokens[0])
-        except ValueError:
-            raise InputError(
-                f"{where}: expected an element id (a positive integer) at the start of the "
-                f"line, got {tokens[0]!r}; the file is damaged or not a Surface Evolver dump."
-            ) from None
-        if ident <= 0:
-            raise InputError(f"{where}: element ids must be positive integers, got {ident}.")
-        table = elements[section]
-        if ident in table:
-            raise InputError(
-                f"{where}: {_SINGULAR[section]} id {ident} is "
-                f"defined twice (first on line {table[ident][-1]}); ids must be unique."
-            )
-        table[ident] = _PARSERS[section](tokens, where) + (lineno,)
-    metadata = _check_header(header, path)
-    for name in ("vertices", "edges", "faces"):
-        if name not in sections:
-            raise InputError(
-                f"{path}: no `{name}` section; the file is truncated or not a Surface "
-                "Evolver dump. Re-dump it with Surface Evolver's `dump` command."
-            )
-        if not elements[name]:
-            raise InputError(f"{path}: the `{name}` section is empty; there is no tissue to read.")
-    if not found_read and any(t[0].lower() == "vertices_predicted" for _, t in header):
-        raise InputError(
-            f"{path}: the dump has no `read` line after its {max(sections, key=_ORDER.index)} "
-            "section; Surface Evolver dumps end with one, so the file is truncated. Re-dump it "
-            "(or append a line `read` if the file was cut on purpose)."
-        )
-    return _Dump(
-        vertices=elements["vertices"],
-        edges=elements["edges"],
-        faces=elements["faces"],
-        bodies=elements["bodies"],
-        sections=sections,
-        metadata=metadata,
-    )
-
-
-def _check_header(header, path):
-    words = {}
-    for lineno, tokens in header:
-        words.setdefault(tokens[0].upper(), (lineno, tokens))
-    for word, what in _UNSUPPORTED.items():
-        if word in words:
-            raise InputError(
-                f"{path}: line {words[word][0]}: the file uses {what}; only the plain 2D "
-                "STRING model (SPACE_DIMENSION 2, LINEAR) is supported."
-            )
-    if "STRING" not in words:
-        raise InputError(
-            f"{path}: no `STRING` keyword before the `vertices` section; only 2D string "
-            "models (cells as faces bounded by edges) can be read as a tissue."
-        )
-    metadata = {"model": "STRING"}
-    if "SPACE_DIMENSION" in words:
-        lineno, tokens = words["SPACE_DIMENSION"]
-        value = tokens[1] if len(tokens) > 1 else ""
-        if value != "2":
-            raise InputError(
-                f"{path}: line {lineno}: SPACE_DIMENSION {value or '(missing)'}; only "
-                "SPACE_DIMENSION 2 is supported."
-            )
-        metadata["space_dimension"] = 2
-    else:
-        metadata["space_dimension"] = "2 (assumed: no SPACE_DIMENSION line)"
-    return metadata
-
-
-def _number(token, where, name):
-    try:
-        value = float(token)
-    except ValueError:
-        raise InputError(f"{where}: {name}: expected a number, got {token!r}.") from None
-    if not np.isfinite(value):
-        raise InputError(f"{where}: {name}: expected a finite number, got {token!r}.")
-    return value
-
-
-def _attribute(tokens, names, where):
-    """Value of the first keyword of ``names`` in ``tokens`` (any case), else None."""
-    for k, tok in enumerate(tokens):
-        if tok.lower() in names:
-            if k + 1 >= len(tokens):
-                raise InputError(f"{where}: `{tok}` has no value; expected a number after it.")
-            return _number(tokens[k + 1], where, tok)
-    return None
-
-
-def _leading_ints(tokens):
-    out = []
-    for tok in tokens:
-        try:
-            out.append(int(tok))
-        except ValueError:
-            break
-    return out
-
-
-def _parse_vertex(tokens, where):
-    if len(tokens) < 3:
-        raise InputError(
-            f"{where}: expected `id x y [attributes]`, got {' '.join(tokens)!r}; "
-            "the line is truncated."
-        )
-    x = _number(tokens[1], where, "x")
-    y = _number(tokens[2], where, "y")
-    rest = tokens[3:]
-    if rest:
-        try:
-            float(rest[0])
-        except ValueError:
-            pass
-        else:
-            raise InputError(
-                f"{where}: a third coordinate {rest[0]!r}; only SPACE_DIMENSION 2 files "
-                "(two coordinates per vertex) are supported."
-            )
-    words = {tok.lower() for tok in rest}
-    if "boundary" in words:
-        raise InputError(
-            f"{where}: vertex on a parametric BOUNDARY; its numbers are boundary "
-            "parameters, not coordinates. Re-dump without boundaries or use constraints."
-        )
-    pinned = "fixed" in words or "constraint" in words or "constraints" in words
-    return (x, y, pinned)
-
-
-def _parse_edge(tokens, where):
-    ends = _leading_ints(tokens[1:3])
-    if len(ends) < 2:
-        raise InputError(
-            f"{where}: expected `id v1 v2 [density D] ...` with integer vertex ids, got "
-            f"{' '.join(tokens)!r}."
-        )
-    rest = tokens[3:]
-    if rest and rest[0] in {"*", "+", "-", "+*", "-*", "*+", "*-", "++", "--", "+-", "-+"}:
-        raise InputError(
-            f"{where}: edge has torus wrap signs {rest[0]!r}; periodic files are not supported."
-        )
-    if ends[0] == ends[1]:
-        raise InputError(f"{where}: edge joins vertex {ends[0]} to itself.")
-    density = _attribute(rest, {"density", "tension"}, where)
-    return (ends[0], ends[1], density)
-
-
-def _parse_face(tokens, where):
-    loop = _leading_ints(tokens[1:])
-    if not loop:
-        raise InputError(
-            f"{where}: face {tokens[0]} lists no edges; expected `id e1 e2 ...` (signed edge ids)."
-        )
-    if 0 in loop:
-        raise InputError(f"{where}: face {tokens[0]} lists edge 0; edge ids start at 1.")
-    return (loop,)
-
-
-def _parse_body(tokens, where):
-    faces = _leading_ints(tokens[1:])
-    if not faces or 0 in faces:
-        raise InputError(
-            f"{where}: body {tokens[0]} lists no faces; expected `id f1 [f2 ...] "
-            "[volume V] [lagrange_multiplier P]` (signed face ids)."
-        )
-    rest = tokens[1 + len(faces) :]
-    volume = _attribute(rest, {"volume"}, where)
-    multiplier = _attribute(rest, {"lagrange_multiplier"}, where)
-    prescribed = _attribute(rest, {"pressure"}, where)
-    return (faces, volume, multiplier, prescribed)
-
-
-_PARSERS = {
-    "vertices": _parse_vertex,
-    "edges": _parse_edge,
-    "faces": _parse_face,
-    "bodies": _parse_body,
-}
-
-
-# --------------------------------------------------------------------------------------
 # Building the network
 # --------------------------------------------------------------------------------------
 
@@ -516,7 +213,6 @@ def _build(dump, path, chords):
     vindex = {v: k for k, v in enumerate(vids.tolist())}
     xy = np.array([dump.vertices[v][:2] for v in vids.tolist()], dtype=float)
     pinned = np.array([dump.vertices[v][2] for v in vids.tolist()], dtype=bool)
-
     for eid, (v1, v2, _, lineno) in dump.edges.items():
         for v in (v1, v2):
             if v not in vindex:
@@ -524,12 +220,73 @@ def _build(dump, path, chords):
                     f"{path}: edges section, line {lineno}: edge {eid} uses vertex {v}, "
                     "which is not in the vertices section; the file is inconsistent."
                 )
-    # Directed pieces of every face, as (signed edge, start vertex, end vertex) in vertex
-    # indices, and the signed area of the loop as written.
     face_ids = list(dump.faces)
+    loops, written_areas = _face_loops(dump, path, vids, vindex, xy)
+    used_edges = _piece_sides(dump, path, face_ids, loops)
+    used, junction = _junctions(dump, vindex, len(vids), used_edges)
+    keep = junction.copy() if chords else used.copy()
+    segments, n_promoted = _cells_at_kept_vertices(path, loops, keep, xy)
+
+    # Renumber the kept vertices in Surface Evolver id order.
+    new_index = np.full(len(vids), -1, dtype=np.int64)
+    new_index[keep] = np.arange(int(keep.sum()))
+    cell_vertices = np.array([new_index[a] for cell in segments for a, _ in cell], dtype=np.int64)
+    cell_offsets = np.concatenate([[0], np.cumsum([len(cell) for cell in segments])])
+    metadata = {
+        "source": str(path),
+        "format": "surface_evolver_dmp",
+        **dump.metadata,
+        "chords": chords,
+        "tension_source": "edge density",
+        "pressure_source": "body lagrange_multiplier",
+    }
+    # A foam's outer boundary faces the traction-free outside of the run.
+    network = CellNetwork.from_polygons(
+        xy[keep],
+        cell_offsets,
+        cell_vertices,
+        box=None,
+        cell_ids=np.array(face_ids, dtype=np.int64),
+        length_unit="sim",
+        metadata=metadata,
+        side_outside=np.full(cell_vertices.size, Outside.MEDIUM, dtype=np.int8),
+    )
+    edge_piece_offsets, edge_pieces = _edge_pieces(network, segments, dump.edges, vindex,
+                                                   new_index)
+    tension, arc_length, chord_length, notes = _edge_tensions(
+        path, network, dump.edges, vindex, xy, vids[keep], edge_piece_offsets, edge_pieces)
+    pressure, body_ids, target_area, n_flipped = _pressures(dump, path, face_ids, written_areas)
+    network.metadata.update(
+        **notes,
+        n_pressure_sign_flipped=n_flipped,
+        n_cells_without_pressure=int(np.isnan(pressure).sum()),
+        n_pinned_vertices=int(pinned[used].sum()),
+        n_unused_vertices=int((~used).sum()),
+        n_unused_edges=len(dump.edges) - len(used_edges),
+        n_kept_subdivision_vertices=int(n_promoted),
+    )
+    return EvolverTissue(
+        network=network,
+        edge_tension=tension,
+        pressure=pressure,
+        arc_length=arc_length,
+        arc_chord_ratio=arc_length / chord_length,
+        edge_piece_offsets=edge_piece_offsets,
+        edge_pieces=edge_pieces,
+        vertex_ids=vids[keep],
+        vertex_pinned=pinned[keep],
+        body_ids=body_ids,
+        target_area=target_area,
+    )
+
+
+def _face_loops(dump, path, vids, vindex, xy):
+    """Every face as counter-clockwise directed pieces, and its signed area as written.
+
+    A piece is ``(signed edge, start vertex, end vertex)`` in vertex indices.
+    """
     loops, written_areas = [], []
-    for fid in face_ids:
-        loop, lineno = dump.faces[fid]
+    for fid, (loop, lineno) in dump.faces.items():
         where = f"{path}: faces section, line {lineno} (face {fid})"
         pieces = []
         for s in loop:
@@ -564,8 +321,15 @@ def _build(dump, path, chords):
             pieces = [(-s, b, a) for s, a, b in reversed(pieces)]
         loops.append(pieces)
         written_areas.append(area)
+    return loops, written_areas
 
-    # Each piece is on the left of at most one face and on the right of at most one.
+
+def _piece_sides(dump, path, face_ids, loops):
+    """``{edge id: [left cell, right cell]}`` of the pieces on faces (-1 = none).
+
+    Each piece is on the left of at most one face and on the right of at most
+    one, and no two pieces join the same pair of vertices.
+    """
     used_edges = {}
     for c, pieces in enumerate(loops):
         for s, _, _ in pieces:
@@ -590,23 +354,32 @@ def _build(dump, path, chords):
                 "Refine the surface (`r`) before dumping."
             )
         pair_of[key] = eid
+    return used_edges
 
-    degree = np.zeros(len(vids), dtype=np.int64)
+
+def _junctions(dump, vindex, n_vertices, used_edges):
+    """Vertices on a face piece, and those that are junctions (degree != 2 or the
+    cells on the two sides change there)."""
+    degree = np.zeros(n_vertices, dtype=np.int64)
     cell_pair = {}  # vertex -> the (sorted) pairs of cells on the two sides of its pieces
     for eid, sides in used_edges.items():
         for v in dump.edges[eid][:2]:
             degree[vindex[v]] += 1
             cell_pair.setdefault(vindex[v], set()).add(tuple(sorted(sides)))
     used = degree > 0
-    sides_change = np.array([len(cell_pair.get(k, ())) > 1 for k in range(len(vids))], dtype=bool)
-    junction = used & ((degree != 2) | sides_change)
+    sides_change = np.array([len(cell_pair.get(k, ())) > 1 for k in range(n_vertices)],
+                            dtype=bool)
+    return used, used & ((degree != 2) | sides_change)
 
-    keep = junction.copy() if chords else used.copy()
+
+def _cells_at_kept_vertices(path, loops, keep, xy):
+    """Cells split at the kept vertices (see :func:`_segments`); ``keep`` grows in place
+    until every cell is a polygon. Returns the cells and how many vertices were added."""
     n_promoted = 0
     while True:
         segments, promote = _segments(loops, keep, xy)
         if not promote:
-            break
+            return segments, n_promoted
         promote = [v for v in promote if not keep[v]]
         if not promote:
             raise InputError(
@@ -616,34 +389,13 @@ def _build(dump, path, chords):
         keep[promote] = True
         n_promoted += len(promote)
 
-    # Renumber the kept vertices in Surface Evolver id order.
-    new_index = np.full(len(vids), -1, dtype=np.int64)
-    new_index[keep] = np.arange(int(keep.sum()))
-    cell_vertices = np.array([new_index[a] for cell in segments for a, _ in cell], dtype=np.int64)
-    cell_offsets = np.concatenate([[0], np.cumsum([len(cell) for cell in segments])])
-    metadata = {
-        "source": str(path),
-        "format": "surface_evolver_dmp",
-        **dump.metadata,
-        "chords": chords,
-        "tension_source": "edge density",
-        "pressure_source": "body lagrange_multiplier",
-    }
-    network = CellNetwork.from_polygons(
-        xy[keep],
-        cell_offsets,
-        cell_vertices,
-        box=None,
-        cell_ids=np.array(face_ids, dtype=np.int64),
-        length_unit="sim",
-        metadata=metadata,
-    )
 
-    # Pieces of every network edge, from srce to trgt.
+def _edge_pieces(network, segments, edges, vindex, new_index):
+    """CSR offsets and signed Surface Evolver pieces of every network edge, srce to trgt."""
     chain_of = {}
     for cell in segments:
         for a, chain in cell:
-            b = _chain_end(chain, dump.edges, vindex)
+            b = _chain_end(chain, edges, vindex)
             ka, kb = int(new_index[a]), int(new_index[b])
             chain_of[(ka, kb)] = chain
             chain_of[(kb, ka)] = [-s for s in reversed(chain)]
@@ -651,12 +403,18 @@ def _build(dump, path, chords):
     counts = np.array([len(ch) for ch in chains], dtype=np.int64)
     edge_piece_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     edge_pieces = np.array([s for ch in chains for s in ch], dtype=np.int64)
+    return edge_piece_offsets, edge_pieces
 
+
+def _edge_tensions(path, network, edges, vindex, xy, kept_ids, edge_piece_offsets,
+                   edge_pieces):
+    """Tension, arc length and chord length of every network edge, and density notes."""
+    counts = np.diff(edge_piece_offsets)
     ids = np.abs(edge_pieces)
-    ends = np.array([dump.edges[e][:2] for e in ids.tolist()], dtype=np.int64).reshape(-1, 2)
+    ends = np.array([edges[e][:2] for e in ids.tolist()], dtype=np.int64).reshape(-1, 2)
     piece_vec = xy[[vindex[v] for v in ends[:, 1]]] - xy[[vindex[v] for v in ends[:, 0]]]
     piece_len = np.hypot(piece_vec[:, 0], piece_vec[:, 1])
-    raw = [dump.edges[e][2] for e in ids.tolist()]
+    raw = [edges[e][2] for e in ids.tolist()]
     n_default = len({e for e, d in zip(ids.tolist(), raw, strict=True) if d is None})
     density = np.array([DEFAULT_DENSITY if d is None else d for d in raw], dtype=float)
     owner = np.repeat(np.arange(network.n_edges), counts)
@@ -666,7 +424,7 @@ def _build(dump, path, chords):
     if np.any(chord_length == 0):
         bad = np.flatnonzero(chord_length == 0)[:5]
         raise InputError(
-            f"{path}: edges between coinciding vertices {vids[keep][network.edges[bad]].tolist()};"
+            f"{path}: edges between coinciding vertices {kept_ids[network.edges[bad]].tolist()};"
             " merge the coinciding vertices."
         )
     starts = edge_piece_offsets[:-1]
@@ -684,33 +442,13 @@ def _build(dump, path, chords):
         max_spread = float(spread[mixed].max())
     else:
         max_spread = 0.0
-
-    pressure, body_ids, target_area, n_flipped = _pressures(dump, path, face_ids, written_areas)
-    network.metadata.update(
-        n_default_density=int(n_default),
-        default_density=DEFAULT_DENSITY,
-        n_mixed_density_edges=int(mixed.sum()),
-        density_max_relative_spread=max_spread,
-        n_pressure_sign_flipped=n_flipped,
-        n_cells_without_pressure=int(np.isnan(pressure).sum()),
-        n_pinned_vertices=int(pinned[used].sum()),
-        n_unused_vertices=int((~used).sum()),
-        n_unused_edges=len(dump.edges) - len(used_edges),
-        n_kept_subdivision_vertices=int(n_promoted),
-    )
-    return EvolverTissue(
-        network=network,
-        edge_tension=tension,
-        pressure=pressure,
-        arc_length=arc_length,
-        arc_chord_ratio=arc_length / chord_length,
-        edge_piece_offsets=edge_piece_offsets,
-        edge_pieces=edge_pieces,
-        vertex_ids=vids[keep],
-        vertex_pinned=pinned[keep],
-        body_ids=body_ids,
-        target_area=target_area,
-    )
+    notes = {
+        "n_default_density": int(n_default),
+        "default_density": DEFAULT_DENSITY,
+        "n_mixed_density_edges": int(mixed.sum()),
+        "density_max_relative_spread": max_spread,
+    }
+    return tension, arc_length, chord_length, notes
 
 
 def _chain_end(chain, edges, vindex):

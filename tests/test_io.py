@@ -1,0 +1,92 @@
+"""tfminfer.io writers and the stack reader: calibration, byte-stable files, hashes, errors.
+
+The traction readers and writers are tested in test_traction.py, segmentation imports
+in test_segment.py and the Surface Evolver reader in test_evolver.py.
+"""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+import tifffile
+
+from tfminfer import InputError
+from tfminfer.io import (
+    file_sha256,
+    read_stack,
+    write_calibrated_tiff,
+    write_csv,
+    write_label_tiff,
+    write_map_tiff,
+    write_metadata,
+)
+
+
+def test_map_tiff_is_calibrated_and_byte_stable(tmp_path):
+    stack = np.random.default_rng(0).random((2, 4, 5))
+    a = write_map_tiff(tmp_path / "a.tif", stack, pixel_size=0.5, unit="um", quantity="pressure")
+    b = write_map_tiff(tmp_path / "b.tif", stack, pixel_size=0.5, unit="um", quantity="pressure")
+    assert a.read_bytes() == b.read_bytes()
+    with tifffile.TiffFile(a) as tif:
+        data = tif.asarray()
+        res = tif.pages[0].tags["XResolution"].value
+        assert tif.imagej_metadata["unit"] == "micron"
+    assert data.dtype == np.float32 and data.shape == (2, 4, 5)
+    assert res[0] / res[1] == pytest.approx(2.0)
+
+
+def test_metadata_records_inputs(tmp_path):
+    src = tmp_path / "in.txt"
+    src.write_text("hello")
+    path = write_metadata(tmp_path / "m.json", parameters={"a": 1}, units={"l": "um"},
+                          inputs=[src])
+    meta = json.loads(path.read_text())
+    assert meta["inputs"][str(src)] == file_sha256(src)
+    assert meta["parameters"] == {"a": 1} and "tfminfer_version" in meta
+
+
+def test_calibrated_tiff_units_and_resolution(tmp_path):
+    data = np.arange(12, dtype=np.float32).reshape(3, 4)
+    path = write_calibrated_tiff(tmp_path / "sim.tif", data, pixel_size=0.25, unit="sim",
+                                 metadata={"axes": "YX", "Info": "test"})
+    with tifffile.TiffFile(path) as tif:
+        np.testing.assert_array_equal(tif.asarray(), data)
+        assert tif.imagej_metadata["unit"] == "sim"
+        assert tif.imagej_metadata["Info"] == "test"
+        res = tif.pages[0].tags["XResolution"].value
+    assert res[0] / res[1] == pytest.approx(4.0)
+
+
+def test_label_tiff_dtype_follows_the_number_of_labels(tmp_path):
+    few = write_label_tiff(tmp_path / "few.tif", [[0, 1], [2, 3]], pixel_size=1.0, unit="um")
+    many = write_label_tiff(tmp_path / "many.tif", [[0, 70_000], [1, 2]], pixel_size=1.0, unit="um")
+    assert tifffile.imread(few).dtype == np.uint16
+    assert tifffile.imread(many).dtype == np.uint32
+    assert tifffile.imread(many).tolist() == [[0, 70_000], [1, 2]]
+
+
+def test_write_csv_keeps_full_precision(tmp_path):
+    pd = pytest.importorskip("pandas")
+    table = pd.DataFrame({"x_um": [0.1 + 0.2]})
+    back = pd.read_csv(write_csv(tmp_path / "t.csv", table))
+    assert back["x_um"][0] == 0.1 + 0.2
+
+
+def test_folder_hash_covers_every_file_in_name_order(tmp_path):
+    (tmp_path / "b.txt").write_bytes(b"2")
+    (tmp_path / "a.txt").write_bytes(b"1")
+    assert file_sha256(tmp_path) == hashlib.sha256(b"12").hexdigest()
+
+
+def test_read_stack_frames_and_errors(tmp_path):
+    tifffile.imwrite(tmp_path / "one.tif", np.ones((3, 4), np.uint16))
+    assert read_stack(tmp_path / "one.tif", what="labels").shape == (1, 3, 4)
+    tifffile.imwrite(tmp_path / "hyper.tif", np.zeros((2, 2, 3, 4), np.uint16))
+    with pytest.raises(InputError, match="expected a 2-D image or a .T, Y, X. stack for labels"):
+        read_stack(tmp_path / "hyper.tif", what="labels")
+    with pytest.raises(InputError, match="no such file .boundary images."):
+        read_stack(tmp_path / "absent.tif", what="boundary images")
+    (tmp_path / "bad.tif").write_bytes(b"not a tiff")
+    with pytest.raises(InputError, match="not a readable TIFF"):
+        read_stack(tmp_path / "bad.tif", what="labels")

@@ -1,0 +1,391 @@
+"""Segmentations made by other tools, read as consecutive, confluent labels.
+
+:func:`read_segmentation` returns a :class:`Segmentation` (labels plus the ids
+they had in the file):
+
+- instance label images (TIFF, PNG, ``.npy``/``.npz``: Cellpose ``_masks``,
+  any 0-background labels), relabelled to ``1..n``
+  (:func:`tfminfer.segment.relabel`);
+- Cellpose ``_seg.npy`` files: a pickled dict with key ``"masks"``. Loading a
+  pickle runs code from the file, so it needs ``trust=True``;
+- 1-pixel skeletons (Tissue Analyzer ``handCorrection.tif``, ForSys-style RGB
+  skeletons) and binary boundary masks of any width (hand-drawn borders):
+  cells are the 4-connected components of the non-boundary pixels, then the
+  boundary pixels go to the nearest cell
+  (:func:`tfminfer.segment.labels_from_boundaries`).
+
+Label images follow the project's convention (``docs/conventions``): ``0`` is
+no cell, ``1..n`` are cells.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tfminfer.errors import InputError
+from tfminfer.segment import _label_dtype, labels_from_boundaries, relabel
+
+__all__ = ["KINDS", "Segmentation", "read_segmentation"]
+
+#: What ``read_segmentation(kind=...)`` can read a file as.
+KINDS = ("auto", "labels", "cellpose", "skeleton", "boundaries")
+
+# Default gap closing of "boundaries" masks [px]; a boundary image is a 1-px "skeleton"
+# when an erosion by a 3x3 cross keeps less than this fraction of it.
+_BOUNDARY_GAP_PX = 3
+_SKELETON_ERODED_FRACTION = 0.05
+# An auto-read image whose 4-neighbours differ more often than this is an intensity image.
+_INTENSITY_CHANGES = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """A segmentation read from a file.
+
+    Attributes
+    ----------
+    labels : (ny, nx) or (n_frames, ny, nx) ndarray of uint16 or uint32
+        0 = no cell, cells ``1..n`` (consecutive over the whole file, so in
+        a stack a label is the same id in every frame).
+    original_ids : (n,) ndarray of int64
+        ``original_ids[k - 1]`` is the id that label ``k`` had in the file;
+        for skeletons and boundary masks, which have no ids, ``1..n``.
+    kind : str
+        What the file was read as: ``"labels"``, ``"cellpose"``,
+        ``"skeleton"`` or ``"boundaries"``.
+    source : str
+        The path read.
+
+    ``numpy.asarray(segmentation)`` is ``segmentation.labels``.
+    """
+
+    labels: np.ndarray
+    original_ids: np.ndarray
+    kind: str
+    source: str
+
+    @property
+    def n_cells(self) -> int:
+        """Number of labels ``n``."""
+        return int(self.original_ids.size)
+
+    def __array__(self, dtype=None, copy=None):
+        if dtype is None and not copy:
+            return self.labels
+        return np.array(self.labels, dtype=dtype, copy=True)
+
+
+def read_segmentation(
+    path,
+    *,
+    kind="auto",
+    trust=False,
+    key=None,
+    boundary_value=None,
+    max_gap=None,
+    max_area=None,
+    border_outside=False,
+):
+    """Read a segmentation made elsewhere as consecutive, confluent labels.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A TIFF (``.tif``, ``.tiff``; one frame or a ``(n_frames, ny, nx)``
+        stack), PNG, ``.npy`` or ``.npz`` file. RGB(A) images must be grey
+        (R = G = B).
+    kind : {"auto", "labels", "cellpose", "skeleton", "boundaries"}
+        ``"labels"``: instance labels, 0 = background (Cellpose ``_masks``
+        files, any tool's label image). ``"cellpose"``: a Cellpose
+        ``_seg.npy`` (needs ``trust=True``). ``"skeleton"``: 1-px cell
+        boundaries. ``"boundaries"``: boundary lines of any width, with small
+        gaps. ``"auto"``: a pickled ``.npy`` is ``"cellpose"``; an image
+        with ``boundary_value`` given, or with exactly two values (0 and one
+        other, on at most half the pixels) is ``"skeleton"`` when its lines
+        are 1 px wide, else ``"boundaries"``; any other integer image is
+        ``"labels"``, unless neighbouring pixels differ so often that it
+        must be an intensity image (then InputError).
+    trust : bool
+        Allow unpickling (``numpy.load(allow_pickle=True)``), needed for
+        ``_seg.npy`` files. Unpickling runs code stored in the file: pass
+        True only for files you made yourself or got from someone you trust.
+    key : str, optional
+        Array to read from a ``.npz`` archive; default its only array, or
+        the first of ``"mask"``, ``"masks"``, ``"labels"`` it holds.
+    boundary_value : int or sequence of int, optional
+        For skeletons and boundary masks, the pixel value(s) that are
+        boundaries (pyTFM masks: 2). Default: every nonzero pixel.
+    max_gap : int, optional
+        Gaps in the lines [px] closed before labelling (see
+        :func:`labels_from_boundaries`). Default 3 for ``"boundaries"``, 0
+        for ``"skeleton"``. Not used for labels, which are kept as they are
+        (only renumbered).
+    max_area, border_outside
+        What counts as outside for skeletons and boundary masks, as in
+        :func:`labels_from_boundaries`.
+
+    Returns
+    -------
+    Segmentation
+        ``labels`` renumbered ``1..n`` (0 = none), ``original_ids`` the
+        file's ids, ``kind`` as read, ``source`` the path. A stack of
+        skeletons or boundary masks is labelled frame by frame, each frame
+        ``1..n_k`` (``original_ids`` is then ``1..max n_k``).
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, unknown format or kind, a pickled file
+        without ``trust=True``, an image that is not 2-D or a 3-D stack (or
+        their grey RGB), a float image with non-integer values or an integer
+        intensity image (use :func:`segment`), a ``_seg.npy`` without
+        ``"masks"``, or an ambiguous binary image.
+
+    Examples
+    --------
+    >>> import tempfile, tifffile
+    >>> path = Path(tempfile.mkdtemp()) / "masks.tif"
+    >>> ids = np.array([[0, 5, 5], [9, 9, 5]], dtype=np.uint16)
+    >>> tifffile.imwrite(path, np.kron(ids, np.ones((8, 8), dtype=np.uint16)))
+    >>> seg = read_segmentation(path)
+    >>> seg.kind, seg.labels[::8, ::8].tolist(), seg.original_ids.tolist()
+    ('labels', [[0, 1, 1], [2, 2, 1]], [5, 9])
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"path must be a file path (str or os.PathLike); got "
+                         f"{type(path).__name__}")
+    p = Path(os.fspath(path))
+    if kind not in KINDS:
+        raise InputError(f"kind must be one of {KINDS}; got {kind!r}")
+    if not isinstance(trust, (bool, np.bool_)):
+        raise InputError(f"trust must be True or False; got {trust!r}")
+    if not p.exists():
+        raise InputError(f"{p}: no such file; check the path (relative paths start from "
+                         f"{Path.cwd()})")
+    if not p.is_file():
+        raise InputError(f"{p}: not a file; pass the path of a TIFF, PNG, .npy or .npz file")
+    data, kind = _read_file(p, kind, bool(trust), key)
+    image = _grey(data, p)
+    if kind == "auto":
+        kind = _guess_kind(image, boundary_value, p)
+    if kind in ("labels", "cellpose"):
+        try:
+            labels, ids = relabel(image)
+        except InputError as exc:
+            raise InputError(f"{p}: {exc}") from None
+        return Segmentation(labels=labels, original_ids=ids, kind=kind, source=str(p))
+    if max_gap is None:
+        max_gap = _BOUNDARY_GAP_PX if kind == "boundaries" else 0
+    frames = [
+        labels_from_boundaries(_boundary_pixels(frame, boundary_value, p), max_gap=max_gap,
+                               max_area=max_area, border_outside=border_outside)
+        for frame in image.reshape((-1, *image.shape[-2:]))
+    ]
+    n = max(int(f.max()) for f in frames)
+    labels = np.stack([f.astype(_label_dtype(n)) for f in frames]).reshape(image.shape)
+    return Segmentation(labels=labels, original_ids=np.arange(1, n + 1, dtype=np.int64),
+                        kind=kind, source=str(p))
+
+
+def _read_file(p, kind, trust, key):
+    """The array a file holds and the kind it must be read as (a pickle is Cellpose's)."""
+    suffix = p.suffix.lower()
+    pickled = False
+    if suffix in (".tif", ".tiff"):
+        data = _read_tiff(p)
+    elif suffix == ".png":
+        data = _read_png(p)
+    elif suffix == ".npy":
+        data, pickled = _read_npy(p, trust=trust)
+    elif suffix == ".npz":
+        data = _read_npz(p, key)
+    else:
+        raise InputError(f"{p}: unknown file type {p.suffix!r}; read_segmentation reads TIFF "
+                         "(.tif, .tiff), PNG (.png), .npy and .npz files")
+    if pickled:
+        if kind not in ("auto", "cellpose"):
+            raise InputError(f"{p}: holds a pickled object (a Cellpose _seg.npy?), not an "
+                             f"array; read it with kind='cellpose' or 'auto', not {kind!r}")
+        data = _cellpose_masks(data, p)
+        kind = "cellpose"
+    elif kind == "cellpose":
+        raise InputError(f"{p}: kind='cellpose' expects a Cellpose _seg.npy (a pickled dict "
+                         "with 'masks'); this file holds a plain array: use kind='labels'")
+    return data, kind
+
+
+def _read_tiff(p):
+    import tifffile
+
+    try:
+        return tifffile.imread(p)
+    except (tifffile.TiffFileError, ValueError, OSError, KeyError, IndexError) as exc:
+        raise InputError(f"{p}: not a readable TIFF file ({exc}); check that the file is "
+                         "complete and really a TIFF") from None
+
+
+def _read_png(p):
+    import cv2
+
+    raw = np.fromfile(p, dtype=np.uint8)
+    image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    if image is None:
+        raise InputError(f"{p}: not a readable PNG file; check that the file is complete and "
+                         "really a PNG")
+    return image  # colour comes as BGR(A); only grey colour images are accepted
+
+
+def _read_npy(p, *, trust):
+    with open(p, "rb") as fh:
+        magic = fh.read(6)
+    if magic != b"\x93NUMPY":
+        raise InputError(f"{p}: not a readable .npy file (no NumPy header); check that the "
+                         "file is complete and was written by numpy.save")
+    try:
+        return np.load(p, allow_pickle=False), False
+    except ValueError as exc:
+        if "allow_pickle" not in str(exc):
+            raise InputError(f"{p}: not a readable .npy file ({exc}); check that the file is "
+                             "complete and was written by numpy.save") from None
+    except (OSError, EOFError) as exc:
+        raise InputError(f"{p}: not a readable .npy file ({exc}); check that the file is "
+                         "complete and was written by numpy.save") from None
+    if not trust:
+        raise InputError(
+            f"{p}: holds a pickled Python object (a Cellpose _seg.npy is one). Loading it "
+            "(numpy.load with allow_pickle=True) runs code stored in the file, so a file from "
+            "someone else could do anything your account can. Pass trust=True (command line: "
+            "--trust-pickle) only for files you made yourself or fully trust; otherwise export "
+            "the masks from Cellpose as a TIFF or PNG (the _masks file) and read that"
+        )
+    try:
+        return np.load(p, allow_pickle=True), True
+    except Exception as exc:  # unpickling can raise anything
+        raise InputError(f"{p}: could not unpickle ({type(exc).__name__}: {exc})") from None
+
+
+def _read_npz(p, key):
+    import zipfile
+
+    if not zipfile.is_zipfile(p):
+        raise InputError(f"{p}: not a readable .npz archive (not a zip file); check that the "
+                         "file is complete and was written by numpy.savez")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            names = list(z.files)
+            if key is None:
+                common = [k for k in ("mask", "masks", "labels") if k in names]
+                if len(names) == 1:
+                    key = names[0]
+                elif common:
+                    key = common[0]
+                else:
+                    raise InputError(f"{p}: holds arrays {names}; pass key= to choose one")
+            if key not in names:
+                raise InputError(f"{p}: has no array {key!r}; it holds {names}")
+            return z[key]
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise InputError(f"{p}: not a readable .npz archive ({exc}); check that the file is "
+                         "complete and was written by numpy.savez") from None
+    except ValueError as exc:
+        raise InputError(f"{p}: array {key!r} cannot be read without unpickling ({exc}); "
+                         "save it as a plain numeric array") from None
+
+
+def _cellpose_masks(obj, p):
+    item = obj
+    if isinstance(obj, np.ndarray) and obj.dtype == object and obj.ndim == 0:
+        item = obj.item()
+    if not isinstance(item, dict) or "masks" not in item:
+        what = f"keys {sorted(map(str, item))}" if isinstance(item, dict) else \
+            type(item).__name__
+        raise InputError(f"{p}: a Cellpose _seg.npy is a dict with key 'masks'; this file "
+                         f"holds {what}")
+    return np.asarray(item["masks"])
+
+
+def _grey(data, p):
+    """The image as (ny, nx) or (n_frames, ny, nx) integer or float array."""
+    arr = np.asarray(data)
+    if arr.ndim in (3, 4) and arr.shape[-1] in (3, 4) and arr.shape[-2] > 4:
+        rgb = arr[..., :3]
+        if not ((rgb[..., 0] == rgb[..., 1]).all() and (rgb[..., 0] == rgb[..., 2]).all()):
+            raise InputError(f"{p}: a colour image (R, G, B differ), shape {arr.shape}; "
+                             "read_segmentation reads grey label or boundary images: convert "
+                             "it to one channel first")
+        arr = rgb[..., 0]
+    if arr.ndim not in (2, 3) or arr.size == 0:
+        raise InputError(f"{p}: expected a 2-D (ny, nx) image or a (n_frames, ny, nx) stack "
+                         f"(or their grey RGB); got shape {arr.shape}; save one channel, "
+                         "or one z-plane, per frame")
+    if arr.dtype == bool:
+        return arr.astype(np.uint8)
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(f"{p}: expected an integer image; got dtype {arr.dtype}")
+    return arr
+
+
+def _boundary_pixels(image, boundary_value, p):
+    if boundary_value is None:
+        return image != 0
+    values = np.atleast_1d(np.asarray(boundary_value))
+    if values.size == 0 or not np.issubdtype(values.dtype, np.integer):
+        raise InputError(f"boundary_value must be an integer or a sequence of integers; got "
+                         f"{boundary_value!r}")
+    mask = np.isin(image, values)
+    if not mask.any():
+        raise InputError(f"{p}: no pixel has boundary_value {boundary_value!r}; the image "
+                         f"holds values {np.unique(image)[:10].tolist()}")
+    return mask
+
+
+def _guess_kind(image, boundary_value, p):
+    """The kind of an image read with ``kind="auto"``."""
+    if boundary_value is None:
+        values = np.unique(image)
+        if values.size > 2 or (values.size == 2 and values[0] != 0):
+            changes = _neighbour_changes(image)
+            if changes > _INTENSITY_CHANGES:
+                raise InputError(
+                    f"{p}: {100 * changes:.0f} % of neighbouring pixels differ, so this looks "
+                    "like an intensity image, not labels (in a label image most neighbours "
+                    "share a cell); segment it with tfminfer.segment.segment, or pass "
+                    "kind='labels' if it really holds instance labels"
+                )
+            return "labels"
+        lines = image != 0
+        if lines.mean() > 0.5:
+            raise InputError(
+                f"{p}: a binary image with {100 * lines.mean():.0f} % nonzero pixels: is it a "
+                "foreground mask (cells nonzero) or a boundary image? Pass kind='skeleton' or "
+                "'boundaries' with boundary_value=0 if the zero pixels are the boundaries, or "
+                "kind='labels' if the nonzero pixels are one cell"
+            )
+    else:
+        lines = _boundary_pixels(image, boundary_value, p)
+    if not lines.any():
+        return "labels"
+    return "skeleton" if _is_thin(lines) else "boundaries"
+
+
+def _neighbour_changes(image):
+    """Fraction of 4-neighbour pixel pairs (within a frame) whose values differ."""
+    dx = image[..., :, 1:] != image[..., :, :-1]
+    dy = image[..., 1:, :] != image[..., :-1, :]
+    return float(dx.sum() + dy.sum()) / max(1, dx.size + dy.size)
+
+
+def _is_thin(lines):
+    """Whether boundary pixels form 1-px lines: a 3x3 cross erosion leaves (almost) nothing."""
+    import cv2
+
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    kept = 0
+    for frame in lines.reshape((-1, *lines.shape[-2:])):
+        kept += int(cv2.erode(frame.astype(np.uint8), cross,
+                              borderType=cv2.BORDER_REPLICATE).sum())
+    return kept < _SKELETON_ERODED_FRACTION * int(lines.sum())

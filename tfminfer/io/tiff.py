@@ -1,0 +1,273 @@
+"""TIFF: traction maps in, calibrated float and label images out.
+
+Every TIFF tfminfer writes goes through :func:`write_calibrated_tiff`: an
+ImageJ-compatible file whose X/YResolution is ``1 / pixel_size`` pixels per unit
+and whose ``unit`` is ``micron`` (for ``"um"``) or ``sim``, so Fiji shows
+physical lengths; no timestamps, written atomically, so the same data give the
+same bytes. On top of it: :func:`write_map_tiff` (float32 per-cell maps),
+:func:`write_label_tiff` (label images) and :func:`write_traction_tiff` (traction
+fields, with the extra ``tfminfer_*`` keys :func:`~tfminfer.io.read_traction`
+restores the grid from).
+
+Reading: a two-channel TIFF (tx, ty; channel axis first or last; pages are
+frames) or one ``*_tx.tif``/``*_ty.tif`` pair (:mod:`tfminfer.io.arrays`); the
+calibration comes from tfminfer's own keys, else from ImageJ's ``unit``,
+resolution and ``xorigin``/``yorigin``, else the grid is bare.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+from tfminfer._atomic import atomic_write_bytes
+from tfminfer.errors import InputError
+from tfminfer.io._source import (
+    _LENGTH_ALIASES,
+    _TRACTION_ALIASES,
+    _check_field,
+    _Frame,
+    _guarded,
+    _Source,
+)
+from tfminfer.traction import _SPACING_RTOL, TractionField
+
+__all__ = ["write_calibrated_tiff", "write_label_tiff", "write_map_tiff", "write_traction_tiff"]
+
+
+def write_calibrated_tiff(path, data, *, pixel_size, unit, metadata=None, imagej=True,
+                          photometric=None) -> Path:
+    """Write an array as a TIFF calibrated in ``unit`` per pixel, atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file; missing folders are created.
+    data : (Y, X), (T, Y, X) or (C, Y, X) ndarray
+        Written with its own dtype (ImageJ files hold uint8, uint16 or float32).
+    pixel_size : float
+        Side of one pixel [``unit``]; the resolution is ``1 / pixel_size``.
+    unit : {"um", "sim"}
+        Length unit; ``"um"`` is written as ImageJ's ``micron``.
+    metadata : dict, optional
+        More ImageJ metadata (``axes``, ``Labels``, ``Info``, ...) after ``unit``.
+    imagej : bool, optional
+        Write an ImageJ hyperstack (default). False for dtypes ImageJ cannot
+        hold (uint32 labels); the metadata then goes to a JSON description.
+    photometric : str, optional
+        Passed to :func:`tifffile.imwrite` (e.g. ``"minisblack"``).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    import tifffile
+
+    buf = io.BytesIO()
+    options = {} if photometric is None else {"photometric": photometric}
+    tifffile.imwrite(buf, data, imagej=imagej, resolution=(1.0 / pixel_size, 1.0 / pixel_size),
+                     metadata={"unit": "micron" if unit == "um" else unit, **(metadata or {})},
+                     **options)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def write_map_tiff(path, stack, *, pixel_size, unit, quantity) -> Path:
+    """Write a per-cell map (one page per frame) as a float32 calibrated TIFF.
+
+    Parameters
+    ----------
+    path : str or path-like
+    stack : (Y, X) or (T, Y, X) array_like of float
+        NaN outside cells.
+    pixel_size : float
+        [``unit``] per pixel.
+    unit : {"um", "sim"}
+    quantity : str
+        What the map holds, with its unit (``"pressure [nN/um]"``), written to ``Info``.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    stack = np.asarray(stack, dtype=np.float32)
+    return write_calibrated_tiff(path, stack, pixel_size=pixel_size, unit=unit, metadata={
+        "axes": "TYX" if stack.ndim == 3 else "YX", "Info": f"tfminfer per-cell map: {quantity}"})
+
+
+def write_label_tiff(path, labels, *, pixel_size, unit) -> Path:
+    """Write label images (label = cell index + 1, 0 = no cell) as a calibrated TIFF.
+
+    Parameters
+    ----------
+    path : str or path-like
+    labels : (Y, X) or (T, Y, X) array_like of int
+        Written as uint16 (an ImageJ file), or as uint32 (plain TIFF) above
+        65 535 labels.
+    pixel_size : float
+        [``unit``] per pixel.
+    unit : {"um", "sim"}
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    labels = np.asarray(labels)
+    dtype = np.uint16 if labels.max(initial=0) <= np.iinfo(np.uint16).max else np.uint32
+    return write_calibrated_tiff(
+        path, labels.astype(dtype).squeeze(), pixel_size=pixel_size, unit=unit,
+        metadata={"Info": "tfminfer labels: label = cell + 1, 0 = no cell"},
+        imagej=dtype == np.uint16, photometric="minisblack")
+
+
+def write_traction_tiff(
+    field: TractionField, path: str | os.PathLike, *, paired: bool = False
+) -> tuple[Path, ...]:
+    """Write a field as float32 ImageJ TIFF, one two-channel file or a pair.
+
+    Pixel (iy, ix) of the image is element (iy, ix) of the field; masked
+    elements are NaN. The calibration is written so that ImageJ shows
+    physical coordinates (X/YResolution = 1 / element_size pixels per unit,
+    ``unit=micron`` or ``unit=sim``, ``xorigin``/``yorigin`` in pixels) and so
+    that :func:`~tfminfer.io.read_traction` restores the field exactly up to float32
+    rounding of the tractions (element size, first centre and units are also
+    stored as ``tfminfer_*`` keys of the ImageJ description). Writes are atomic.
+    Both maps of a pair are written independently, each atomically.
+
+    Parameters
+    ----------
+    field : TractionField
+    path : str or path-like
+        Output file, e.g. ``"traction.tif"``; missing folders are created.
+    paired : bool, optional
+        False (default): one file with two channels, axes ``CYX`` (tx, ty).
+        True: two single-channel files ``<stem>_tx<suffix>`` and ``<stem>_ty<suffix>``.
+
+    Returns
+    -------
+    tuple of pathlib.Path
+        The file(s) written.
+    """
+    fld = _check_field(field, "write_traction_tiff field")
+    path = Path(path)
+    h = fld.element_size
+    x0, y0 = float(fld.x[0]), float(fld.y[0])
+    meta = {
+        "xorigin": 0.5 - x0 / h,
+        "yorigin": 0.5 - y0 / h,
+        "tfminfer_element_size": repr(h),
+        "tfminfer_x0": repr(x0),
+        "tfminfer_y0": repr(y0),
+        "tfminfer_length_unit": fld.length_unit,
+        "tfminfer_traction_unit": fld.traction_unit,
+    }
+    tx = np.where(fld.mask, fld.tx, np.nan).astype(np.float32)
+    ty = np.where(fld.mask, fld.ty, np.nan).astype(np.float32)
+    tu = fld.traction_unit
+
+    def write(target: Path, data: np.ndarray, axes: str, labels: list[str]) -> Path:
+        return write_calibrated_tiff(target, data, pixel_size=h, unit=fld.length_unit,
+                                     metadata={"axes": axes, "Labels": labels, **meta})
+
+    if not paired:
+        return (write(path, np.stack([tx, ty]), "CYX", [f"tx [{tu}]", f"ty [{tu}]"]),)
+    out = []
+    for comp, data in (("tx", tx), ("ty", ty)):
+        target = path.with_name(f"{path.stem}_{comp}{path.suffix or '.tif'}")
+        out.append(write(target, data, "YX", [f"{comp} [{tu}]"]))
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------
+
+
+def _read_tiff(p: Path) -> tuple[np.ndarray, dict]:
+    """Array, axes and calibration of the first series of a TIFF."""
+    import tifffile
+
+    with tifffile.TiffFile(p) as tif:
+        series = tif.series[0]
+        data = series.asarray()
+        axes = series.axes
+        ij = tif.imagej_metadata or {}
+        page = tif.pages.first
+        xres = page.tags.get("XResolution")
+        yres = page.tags.get("YResolution")
+        res = (xres.value if xres else None, yres.value if yres else None)
+    return data, {"axes": axes, **_tiff_calibration(p, ij, res)}
+
+
+def _tiff_calibration(p: Path, ij: dict, res: tuple) -> dict:
+    if "tfminfer_element_size" in ij:
+        try:
+            cal = {
+                "element_size": float(ij["tfminfer_element_size"]),
+                "x0": float(ij["tfminfer_x0"]),
+                "y0": float(ij["tfminfer_y0"]),
+                "length_unit": _LENGTH_ALIASES[str(ij["tfminfer_length_unit"]).lower()],
+                "traction_unit": _TRACTION_ALIASES[str(ij["tfminfer_traction_unit"]).lower()],
+            }
+        except (KeyError, TypeError, ValueError) as err:
+            raise InputError(
+                f"{p}: incomplete or invalid tfminfer calibration in the ImageJ metadata "
+                f"({type(err).__name__}: {err}); rewrite the file with write_traction_tiff()."
+            ) from err
+        return cal
+    unit = _LENGTH_ALIASES.get(str(ij.get("unit", "")).lower())
+    if unit not in ("um", "sim") or res[0] is None or res[1] is None:
+        return {}
+    hx, hy = (float(r[1]) / float(r[0]) for r in res)
+    if abs(hx - hy) > _SPACING_RTOL * max(hx, hy):
+        raise InputError(
+            f"{p}: ImageJ calibration has pixel width {hx:.6g} but height {hy:.6g}; traction "
+            "grids must have square elements."
+        )
+    return {
+        "element_size": hx,
+        "x0": (0.5 - float(ij.get("xorigin", 0.0))) * hx,
+        "y0": (0.5 - float(ij.get("yorigin", 0.0))) * hx,
+        "length_unit": unit,
+    }
+
+
+def _calibrated_frame(tx: np.ndarray, ty: np.ndarray, cal: dict, label: str | None) -> _Frame:
+    if "element_size" not in cal:
+        return _Frame(tx, ty, label=label)
+    h = cal["element_size"]
+    ny, nx = tx.shape
+    return _Frame(tx, ty, cal["x0"] + h * np.arange(nx), cal["y0"] + h * np.arange(ny), h, label)
+
+
+def _load_tiff_channels(p: Path) -> _Source:
+    data, cal = _guarded(p, "read the TIFF file", lambda: _read_tiff(p))
+    a = np.asarray(data)
+    axes = cal.pop("axes")
+    if a.dtype.kind not in "biuf":
+        raise InputError(f"{p}: TIFF data of type {a.dtype} is not numeric.")
+    ch = next((i for i, c in enumerate(axes) if c in "CS" and a.shape[i] == 2), None)
+    if ch is None and a.ndim == 3:
+        ch = 0 if a.shape[0] == 2 else 2 if a.shape[2] == 2 else None
+    if ch is None and a.ndim == 4:
+        ch = 1 if a.shape[1] == 2 else 3 if a.shape[3] == 2 else None
+    if ch is None:
+        raise InputError(
+            f"{p}: expected a two-channel TIFF (tx, ty) with the channel axis first or last, "
+            f"got shape {a.shape} (axes {axes!r}); for one map per component name the files "
+            "*_tx.tif and *_ty.tif."
+        )
+    a = np.moveaxis(a.astype(float), ch, 0)
+    ny, nx = a.shape[-2:]
+    a = a.reshape(2, -1, ny, nx)
+    n = a.shape[1]
+    frames = [
+        _calibrated_frame(a[0, k], a[1, k], cal, None if n == 1 else str(k)) for k in range(n)
+    ]
+    return _Source(
+        path=p, format="tiff", frames=frames, length_unit=cal.get("length_unit"),
+        traction_unit=cal.get("traction_unit"), files=[str(p)],
+    )  # fmt: skip
