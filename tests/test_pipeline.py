@@ -15,7 +15,7 @@ import scipy.io
 import tifffile
 
 from tests.test_traction import write_mat73
-from tfminfer import InputError, rheology
+from tfminfer import InputError, rheology, timeseries
 from tfminfer.cli import main
 from tfminfer.demo import agreement
 from tfminfer.pipeline import coarsen, run
@@ -148,11 +148,11 @@ def test_run_segments_tracks_and_is_reproducible(experiment, tmp_path):
     # The exported tables feed the rheology directly: frame times and tracked centroids.
     tissue = pd.read_csv(tmp_path / "a" / "tissue.csv")
     time = next(c for c in tissue.columns if c.startswith("time_"))
-    assert rheology.uniform_interval(tissue[time]) == pytest.approx(0.5)
+    assert timeseries.uniform_interval(tissue[time]) == pytest.approx(0.5)
     xy = cells[[next(c for c in cells.columns if c.startswith(f"centroid_{a}_"))
                 for a in "xy"]].to_numpy()
-    _, tracks = rheology.track_array(cells["frame"].to_numpy(), cells["track_id"].to_numpy(),
-                                       xy)
+    _, tracks = timeseries.track_array(cells["frame"].to_numpy(),
+                                       cells["track_id"].to_numpy(), xy)
     lags, m = rheology.msd(tracks, times=tissue[time])
     # lag 1 by hand: every track present in two consecutive frames, each pair once
     direct = []

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+from tests.correlation_reference import direct_autocorrelation
 from tfminfer import rheology
 from tfminfer.errors import InputError
 from tfminfer.rheology import (
@@ -32,23 +33,6 @@ from tfminfer.rheology import (
 )
 
 # --------------------------------------------------------------------------- references
-
-
-def direct_autocorrelation(x, n_lags, subtract_mean=False):
-    """O(n^2) masked unbiased autocorrelation along axis 0."""
-    x = np.asarray(x, dtype=float)
-    mask = ~np.isnan(x)
-    if subtract_mean:
-        x = x - np.nanmean(x, axis=0)
-    x0 = np.where(mask, x, 0.0)
-    m = mask.astype(float)
-    n = x.shape[0]
-    out = np.empty((n_lags, *x.shape[1:]))
-    for tau in range(n_lags):
-        num = (x0[: n - tau] * x0[tau:]).sum(axis=0)
-        den = (m[: n - tau] * m[tau:]).sum(axis=0)
-        out[tau] = num / den
-    return out
 
 
 def direct_msd(pos, n_lags):
@@ -224,7 +208,7 @@ def test_green_kubo_viscosity_of_ou_stress_series():
     drive = math.sqrt(c0 * (1 - a * a)) * rng.standard_normal(n)
     drive[0] = math.sqrt(c0) * rng.standard_normal()
     sigma = lfilter([1.0], [1.0, -a], drive)
-    r = green_kubo_viscosity(sigma, dt=h, area=100.0, v0=1.0, dr=1.0, max_lag=400)
+    r = green_kubo_viscosity(sigma, interval=h, area=100.0, v0=1.0, dr=1.0, max_lag=400)
     # Same pipeline by hand.
     c = autocorrelation(sigma, max_lag=400)
     by_hand = green_kubo_from_correlation(np.arange(401) * h, c, area=100.0, v0=1.0, dr=1.0)
@@ -238,7 +222,7 @@ def test_green_kubo_viscosity_of_ou_stress_series():
 
 def test_green_kubo_not_reached_gives_no_number():
     sigma = 1.0 + 0.01 * np.sin(np.arange(200) / 50)  # a frozen (solid) shear stress
-    r = green_kubo_viscosity(sigma, dt=0.5, area=10.0, v0=0.1, dr=1.0)
+    r = green_kubo_viscosity(sigma, interval=0.5, area=10.0, v0=0.1, dr=1.0)
     assert not r.reached and r.viscosity is None and r.integral is None
     assert r.correlation_time.value is None and "not determined" in r.message
     assert r.lag_times[-1] == pytest.approx(199 * 0.5)
@@ -252,7 +236,7 @@ def test_msd_matches_direct_sum(d):
     rng = np.random.default_rng(31)
     # Random walks far from the origin: centring keeps the FFT round-off small.
     pos = 50.0 + np.cumsum(rng.normal(size=(240, 7, d)), axis=0)
-    lags, got = msd(pos, frame_interval=0.25)
+    lags, got = msd(pos, interval=0.25)
     want = direct_msd(pos, 240)
     np.testing.assert_allclose(lags, 0.25 * np.arange(240), rtol=1e-15)
     assert got[0] == 0.0
@@ -267,7 +251,7 @@ def test_msd_with_nan_gaps_matches_masked_direct_sum():
     pos[rng.random((200, 6)) < 0.15] = np.nan
     pos[50:120, 2] = np.nan  # a cell lost for a while
     pos[10, 4, 1] = np.nan  # one NaN coordinate drops the whole position
-    _, got = msd(pos, frame_interval=1.0, max_lag=150)
+    _, got = msd(pos, interval=1.0, max_lag=150)
     want = direct_msd(pos, 151)
     np.testing.assert_allclose(got[1:], want[1:], rtol=1e-10)
 
@@ -295,7 +279,7 @@ def free_abp():
     rng = np.random.default_rng(41)
     dt, dr, v0 = 0.01, 1.0, 1.0
     pos = simulate_free_abp(rng, 200, 20_000, dt, dr, v0)
-    groups = [msd(pos[:, g::10], frame_interval=dt) for g in range(10)]
+    groups = [msd(pos[:, g::10], interval=dt) for g in range(10)]
     lags = groups[0][0]
     curves = np.array([c for _, c in groups])
     return {"dt": dt, "dr": dr, "v0": v0, "lags": lags, "curves": curves, "pos": pos}
@@ -331,7 +315,7 @@ def test_msd_of_pure_diffusion_is_4dt():
     rng = np.random.default_rng(51)
     n_part, n, dt, diff = 500, 2000, 0.1, 0.7
     pos = np.cumsum(math.sqrt(2 * diff * dt) * rng.normal(size=(n, n_part, 2)), axis=0)
-    lags, got = msd(pos, frame_interval=dt, max_lag=200)
+    lags, got = msd(pos, interval=dt, max_lag=200)
     # Time-averaged MSD of 1-D Brownian motion at lag k of n frames has relative variance
     # (4/3)(k/n) to leading order (Qian, Sheetz & Elson 1991); two independent coordinates
     # halve it and n_part particles divide it. Allow 5 sigma (+ 0.1 % for the k/n terms).
@@ -419,9 +403,11 @@ def test_input_errors_autocorrelation():
     _err("at least 2 frames", autocorrelation, np.array([1.0]))
     _err("at least 2 frames", autocorrelation, np.float64(1.0))
     _err(r"max_lag must lie in 0\.\.9", autocorrelation, x, max_lag=10)
-    _err(r"max_lag must lie", autocorrelation, x, max_lag=-1)
-    _err("integer number of frames", autocorrelation, x, max_lag=2.0)
+    _err(r"max_lag must be an integer >= 0", autocorrelation, x, max_lag=-1)
+    _err("integer number of frames", autocorrelation, x, max_lag=2.5)
     _err("integer number of frames", autocorrelation, x, max_lag=True)
+    # an integral float is a whole number of frames (the shared convention of _checks)
+    np.testing.assert_array_equal(autocorrelation(x, max_lag=2.0), autocorrelation(x, max_lag=2))
     _err("inf", autocorrelation, np.array([1.0, np.inf, 2.0]))
     _err("real numeric", autocorrelation, x + 1j)
     _err("real numeric", autocorrelation, np.array(["a", "b"]))
@@ -432,9 +418,11 @@ def test_input_errors_correlation_time():
     t = np.arange(5.0)
     c = np.exp(-t)
     _err("threshold must lie in", correlation_time, t, c, threshold=1.0)
-    _err("threshold must be > 0", correlation_time, t, c, threshold=0.0)
-    _err("threshold must be a real number", correlation_time, t, c, threshold="0.01")
-    _err("threshold must be finite", correlation_time, t, c, threshold=math.nan)
+    _err("threshold must be a positive finite number", correlation_time, t, c, threshold=0.0)
+    _err("threshold must be a positive finite number; got '0.01'", correlation_time, t, c,
+         threshold="0.01")
+    _err("threshold must be a positive finite number; got nan", correlation_time, t, c,
+         threshold=math.nan)
     _err("same length", correlation_time, t, c[:4], threshold=0.1)
     _err("same length", correlation_time, t[:, None], c[:, None], threshold=0.1)
     _err("at least 2 samples", correlation_time, t[:1], c[:1], threshold=0.1)
@@ -450,13 +438,16 @@ def test_input_errors_correlation_time():
 
 def test_input_errors_green_kubo():
     s = np.random.default_rng(61).normal(size=50)
-    kw = {"dt": 0.1, "area": 1.0, "v0": 1.0, "dr": 1.0}
-    _err("dt must be > 0", green_kubo_viscosity, s, **{**kw, "dt": 0.0})
-    _err("dt must be > 0", green_kubo_viscosity, s, **{**kw, "dt": -1.0})
-    _err("area must be > 0", green_kubo_viscosity, s, **{**kw, "area": 0.0})
-    _err("v0 must be > 0", green_kubo_viscosity, s, **{**kw, "v0": 0.0})
-    _err("dr must be > 0", green_kubo_viscosity, s, **{**kw, "dr": -1.0})
-    _err("mu must be > 0", green_kubo_viscosity, s, **{**kw, "mu": 0.0})
+    kw = {"interval": 0.1, "area": 1.0, "v0": 1.0, "dr": 1.0}
+    positive = "must be a positive finite number"
+    _err(rf"interval {positive} \[time\]", green_kubo_viscosity, s, **{**kw, "interval": 0.0})
+    _err(f"interval {positive}", green_kubo_viscosity, s, **{**kw, "interval": -1.0})
+    _err(f"area {positive}", green_kubo_viscosity, s, **{**kw, "area": 0.0})
+    _err(f"v0 {positive}", green_kubo_viscosity, s, **{**kw, "v0": 0.0})
+    _err(f"dr {positive}", green_kubo_viscosity, s, **{**kw, "dr": -1.0})
+    _err(f"mu {positive}", green_kubo_viscosity, s, **{**kw, "mu": 0.0})
+    with pytest.raises(TypeError):
+        green_kubo_viscosity(s, dt=0.1, area=1.0, v0=1.0, dr=1.0)  # dt is the SPV step only
     _err("1-D series", green_kubo_viscosity, s.reshape(10, 5), **kw)
     _err("1-D series", green_kubo_viscosity, s[:1], **kw)
     _err(r"max_lag must lie in 0\.\.49", green_kubo_viscosity, s, **kw, max_lag=50)
@@ -470,8 +461,8 @@ def test_input_errors_msd():
     _err(r"shape \(n_frames >= 2, N >= 1, d >= 1\)", msd, pos[:, 0])
     _err(r"shape \(n_frames >= 2", msd, pos[:1])
     _err(r"shape \(n_frames >= 2", msd, pos[:, :0])
-    _err("frame_interval must be > 0", msd, pos, frame_interval=0.0)
-    _err("frame_interval must be a real number", msd, pos, frame_interval=np.ones(10))
+    _err("interval must be a positive finite number", msd, pos, interval=0.0)
+    _err("interval must be a positive finite number", msd, pos, interval=np.ones(10))
     _err(r"max_lag must lie in 0\.\.9", msd, pos, max_lag=10)
     bad = pos.copy()
     bad[3, 1, 0] = np.inf
@@ -480,14 +471,17 @@ def test_input_errors_msd():
 
 def test_input_errors_effective_diffusivity_and_free_abp():
     t = np.linspace(0.0, 100.0, 101)
-    _err("v0 must be > 0", effective_diffusivity, t, t, v0=0.0, dr=1.0)
-    _err("dr must be > 0", effective_diffusivity, t, t, v0=1.0, dr=0.0)
+    _err("v0 must be a positive finite number", effective_diffusivity, t, t, v0=0.0, dr=1.0)
+    _err("dr must be a positive finite number", effective_diffusivity, t, t, v0=1.0, dr=0.0)
     _err("same length", effective_diffusivity, t, t[:-1], v0=1.0, dr=1.0)
-    _err("fit_to must be > 0", effective_diffusivity, t, t, v0=1.0, dr=1.0, fit_to=-1.0)
+    _err("fit_to must be a positive finite number", effective_diffusivity, t, t, v0=1.0,
+         dr=1.0, fit_to=-1.0)
+    _err("fit_from must be a finite number >= 0", effective_diffusivity, t, t, v0=1.0,
+         dr=1.0, fit_from=-1.0)
     _err("t must hold finite lag times >= 0", free_abp_msd, -1.0, v0=1.0, dr=1.0)
     _err("t must hold finite", free_abp_msd, np.array([1.0, np.nan]), v0=1.0, dr=1.0)
-    _err("v0 must be >= 0", free_abp_msd, 1.0, v0=-1.0, dr=1.0)
-    _err("dr must be > 0", free_abp_msd, 1.0, v0=1.0, dr=0.0)
+    _err("v0 must be a finite number >= 0", free_abp_msd, 1.0, v0=-1.0, dr=1.0)
+    _err("dr must be a positive finite number", free_abp_msd, 1.0, v0=1.0, dr=0.0)
 
 
 def test_input_errors_shape_index():
@@ -518,146 +512,24 @@ def test_times_give_the_same_results_as_the_interval():
     pos = np.cumsum(rng.normal(size=(120, 5, 2)), axis=0)
     times = 30.0 + 15.0 * np.arange(120)  # an experiment: frames every 15 s from t = 30 s
     lt, mt = msd(pos, times=times)
-    lf, mf = msd(pos, frame_interval=15.0)
+    lf, mf = msd(pos, interval=15.0)
     np.testing.assert_array_equal(lt, lf)
     np.testing.assert_array_equal(mt, mf)
     sigma = lfilter([1.0], [1.0, -0.8], rng.normal(size=4000))
     a = green_kubo_viscosity(sigma, times=2.0 * np.arange(4000), area=1.0, v0=1.0, dr=1.0)
-    b = green_kubo_viscosity(sigma, dt=2.0, area=1.0, v0=1.0, dr=1.0)
+    b = green_kubo_viscosity(sigma, interval=2.0, area=1.0, v0=1.0, dr=1.0)
     assert a.viscosity == b.viscosity and a.reached
 
 
-def test_non_uniform_times_are_refused_with_the_frame():
-    times = np.array([0.0, 10.0, 20.0, 35.0, 40.0])
-    with pytest.raises(InputError, match="not uniformly spaced.*after frame 2"):
-        rheology.uniform_interval(times)
+def test_non_uniform_or_ambiguous_times_are_refused():
     with pytest.raises(InputError, match="not uniformly spaced"):
-        msd(np.zeros((5, 2, 2)), times=times)
-    with pytest.raises(InputError, match="strictly increasing.*frame 2"):
-        rheology.uniform_interval([0.0, 1.0, 1.0])
-    with pytest.raises(InputError, match="NaN"):
-        rheology.uniform_interval([0.0, np.nan, 2.0])
+        msd(np.zeros((5, 2, 2)), times=np.array([0.0, 10.0, 20.0, 35.0, 40.0]))
     with pytest.raises(InputError, match="4 entries but the series has 5"):
         msd(np.zeros((5, 2, 2)), times=[0.0, 1.0, 2.0, 3.0])
     with pytest.raises(InputError, match="not both"):
-        msd(np.zeros((5, 2, 2)), times=np.arange(5.0), frame_interval=1.0)
-    with pytest.raises(InputError, match=r"frame interval \(dt="):
+        msd(np.zeros((5, 2, 2)), times=np.arange(5.0), interval=1.0)
+    with pytest.raises(InputError, match=r"time between frames \(interval="):
         green_kubo_viscosity(np.ones(5), area=1.0, v0=1.0, dr=1.0)
-    with pytest.raises(InputError, match="give dt or times"):
-        green_kubo_viscosity(np.ones(5), dt=1.0, times=np.arange(5.0), area=1.0, v0=1.0, dr=1.0)
-    # jitter of time stamps within the tolerance is accepted (rounded stamps)
-    assert rheology.uniform_interval([0.0, 10.004, 20.0, 29.997]) == pytest.approx(29.997 / 3)
-
-
-def test_regular_series_masks_dropped_frames_in_the_correlation():
-    rng = np.random.default_rng(22)
-    full = lfilter([1.0], [1.0, -0.7], rng.normal(size=300))
-    keep = np.sort(rng.choice(300, size=240, replace=False))
-    keep[0], keep[-1] = 0, 299
-    keep = np.unique(keep)
-    t, s = rheology.regular_series(5.0 * keep, full[keep])
-    np.testing.assert_allclose(t, 5.0 * np.arange(300))
-    gappy = np.full(300, np.nan)
-    gappy[keep] = full[keep]
-    np.testing.assert_array_equal(s, gappy)
-    np.testing.assert_allclose(autocorrelation(s, max_lag=20),
-                               direct_autocorrelation(gappy, 21), rtol=1e-10, atol=1e-12)
-    # time stamps rounded to 1 ms on a 10/3 s interval: no frame is dropped, and the
-    # rounding must not add up to a frame slip along the 1000 frames
-    stamps = np.round(np.arange(1000) * 10 / 3, 3)
-    t, s = rheology.regular_series(stamps, np.arange(1000.0))
-    assert t.size == 1000 and not np.isnan(s).any()
-    assert rheology.uniform_interval(stamps) == pytest.approx(10 / 3, rel=1e-6)
-    with pytest.raises(InputError, match="not on the uniform grid"):
-        rheology.regular_series([0.0, 10.0, 25.0], [1.0, 2.0, 3.0])
-    with pytest.raises(InputError, match="same grid frame"):
-        rheology.regular_series([0.0, 10.0, 20.0, 21.0], np.ones(4), interval=10.0, rtol=0.2)
-
-
-def test_track_array_lays_out_a_cell_table():
-    # two tracks, track 5 missing from frame 1, an untracked row (-1) ignored
-    frames = np.array([0, 0, 1, 2, 2, 1])
-    tracks = np.array([5, 8, 8, 5, 8, -1])
-    xy = np.arange(12.0).reshape(6, 2)
-    ids, arr = rheology.track_array(frames, tracks, xy)
-    assert ids.tolist() == [5, 8] and arr.shape == (3, 2, 2)
-    np.testing.assert_array_equal(arr[0], xy[[0, 1]])
-    assert np.isnan(arr[1, 0]).all()
-    np.testing.assert_array_equal(arr[1, 1], xy[2])
-    np.testing.assert_array_equal(arr[2], xy[[3, 4]])
-    # pandas reads a track column with gaps as floats: NaN and -1.0 are untracked, and a
-    # last frame holding only untracked cells still counts
-    ids_f, arr_f = rheology.track_array([0, 0, 1, 2], [5.0, np.nan, 5.0, -1.0],
-                                        [1.0, 2.0, 3.0, 4.0])
-    assert ids_f.tolist() == [5.0] and arr_f[:, 0].tolist()[:2] == [1.0, 3.0]
-    assert arr_f.shape == (3, 1) and np.isnan(arr_f[2, 0])
-    ids_s, _ = rheology.track_array([0, 1], np.array(["b", "a"], dtype=object), [1.0, 2.0])
-    assert ids_s.tolist() == ["a", "b"]
-    assert rheology.track_array([], [], np.zeros((0, 2)))[1].shape == (0, 0, 2)
-    with pytest.raises(InputError, match="all numbers or all strings"):
-        rheology.track_array([0, 1], np.array(["a", None], dtype=object), [1.0, 2.0])
-    with pytest.raises(InputError, match="twice in one frame"):
-        rheology.track_array([0, 0], [1, 1], [1.0, 2.0])
-    with pytest.raises(InputError, match="one entry per row"):
-        rheology.track_array([0, 1], [1], [1.0, 2.0])
-
-
-def test_block_mean_error_matches_the_standard_error_of_white_noise():
-    # 400 independent records of 1000 N(0, 1) samples: the block error estimates
-    # 1/sqrt(1000) = 0.0316; its mean over records is within 3 % of it (5 blocks give
-    # a chi(4)-distributed estimate, mean c4(5) = 0.940 of the truth, sd 0.34: 400
-    # records put the mean at 0.940 +- 0.017), and the mean is the plain mean.
-    rng = np.random.default_rng(23)
-    x = rng.normal(size=(400, 1000))
-    got = np.array([rheology.block_mean(r) for r in x])
-    np.testing.assert_allclose(got[:, 0], x.mean(axis=1), rtol=1e-12)
-    assert got[:, 1].mean() / (1 / np.sqrt(1000)) == pytest.approx(0.940, abs=0.03)
-    with pytest.raises(InputError, match="n_blocks"):
-        rheology.block_mean(np.ones(3))
-    with pytest.raises(InputError, match="n_blocks must be an integer"):
-        rheology.block_mean(np.ones(30), n_blocks=1)
-    with pytest.raises(InputError, match="inf"):
-        rheology.block_mean(np.r_[np.ones(29), np.inf])
-
-
-# --------------------------------------------------------------------------- tractions
-
-
-def test_patch_members_use_the_minimum_image():
-    rng = np.random.default_rng(24)
-    box = np.array([10.0, 8.0])
-    pts = rng.random((500, 2)) * box
-    centres = np.array([[0.5, 0.5], [5.0, 4.0], [9.8, 7.9]])
-    members = rheology.patch_members(pts, centres, 1.5, box=box)
-    for c, m in zip(centres, members, strict=True):
-        # brute force over the nine periodic images
-        shifts = np.array([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)]) * box
-        d = np.min(np.linalg.norm(pts[:, None, :] + shifts[None] - c, axis=2), axis=1)
-        assert m.tolist() == np.flatnonzero(d <= 1.5).tolist()
-    open_members = rheology.patch_members(pts, centres[:1], 1.5)
-    assert set(open_members[0]) < set(members[0])
-    means = rheology.patch_means(pts, members + [np.array([], int)])
-    np.testing.assert_allclose(means[1], pts[members[1]].mean(axis=0))
-    assert np.isnan(means[3]).all()
-    # a member without a value (NaN) is left out of its patch's mean
-    gappy = pts.copy()
-    gappy[members[1][0]] = np.nan
-    np.testing.assert_allclose(rheology.patch_means(gappy, members)[1],
-                               pts[members[1][1:]].mean(axis=0))
-    with pytest.raises(InputError, match="box must be"):
-        rheology.patch_members(pts, centres, 1.5, box=[10.0, 0.0])
-
-
-def test_traction_autocorrelation_is_the_patch_average_of_direct_sums():
-    rng = np.random.default_rng(25)
-    t = rng.normal(size=(200, 7, 2)) + 0.5
-    t[50:60, 3] = np.nan  # a patch empty for a while
-    got = rheology.traction_autocorrelation(t, max_lag=30)
-    want = np.nanmean(direct_autocorrelation(t[:, :, 0], 31), axis=1)
-    np.testing.assert_allclose(got, want, rtol=1e-10)
-    got_y = rheology.traction_autocorrelation(t, component=1, subtract_mean=True, max_lag=30)
-    want_y = np.nanmean(direct_autocorrelation(t[:, :, 1], 31, subtract_mean=True), axis=1)
-    np.testing.assert_allclose(got_y, want_y, rtol=1e-10, atol=1e-12)
-    for bad in (2, True, 0.5):
-        with pytest.raises(InputError, match="component"):
-            rheology.traction_autocorrelation(t, component=bad)
+    with pytest.raises(InputError, match="give interval or times"):
+        green_kubo_viscosity(np.ones(5), interval=1.0, times=np.arange(5.0), area=1.0, v0=1.0,
+                             dr=1.0)

@@ -26,7 +26,7 @@ def _simulate(args) -> int:
     else:
         params = spv.Params(p0=args.p0, v0=args.v0, dr=args.dr, dt=args.dt, a0=args.a0,
                             ka=args.ka, kp=args.kp, mu=args.mu)
-        state = spv.init(args.cells, params, rng=args.seed)
+        state = spv.init(args.n_cells, params, rng=args.seed)
         state = spv.simulate(state, params, args.steps, out=args.out,
                              save_every=args.save_every, progress=not args.quiet,
                              overwrite=args.overwrite)
@@ -113,9 +113,9 @@ def _sweep(args) -> int:
     from tfminfer.sweep import SweepSpec, run_sweep
 
     spec = SweepSpec(v0=tuple(args.v0), p0=tuple(args.p0), dr=tuple(args.dr), a0=tuple(args.a0),
-                     n_cells=args.cells, mean_area=args.mean_area, n_steps=args.steps,
-                     relax_steps=args.relax,
-                     sample_every=args.sample_every, dt=args.dt, seed=args.seed)
+                     n_cells=args.n_cells, mean_area=args.mean_area, n_steps=args.steps,
+                     relax_steps=args.relax_steps, sample_every=args.sample_every, dt=args.dt,
+                     seed=args.seed)
     table = run_sweep(spec, out=args.out, workers=args.workers, scheduler=args.scheduler,
                       progress=not args.quiet)
     print(f"{len(table)} points in {args.out}")
@@ -170,19 +170,33 @@ def _parser() -> argparse.ArgumentParser:
                       help="expected cell diameter [µm]")
     _add_inference_options(pipe)
 
+    # Defaults come from the library (spv.Params, SweepSpec), never copied here.
+    from tfminfer.spv import Params
+    from tfminfer.sweep import SweepSpec
+
+    model, spec = Params(), SweepSpec()
     sw = sub.add_parser("sweep", help="SPV parameter sweep reduced to rheological observables")
     sw.add_argument("--v0", type=float, nargs="+", required=True, help="speeds")
     sw.add_argument("--p0", type=float, nargs="+", required=True, help="preferred perimeters")
-    sw.add_argument("--dr", type=float, nargs="+", default=[1.0], help="rotational diffusion")
-    sw.add_argument("--a0", type=float, nargs="+", default=[1.0], help="preferred areas")
-    sw.add_argument("--cells", type=int, default=100)
-    sw.add_argument("--mean-area", type=float, default=1.0,
-                    help="mean cell area setting the box, L = sqrt(cells * mean-area)")
-    sw.add_argument("--steps", type=int, default=100000, help="recorded steps per point")
-    sw.add_argument("--relax", type=int, default=10000, help="relaxation steps per point")
-    sw.add_argument("--sample-every", type=int, default=50)
-    sw.add_argument("--dt", type=float, default=0.01)
-    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--dr", type=float, nargs="+", default=list(spec.dr),
+                    help="rotational diffusion rates (default %(default)s)")
+    sw.add_argument("--a0", type=float, nargs="+", default=list(spec.a0),
+                    help="preferred areas (default %(default)s)")
+    sw.add_argument("--n-cells", "--cells", type=int, default=spec.n_cells,
+                    help="cells per point (default %(default)s)")
+    sw.add_argument("--mean-area", type=float, default=spec.mean_area,
+                    help="mean cell area setting the box, L = sqrt(n-cells * mean-area) "
+                         "(default %(default)s)")
+    sw.add_argument("--steps", type=int, default=spec.n_steps,
+                    help="recorded steps per point (default %(default)s)")
+    sw.add_argument("--relax-steps", "--relax", type=int, default=spec.relax_steps,
+                    help="relaxation steps per point (default %(default)s)")
+    sw.add_argument("--sample-every", type=int, default=spec.sample_every,
+                    help="steps between samples (default %(default)s)")
+    sw.add_argument("--dt", type=float, default=spec.dt,
+                    help="integration time step (default %(default)s)")
+    sw.add_argument("--seed", type=int, default=spec.seed,
+                    help="sweep seed (default %(default)s)")
     sw.add_argument("--workers", type=int, default=2, help="local processes")
     sw.add_argument("--scheduler", default=None,
                     help="dask.distributed scheduler address (needs tfminfer[dask])")
@@ -193,15 +207,14 @@ def _parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=_sweep)
 
     sim = sub.add_parser("simulate", help="run an SPV simulation and save its trajectory")
-    sim.add_argument("--cells", type=int, default=400, help="number of cells N")
-    sim.add_argument("--p0", type=float, default=3.8, help="preferred perimeter P0")
-    sim.add_argument("--v0", type=float, default=0.1, help="self-propulsion speed")
-    sim.add_argument("--dr", type=float, default=1.0, help="rotational diffusion rate")
-    sim.add_argument("--dt", type=float, default=0.01, help="time step")
-    sim.add_argument("--a0", type=float, default=1.0, help="preferred area A0")
-    sim.add_argument("--ka", type=float, default=1.0, help="area stiffness K_A")
-    sim.add_argument("--kp", type=float, default=1.0, help="perimeter stiffness K_P")
-    sim.add_argument("--mu", type=float, default=1.0, help="mobility")
+    sim.add_argument("--n-cells", "--cells", type=int, default=400,
+                     help="number of cells N (default %(default)s)")
+    for name, what in (("p0", "preferred perimeter P0"), ("v0", "self-propulsion speed"),
+                       ("dr", "rotational diffusion rate"), ("dt", "integration time step"),
+                       ("a0", "preferred area A0"), ("ka", "area stiffness K_A"),
+                       ("kp", "perimeter stiffness K_P"), ("mu", "mobility")):
+        sim.add_argument(f"--{name}", type=float, default=getattr(model, name),
+                         help=f"{what} (default %(default)s)")
     sim.add_argument("--steps", type=int, default=10000, help="number of steps")
     sim.add_argument("--save-every", type=int, default=100, help="steps between saved frames")
     sim.add_argument("--seed", type=int, default=0, help="random seed")

@@ -112,7 +112,7 @@ def run_demo(*, out="tfminfer-demo", seed=2017, n_cells=400, relax_steps=2000,
                              progress=progress, overwrite=True)
         traj = spv.read_trajectory(out / name)
         frame_dt = save_every * params.dt
-        lags, msd = rheology.msd(traj.displacements, frame_interval=frame_dt)
+        lags, msd = rheology.msd(traj.displacements, interval=frame_dt)
         fit = rheology.effective_diffusivity(lags, msd, v0=params.v0, dr=params.dr)
         q = rheology.shape_index_series(traj.areas, traj.perimeters)
         energy = spv.energy(state.positions, state.box, params)

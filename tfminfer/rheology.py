@@ -16,36 +16,33 @@ tractions forget their past, and from how far cells wander:
   ``D_0 = v0^2 / (2 dr)``, :func:`effective_diffusivity`;
 * the exact MSD of free active Brownian particles, :func:`free_abp_msd`, and the
   shape index ``q(t) = <P_i / sqrt(A_i)>``, :func:`shape_index_series`;
-* the SI's traction correlation: points inside circular patches,
-  :func:`patch_members`, their mean, :func:`patch_means`, and the
-  patch-averaged ``C_tt``, :func:`traction_autocorrelation`;
-* the mean of a correlated series with its block-averaged standard error,
-  :func:`block_mean`.
+The SI's patch-averaged traction correlation ``C_tt`` is built on
+:func:`autocorrelation` in :mod:`tfminfer.traction_patches`.
 
 All functions are pure: plain ndarrays in, ndarrays or small frozen result
-dataclasses out, no plotting and no global state. Time enters explicitly, as a
-frame interval ``dt`` / ``frame_interval`` or as the frame ``times`` of an
-experimental stack, which must be uniform (:func:`uniform_interval` refuses
-anything else; :func:`regular_series` puts a stack with dropped frames on its
-grid with NaN frames, and :func:`track_array` lays out the pipeline's per-cell
-table as ``[frame, track]`` arrays). Results are in the units of the inputs
-(simulation units for SPV runs, s / um / nN for experiments). A quantity that
-is not determined by the record (a correlation that never decays within it) is
-reported as ``None`` with a message, never as a made-up number. Missing samples (NaN) are handled by
-masking: only pairs of valid samples enter a correlation or an MSD.
+dataclasses out, no plotting and no global state. Time enters explicitly, as
+the sampling ``interval`` (time between samples [time]) or as the frame
+``times`` of an experimental stack, which must be uniform; frame times, dropped
+frames, per-cell tables and block errors are handled in
+:mod:`tfminfer.timeseries`. ``interval`` is never the SPV integration step
+``dt``: a run sampled every ``k`` steps has ``interval = k * dt``. Results are
+in the units of the inputs (simulation units for SPV runs, s / um / nN for
+experiments). A quantity that is not determined by the record (a correlation
+that never decays within it) is reported as ``None`` with a message, never as
+a made-up number. Missing samples (NaN) are handled by masking: only pairs of
+valid samples enter a correlation or an MSD.
 """
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft
 
+from tfminfer._checks import nonnegative_float, positive_float, positive_int
 from tfminfer.errors import InputError
-from tfminfer.network import minimum_image
+from tfminfer.timeseries import _real_array, _sampling_interval
 
 __all__ = [
     "STRESS_THRESHOLD",
@@ -54,20 +51,13 @@ __all__ = [
     "DiffusivityFit",
     "GreenKuboViscosity",
     "autocorrelation",
-    "block_mean",
     "correlation_time",
     "effective_diffusivity",
     "free_abp_msd",
     "green_kubo_from_correlation",
     "green_kubo_viscosity",
     "msd",
-    "patch_means",
-    "patch_members",
-    "regular_series",
     "shape_index_series",
-    "track_array",
-    "traction_autocorrelation",
-    "uniform_interval",
 ]
 
 #: Threshold on ``C(tau) / C(0)`` defining the stress correlation time (paper, 1 %).
@@ -178,24 +168,8 @@ class DiffusivityFit:
 # --------------------------------------------------------------------------- checks
 
 
-def _scalar(name, value, *, allow_zero=False):
-    """A finite real scalar, > 0 (or >= 0 with ``allow_zero``)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise InputError(
-            f"{name} must be a real number; got {value!r} of type {type(value).__name__}; "
-            f"pass a float, e.g. {name}=1.0"
-        )
-    v = float(value)
-    if not math.isfinite(v):
-        raise InputError(f"{name} must be finite; got {v!r}; pass a finite float")
-    if v < 0 or (v == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise InputError(f"{name} must be {bound}; got {v!r}; pass a value {bound}")
-    return v
-
-
 def _threshold(value):
-    t = _scalar("threshold", value)
+    t = positive_float(value, "threshold")
     if not t < 1:
         raise InputError(
             f"threshold must lie in (0, 1) (a fraction of C(0)); got {t!r}; "
@@ -205,31 +179,12 @@ def _threshold(value):
     return t
 
 
-def _real_array(name, value):
-    """The array as float64 (no copy when it already is); refuses non-real dtypes."""
-    a = np.asarray(value)
-    if a.dtype == object or not (
-        np.issubdtype(a.dtype, np.floating)
-        or np.issubdtype(a.dtype, np.integer)
-        or a.dtype == np.bool_
-    ):
-        raise InputError(
-            f"{name} must be a real numeric array; got dtype {a.dtype}; "
-            "pass floats (take .real or np.abs of complex data first)"
-        )
-    return a.astype(np.float64, copy=False)
-
-
 def _n_lags(max_lag, n, name="series"):
     """Number of lags 0..max_lag for a record of n frames."""
     if max_lag is None:
         return n
-    if isinstance(max_lag, (bool, np.bool_)) or not isinstance(max_lag, numbers.Integral):
-        raise InputError(
-            f"max_lag must be an integer number of frames or None; got {max_lag!r}; "
-            "pass e.g. max_lag=n_frames // 2"
-        )
-    max_lag = int(max_lag)
+    max_lag = positive_int(max_lag, "max_lag", minimum=0,
+                           fix="pass an integer number of frames, e.g. max_lag=n_frames // 2")
     if not 0 <= max_lag < n:
         raise InputError(
             f"max_lag must lie in 0..{n - 1} (the {name} has {n} frames, so lags up to "
@@ -324,7 +279,7 @@ def autocorrelation(series, *, subtract_mean=False, max_lag=None):
     -------
     (n_lags, ...) ndarray
         ``C`` at lags ``0 .. n_lags - 1`` frames [u^2], same trailing shape as
-        ``series``. Multiply ``np.arange(n_lags)`` by the frame interval to get
+        ``series``. Multiply ``np.arange(n_lags)`` by the sampling ``interval`` to get
         lag times.
 
     Raises
@@ -509,10 +464,10 @@ def green_kubo_from_correlation(
     >>> round(r.integral, 6), round(r.viscosity, 6)
     (0.99, 0.99)
     """
-    a_t = _scalar("area", area)
-    v0 = _scalar("v0", v0)
-    dr = _scalar("dr", dr)
-    mu = _scalar("mu", mu)
+    a_t = positive_float(area, "area", unit="length^2")
+    v0 = positive_float(v0, "v0", unit="length / time")
+    dr = positive_float(dr, "dr", unit="1 / time")
+    mu = positive_float(mu, "mu", unit="length / (time x force)")
     ct = correlation_time(lag_times, correlation, threshold=threshold)
     t, c = _curve(lag_times, correlation, "correlation")
     t = t.copy()
@@ -552,7 +507,7 @@ def green_kubo_from_correlation(
 def green_kubo_viscosity(
     shear_stress,
     *,
-    dt=None,
+    interval=None,
     times=None,
     area,
     v0,
@@ -574,11 +529,12 @@ def green_kubo_viscosity(
     shear_stress : (n_frames,) array_like
         Tissue-mean interaction shear stress ``sigma_s`` per frame [stress,
         e.g. nN / um], uniformly sampled; NaN frames are masked.
-    dt : float
-        Time between frames [time], > 0; or give ``times``.
+    interval : float
+        Time between samples [time], > 0; or give ``times``.
     times : (n_frames,) array_like, optional
-        Frame times [time] instead of ``dt``; must be uniform
-        (:func:`uniform_interval`; dropped frames: :func:`regular_series`).
+        Frame times [time] instead of ``interval``; must be uniform
+        (:func:`tfminfer.timeseries.uniform_interval`; dropped frames:
+        :func:`tfminfer.timeseries.regular_series`).
     area : float
         Total tissue area ``A_T`` [length^2].
     v0, dr, mu : float
@@ -602,8 +558,8 @@ def green_kubo_viscosity(
     Raises
     ------
     InputError
-        A series that is not 1-D or has fewer than 2 frames, ``dt`` <= 0,
-        neither or both of ``dt`` and ``times``, non-uniform ``times``,
+        A series that is not 1-D or has fewer than 2 frames, ``interval`` <= 0,
+        neither or both of ``interval`` and ``times``, non-uniform ``times``,
         ``max_lag`` out of range, an all-zero series (``C(0) = 0``), and the
         errors of :func:`green_kubo_from_correlation`.
     """
@@ -613,7 +569,7 @@ def green_kubo_viscosity(
             f"shear_stress must be a 1-D series of at least 2 frames; got shape {s.shape}; "
             "pass the tissue-mean shear stress per frame, shape (n_frames,)"
         )
-    dt = _frame_interval(dt, times, s.size, "green_kubo_viscosity", keyword="dt")
+    step = _sampling_interval(interval, times, s.size, "green_kubo_viscosity")
     n_lags = _n_lags(max_lag, s.size, name="shear_stress")
     c = autocorrelation(s, subtract_mean=subtract_mean, max_lag=n_lags - 1)
     if not (np.isfinite(c[0]) and c[0] > 0):
@@ -622,433 +578,14 @@ def green_kubo_viscosity(
             "pass a fluctuating shear stress series"
         )
     return green_kubo_from_correlation(
-        np.arange(n_lags) * dt, c, area=area, v0=v0, dr=dr, mu=mu, threshold=threshold
+        np.arange(n_lags) * step, c, area=area, v0=v0, dr=dr, mu=mu, threshold=threshold
     )
-
-
-# --------------------------------------------------------------------------- time axes
-
-
-def uniform_interval(times, *, rtol=1e-3):
-    """The frame interval of uniformly spaced frame times; refuses anything else.
-
-    Every function here assumes uniform sampling. Experimental stacks often
-    carry time stamps instead of an interval: this checks them and returns
-    the one interval they imply. A stack with dropped frames is not uniform;
-    put it on its regular grid first with :func:`regular_series`, which marks
-    the missing frames with NaN (then masked by the correlations and the MSD).
-
-    Parameters
-    ----------
-    times : (n_frames,) array_like
-        Frame times [time, e.g. s], strictly increasing, finite.
-    rtol : float, optional
-        Largest accepted deviation of any interval from the mean interval,
-        relative to it. Default 1e-3 (time stamps rounded to 0.1 % of a frame).
-
-    Returns
-    -------
-    float
-        The mean interval [units of ``times``].
-
-    Raises
-    ------
-    InputError
-        Fewer than 2 times, non-finite or non-increasing times, or intervals
-        that differ by more than ``rtol``; the message names the first
-        offending frame.
-
-    Examples
-    --------
-    >>> uniform_interval([0.0, 30.0, 60.0, 90.0])
-    30.0
-    """
-    rtol = _scalar("rtol", rtol)
-    t = _real_array("times", times)
-    if t.ndim != 1 or t.size < 2:
-        raise InputError(
-            f"times must be a 1-D array of at least 2 frame times; got shape {t.shape}; "
-            "pass one time per frame"
-        )
-    if not np.isfinite(t).all():
-        raise InputError(
-            "times contain NaN or inf; every frame needs a time (mark a missing "
-            "*measurement* with NaN in the values, not in the times)"
-        )
-    steps = np.diff(t)
-    if not (steps > 0).all():
-        k = int(np.flatnonzero(steps <= 0)[0])
-        raise InputError(
-            f"times must be strictly increasing; frame {k + 1} (t = {float(t[k + 1]):g}) does "
-            f"not come after frame {k} (t = {float(t[k]):g}); sort the frames or drop duplicates"
-        )
-    mean = float((t[-1] - t[0]) / (t.size - 1))
-    bad = np.flatnonzero(np.abs(steps - mean) > rtol * mean)
-    if bad.size:
-        k = int(bad[0])
-        raise InputError(
-            f"frame times are not uniformly spaced: the interval after frame {k} is "
-            f"{steps[k]:.6g}, the mean interval {mean:.6g} (intervals range "
-            f"{steps.min():.6g}..{steps.max():.6g}); for dropped frames use "
-            "regular_series(times, values) to insert NaN frames, otherwise resample the "
-            "series onto uniform times"
-        )
-    return mean
-
-
-def _frame_interval(frame_interval, times, n_frames, name, keyword="frame_interval"):
-    """The frame interval from a scalar or from frame times (exactly one given)."""
-    if times is None:
-        if frame_interval is None:
-            raise InputError(
-                f"{name}: give the frame interval ({keyword}=...) or the frame times "
-                "(times=...)"
-            )
-        return _scalar(keyword, frame_interval)
-    if frame_interval is not None:
-        raise InputError(
-            f"{name}: give {keyword} or times, not both; the interval follows from the times"
-        )
-    interval = uniform_interval(times)
-    if np.size(times) != n_frames:
-        raise InputError(
-            f"{name}: times has {np.size(times)} entries but the series has {n_frames} "
-            "frames; pass one time per frame"
-        )
-    return interval
-
-
-def regular_series(times, values, *, interval=None, rtol=1e-3):
-    """Put a series with dropped frames on its uniform time grid, NaN where missing.
-
-    Parameters
-    ----------
-    times : (n,) array_like
-        Times of the frames present [time], strictly increasing; each must lie
-        on ``times[0] + k * interval`` (within ``rtol * interval``).
-    values : (n, ...) array_like
-        The samples at those times [any unit].
-    interval : float, optional
-        Frame interval [time]. Default: the smallest interval in ``times``,
-        refined over the whole record (jittered time stamps stay on the grid).
-    rtol : float, optional
-        Tolerance on the grid positions, relative to the interval. Default 1e-3.
-
-    Returns
-    -------
-    grid_times : (n_frames,) ndarray
-        ``times[0] + k * interval`` for ``k = 0 .. n_frames - 1`` [time].
-    series : (n_frames, ...) ndarray
-        ``values`` at their grid frames, NaN at missing frames.
-
-    Raises
-    ------
-    InputError
-        Times not increasing, a time off the grid (a truly non-uniform
-        series), or values whose first axis does not match ``times``.
-
-    Examples
-    --------
-    >>> t, s = regular_series([0.0, 10.0, 30.0], [1.0, 2.0, 4.0])
-    >>> t.tolist(), s.tolist()
-    ([0.0, 10.0, 20.0, 30.0], [1.0, 2.0, nan, 4.0])
-    """
-    rtol = _scalar("rtol", rtol)
-    t = _real_array("times", times)
-    v = _real_array("values", values)
-    if t.ndim != 1 or t.size < 2 or v.ndim < 1 or v.shape[0] != t.size:
-        raise InputError(
-            f"times must be 1-D with at least 2 entries and values must have one row per "
-            f"time; got shapes {t.shape} and {v.shape}"
-        )
-    if not np.isfinite(t).all() or not (np.diff(t) > 0).all():
-        raise InputError(
-            "times must be finite and strictly increasing; sort the frames and drop "
-            "duplicates or frames without a time stamp"
-        )
-    if interval is None:
-        # the smallest step is a first guess; refitting over the whole record keeps
-        # time-stamp jitter from adding up along it
-        guess = float(np.diff(t).min())
-        k = np.rint((t - t[0]) / guess).astype(np.int64)
-        step = float((t[-1] - t[0]) / k[-1])
-    else:
-        step = _scalar("interval", interval)
-    k = np.rint((t - t[0]) / step).astype(np.int64)
-    off = np.abs(t - t[0] - k * step)
-    if (off > rtol * step).any():
-        j = int(np.flatnonzero(off > rtol * step)[0])
-        raise InputError(
-            f"frame time {float(t[j]):g} (entry {j}) is not on the uniform grid "
-            f"t0 + k * {step:.6g}; "
-            "the series is not uniformly sampled with missing frames: resample it, or pass "
-            "the right interval="
-        )
-    if np.unique(k).size != k.size:
-        raise InputError(
-            f"two frame times fall on the same grid frame with interval {step:.6g}; "
-            "pass a smaller interval="
-        )
-    out = np.full((int(k[-1]) + 1, *v.shape[1:]), np.nan)
-    out[k] = v
-    return t[0] + np.arange(out.shape[0]) * step, out
-
-
-def track_array(frames, track_ids, values):
-    """Per-frame rows of tracked cells as an array ``(n_frames, n_tracks, ...)``.
-
-    Turns a long table (one row per cell and frame, as the pipeline's
-    ``cells.csv`` with its ``frame`` and ``track_id`` columns) into the
-    ``[frame, track, ...]`` layout of :func:`msd` and
-    :func:`shape_index_series`; a track absent from a frame is NaN there.
-
-    Parameters
-    ----------
-    frames : (n_rows,) array_like of int
-        Frame index of each row, >= 0.
-    track_ids : (n_rows,) array_like
-        Track identity of each row (integers, floats or strings of one kind;
-        sorted order defines the track axis). Rows with a negative or NaN id
-        (untracked; pandas reads a column with gaps as floats) are skipped.
-    values : (n_rows, ...) array_like
-        What to lay out, e.g. the centroid ``(n_rows, 2)`` [length] or the area.
-
-    Returns
-    -------
-    ids : (n_tracks,) ndarray
-        The track ids along axis 1.
-    array : (max(frames) + 1, n_tracks, ...) ndarray
-        ``values`` per frame and track, NaN where a track is absent.
-
-    Raises
-    ------
-    InputError
-        Lengths that differ, negative frames, or a track appearing twice in
-        one frame.
-
-    Examples
-    --------
-    >>> ids, a = track_array([0, 0, 1], [7, 9, 9], [1.0, 2.0, 3.0])
-    >>> ids.tolist(), a.tolist()
-    ([7, 9], [[1.0, 2.0], [nan, 3.0]])
-    """
-    f = np.asarray(frames)
-    ids = np.asarray(track_ids)
-    v = _real_array("values", values)
-    if f.ndim != 1 or ids.shape != f.shape or v.ndim < 1 or v.shape[0] != f.size:
-        raise InputError(
-            f"frames, track_ids and values need one entry per row; got shapes {f.shape}, "
-            f"{ids.shape} and {v.shape}"
-        )
-    if f.size and (not np.issubdtype(f.dtype, np.integer) or f.min() < 0):
-        raise InputError("frames must be integer frame indices >= 0 (the 'frame' column)")
-    f = f.astype(np.int64)
-    n_frames = int(f.max()) + 1 if f.size else 0  # frames with untracked cells only count
-    if ids.dtype == object and all(isinstance(i, str) for i in ids):
-        ids = ids.astype(str)  # pandas holds string columns as objects
-    if ids.dtype == object or not (np.issubdtype(ids.dtype, np.number)
-                                   or np.issubdtype(ids.dtype, np.str_)):
-        raise InputError(
-            f"track_ids must be all numbers or all strings; got dtype {ids.dtype}; "
-            "convert the column first, e.g. table['track_id'].astype(int)"
-        )
-    if np.issubdtype(ids.dtype, np.number):
-        keep = ~np.isnan(ids) & (ids >= 0) if np.issubdtype(ids.dtype, np.floating) \
-            else ids >= 0
-        f, ids, v = f[keep], ids[keep], v[keep]
-    uniq, col = np.unique(ids, return_inverse=True)
-    flat = f * max(uniq.size, 1) + col
-    if np.unique(flat).size != flat.size:
-        raise InputError(
-            "a track appears twice in one frame; track ids must be unique per frame "
-            "(check the tracking, or drop duplicate rows)"
-        )
-    out = np.full((n_frames, uniq.size, *v.shape[1:]), np.nan)
-    out[f, col] = v
-    return uniq, out
-
-
-def block_mean(series, *, n_blocks=5):
-    """Mean of a correlated series and its standard error by block averaging.
-
-    The record is cut into ``n_blocks`` contiguous blocks (the last samples
-    that do not fill a block are dropped for the error only); the error is the
-    standard error of the mean of the block means, ``std(ddof=1) / sqrt(n_blocks)``.
-    It is honest when a block is much longer than
-    the correlation time; for a frozen (solid) record it only measures the
-    fluctuations about the frozen state, not the sample-to-sample scatter of
-    independent runs.
-
-    Parameters
-    ----------
-    series : (n,) array_like
-        Samples in time order [any unit]; NaN samples are ignored.
-    n_blocks : int, optional
-        Number of blocks, >= 2. Default 5.
-
-    Returns
-    -------
-    mean, error : float
-        The mean of the valid samples and its standard error [unit of the series].
-
-    Raises
-    ------
-    InputError
-        Fewer samples than blocks, inf, or a block with no valid sample.
-
-    Examples
-    --------
-    >>> block_mean([1.0, 1.0, 3.0, 3.0], n_blocks=2)
-    (2.0, 1.0)
-    """
-    x = _real_array("series", series)
-    if isinstance(n_blocks, (bool, np.bool_)) or not isinstance(n_blocks, numbers.Integral) \
-            or n_blocks < 2:
-        raise InputError(f"n_blocks must be an integer >= 2; got {n_blocks!r}")
-    if x.ndim != 1 or x.size < n_blocks:
-        raise InputError(
-            f"series must be 1-D with at least n_blocks = {n_blocks} samples; got shape "
-            f"{x.shape}; pass a longer series or fewer blocks"
-        )
-    if np.isinf(x).any():
-        raise InputError("series contains inf; pass finite values (NaN marks missing samples)")
-    size = x.size // n_blocks
-    blocks = x[: size * n_blocks].reshape(n_blocks, size)
-    valid = ~np.isnan(blocks)
-    if not valid.any(axis=1).all():
-        raise InputError("a block of the series has no valid sample; use fewer blocks")
-    means = np.nansum(blocks, axis=1) / valid.sum(axis=1)
-    return float(np.nanmean(x)), float(np.std(means, ddof=1) / np.sqrt(n_blocks))
-
-
-# --------------------------------------------------------------------------- tractions
-
-
-def patch_members(points, centres, radius, *, box=None):
-    """Indices of the points inside each circular patch.
-
-    Parameters
-    ----------
-    points : (N, 2) array_like
-        Positions [length]: vertices of a network, TFM grid points, cell centres.
-    centres : (P, 2) array_like
-        Patch centres [length].
-    radius : float
-        Patch radius [length], > 0 (SI: ``R = 0.1 L``).
-    box : (2,) array_like, optional
-        Periodic box [length]; distances then use the minimum image.
-
-    Returns
-    -------
-    list of (n_k,) ndarray of int
-        For each patch, the indices of the points within ``radius`` (inclusive).
-
-    Examples
-    --------
-    >>> [m.tolist() for m in patch_members([[0.0, 0.0], [0.9, 0.0]], [[0.0, 0.0]], 0.5,
-    ...                                     box=[1.0, 1.0])]
-    [[0, 1]]
-    """
-    p = _real_array("points", points)
-    c = _real_array("centres", centres)
-    r = _scalar("radius", radius)
-    if p.ndim != 2 or p.shape[1] != 2 or c.ndim != 2 or c.shape[1] != 2:
-        raise InputError(
-            f"points and centres must have shape (n, 2); got {p.shape} and {c.shape}"
-        )
-    if box is not None:
-        b = _real_array("box", box)
-        if b.shape != (2,) or not (np.isfinite(b).all() and (b > 0).all()):
-            raise InputError(
-                f"box must be the two positive side lengths (Lx, Ly) of the periodic box; "
-                f"got {np.asarray(box).tolist()}"
-            )
-    out = []
-    for centre in c:
-        d = minimum_image(p - centre, box)
-        out.append(np.flatnonzero(np.einsum("ij,ij->i", d, d) <= r * r))
-    return out
-
-
-def patch_means(values, members):
-    """Mean of ``values`` over each patch's members, ``(P, ...)``.
-
-    NaN members (a point without a value) are left out; a patch with no valid
-    member is NaN.
-
-    Parameters
-    ----------
-    values : (N, ...) array_like
-        Per-point values, e.g. vertex tractions ``(N, 2)`` [force] or grid
-        tractions [stress].
-    members : list of int arrays
-        Indices per patch, from :func:`patch_members` (Eulerian, recomputed
-        per frame) or fixed from the first frame (Lagrangian).
-    """
-    v = _real_array("values", values)
-    out = np.full((len(members), *v.shape[1:]), np.nan)
-    for k, idx in enumerate(members):
-        chosen = v[np.asarray(idx, dtype=np.int64)]
-        valid = ~np.isnan(chosen)
-        counts = valid.sum(axis=0)
-        mean = np.full(counts.shape, np.nan)
-        np.divide(np.where(valid, chosen, 0.0).sum(axis=0), counts, out=mean, where=counts > 0)
-        out[k] = mean
-    return out
-
-
-def traction_autocorrelation(patch_tractions, *, component=0, subtract_mean=False,
-                             max_lag=None):
-    """Patch-averaged traction autocorrelation ``C_tt(tau)`` of the SI.
-
-    ``C_tt(tau) = <t_x(t0) t_x(t0 + tau)>_t0`` of each patch's mean traction,
-    averaged over the patches (SI "Autocorrelation of traction forces": 7
-    patches of radius 0.1 L, Eulerian or Lagrangian). The paper removes no
-    mean; ``subtract_mean=True`` gives the autocovariance instead.
-
-    Parameters
-    ----------
-    patch_tractions : (n_frames, P, 2) or (n_frames, P) array_like
-        Mean traction of each patch per frame [force or stress], uniformly
-        sampled; NaN (an empty patch) is masked.
-    component : int, optional
-        Which traction component for 3-D input: 0 = x (paper), 1 = y; 2-D
-        input is one component already.
-    subtract_mean, max_lag :
-        As in :func:`autocorrelation`.
-
-    Returns
-    -------
-    (n_lags,) ndarray
-        ``C_tt`` at lags 0 .. n_lags - 1 frames [unit^2], averaged over the
-        patches with a value at that lag.
-    """
-    t = _real_array("patch_tractions", patch_tractions)
-    if isinstance(component, (bool, np.bool_)) or component not in (0, 1):
-        raise InputError(f"component must be 0 (x) or 1 (y); got {component!r}")
-    if t.ndim == 3:
-        if t.shape[2] != 2:
-            raise InputError(
-                f"patch_tractions of shape {t.shape} need a last axis of 2 (x, y); pass "
-                "(n_frames, P, 2) patch tractions or one component (n_frames, P)"
-            )
-        t = t[:, :, component]
-    if t.ndim != 2 or t.shape[1] < 1:
-        raise InputError(
-            f"patch_tractions must have shape (n_frames, P, 2) or (n_frames, P); got {t.shape}"
-        )
-    c = autocorrelation(t, subtract_mean=subtract_mean, max_lag=max_lag)
-    valid = ~np.isnan(c)
-    counts = valid.sum(axis=1)
-    out = np.full(c.shape[0], np.nan)
-    np.divide(np.where(valid, c, 0.0).sum(axis=1), counts, out=out, where=counts > 0)
-    return out
 
 
 # --------------------------------------------------------------------------- motion
 
 
-def msd(displacements, *, frame_interval=None, times=None, max_lag=None):
+def msd(displacements, *, interval=None, times=None, max_lag=None):
     """Time-origin averaged mean-square displacement of tracks, by FFT.
 
     ``MSD(tau) = < |r_i(t0 + tau) - r_i(t0)|^2 >`` averaged over time origins
@@ -1073,12 +610,13 @@ def msd(displacements, *, frame_interval=None, times=None, max_lag=None):
         displacements from a fixed reference frame (``r_i(t) - r_i(0)``) — not
         per-frame increments. For periodic simulations unwrap first. For one
         particle pass ``track[:, None, :]``.
-    frame_interval : float, optional
-        Time between frames [time], > 0. Default: 1 (lags in frames) unless
+    interval : float, optional
+        Time between samples [time], > 0. Default: 1 (lags in frames) unless
         ``times`` is given.
     times : (n_frames,) array_like, optional
-        Frame times [time] instead of ``frame_interval``; must be uniform
-        (:func:`uniform_interval`; dropped frames: :func:`regular_series`).
+        Frame times [time] instead of ``interval``; must be uniform
+        (:func:`tfminfer.timeseries.uniform_interval`; dropped frames:
+        :func:`tfminfer.timeseries.regular_series`).
     max_lag : int or None, optional
         Largest lag in frames, ``0 <= max_lag < n_frames``. Default None:
         ``n_frames - 1``.
@@ -1086,7 +624,7 @@ def msd(displacements, *, frame_interval=None, times=None, max_lag=None):
     Returns
     -------
     lag_times : (n_lags,) ndarray
-        ``m * frame_interval`` for ``m = 0 .. n_lags - 1`` [time].
+        ``m * interval`` for ``m = 0 .. n_lags - 1`` [time].
     msd : (n_lags,) ndarray
         Mean-square displacement [length^2]; ``msd[0] = 0``.
 
@@ -1094,13 +632,13 @@ def msd(displacements, *, frame_interval=None, times=None, max_lag=None):
     ------
     InputError
         Input not 3-D, fewer than 2 frames, no particle, inf values,
-        ``frame_interval`` <= 0, non-uniform ``times``, ``max_lag`` out of range.
+        ``interval`` <= 0, non-uniform ``times``, ``max_lag`` out of range.
 
     Examples
     --------
     >>> import numpy as np
     >>> x = np.arange(4.0)[:, None, None] * np.ones((1, 1, 2))  # speed sqrt(2)
-    >>> msd(x, frame_interval=0.5)
+    >>> msd(x, interval=0.5)
     (array([0. , 0.5, 1. , 1.5]), array([ 0.,  2.,  8., 18.]))
     """
     x = _real_array("displacements", displacements)
@@ -1111,14 +649,14 @@ def msd(displacements, *, frame_interval=None, times=None, max_lag=None):
             "(track[:, None, :] for a single particle)"
         )
     n, n_part, _ = x.shape
-    fi = 1.0 if frame_interval is None and times is None else _frame_interval(
-        frame_interval, times, n, "msd")
+    step = 1.0 if interval is None and times is None else _sampling_interval(
+        interval, times, n, "msd")
     n_lags = _n_lags(max_lag, n, name="displacements")
     if np.isinf(x).any():
         raise InputError(
             "displacements contain inf; pass finite positions, with NaN marking missing frames"
         )
-    lag_times = np.arange(n_lags) * fi
+    lag_times = np.arange(n_lags) * step
     present = ~np.isnan(x).any(axis=2)  # (n, N)
     lags = np.arange(n_lags)
     if present.all():
@@ -1198,14 +736,14 @@ def effective_diffusivity(lag_times, msd, *, v0, dr, fit_from=None, fit_to=None)
     (1.0, 10.0, 50.0)
     """
     t, y = _curve(lag_times, msd, "msd")
-    v0 = _scalar("v0", v0)
-    dr = _scalar("dr", dr)
+    v0 = positive_float(v0, "v0", unit="length / time")
+    dr = positive_float(dr, "dr", unit="1 / time")
     span = float(t[-1])
     if fit_from is None:
         lo = max(10.0 / dr, 0.1 * span)
     else:
-        lo = _scalar("fit_from", fit_from, allow_zero=True)
-    hi = 0.5 * span if fit_to is None else _scalar("fit_to", fit_to)
+        lo = nonnegative_float(fit_from, "fit_from", unit="time")
+    hi = 0.5 * span if fit_to is None else positive_float(fit_to, "fit_to", unit="time")
     sel = (t >= lo) & (t <= hi)
     if sel.sum() < 3:
         if fit_from is None and fit_to is None and 10.0 / dr > 0.5 * span:
@@ -1273,8 +811,8 @@ def free_abp_msd(t, *, v0, dr):
     >>> round(free_abp_msd(1.0, v0=1.0, dr=1.0), 12)  # 2 (1 - 1 + e^-1)
     0.735758882343
     """
-    v0 = _scalar("v0", v0, allow_zero=True)
-    dr = _scalar("dr", dr)
+    v0 = nonnegative_float(v0, "v0", unit="length / time")
+    dr = positive_float(dr, "dr", unit="1 / time")
     tt = _real_array("t", t)
     if not np.isfinite(tt).all() or (tt < 0).any():
         raise InputError(

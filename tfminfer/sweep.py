@@ -12,7 +12,7 @@ ran it nor on what else is in the grid. A run is relaxed, then sampled every
   and total normal stress (swim stress from unwrapped displacements over a lag
   of ``10 / dr``, ``tfminfer.stress.swim_stress``); ``q_err`` and
   ``sigma_n_*_err`` are block-averaged standard errors within the run
-  (:func:`tfminfer.rheology.block_mean`, 5 blocks);
+  (:func:`tfminfer.timeseries.block_mean`, 5 blocks);
 - ``tau_m`` and ``eta_eff``: correlation time (1 %) of the interaction shear
   stress and the Green-Kubo viscosity, NaN with ``tau_m_reached = False`` when
   the correlation does not decay within half the record (longer lags average
@@ -37,7 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from tfminfer._checks import positive_float, positive_int
 from tfminfer.errors import InputError
+from tfminfer.spv.params import Params, check_n_cells, check_seed
 
 __all__ = ["SweepSpec", "observe", "point_seed", "run_point", "run_sweep", "sample_run"]
 
@@ -46,6 +48,8 @@ _KEY = ("v0", "p0", "dr", "a0", "seed")
 #: under other definitions must not be mixed into it on resume. 2: correlation times
 #: within half the record, the paper's C_tt, block errors, fixed mean area.
 OBSERVABLES = 2
+# The model defaults of a sweep are those of a single run.
+_DEFAULT = Params()
 
 
 @dataclass(frozen=True)
@@ -59,57 +63,62 @@ class SweepSpec:
     dr, a0 : sequence of float
         Rotational diffusion rates and preferred areas (default one value each).
     n_cells : int
+        Cells per point (at least ``spv.MIN_CELLS``).
     mean_area : float
         Mean cell area ``A_bar`` setting the box, ``L = sqrt(n_cells mean_area)``
         [length^2]; the same for every point (default 1, the SPV unit).
     n_steps : int
         Recorded steps per point (after ``relax_steps``).
     relax_steps : int
+        Steps each point moves before it is sampled.
     sample_every : int
-        Steps between samples of the observables.
+        Steps between samples of the observables; the sampling interval is
+        ``sample_every * dt``.
     dt : float
+        SPV integration time step.
     seed : int
-        Sweep seed; a point's generator is seeded by :func:`point_seed`.
+        Sweep seed, ``0 .. 2**64 - 1``; a point's generator is seeded by
+        :func:`point_seed`.
     options : dict
         Recorded with the spec (free-form notes); not used by the runs.
+
+    Notes
+    -----
+    The model parameters not swept (``ka``, ``kp``, ``mu``) and the defaults
+    of the swept ones and of ``dt`` are those of :class:`tfminfer.spv.Params`,
+    and every value is checked as the ``Params`` field it becomes; a point
+    runs with :meth:`params`.
     """
 
-    v0: tuple = (0.1,)
-    p0: tuple = (3.8,)
-    dr: tuple = (1.0,)
-    a0: tuple = (1.0,)
+    v0: tuple = (_DEFAULT.v0,)
+    p0: tuple = (_DEFAULT.p0,)
+    dr: tuple = (_DEFAULT.dr,)
+    a0: tuple = (_DEFAULT.a0,)
     n_cells: int = 100
     mean_area: float = 1.0
     n_steps: int = 100_000
     relax_steps: int = 10_000
     sample_every: int = 50
-    dt: float = 0.01
+    dt: float = _DEFAULT.dt
     seed: int = 0
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        from tfminfer.spv import Params
-
+        # each value is checked, and made a float, as the Params field it becomes
         for name in ("v0", "p0", "dr", "a0"):
-            values = tuple(float(v) for v in np.atleast_1d(getattr(self, name)))
+            values = tuple(getattr(Params(**{name: v}), name)
+                           for v in np.atleast_1d(getattr(self, name)).tolist())
             if not values:
                 raise InputError(f"sweep {name} needs at least one value")
             object.__setattr__(self, name, values)
-        for v0, p0, dr, a0 in itertools.product(self.v0, self.p0, self.dr, self.a0):
-            Params(v0=v0, p0=p0, dr=dr, a0=a0, dt=self.dt)  # validates every point
-        if isinstance(self.mean_area, bool) or not isinstance(self.mean_area, (int, float)) \
-                or not np.isfinite(self.mean_area) or self.mean_area <= 0:
-            raise InputError(f"sweep mean_area must be a finite number > 0; got "
-                             f"{self.mean_area!r}")
-        object.__setattr__(self, "mean_area", float(self.mean_area))
-        if isinstance(self.seed, (bool, np.bool_)) or not isinstance(self.seed, (int, np.integer)) \
-                or not 0 <= self.seed < 2**63:
-            raise InputError(f"sweep seed must be an integer in 0 .. 2**63 - 1; got {self.seed!r}")
-        for name, low in (("n_cells", 16), ("n_steps", 1), ("relax_steps", 0),
-                          ("sample_every", 1)):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < low:
-                raise InputError(f"sweep {name} must be an integer >= {low}; got {value!r}")
+        object.__setattr__(self, "dt", Params(dt=self.dt).dt)
+        object.__setattr__(self, "mean_area",
+                           positive_float(self.mean_area, "sweep mean_area", unit="length^2"))
+        object.__setattr__(self, "seed", check_seed(self.seed, "sweep seed"))
+        object.__setattr__(self, "n_cells", check_n_cells(self.n_cells, "sweep n_cells"))
+        for name, low in (("n_steps", 1), ("relax_steps", 0), ("sample_every", 1)):
+            object.__setattr__(self, name,
+                               positive_int(getattr(self, name), f"sweep {name}", minimum=low))
         if self.n_steps // self.sample_every < 20:
             raise InputError(f"n_steps / sample_every = {self.n_steps // self.sample_every} "
                              "samples is too few for correlations; sample more often or run "
@@ -120,6 +129,11 @@ class SweepSpec:
         grid = itertools.product(self.v0, self.p0, self.dr, self.a0)
         return [{"v0": v0, "p0": p0, "dr": dr, "a0": a0, "seed": self.seed}
                 for v0, p0, dr, a0 in grid]
+
+    def params(self, point) -> Params:
+        """The SPV parameters of one grid point (a dict from :meth:`points`)."""
+        return Params(v0=point["v0"], p0=point["p0"], dr=point["dr"], a0=point["a0"],
+                      dt=self.dt)
 
 
 def point_seed(point):
@@ -153,14 +167,15 @@ def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
         ``disp``, ``pol (F, N, 2)``, ``areas``, ``perims (F, N)``, ``stress
         (F, 2, 2)``, ``euler``, ``lagrange (F, P, 2)``.
     """
-    from tfminfer import rheology, spv
+    from tfminfer import spv
     from tfminfer import stress as st
     from tfminfer.synthetic.tractions import vertex_tractions
+    from tfminfer.traction_patches import patch_means, patch_members
 
     box = state.box
     radius = 0.1 * float(np.sqrt(np.prod(box)))
     centres = rng.random((n_patches, 2)) * box
-    start_cells = rheology.patch_members(state.positions, centres, radius, box=box)
+    start_cells = patch_members(state.positions, centres, radius, box=box)
     samples = {"disp": [], "pol": [], "areas": [], "perims": [], "stress": [],
                "euler": [], "lagrange": []}
 
@@ -173,10 +188,9 @@ def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
         samples["areas"].append(shape.areas)
         samples["perims"].append(shape.perimeters)
         samples["stress"].append(st.tissue_stress(net, shape.stress).tensor)
-        euler = rheology.patch_members(net.vertices, centres, radius, box=net.box)
-        samples["euler"].append(rheology.patch_means(t, euler))
-        samples["lagrange"].append(rheology.patch_means(t, _lagrangian_vertices(net,
-                                                                                 start_cells)))
+        euler = patch_members(net.vertices, centres, radius, box=net.box)
+        samples["euler"].append(patch_means(t, euler))
+        samples["lagrange"].append(patch_means(t, _lagrangian_vertices(net, start_cells)))
 
     spv.run(state, params, n_steps, on_chunk=sample, chunk=sample_every)
     return {k: np.array(v) for k, v in samples.items()}
@@ -186,8 +200,7 @@ def run_point(point, spec: SweepSpec) -> dict:
     """Simulate one grid point and reduce it to a row of observables."""
     from tfminfer import spv
 
-    params = spv.Params(v0=point["v0"], p0=point["p0"], dr=point["dr"], a0=point["a0"],
-                        dt=spec.dt)
+    params = spec.params(point)
     rng = np.random.default_rng(point_seed(point))
     state = spv.init(spec.n_cells, params, rng=rng,
                      box=float(np.sqrt(spec.n_cells * spec.mean_area)))
@@ -195,7 +208,7 @@ def run_point(point, spec: SweepSpec) -> dict:
     samples = sample_run(state, params, spec.n_steps, sample_every=spec.sample_every, rng=rng)
     area = float(np.prod(state.box))
     row = dict(point)
-    row.update(observe(samples, params=params, frame_interval=spec.sample_every * spec.dt,
+    row.update(observe(samples, params=params, interval=spec.sample_every * spec.dt,
                        area=area))
     row.update({"n_cells": spec.n_cells, "area": area,
                 "n_steps": spec.n_steps,
@@ -206,14 +219,14 @@ def run_point(point, spec: SweepSpec) -> dict:
 
 def _mean_err(series):
     """Mean and block error; the error is NaN when the series is too short for 5 blocks."""
-    from tfminfer import rheology
+    from tfminfer.timeseries import block_mean
 
     if len(series) < 5:
         return float(np.mean(series)), np.nan
-    return rheology.block_mean(series)
+    return block_mean(series)
 
 
-def observe(samples, *, params, frame_interval, area) -> dict:
+def observe(samples, *, params, interval, area) -> dict:
     """Reduce sampled arrays of one run to the sweep's observables.
 
     Parameters
@@ -223,28 +236,34 @@ def observe(samples, *, params, frame_interval, area) -> dict:
         ``stress (F, 2, 2)`` (interaction tissue stress), ``euler`` and
         ``lagrange (F, P, 2)`` patch tractions.
     params : spv.Params
-    frame_interval : float
-        Time between samples.
+    interval : float
+        Time between samples [1/(mu ka a0)], ``sample_every * dt``.
     area : float
-        Box area ``A_T``.
+        Box area ``A_T`` [a0].
+
+    Returns
+    -------
+    dict
+        The observables of the module docstring, one value each.
     """
     from tfminfer import rheology
     from tfminfer import stress as st
+    from tfminfer.timeseries import block_mean
+    from tfminfer.traction_patches import traction_autocorrelation
 
     n_frames = len(samples["disp"])
     # correlation times are searched over lags up to half the record: beyond it the
     # unbiased estimator averages so few time origins that its noise crosses any threshold
     half = n_frames // 2
-    q, q_err = rheology.block_mean(rheology.shape_index_series(samples["areas"],
-                                                               samples["perims"]))
-    lags, msd = rheology.msd(samples["disp"], frame_interval=frame_interval)
+    q, q_err = block_mean(rheology.shape_index_series(samples["areas"], samples["perims"]))
+    lags, msd = rheology.msd(samples["disp"], interval=interval)
     try:
         d_eff = rheology.effective_diffusivity(lags, msd, v0=params.v0, dr=params.dr).d_eff \
             if params.v0 > 0 and params.dr > 0 else np.nan
     except InputError:
         d_eff = np.nan
     normal, _, shear = st.stress_components(samples["stress"])
-    lag = max(1, int(round(10.0 / max(params.dr, 1e-12) / frame_interval)))
+    lag = max(1, int(round(10.0 / max(params.dr, 1e-12) / interval)))
     if lag < n_frames and params.v0 > 0:
         swim = st.swim_stress(samples["pol"], samples["disp"], v0=params.v0, mu=params.mu,
                               total_area=area, lag=lag)
@@ -254,13 +273,13 @@ def observe(samples, *, params, frame_interval, area) -> dict:
         total_err = _mean_err(normal[lag:] + swim_n)[1]
     else:
         sigma_swim, swim_err, total_err = np.nan, np.nan, np.nan
-    sigma_int, int_err = rheology.block_mean(normal)
+    sigma_int, int_err = block_mean(normal)
     row = {"q": q, "q_err": q_err, "d_eff": d_eff,
            "sigma_n_int": sigma_int, "sigma_n_int_err": int_err,
            "sigma_n_swim": sigma_swim, "sigma_n_swim_err": swim_err,
            "sigma_n_total": sigma_int + sigma_swim, "sigma_n_total_err": total_err}
     if params.v0 > 0 and params.dr > 0:
-        gk = rheology.green_kubo_viscosity(shear, dt=frame_interval, area=area, v0=params.v0,
+        gk = rheology.green_kubo_viscosity(shear, interval=interval, area=area, v0=params.v0,
                                            dr=params.dr, mu=params.mu, max_lag=half)
         row.update({"tau_m": np.nan if gk.correlation_time.value is None
                     else gk.correlation_time.value, "tau_m_reached": gk.reached,
@@ -268,8 +287,8 @@ def observe(samples, *, params, frame_interval, area) -> dict:
     else:
         row.update({"tau_m": np.nan, "tau_m_reached": False, "eta_eff": np.nan})
     for frame_name in ("euler", "lagrange"):
-        corr = rheology.traction_autocorrelation(samples[frame_name], max_lag=half)
-        t = np.arange(corr.size) * frame_interval
+        corr = traction_autocorrelation(samples[frame_name], max_lag=half)
+        t = np.arange(corr.size) * interval
         ct = rheology.correlation_time(t, corr, threshold=rheology.TRACTION_THRESHOLD)
         row[f"tau_traction_{frame_name}"] = np.nan if ct.value is None else ct.value
         row[f"tau_traction_{frame_name}_reached"] = ct.reached

@@ -27,7 +27,7 @@ from tfminfer.spv.dynamics import (
     to_network,
 )
 from tfminfer.spv.lattice import hexagonal_lattice
-from tfminfer.spv.params import Params
+from tfminfer.spv.params import Params, check_n_cells, check_seed
 from tfminfer.spv.tessellation import MIN_CELLS
 from tfminfer.spv.trajectory import Trajectory, read_trajectory, resume, simulate
 
@@ -36,6 +36,8 @@ __all__ = [
     "Params",
     "State",
     "Trajectory",
+    "check_n_cells",
+    "check_seed",
     "energy",
     "forces",
     "from_positions",

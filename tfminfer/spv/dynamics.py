@@ -17,7 +17,7 @@ import numpy as np
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork, cell_areas
 from tfminfer.spv import kernels
-from tfminfer.spv.params import Params
+from tfminfer.spv.params import Params, check_seed
 from tfminfer.spv.tessellation import (
     Triangulation,
     build_triangulation,
@@ -97,7 +97,7 @@ def _box_for(n_cells, params, box):
     return box
 
 
-def init(n_cells, params: Params, *, rng, box=None) -> State:
+def init(n_cells, params: Params, *, rng, box=None, seed=None) -> State:
     """A random initial state: uniform positions and polarities.
 
     Parameters
@@ -106,10 +106,14 @@ def init(n_cells, params: Params, *, rng, box=None) -> State:
         Number of cells N (at least :data:`~tfminfer.spv.tessellation.MIN_CELLS`).
     params : Params
         Model parameters; ``a0`` sets the default box.
-    rng : int or numpy.random.Generator
-        Source of the initial positions, polarities and the noise seed.
+    rng : int, sequence of int or numpy.random.Generator
+        Source of the initial positions and polarities, and of the noise seed
+        unless ``seed`` is given; normalised by ``np.random.default_rng``.
     box : float or (2,) array_like, optional
         Box side(s); default ``L = sqrt(N a0)`` square.
+    seed : int, optional
+        Noise seed of the state (:attr:`State.seed`), an integer in
+        ``0 .. 2**64 - 1``; default drawn from ``rng``.
 
     Returns
     -------
@@ -126,7 +130,7 @@ def init(n_cells, params: Params, *, rng, box=None) -> State:
     positions = rng.random((max(n_cells, 0), 2)) * box
     positions, box = check_positions(positions, box)
     theta = rng.random(n_cells) * 2.0 * np.pi
-    seed = int(rng.integers(0, 2**63 - 1))
+    seed = int(rng.integers(0, 2**63 - 1)) if seed is None else check_seed(seed)
     return State(
         positions=positions,
         displacements=np.zeros((n_cells, 2)),
@@ -149,8 +153,11 @@ def from_positions(positions, box, *, theta=None, seed=0) -> State:
         Box side lengths.
     theta : (N,) array_like, optional
         Polarity angles; default all zero.
-    seed : int
-        Noise seed.
+    seed : int, optional
+        Noise seed of the state (:attr:`State.seed`), an integer in
+        ``0 .. 2**64 - 1``; default 0. It is the key of the noise stream
+        itself, not a generator seed: the noise of step ``k`` is a function of
+        ``(seed, k)``, as for a state made by :func:`init`.
     """
     positions, box = check_positions(positions, box)
     positions = wrap_positions(positions, box)
@@ -158,7 +165,7 @@ def from_positions(positions, box, *, theta=None, seed=0) -> State:
     theta = np.zeros(n) if theta is None else np.asarray(theta, dtype=float).copy()
     if theta.shape != (n,):
         raise InputError(f"theta must have shape ({n},); got {theta.shape}")
-    return State(positions, np.zeros((n, 2)), theta, box, 0, int(seed),
+    return State(positions, np.zeros((n, 2)), theta, box, 0, check_seed(seed),
                  build_triangulation(positions, box))
 
 

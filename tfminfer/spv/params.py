@@ -1,19 +1,30 @@
-"""Parameters of the Self-Propelled Voronoi model.
+"""Parameters of the Self-Propelled Voronoi model: the one definition of their defaults and checks.
 
 The energy is ``E = sum_i ka (A_i - a0)^2 + kp (P_i - p0)^2`` (no factor 1/2)
 and the overdamped dynamics ``dr_i/dt = mu F_i + v0 n_i``,
 ``dtheta_i/dt = sqrt(2 dr) eta_i``, integrated by Euler-Maruyama with step
 ``dt``. Simulation units: length sqrt(a0), time 1/(mu ka a0).
+
+Everything that sets up SPV runs — the synthetic cases, parameter sweeps, the
+command line — takes its model defaults from :class:`Params` and checks its
+run settings with :func:`check_n_cells` and :func:`check_seed`, so a default or
+a bound is stated once.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
+import numpy as np
+
+from tfminfer._checks import nonnegative_float, positive_float, positive_int
 from tfminfer.errors import InputError
+from tfminfer.spv.tessellation import MIN_CELLS
 
-__all__ = ["Params"]
+__all__ = ["Params", "check_n_cells", "check_seed"]
+
+# Parameters that must be strictly positive: a0 and mu scale the units, dt is a step.
+_POSITIVE = frozenset({"a0", "mu", "dt"})
 
 
 @dataclass(frozen=True)
@@ -37,7 +48,8 @@ class Params:
     mu : float
         Mobility (> 0).
     dt : float
-        Integration time step (> 0).
+        Integration time step (> 0). Not the sampling interval of a recorded
+        series, which is ``dt`` times the steps between samples.
     """
 
     ka: float = 1.0
@@ -50,28 +62,49 @@ class Params:
     dt: float = 0.01
 
     def __post_init__(self):
-        rules = {
-            "ka": (0.0, False),
-            "kp": (0.0, False),
-            "a0": (0.0, True),
-            "p0": (0.0, False),
-            "v0": (0.0, False),
-            "dr": (0.0, False),
-            "mu": (0.0, True),
-            "dt": (0.0, True),
-        }
-        for name, (low, strict) in rules.items():
-            value = getattr(self, name)
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise InputError(f"Params.{name} must be a number; got {value!r}") from None
-            ok = math.isfinite(value) and (value > low if strict else value >= low)
-            if not ok:
-                bound = f"> {low:g}" if strict else f">= {low:g}"
-                raise InputError(f"Params.{name} must be finite and {bound}; got {value!r}")
-            object.__setattr__(self, name, value)
+        for f in fields(self):
+            value = getattr(self, f.name)
+            name = f"Params.{f.name}"
+            if f.name in _POSITIVE:
+                value = positive_float(value, name, fix=f"pass {f.name} > 0")
+            else:
+                value = nonnegative_float(value, name, fix=f"pass {f.name} >= 0")
+            object.__setattr__(self, f.name, value)
 
     def to_dict(self) -> dict:
         """The parameters as a plain dict (for metadata and checkpoints)."""
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values, *, source="params") -> Params:
+        """Parameters from a mapping of field names (a case file, a checkpoint's metadata).
+
+        Raises
+        ------
+        InputError
+            A key that is not a parameter (the message lists the valid ones, so a
+            misspelt ``P0`` is not silently replaced by the default), or a value
+            out of range.
+        """
+        known = sorted(f.name for f in fields(cls))
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise InputError(f"{source}: unknown params {unknown}; valid are {known}")
+        return cls(**values)
+
+
+def check_n_cells(value, name="n_cells") -> int:
+    """``value`` as a number of cells the SPV engine can tessellate (>= ``MIN_CELLS``)."""
+    return positive_int(value, name, minimum=MIN_CELLS, fix="use a larger tissue")
+
+
+def check_seed(value, name="seed") -> int:
+    """``value`` as a seed: an integer in ``0 .. 2**64 - 1`` (not a bool, not a float).
+
+    The bound is that of the noise key of :class:`~tfminfer.spv.State`, an
+    unsigned 64-bit integer.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or not 0 <= int(value) < 2**64:
+        raise InputError(f"{name} must be an integer in 0 .. 2**64 - 1; got {value!r}")
+    return int(value)

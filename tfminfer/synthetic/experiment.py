@@ -52,9 +52,6 @@ __all__ = [
     "write_experiment",
 ]
 
-_PARAM_KEYS = {f.name for f in fields(spv.Params)}
-
-
 @dataclass(frozen=True)
 class Case:
     """A synthetic experiment's recipe; lengths are in cell diameters unless noted.
@@ -64,9 +61,12 @@ class Case:
     name : str
     description : str
     n_cells : int
+        Number of cells (at least ``spv.MIN_CELLS``).
     params : spv.Params
+        SPV model parameters; their defaults and checks are those of ``spv.Params``.
     seed : int
-        Seeds the tissue, the noise of the dynamics and of the images.
+        Seeds the tissue, the noise of the dynamics and of the images
+        (``0 .. 2**64 - 1``).
     relax_steps : int
         Steps the tissue moves before the first frame.
     n_frames : int
@@ -110,7 +110,12 @@ class Case:
     read_noise: float = 5.0
 
     def __post_init__(self):
-        ints = {"n_cells": 16, "relax_steps": 0, "n_frames": 1, "frame_every": 1}
+        if not isinstance(self.params, spv.Params):
+            raise InputError(f"case {self.name!r}: params must be a tfminfer.spv.Params; got "
+                             f"{type(self.params).__name__} (load_case builds one from a dict)")
+        spv.check_n_cells(self.n_cells, f"case {self.name!r}: n_cells")
+        spv.check_seed(self.seed, f"case {self.name!r}: seed")
+        ints = {"relax_steps": 0, "n_frames": 1, "frame_every": 1}
         for name, low in ints.items():
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
@@ -186,12 +191,9 @@ def load_case(name_or_path, **overrides) -> Case:
     if unknown:
         raise InputError(f"{source}: unknown case fields {sorted(unknown)}; valid fields are "
                          f"{sorted(known)}")
-    params = raw.pop("params", {})
-    bad = set(params) - _PARAM_KEYS
-    if bad:
-        raise InputError(f"{source}: unknown params {sorted(bad)}; valid are {sorted(_PARAM_KEYS)}")
+    params = spv.Params.from_dict(raw.pop("params", {}), source=source)
     raw.setdefault("name", path.stem)
-    return Case(params=spv.Params(**params), **raw)
+    return Case(params=params, **raw)
 
 
 @dataclass(frozen=True, eq=False)
