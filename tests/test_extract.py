@@ -22,6 +22,8 @@ Area tolerance used throughout, ``|A_polygon - A_pixels| <= c * (boundary cracks
   images with smaller cells are checked without merging.
 """
 
+import dataclasses
+import json
 import math
 
 import numpy as np
@@ -803,3 +805,93 @@ def test_input_is_not_modified():
     before = labels.copy()
     extract_network(labels, pixel_size=1.0)
     assert (labels == before).all()
+
+
+# ------------------------------------------------------------------ the report
+REPAIR_KEYS = {  # docs/extract.md, "The report"
+    "shape", "pixel_size", "length_unit", "periodic", "border", "merge_distance_px",
+    "min_cell_area_px", "close_gaps", "outline_tolerance_px", "n_labels", "gap_pixels_closed",
+    "tiny_merged", "tiny_dropped", "split", "holes_filled", "degenerate_merged",
+    "invalid_repaired", "parallel_edges_split", "vertices_added", "outline_vertices",
+    "raw_vertices", "vertices_merged", "medium_holes", "passes",
+}
+
+
+def colony_cut_by_the_border():
+    """Three rectangular cells on medium, cut by the top and left image borders."""
+    labels = np.zeros((30, 30), dtype=int)
+    labels[:15, :15] = 1
+    labels[:15, 15:25] = 2
+    labels[15:22, :20] = 3
+    return labels
+
+
+def test_report_fields_have_the_documented_shapes_and_dtypes():
+    labels = colony_cut_by_the_border()
+    net, rep = extract_network(labels, pixel_size=0.5)
+    assert net.metadata == {"source": "extract_network"}
+    assert rep.labels.shape == labels.shape and rep.labels.dtype == np.int32
+    assert rep.pixel_areas.shape == (net.n_cells,) and rep.pixel_areas.dtype == np.int64
+    assert rep.border_cells.shape == (net.n_cells,) and rep.border_cells.dtype == bool
+    assert rep.border_edges.shape == (net.n_edges,) and rep.border_edges.dtype == bool
+    assert rep.vertex_added.shape == (net.n_vertices,) and rep.vertex_added.dtype == bool
+    assert set(rep.repairs) == REPAIR_KEYS
+    assert json.loads(json.dumps(rep.repairs)) == rep.repairs  # plain JSON values only
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        rep.labels = None
+    check_invariants(net, rep, labels, pixel_size=0.5, outline=False)
+
+
+@pytest.mark.parametrize("border", ["unknown", "medium"])
+def test_border_edges_are_the_image_border_outside(border):
+    labels = colony_cut_by_the_border()
+    net, rep = extract_network(labels, pixel_size=1.0, border=border)
+    outer = (net.edge_cells == -1).any(axis=1)
+    ends = net.vertices[net.edges]  # (E, 2 ends, 2)
+    on_side = [(ends[:, :, axis] == at).all(axis=1) for axis in (0, 1) for at in (0, 30)]
+    assert (rep.border_edges == np.any(on_side, axis=0)).all()
+    assert rep.border_edges[on_side[0]].any() and rep.border_edges[on_side[2]].any()
+    if border == "unknown":
+        assert (rep.border_edges == (net.edge_outside == Outside.UNKNOWN)).all()
+        assert (net.medium_edges == (outer & ~rep.border_edges)).all()
+        assert net.uncertain.all()
+    else:
+        assert (net.medium_edges == outer).all() and not net.uncertain.any()
+    assert rep.border_cells.all() and net.medium_edges.any()
+
+
+def test_report_labels_are_the_network_rasterised():
+    """Axis-aligned cells are exact polygons, so the report's labels (cell index + 1) are
+    what raster.label_image gives back for the network, and count the pixel areas."""
+    labels = np.kron([[4, 0, 9], [2, 2, 7]], np.ones((6, 8), dtype=int))
+    net, rep = extract_network(labels, pixel_size=0.25, merge_distance=0)
+    assert net.cell_ids.tolist() == [2, 4, 7, 9]
+    back = label_image(net, pixel_size=0.25, shape=labels.shape)
+    assert (back == rep.labels).all()
+    assert (np.bincount(back.ravel(), minlength=net.n_cells + 1)[1:] == rep.pixel_areas).all()
+    assert np.allclose(cell_areas(net) / 0.25**2, rep.pixel_areas)
+    # Row c of a cell table is label c + 1, whatever the input ids.
+    assert (net.cell_ids[rep.labels[labels > 0] - 1] == labels[labels > 0]).all()
+
+
+def test_every_repair_of_one_image_is_reported():
+    labels = np.zeros((40, 60), dtype=int)
+    labels[5:35, 5:25] = 1
+    labels[5:35, 26:50] = 2  # a 1-px 0-line at col 25: a gap
+    labels[10:14, 10:14] = 0  # a hole in cell 1
+    labels[20:25, 30:35] = 3  # the first piece of label 3
+    labels[28:33, 40:45] = 3  # its second piece: split
+    labels[2, 55] = 8  # a speck alone in the medium: dropped
+    labels[30:32, 10:12] = 6  # a tiny piece inside cell 1: merged
+    net, rep = extract_network(labels, pixel_size=1.0)
+    repairs = rep.repairs
+    assert repairs["gap_pixels_closed"] == 30
+    assert repairs["tiny_dropped"] == [{"label": 8, "pixels": 1}]
+    assert repairs["tiny_merged"] == [{"label": 6, "pixels": 4, "into": 1, "fragment": False}]
+    assert repairs["split"] == [{"label": 3, "new_id": 9, "pixels": 25}]
+    filled = {e["cell_id"]: e for e in repairs["holes_filled"]}
+    assert filled[1]["medium_pixels"] == 16
+    assert set(filled[2]["enclosed_cells"]) == {3, 9}
+    assert net.cell_ids.tolist() == [1, 2]
+    # The gap column ties between the two cells and goes to the smaller label.
+    assert rep.pixel_areas.tolist() == [30 * 20 + 30, 30 * 24]
