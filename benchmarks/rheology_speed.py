@@ -21,7 +21,7 @@ from functools import partial
 import numpy as np
 from _timing import best_of
 
-from tfminfer import rheology
+from tfminfer import rheology, traction_patches
 
 
 def main(argv=None):
@@ -41,7 +41,8 @@ def main(argv=None):
                 ("autocorrelation, scalar, 5 % NaN gaps", partial(rheology.autocorrelation,
                                                                    gappy)),
                 ("traction_autocorrelation, 7 patches x 2",
-                 partial(rheology.traction_autocorrelation, rng.normal(size=(n // 7, 7, 2)))),
+                 partial(traction_patches.traction_autocorrelation,
+                         rng.normal(size=(n // 7, 7, 2)))),
                 ("msd, 100 tracks x 2 (n / 100 frames)",
                  partial(rheology.msd, np.cumsum(rng.normal(size=(n // 100, 100, 2)), axis=0)))]
         for name, fn in rows:

@@ -67,6 +67,7 @@ def run_series(v0, p0, seed, run):
     from tfminfer import rheology, spv
     from tfminfer import stress as st
     from tfminfer.sweep import observe, point_seed, sample_run
+    from tfminfer.traction_patches import traction_autocorrelation
 
     params = spv.Params(v0=v0, p0=p0, dr=1.0, a0=1.0, dt=run["dt"])
     rng = np.random.default_rng(point_seed({"v0": v0, "p0": p0, "dr": 1.0, "a0": 1.0,
@@ -75,18 +76,18 @@ def run_series(v0, p0, seed, run):
     state = spv.run(state, params, run["relax_steps"])
     arrays = sample_run(state, params, run["n_steps"], sample_every=run["sample_every"],
                         rng=rng)
-    fi = run["sample_every"] * run["dt"]
+    interval = run["sample_every"] * run["dt"]
     row = {"v0": v0, "p0": p0, "seed": seed}
-    row.update(observe(arrays, params=params, frame_interval=fi,
+    row.update(observe(arrays, params=params, interval=interval,
                        area=float(np.prod(state.box))))
     shear = st.stress_components(arrays["stress"])[2]
     half = shear.size // 2  # as sweep.observe: lags beyond half the record are not trusted
-    series = {"lags": np.arange(half + 1) * fi,
+    series = {"lags": np.arange(half + 1) * interval,
               "c_ss": rheology.autocorrelation(shear, max_lag=half)}
     for frame in ("euler", "lagrange"):
         # the paper's C_tt (no mean removed), and the autocovariance for comparison
-        series[f"c_{frame}"] = rheology.traction_autocorrelation(arrays[frame], max_lag=half)
-        series[f"c_{frame}_cov"] = rheology.traction_autocorrelation(
+        series[f"c_{frame}"] = traction_autocorrelation(arrays[frame], max_lag=half)
+        series[f"c_{frame}_cov"] = traction_autocorrelation(
             arrays[frame], subtract_mean=True, max_lag=half)
     return row, series
 
@@ -489,7 +490,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
       "they test the record length, and are not extra samples.\n")
     w("**Errors.** `a ± b`: mean over the seeds ± its standard error, taken as the larger of "
       "the seed-to-seed standard error and the within-run block error "
-      "(`tfminfer.rheology.block_mean`, 5 blocks) / sqrt(seeds). `x (k/n)`: only k of n "
+      "(`tfminfer.timeseries.block_mean`, 5 blocks) / sqrt(seeds). `x (k/n)`: only k of n "
       "seeds reached the correlation time; x is the mean over those k.\n")
     if timing:
         w("Wall time of the simulations (2 worker processes on this 2-core machine):\n")
@@ -599,7 +600,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
       "R = 0.1 L, no mean removed); its 2 % time grows toward the solid and diverges deep in "
       "it, more clearly in the Lagrangian frame, where the Eulerian frame has a second time "
       "scale from cells crossing the patch. The sweep uses exactly this estimator "
-      "(`tfminfer.rheology.traction_autocorrelation`).\n")
+      "(`tfminfer.traction_patches.traction_autocorrelation`).\n")
     src, what = (long, f"T = {T_long:g}, seed 0") if not long.empty else (main, f"T = {T:g}")
     for frame in ("euler", "lagrange"):
         w(f"`tau_traction_{frame}` ({what}):\n")

@@ -146,3 +146,31 @@ def test_bad_run_arguments():
         spv.run(s, {"dt": 0.01}, 1)
     with pytest.raises(InputError, match="theta"):
         spv.from_positions(s.positions, s.box, theta=np.zeros(3))
+
+
+def test_seed_is_the_noise_key_in_both_constructors():
+    # init draws its noise key from rng unless one is given; from_positions takes it as is.
+    a = spv.init(40, P, rng=4, seed=123)
+    b = spv.init(40, P, rng=4)
+    assert a.seed == 123 and b.seed != 123
+    np.testing.assert_array_equal(a.positions, b.positions)
+    c = spv.from_positions(a.positions, a.box, theta=a.theta, seed=123)
+    assert c.seed == 123
+    np.testing.assert_array_equal(spv.run(a, P, 20).positions, spv.run(c, P, 20).positions)
+    for bad in (-1, 2**64, 1.5, True):
+        with pytest.raises(InputError, match="seed must be an integer in 0 .. 2\\*\\*64 - 1"):
+            spv.from_positions(a.positions, a.box, seed=bad)
+        with pytest.raises(InputError, match="seed"):
+            spv.init(40, P, rng=4, seed=bad)
+
+
+def test_params_from_dict_and_run_checks():
+    assert spv.Params.from_dict({"p0": 3.9}) == spv.Params(p0=3.9)
+    with pytest.raises(InputError, match=r"case x: unknown params \['P0'\]; valid are"):
+        spv.Params.from_dict({"P0": 3.9}, source="case x")
+    with pytest.raises(InputError, match="Params.dt must be a positive finite number.*> 0"):
+        spv.Params(dt=-1.0)
+    assert spv.check_n_cells(spv.MIN_CELLS) == spv.MIN_CELLS
+    with pytest.raises(InputError, match=f"n_cells must be an integer >= {spv.MIN_CELLS}"):
+        spv.check_n_cells(spv.MIN_CELLS - 1)
+    assert spv.check_seed(np.uint64(2**64 - 1)) == 2**64 - 1

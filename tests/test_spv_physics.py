@@ -32,7 +32,7 @@ def phase_run(p0, *, age, measure=50_000, seed=5):
     params = spv.Params(p0=p0, v0=0.1, dr=1.0, dt=0.01)
     state = spv.run(spv.init(400, params, rng=seed), params, age)
     _, disp, qs = record(state, params, measure, 100)
-    lags, msd = rheology.msd(disp, frame_interval=100 * params.dt)
+    lags, msd = rheology.msd(disp, interval=100 * params.dt)
     fit = rheology.effective_diffusivity(lags, msd, v0=params.v0, dr=params.dr)
     return fit.d_eff, float(qs.mean()), lags, msd
 

@@ -126,3 +126,36 @@ def test_bad_sweeps(tmp_path):
     with pytest.raises(InputError, match="other definitions of the observables"):
         sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv")
     assert np.isfinite(pd.read_csv(tmp_path / "s.csv")["q"]).all()
+
+
+def test_spec_defaults_and_checks_are_those_of_params():
+    from tfminfer import spv
+
+    spec, model = sw.SweepSpec(), spv.Params()
+    assert (spec.v0, spec.p0, spec.dr, spec.a0, spec.dt) == \
+        ((model.v0,), (model.p0,), (model.dr,), (model.a0,), model.dt)
+    point = {**spec.points()[0], "v0": 0.3}
+    assert spec.params(point) == spv.Params(v0=0.3, p0=model.p0, dr=model.dr, a0=model.a0,
+                                            dt=model.dt)
+    with pytest.raises(InputError, match="Params.v0 must be a finite number >= 0"):
+        sw.SweepSpec(**{**SPEC, "v0": ("fast",)})
+    with pytest.raises(InputError, match=f"sweep n_cells must be an integer >= {spv.MIN_CELLS}"):
+        sw.SweepSpec(**{**SPEC, "n_cells": 8})
+
+
+def test_command_line_flags_use_the_library_names_and_defaults():
+    from tfminfer.cli import _parser
+
+    base = ["sweep", "--v0", "0.1", "--p0", "3.8", "--out", "t.csv"]
+    new = _parser().parse_args(base + ["--n-cells", "36", "--relax-steps", "5"])
+    old = _parser().parse_args(base + ["--cells", "36", "--relax", "5"])
+    assert (new.n_cells, new.relax_steps) == (old.n_cells, old.relax_steps) == (36, 5)
+    spec = sw.SweepSpec()
+    default = _parser().parse_args(base)
+    assert (default.n_cells, default.relax_steps, default.dt, default.dr) == \
+        (spec.n_cells, spec.relax_steps, spec.dt, list(spec.dr))
+    from tfminfer import spv
+
+    sim = _parser().parse_args(["simulate", "--n-cells", "30", "--out", "run"])
+    assert sim.n_cells == 30
+    assert spv.Params(**{k: getattr(sim, k) for k in spv.Params().to_dict()}) == spv.Params()
