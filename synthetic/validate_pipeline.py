@@ -19,7 +19,7 @@ import warnings
 from pathlib import Path
 
 from tfminfer.demo import agreement
-from tfminfer.pipeline import run
+from tfminfer.pipeline import Options, run
 from tfminfer.synthetic import experiment as ex
 
 CASES = [("ci", {}), ("liquid", {"relax_steps": 2000}), ("solid", {"relax_steps": 2000})]
@@ -37,8 +37,9 @@ def main():
                 t0 = time.perf_counter()
                 run(images=src / "membrane.tif",
                     traction=[src / f"traction_{k:04d}.csv" for k in range(len(exp.frames))],
-                    out=Path(tmp) / f"out-{reg}", pixel_size=exp.pixel_size,
-                    cell_diameter=exp.case.diameter, regularization=reg, figures=False)
+                    out=Path(tmp) / f"out-{reg}",
+                    options=Options(pixel_size=exp.pixel_size, cell_diameter=exp.case.diameter,
+                                    regularization=reg, figures=False))
                 score = agreement(exp, Path(tmp) / f"out-{reg}")
                 rows.append((name, exp.case.n_cells, len(exp.frames), str(reg), score,
                              time.perf_counter() - t0))

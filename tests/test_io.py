@@ -90,3 +90,21 @@ def test_read_stack_frames_and_errors(tmp_path):
     (tmp_path / "bad.tif").write_bytes(b"not a tiff")
     with pytest.raises(InputError, match="not a readable TIFF"):
         read_stack(tmp_path / "bad.tif", what="labels")
+
+
+def test_image_pixel_size_is_used_only_where_the_coordinates_are_pixels(tmp_path):
+    from tfminfer.io import read_traction
+
+    pixels = tmp_path / "px.txt"
+    pixels.write_text("x y tx ty\n" + "\n".join(
+        f"{x} {y} 1.0 0.0" for y in (4, 12) for x in (4, 12)))
+    microns = tmp_path / "um.csv"
+    microns.write_text("x_um,y_um,tx_Pa,ty_Pa\n" + "\n".join(
+        f"{x},{y},1.0,0.0" for y in (4, 12) for x in (4, 12)))
+    # Unknown coordinate unit: read as pixels of the image.
+    f = read_traction(pixels, image_pixel_size=0.5)
+    assert f.element_size == 4.0 and f.metadata["pixel_size_um"] == 0.5
+    # An explicit pixel_size wins; physical coordinates ignore the image's pixel size.
+    assert read_traction(pixels, pixel_size=0.25, image_pixel_size=0.5).element_size == 2.0
+    g = read_traction(microns, image_pixel_size=0.5)
+    assert g.element_size == 8.0 and g.metadata["pixel_size_um"] is None

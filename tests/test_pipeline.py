@@ -15,16 +15,22 @@ import scipy.io
 import tifffile
 
 from tests.test_traction import write_mat73
-from tfminfer import InputError, rheology, timeseries
+from tfminfer import InputError, pipeline, rheology, timeseries
 from tfminfer.cli import main
 from tfminfer.demo import agreement
-from tfminfer.pipeline import coarsen, run
-from tfminfer.synthetic import experiment as ex
 from tfminfer.io import write_traction_csv, write_traction_tiff
+from tfminfer.pipeline import Options, coarsen
+from tfminfer.synthetic import experiment as ex
 from tfminfer.traction import TractionField
 
 LENGTH_UM = 10.0  # one simulation length unit in µm (cells ~11 µm across)
 TRACTION_PA = 100.0  # one simulation traction unit in Pa
+
+
+def run(*, traction, out, images=None, labels=None, **options):
+    """``pipeline.run`` with the options as keywords, as the CLI's flags give them."""
+    return pipeline.run(traction=traction, out=out, images=images, labels=labels,
+                        options=Options(**options))
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,8 @@
 ``tfminfer demo`` runs the main job; ``tfminfer simulate`` runs (or resumes) an
 SPV trajectory; ``tfminfer synthesize`` writes a synthetic TFM experiment;
 ``tfminfer infer`` and ``tfminfer run`` analyse experiments (labels or images
-plus traction files).
+plus traction files) through :mod:`tfminfer.pipeline`, whose ``Options`` hold
+every default; ``tfminfer sweep`` runs an SPV parameter sweep.
 ``main(argv)`` returns the exit status: 0 on success, 2 for bad input (the
 message names the argument or file and the fix).
 """
@@ -13,14 +14,17 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tfminfer import __version__, inference, pipeline, spv
+from tfminfer.demo import run_demo
 from tfminfer.errors import InputError
+from tfminfer.spv import Params
+from tfminfer.sweep import SweepSpec, run_sweep
+from tfminfer.synthetic import experiment as ex
 
 __all__ = ["main"]
 
 
 def _simulate(args) -> int:
-    from tfminfer import spv
-
     if args.resume:
         state = spv.resume(args.out, progress=not args.quiet)
     else:
@@ -36,8 +40,6 @@ def _simulate(args) -> int:
 
 
 def _synthesize(args) -> int:
-    from tfminfer.synthetic import experiment as ex
-
     overrides = {} if args.frames is None else {"n_frames": args.frames}
     case = ex.load_case(args.case, **overrides)
     exp = ex.make_experiment(case, progress=not args.quiet)
@@ -50,8 +52,6 @@ def _synthesize(args) -> int:
 
 
 def _pipeline(args) -> int:
-    from tfminfer.pipeline import run
-
     regularization = None if args.regularization == "none" else args.regularization
     if regularization is not None and regularization not in ("gcv", "lcurve", "auto"):
         try:
@@ -59,20 +59,25 @@ def _pipeline(args) -> int:
         except ValueError:
             raise InputError(f"--regularization must be auto, gcv, lcurve, none or a number; got "
                              f"{args.regularization!r}") from None
-    report = run(
-        images=getattr(args, "images", None), labels=getattr(args, "labels", None),
-        traction=args.traction if len(args.traction) > 1 else args.traction[0],
-        out=args.out, pixel_size=args.pixel_size,
-        cell_diameter=getattr(args, "cell_diameter", None),
+    options = pipeline.Options(
+        pixel_size=args.pixel_size, cell_diameter=getattr(args, "cell_diameter", None),
         traction_pixel_size=args.traction_pixel_size, traction_units=args.traction_units,
-        traction_sign=-1 if args.substrate_on_cells else 1,
+        traction_sign=-1 if args.substrate_on_cells else args.traction_sign,
         traction_grid_step=args.traction_grid_step,
         offset=None if args.offset is None else tuple(args.offset), grid=args.grid,
         frame_interval=args.frame_interval, outside=args.outside,
         tension_model=args.tension_model, method=args.method, regularization=regularization,
-        trust_pickle=args.trust_pickle, figures=not args.no_figures, progress=not args.quiet)
+        trust_pickle=args.trust_pickle, figures=not args.no_figures)
+    report = pipeline.run(
+        images=getattr(args, "images", None), labels=getattr(args, "labels", None),
+        traction=args.traction if len(args.traction) > 1 else args.traction[0],
+        out=args.out, options=options, progress=not args.quiet)
     print(report.summary())
     return 0
+
+
+def _option_default(name):
+    return pipeline.Options.__dataclass_fields__[name].default
 
 
 def _add_inference_options(p):
@@ -85,19 +90,26 @@ def _add_inference_options(p):
                    help="traction units (Pa, kPa, nN/um2); default from the file, else Pa")
     p.add_argument("--traction-grid-step", type=float, default=None,
                    help="pixels between grid points of bare grids without coordinates (pyTFM)")
+    p.add_argument("--traction-sign", type=int, choices=[1, -1],
+                   default=_option_default("traction_sign"),
+                   help="1: the file stores the tissue's traction on the substrate (default); "
+                        "-1: the substrate's force on the cells")
     p.add_argument("--substrate-on-cells", action="store_true",
-                   help="the file stores the substrate's force on the cells (flip the sign)")
+                   help="the same as --traction-sign -1")
     p.add_argument("--offset", type=float, nargs=2, default=None, metavar=("DX", "DY"),
                    help="shift [µm] added to the traction coordinates")
     p.add_argument("--grid", type=float, default=None,
                    help="coarsen the traction grid to elements of this size [µm]")
     p.add_argument("--frame-interval", type=float, default=None, help="time between frames [s]")
-    p.add_argument("--outside", choices=["auto", "medium", "unknown"], default="auto",
+    p.add_argument("--outside", choices=list(pipeline.OUTSIDE),
+                   default=_option_default("outside"),
                    help="what lies outside the cells (auto: label 0 = medium, image border = "
                         "unknown)")
-    p.add_argument("--tension-model", choices=["cell", "edge"], default="cell")
-    p.add_argument("--method", choices=["lsmr", "direct", "pinv"], default="lsmr")
-    p.add_argument("--regularization", default="auto",
+    p.add_argument("--tension-model", choices=list(inference.TENSION_MODELS),
+                   default=_option_default("tension_model"))
+    p.add_argument("--method", choices=list(inference.METHODS),
+                   default=_option_default("method"))
+    p.add_argument("--regularization", default=_option_default("regularization"),
                    help="auto (default: gcv for small systems, lcurve for large), gcv, lcurve, "
                         "a weight, or none")
     p.add_argument("--trust-pickle", action="store_true",
@@ -110,8 +122,6 @@ def _add_inference_options(p):
 
 
 def _sweep(args) -> int:
-    from tfminfer.sweep import SweepSpec, run_sweep
-
     spec = SweepSpec(v0=tuple(args.v0), p0=tuple(args.p0), dr=tuple(args.dr), a0=tuple(args.a0),
                      n_cells=args.n_cells, mean_area=args.mean_area, n_steps=args.steps,
                      relax_steps=args.relax_steps, sample_every=args.sample_every, dt=args.dt,
@@ -127,8 +137,6 @@ def _sweep(args) -> int:
 
 
 def _demo(args) -> int:
-    from tfminfer.demo import run_demo
-
     report = run_demo(out=args.out, progress=not args.quiet, seed=args.seed)
     print(report.summary())
     return 0
@@ -139,8 +147,6 @@ def _parser() -> argparse.ArgumentParser:
         prog="tfminfer",
         description="Traction-based mechanical inference for epithelial monolayers.",
     )
-    from tfminfer import __version__
-
     parser.add_argument("--version", action="version", version=f"tfminfer {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -171,9 +177,6 @@ def _parser() -> argparse.ArgumentParser:
     _add_inference_options(pipe)
 
     # Defaults come from the library (spv.Params, SweepSpec), never copied here.
-    from tfminfer.spv import Params
-    from tfminfer.sweep import SweepSpec
-
     model, spec = Params(), SweepSpec()
     sw = sub.add_parser("sweep", help="SPV parameter sweep reduced to rheological observables")
     sw.add_argument("--v0", type=float, nargs="+", required=True, help="speeds")

@@ -128,11 +128,12 @@ def run_demo(*, out="tfminfer-demo", seed=2017, n_cells=400, relax_steps=2000,
     exp = experiment.make_experiment(experiment.load_case("ci"), progress=progress)
     experiment.write_experiment(exp, out / "synthetic")
     first = exp.frames[0]
+    options = pipeline.Options(pixel_size=exp.pixel_size, cell_diameter=exp.case.diameter,
+                               frame_interval=exp.case.frame_every * exp.case.params.dt)
     run_report = pipeline.run(
         images=out / "synthetic" / "membrane.tif",
         traction=[out / "synthetic" / f"traction_{k:04d}.csv" for k in range(len(exp.frames))],
-        out=out / "pipeline", pixel_size=exp.pixel_size, cell_diameter=exp.case.diameter,
-        frame_interval=exp.case.frame_every * exp.case.params.dt, progress=progress)
+        out=out / "pipeline", options=options, progress=progress)
     report.agreement = agreement(exp, out / "pipeline")
     report.pipeline_summary = run_report.summary()
     report.synthetic = {

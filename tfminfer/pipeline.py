@@ -1,16 +1,25 @@
-"""One pipeline from microscopy files to stress maps.
+"""One pipeline from microscopy files to stress maps, in three typed steps.
 
     boundary images --segment--> labels --extract--> CellNetwork --+
     traction files --read_traction--> TractionField ---------------+--> infer --> export
 
-:func:`analyse_frame` takes one label image and one traction field in physical
-units and returns the inference of that frame; :func:`run` does a whole
-time-lapse: segmentation (or given labels), tracking, alignment of each
-traction field with its frame, inference and export of per-cell, per-edge and
-tissue tables, float32 TIFF maps, PNG figures and ``metadata.json``. The exported
-``labels.tif`` is the label image each frame was analysed with, after the
-extraction's repairs: label ``k`` is row ``cell == k - 1`` of ``cells.csv``,
-whose ``cell_id`` is the input's own label.
+- :func:`load_experiment` reads the inputs into an :class:`Experiment`: the
+  label stack (segmented from boundary images, or read from labels of any
+  tool) and one traction field per frame, aligned with the image and coarsened
+  as asked;
+- :func:`analyse` extracts each frame's network, infers its mechanics and
+  tracks cells across frames, returning :class:`Results` (per-frame results
+  and the tables);
+- :func:`write_results` writes the tables, calibrated TIFF maps, PNG figures
+  and ``metadata.json`` into a folder.
+
+:func:`run` chains the three. Every option lives in one frozen
+:class:`Options` (defaults defined there only; the CLI builds one from its
+flags), and :func:`analyse_frame` is the per-frame step for callers that
+already have a label image and a traction field. The exported ``labels.tif`` is
+the label image each frame was analysed with, after the extraction's repairs:
+label ``k`` is row ``cell == k - 1`` of ``cells.csv``, whose ``cell_id`` is the
+input's own label.
 
 Alignment: the image and the traction grid share a physical origin (pixel
 ``(row, col)`` of the image is centred at ``((col + 0.5) p, (row + 0.5) p)``;
@@ -26,33 +35,201 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
 
+from tfminfer import _checks, export, inference
 from tfminfer.errors import InputError
-from tfminfer.io import read_stack
+from tfminfer.extract import extract_network
+from tfminfer.io import (
+    read_segmentation,
+    read_stack,
+    read_traction_series,
+    write_csv,
+    write_label_tiff,
+    write_map_tiff,
+    write_metadata,
+)
+from tfminfer.network import CellNetwork
+from tfminfer.segment import segment
+from tfminfer.stress import stress_components
+from tfminfer.tracking import track_labels
 from tfminfer.traction import TractionField
+from tfminfer.units import units_of
 
-__all__ = ["FrameResult", "RunReport", "analyse_frame", "coarsen", "run"]
+__all__ = [
+    "Experiment",
+    "FrameResult",
+    "Options",
+    "Results",
+    "RunReport",
+    "analyse",
+    "analyse_frame",
+    "coarsen",
+    "load_experiment",
+    "run",
+    "write_results",
+]
 
 #: Plausible cell diameters [µm]; outside them the pixel size is almost surely wrong.
 CELL_DIAMETER_RANGE_UM = (1.0, 1000.0)
+#: What ``Options.outside`` may say.
+OUTSIDE = ("auto", "medium", "unknown")
+_MAPS = ("pressure", "tension", "sigma_n", "sigma_s")
+
+
+@dataclass(frozen=True)
+class Options:
+    """Every option of an analysis, checked once; the CLI's flags map one to one.
+
+    Parameters
+    ----------
+    pixel_size : float
+        Image pixel size [µm].
+    cell_diameter : float, optional
+        Expected cell diameter [µm] for segmentation; required with images.
+    traction_pixel_size : float, optional
+        Pixel size [µm] of the traction file's coordinates when they are in
+        pixels (default ``pixel_size``: a traction grid computed on images of
+        the same camera).
+    traction_units : str, optional
+        Unit of the tractions in the file (Pa, kPa, nN/um2); default: the
+        file's own, else Pa.
+    traction_sign : {1, -1}
+        -1 for files that store the substrate's force on the cells.
+    traction_grid_step : float, optional
+        Pixels between the points of a bare grid without coordinates (pyTFM).
+    offset : (float, float), optional
+        Shift [µm] added to the traction coordinates.
+    grid : float, optional
+        Coarsen the traction grid to elements of this size [µm] (a whole
+        multiple of its spacing) before inference.
+    frame_interval : float, optional
+        Time between frames [s] for the tissue time series.
+    outside : {"auto", "medium", "unknown"}
+        ``"auto"``: what the extraction found (label 0 is the medium, the image
+        border the unknown beyond the field of view); otherwise every outer
+        edge is the medium, or every outer edge is unknown.
+    tension_model, method, prior
+        Passed to :func:`tfminfer.inference.infer`.
+    regularization : None, float, "gcv", "lcurve" or "auto"
+        Default "auto" (see :func:`tfminfer.inference.solve`): segmented
+        geometry is never exact (vertices within about a pixel), and on
+        synthetic images a smoothness prior with its weight from GCV raises the
+        per-cell agreement markedly (``docs/validation``); None for the plain
+        least-squares solution.
+    trust_pickle : bool
+        Allow Cellpose ``_seg.npy`` files (pickles: only for files you made).
+    figures : bool
+        Write a PNG stress map with the traction quiver per frame.
+    """
+
+    pixel_size: float
+    cell_diameter: float | None = None
+    traction_pixel_size: float | None = None
+    traction_units: str | None = None
+    traction_sign: int = 1
+    traction_grid_step: float | None = None
+    offset: tuple[float, float] | None = None
+    grid: float | None = None
+    frame_interval: float | None = None
+    outside: str = "auto"
+    tension_model: str = "cell"
+    method: str = "lsmr"
+    regularization: object = "auto"
+    prior: str = "smooth"
+    trust_pickle: bool = False
+    figures: bool = True
+
+    def __post_init__(self):
+        put = object.__setattr__
+        put(self, "pixel_size", _checks.positive_float(self.pixel_size, "pixel_size",
+                                                       unit="µm per pixel"))
+        for name, unit in (("cell_diameter", "µm"), ("traction_pixel_size", "µm per pixel"),
+                           ("traction_grid_step", "pixels"), ("grid", "µm"),
+                           ("frame_interval", "s")):
+            value = getattr(self, name)
+            if value is not None:
+                put(self, name, _checks.positive_float(value, name, unit=unit))
+        if self.traction_sign not in (1, -1) or isinstance(self.traction_sign, bool):
+            raise InputError(f"traction_sign must be 1 or -1; got {self.traction_sign!r}")
+        if self.offset is not None:
+            put(self, "offset", _checks.finite_pair(self.offset, "offset", unit="µm"))
+        _checks.choice(self.outside, "outside", OUTSIDE)
+        _checks.choice(self.tension_model, "tension_model", inference.TENSION_MODELS)
+        _checks.choice(self.method, "method", inference.METHODS)
+        _checks.flag(self.trust_pickle, "trust_pickle")
+        _checks.flag(self.figures, "figures")
+
+    def parameters(self) -> dict:
+        """The options as written to ``metadata.json``, with units in the names."""
+        return {
+            "pixel_size": self.pixel_size, "cell_diameter": self.cell_diameter,
+            "traction_units": self.traction_units, "traction_sign": self.traction_sign,
+            "traction_grid_step_px": self.traction_grid_step,
+            "offset_um": None if self.offset is None else list(self.offset),
+            "grid_um": self.grid, "frame_interval_s": self.frame_interval,
+            "outside": self.outside, "tension_model": self.tension_model,
+            "method": self.method, "regularization": self.regularization, "prior": self.prior,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Experiment:
+    """The inputs of an analysis, read and aligned.
+
+    Attributes
+    ----------
+    labels : (T, Y, X) ndarray of int
+        One label image per frame (0 = no cell), segmented or read.
+    fields : list of TractionField
+        One per frame, aligned with the image (``offset``) and coarsened
+        (``grid``), in µm and Pa.
+    inputs : list of Path
+        The files read (their hashes go into ``metadata.json``).
+    segmented : bool
+        The labels were segmented from boundary images.
+    traction_pixel_size : float or None
+        Pixel size used for traction coordinates in pixels [µm]; None when
+        the file's coordinates were physical.
+    coarsening_factor : int or None
+        Elements of the file per element of ``fields`` along each axis.
+    """
+
+    labels: np.ndarray
+    fields: list
+    inputs: list
+    segmented: bool
+    traction_pixel_size: float | None
+    coarsening_factor: int | None
 
 
 @dataclass(frozen=True, eq=False)
 class FrameResult:
-    """One analysed frame: its labels, network, traction field and inference."""
+    """One analysed frame: its labels, network, extraction report, field and inference."""
 
     frame: int
     labels: np.ndarray
-    network: object
+    network: CellNetwork
+    extraction: object
     field: TractionField
-    inference: object
+    inference: inference.Inference
     track_ids: np.ndarray
-    extraction: object  # tfminfer.extract.ExtractionReport: repaired labels, repairs
+
+
+@dataclass(frozen=True, eq=False)
+class Results:
+    """What :func:`analyse` found: per-frame results and the tables of the whole stack."""
+
+    frames: list
+    cells: pd.DataFrame
+    edges: pd.DataFrame
+    tissue: pd.DataFrame
 
 
 @dataclass
 class RunReport:
-    """What :func:`run` did: frames analysed, files written, per-frame summaries."""
+    """What :func:`write_results` wrote: per-frame summaries and the files."""
 
     out: Path
     frames: list = field(default_factory=list)
@@ -68,6 +245,89 @@ class RunReport:
         return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------- loading
+def load_experiment(*, traction, options: Options, images=None, labels=None,
+                    progress=False) -> Experiment:
+    """Read (or segment) the label stack and the traction fields, aligned frame by frame.
+
+    Parameters
+    ----------
+    traction : path or list of paths
+        One multi-frame traction file or one file per frame (any format of
+        :func:`tfminfer.io.read_traction`).
+    options : Options
+    images : path, optional
+        Boundary-image TIFF (2-D or a (T, Y, X) stack) to segment.
+    labels : path, optional
+        Label image(s) instead of ``images`` (TIFF/PNG labels, Cellpose
+        ``_seg.npy`` with ``trust_pickle``, skeletons; see
+        :func:`tfminfer.io.read_segmentation`).
+    progress : bool
+        Show a progress bar while segmenting.
+
+    Returns
+    -------
+    Experiment
+    """
+    if not isinstance(options, Options):
+        raise InputError(f"options must be a tfminfer.pipeline.Options; got "
+                         f"{type(options).__name__}")
+    if (images is None) == (labels is None):
+        raise InputError("give either images (to segment) or labels, not both or neither")
+    paths = [traction] if isinstance(traction, (str, Path)) else list(traction)
+    stack = (_segment_stack(images, options, progress) if images is not None
+             else _label_stack(labels, options))
+    source = traction if isinstance(traction, (str, Path)) else paths
+    fields = read_traction_series(source, units=options.traction_units,
+                                  pixel_size=options.traction_pixel_size,
+                                  image_pixel_size=options.pixel_size,
+                                  sign=options.traction_sign,
+                                  grid_step=options.traction_grid_step)
+    if len(fields) != len(stack):
+        raise InputError(
+            f"the image stack has {len(stack)} frame(s) but the traction input has "
+            f"{len(fields)}; give one traction field per frame")
+    used = fields[0].metadata.get("pixel_size_um")
+    factor = _coarsening_factor(fields[0], options.grid)
+    aligned = [coarsen(_shifted(f, options.offset), factor or 1) for f in fields]
+    return Experiment(labels=stack, fields=aligned, inputs=[Path(images or labels)] +
+                      [Path(p) for p in paths], segmented=images is not None,
+                      traction_pixel_size=used, coarsening_factor=factor)
+
+
+def _segment_stack(images, options, progress):
+    if options.cell_diameter is None:
+        raise InputError("segmenting images needs the expected cell diameter in µm "
+                         "(cell_diameter / --cell-diameter)")
+    raw = read_stack(images, what="boundary images")
+    return np.stack([segment(frame, pixel_size=options.pixel_size,
+                             cell_diameter=options.cell_diameter)
+                     for frame in tqdm(raw, disable=not progress, desc="segment")])
+
+
+def _label_stack(labels, options):
+    if Path(labels).suffix.lower() in (".tif", ".tiff"):
+        raw = read_stack(labels, what="labels")
+        if raw.shape[0] > 1:
+            # A label stack keeps its ids (tracking matches cells by overlap anyway).
+            if not np.issubdtype(raw.dtype, np.integer) or raw.min() < 0:
+                raise InputError(f"{labels}: a label stack must hold non-negative integers; "
+                                 f"got {raw.dtype}")
+            return raw
+    return read_segmentation(labels, trust=options.trust_pickle).labels[None]
+
+
+def _coarsening_factor(field, grid):
+    if grid is None:
+        return None
+    ratio = grid / field.element_size
+    factor = int(round(ratio))
+    if factor < 1 or abs(ratio - factor) > 1e-6 * ratio:
+        raise InputError(f"grid {grid:g} µm is not a whole multiple of the traction "
+                         f"spacing {field.element_size:g} µm")
+    return factor
+
+
 def coarsen(field: TractionField, factor: int) -> TractionField:
     """Sum the forces of ``factor x factor`` blocks of elements into one element.
 
@@ -78,20 +338,19 @@ def coarsen(field: TractionField, factor: int) -> TractionField:
         raise InputError(f"the coarsening factor must be a positive integer; got {factor!r}")
     if factor == 1:
         return field
-    ny, nx = (s // factor for s in field.shape)
+    coarse = field.grid.coarsened(factor)
+    ny, nx = coarse.shape
     if ny == 0 or nx == 0:
         raise InputError(f"a grid of {field.element_size * factor:g} {field.length_unit} is "
                          f"larger than the traction field ({field.shape[1]} x "
                          f"{field.shape[0]} elements of {field.element_size:g})")
     f = field.forces()[: ny * factor, : nx * factor].reshape(ny, factor, nx, factor, 2)
     m = field.mask[: ny * factor, : nx * factor].reshape(ny, factor, nx, factor)
-    h = field.element_size
-    origin = (field.x[0] - h / 2, field.y[0] - h / 2)
     forces = f.sum(axis=(1, 3))
     return TractionField.from_forces(
-        forces[..., 0], forces[..., 1], element_size=h * factor, length_unit=field.length_unit,
-        traction_unit=field.traction_unit, origin=origin, mask=m.all(axis=(1, 3)),
-        metadata={**field.metadata, "coarsened_by": int(factor)})
+        forces[..., 0], forces[..., 1], element_size=coarse.spacing,
+        length_unit=field.length_unit, traction_unit=field.traction_unit, origin=coarse.origin,
+        mask=m.all(axis=(1, 3)), metadata={**field.metadata, "coarsened_by": int(factor)})
 
 
 def _shifted(field, offset):
@@ -102,6 +361,77 @@ def _shifted(field, offset):
                          traction_unit=field.traction_unit, mask=field.mask,
                          metadata={**field.metadata, "offset": list(map(float, offset))},
                          coverage=field.coverage)
+
+
+# ------------------------------------------------------------------------ analysis
+def analyse(experiment: Experiment, options: Options, *, progress=False) -> Results:
+    """Extract, infer and track every frame of an experiment.
+
+    Warnings raised while a frame is analysed are re-issued with the frame's
+    number in front.
+
+    Returns
+    -------
+    Results
+    """
+    tracks = track_labels(experiment.labels)
+    frames, cells, edges, tissue = [], [], [], []
+    for k in tqdm(range(len(experiment.labels)), disable=not progress, desc="infer"):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = analyse_frame(experiment.labels[k], experiment.fields[k], options=options,
+                                frame=k, tracks=tracks[k], source=f"frame {k}")
+        for w in caught:  # say which frame a warning is about
+            warnings.warn(f"frame {k}: {w.message}", w.category, stacklevel=2)
+        frames.append(res)
+        cells.append(export.cell_table(res.inference, frame=k, track_ids=res.track_ids))
+        edges.append(export.edge_table(res.inference, frame=k))
+        tissue.append(export.tissue_row(res.inference, frame=k, time=None
+                                        if options.frame_interval is None
+                                        else k * options.frame_interval))
+    return Results(frames=frames, cells=pd.concat(cells), edges=pd.concat(edges),
+                   tissue=pd.DataFrame(tissue))
+
+
+def analyse_frame(labels, field: TractionField, *, options: Options, frame=0, tracks=None,
+                  source="frame") -> FrameResult:
+    """Extract the network of one label image and infer its mechanics.
+
+    Parameters
+    ----------
+    labels : (Y, X) ndarray of int
+        Label image (0 = no cell).
+    field : TractionField
+        In µm and Pa (or simulation units for synthetic data), aligned with the
+        image (same physical origin).
+    options : Options
+        ``pixel_size`` is the image's [µm, or the field's length unit];
+        ``outside``, ``tension_model``, ``method``, ``regularization`` and
+        ``prior`` go to the inference.
+    frame : int
+    tracks : dict of int -> int, optional
+        Track id of each input label (from :func:`tfminfer.tracking.track_labels`);
+        default: the labels themselves.
+    source : str
+        Named in error messages.
+
+    Returns
+    -------
+    FrameResult
+    """
+    unit = units_of(field.length_unit)
+    if unit.physical:
+        _check_cell_size(labels, options.pixel_size, source)
+    network, report = extract_network(labels, pixel_size=options.pixel_size,
+                                      length_unit=unit.key)
+    _check_coverage(network, field, source)
+    result = inference.infer(network, field,
+                             outside=None if options.outside == "auto" else options.outside,
+                             tension_model=options.tension_model, method=options.method,
+                             regularization=options.regularization, prior=options.prior)
+    ids = (network.cell_ids if tracks is None
+           else np.array([tracks.get(int(c), -1) for c in network.cell_ids]))
+    return FrameResult(frame, np.asarray(labels), network, report, field, result, ids)
 
 
 def _check_cell_size(labels, pixel_size, source):
@@ -134,256 +464,80 @@ def _check_coverage(network, field, source):
             "and of the traction grid, or pass an offset")
 
 
-def analyse_frame(labels, field: TractionField, *, pixel_size, frame=0, track_ids=None,
-                  outside="auto", tension_model="cell", method="lsmr", regularization=None,
-                  prior="smooth", medium_reach=None, source="frame") -> FrameResult:
-    """Extract the network of one label image and infer its mechanics.
+# ------------------------------------------------------------------------- writing
+def write_results(results: Results, out, *, experiment: Experiment,
+                  options: Options) -> RunReport:
+    """Write tables, calibrated maps, figures and ``metadata.json`` into ``out``.
 
-    Parameters
-    ----------
-    labels : (Y, X) ndarray of int
-        Label image (0 = no cell).
-    field : TractionField
-        In µm and Pa (or simulation units for synthetic data), aligned with the
-        image (same physical origin).
-    pixel_size : float
-        Image pixel size [µm, or the field's length unit].
-    outside : {"auto", "medium", "unknown"}
-        ``"auto"``: edges next to label 0 border the medium, edges on the image
-        border are beyond the field of view.
-    tension_model, method, regularization, prior, medium_reach
-        Passed to :func:`tfminfer.inference.infer`.
-
-    Returns
-    -------
-    FrameResult
-    """
-    from tfminfer import inference
-    from tfminfer.extract import extract_network
-
-    unit = field.length_unit
-    if unit == "um":
-        _check_cell_size(labels, pixel_size, source)
-    network, extraction = extract_network(labels, pixel_size=pixel_size, length_unit=unit)
-    outside_edges = None if outside == "auto" else outside  # None: network.edge_outside
-    _check_coverage(network, field, source)
-    result = inference.infer(network, field, outside=outside_edges, tension_model=tension_model,
-                             method=method, regularization=regularization, prior=prior,
-                             medium_reach=medium_reach)
-    ids = network.cell_ids if track_ids is None else np.asarray(track_ids)
-    return FrameResult(frame, np.asarray(labels), network, field, result, ids, extraction)
-
-
-def _read_stack(path, what):
-    return read_stack(path, what=what)
-
-
-def run(*, traction, out, pixel_size, images=None, labels=None, cell_diameter=None,
-        traction_pixel_size=None, traction_units=None, traction_sign=1,
-        traction_grid_step=None, offset=None,
-        grid=None, frame_interval=None, outside="auto", tension_model="cell", method="lsmr",
-        regularization="auto", prior="smooth", trust_pickle=False, figures=True,
-        progress=False) -> RunReport:
-    """Segment (or read labels), extract, align, infer and export a whole stack.
-
-    Parameters
-    ----------
-    traction : path or list of paths
-        One multi-frame traction file or one file per frame (any format of
-        :func:`tfminfer.io.read_traction`).
-    out : path
-        Output folder.
-    pixel_size : float
-        Image pixel size [µm].
-    images : path, optional
-        Boundary-image TIFF (2-D or a (T, Y, X) stack) to segment.
-    labels : path, optional
-        Label image(s) instead of ``images`` (TIFF/PNG labels, Cellpose
-        ``_seg.npy`` with ``trust_pickle``, skeletons; see
-        :func:`tfminfer.io.read_segmentation`).
-    cell_diameter : float, optional
-        Expected cell diameter [µm] for segmentation; required with ``images``.
-    traction_pixel_size : float, optional
-        Pixel size [µm] of the traction file's coordinates when they are in
-        pixels (default ``pixel_size``).
-    traction_units, traction_sign, traction_grid_step
-        Passed to the reader (``units=``, ``sign=``, ``grid_step=``: pixels
-        between the points of a bare grid without coordinates, e.g. pyTFM).
-    offset : (2,) float, optional
-        Shift [µm] added to the traction coordinates.
-    grid : float, optional
-        Coarsen the traction grid to elements of this size [µm] (a whole
-        multiple of its spacing) before inference.
-    frame_interval : float, optional
-        Time between frames [s] for the tissue time series.
-    outside, tension_model, method, prior
-        See :func:`analyse_frame`.
-    regularization : None, float, "gcv", "lcurve" or "auto"
-        Default "auto" (see :func:`tfminfer.inference.solve`): segmented
-        geometry is never exact (vertices within about a pixel), and on
-        synthetic images a smoothness prior with its weight from GCV raises the
-        per-cell agreement markedly (``docs/validation``); None for the plain
-        least-squares solution.
-    figures : bool
-        Write a PNG stress map with the traction quiver per frame.
-    progress : bool
-        Show a progress bar.
+    Files: ``cells.csv``, ``edges.csv``, ``tissue.csv``, ``labels.tif`` (the
+    repaired labels the results refer to), ``pressure.tif``, ``tension.tif``,
+    ``sigma_n.tif``, ``sigma_s.tif`` (float32, NaN outside cells),
+    ``stress_map_FFFF.png`` (with ``options.figures``) and ``metadata.json``.
 
     Returns
     -------
     RunReport
     """
-    import pandas as pd
-    from tqdm.auto import tqdm
-
-    from tfminfer import export
-    from tfminfer.io import (
-        read_traction_series,
-        write_csv,
-        write_label_tiff,
-        write_map_tiff,
-        write_metadata,
-    )
-    from tfminfer.tracking import track_labels
-
-    if (images is None) == (labels is None):
-        raise InputError("give either images (to segment) or labels, not both or neither")
-    try:
-        pixel_size = float(pixel_size)
-    except (TypeError, ValueError):
-        raise InputError(f"pixel_size must be a number of µm per pixel; got {pixel_size!r}") \
-            from None
-    if not np.isfinite(pixel_size) or pixel_size <= 0:
-        raise InputError(f"pixel_size must be a positive number of µm per pixel; got {pixel_size}")
     out = Path(out)
-    inputs = [images or labels] + ([traction] if isinstance(traction, (str, Path))
-                                   else list(traction))
-    if images is not None:
-        from tfminfer.segment import segment
-
-        if cell_diameter is None:
-            raise InputError("segmenting images needs the expected cell diameter in µm "
-                             "(cell_diameter / --cell-diameter)")
-        raw = _read_stack(images, "boundary images")
-        stack = np.stack([segment(frame, pixel_size=pixel_size, cell_diameter=cell_diameter)
-                          for frame in tqdm(raw, disable=not progress, desc="segment")])
-    else:
-        from tfminfer.io import read_segmentation
-
-        is_tiff = Path(labels).suffix.lower() in (".tif", ".tiff")
-        raw = _read_stack(labels, "labels") if is_tiff else None
-        if raw is not None and raw.shape[0] > 1:
-            # A label stack keeps its ids (tracking matches cells by overlap anyway).
-            if not np.issubdtype(raw.dtype, np.integer) or raw.min() < 0:
-                raise InputError(f"{labels}: a label stack must hold non-negative integers; "
-                                 f"got {raw.dtype}")
-            stack = raw
-        else:
-            stack = read_segmentation(labels, trust=trust_pickle).labels[None]
-    source = traction if isinstance(traction, (str, Path)) else list(traction)
-    traction_pixels = traction_pixel_size
-    try:
-        fields = read_traction_series(source, units=traction_units,
-                                      pixel_size=traction_pixel_size, sign=traction_sign,
-                                      grid_step=traction_grid_step)
-    except InputError as exc:
-        if traction_pixel_size is not None or "pixel" not in str(exc):
-            raise
-        # Coordinates in pixels and no traction pixel size: the traction grid was
-        # computed on images of the same camera (recorded in the metadata).
-        traction_pixels = pixel_size
-        fields = read_traction_series(source, units=traction_units, pixel_size=pixel_size,
-                                      sign=traction_sign, grid_step=traction_grid_step)
-    if len(fields) != len(stack):
-        raise InputError(
-            f"the image stack has {len(stack)} frame(s) but the traction input has "
-            f"{len(fields)}; give one traction field per frame")
-    tracks = track_labels(stack)
     out.mkdir(parents=True, exist_ok=True)
+    units = units_of(experiment.fields[0].length_unit)
     report = RunReport(out=out)
-    cells, edges, tissue = [], [], []
-    maps = {name: [] for name in ("pressure", "tension", "sigma_n", "sigma_s")}
-    repaired_stack = []
-    factor = None
-    for k in tqdm(range(len(stack)), disable=not progress, desc="infer"):
-        f = _shifted(fields[k], offset)
-        if grid is not None:
-            ratio = grid / f.element_size
-            factor = int(round(ratio))
-            if factor < 1 or abs(ratio - factor) > 1e-6 * ratio:
-                raise InputError(f"grid {grid:g} µm is not a whole multiple of the traction "
-                                 f"spacing {f.element_size:g} µm")
-            f = coarsen(f, factor)
-        labels_k = stack[k]
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            res = analyse_frame(labels_k, f, pixel_size=pixel_size, frame=k, outside=outside,
-                                tension_model=tension_model, method=method,
-                                regularization=regularization, prior=prior,
-                                source=f"frame {k}")
-        for w in caught:  # say which frame a warning is about
-            warnings.warn(f"frame {k}: {w.message}", w.category, stacklevel=2)
-        net, inf = res.network, res.inference
-        track_ids = np.array([tracks[k].get(int(c), -1) for c in net.cell_ids])
-        cells.append(export.cell_table(inf, frame=k, track_ids=track_ids))
-        edges.append(export.edge_table(inf, frame=k))
-        tissue.append(export.tissue_row(inf, frame=k, time=None if frame_interval is None
-                                        else k * frame_interval))
-        repaired = res.extraction.labels  # cell index + 1, after the extraction's repairs
-        repaired_stack.append(repaired)
-        normal, _, shear = _components(inf.cell_stress)
-        values = {"pressure": inf.pressure, "sigma_n": normal, "sigma_s": shear,
-                  "tension": inf.cell_tension if inf.cell_tension is not None
-                  else np.full(net.n_cells, np.nan)}
-        for name, v in values.items():
-            maps[name].append(export.per_cell_map(repaired, v))
-        if figures:
+    maps = {name: [] for name in _MAPS}
+    for res in results.frames:
+        _frame_maps(res, maps)
+        if options.figures:
             from tfminfer.plot import save_stress_map
 
-            unit = "nN/µm" if f.length_unit == "um" else "sim"
             report.files.append(save_stress_map(
-                out / f"stress_map_{k:04d}.png", net, inf.cell_stress, field=f,
-                title=f"frame {k}: inferred normal stress [{unit}], tractions (arrows)"))
+                out / f"stress_map_{res.frame:04d}.png", res.network, res.inference.cell_stress,
+                field=res.field, title=f"frame {res.frame}: inferred normal stress "
+                                       f"[{units.label('stress')}], tractions (arrows)"))
         report.frames.append({
-            "frame": k, "n_cells": net.n_cells, "sigma_n": inf.tissue_stress.normal,
-            "stress_unit": "nN/µm" if f.length_unit == "um" else "sim", "rank": inf.rank,
-            "elements_used": inf.system.diagnostics.get("elements_used"),
+            "frame": res.frame, "n_cells": res.network.n_cells,
+            "sigma_n": res.inference.tissue_stress.normal, "stress_unit": units.label("stress"),
+            "rank": res.inference.rank,
+            "elements_used": res.inference.system.diagnostics.get("elements_used"),
         })
-    report.files.append(write_label_tiff(out / "labels.tif", np.stack(repaired_stack),
-                                                pixel_size=pixel_size,
-                                                unit="um" if fields[0].length_unit == "um"
-                                                else "sim"))
-    report.files.append(write_csv(out / "cells.csv", pd.concat(cells)))
-    report.files.append(write_csv(out / "edges.csv", pd.concat(edges)))
-    report.files.append(write_csv(out / "tissue.csv", pd.DataFrame(tissue)))
-    physical = fields[0].length_unit == "um"
-    units = ({"pressure": "nN/um", "tension": "nN", "sigma_n": "nN/um", "sigma_s": "nN/um"}
-             if physical else dict.fromkeys(maps, "sim"))
+    labels = np.stack([res.extraction.labels for res in results.frames])
+    report.files.append(write_label_tiff(out / "labels.tif", labels, pixel_size=options.pixel_size,
+                                         unit=units.key))
+    for name, table in (("cells", results.cells), ("edges", results.edges),
+                        ("tissue", results.tissue)):
+        report.files.append(write_csv(out / f"{name}.csv", table))
+    quantity = {"pressure": "pressure", "tension": "tension", "sigma_n": "stress",
+                "sigma_s": "stress"}
     for name, frames in maps.items():
         report.files.append(write_map_tiff(
-            out / f"{name}.tif", np.stack(frames).squeeze(), pixel_size=pixel_size,
-            unit="um" if physical else "sim", quantity=f"{name} [{units[name]}]"))
-    parameters = {
-        "pixel_size": pixel_size, "cell_diameter": cell_diameter,
-        "traction_pixel_size": traction_pixels,
-        "traction_units": traction_units, "traction_sign": traction_sign,
-        "traction_grid_step_px": traction_grid_step,
-        "offset_um": None if offset is None else list(map(float, offset)),
-        "grid_um": grid, "coarsening_factor": factor, "frame_interval_s": frame_interval,
-        "outside": outside, "tension_model": tension_model, "method": method,
-        "regularization": regularization, "prior": prior,
-        "segmented": images is not None,
-    }
-    report.files.append(write_metadata(
-        out / "metadata.json", parameters=parameters,
-        units={"length": "um", "traction": "Pa", "force": "nN", "tension": "nN",
-               "pressure": "nN/um (= mN/m)", "stress": "nN/um (= mN/m)", "time": "s"}
-        if physical else {"all": "simulation units (length sqrt(a0))"},
-        inputs=inputs, extra={"frames": report.frames}))
+            out / f"{name}.tif", np.stack(frames).squeeze(), pixel_size=options.pixel_size,
+            unit=units.key, quantity=f"{name} [{units.label(quantity[name])}]"))
+    parameters = options.parameters() | {
+        "traction_pixel_size": experiment.traction_pixel_size,
+        "coarsening_factor": experiment.coarsening_factor, "segmented": experiment.segmented}
+    report.files.append(write_metadata(out / "metadata.json", parameters=parameters,
+                                       units=units.metadata(), inputs=experiment.inputs,
+                                       extra={"frames": report.frames}))
     return report
 
 
-def _components(stress):
-    from tfminfer.stress import stress_components
+def _frame_maps(res, maps):
+    inf, net = res.inference, res.network
+    normal, _, shear = stress_components(inf.cell_stress)
+    tension = inf.cell_tension if inf.cell_tension is not None else np.full(net.n_cells, np.nan)
+    values = {"pressure": inf.pressure, "tension": tension, "sigma_n": normal, "sigma_s": shear}
+    for name, v in values.items():
+        maps[name].append(export.per_cell_map(res.extraction.labels, v))
 
-    return stress_components(stress)
+
+def run(*, traction, out, options: Options, images=None, labels=None,
+        progress=False) -> RunReport:
+    """Load, analyse and write a whole experiment: :func:`load_experiment`,
+    :func:`analyse`, :func:`write_results`.
+
+    Returns
+    -------
+    RunReport
+    """
+    experiment = load_experiment(traction=traction, options=options, images=images,
+                                 labels=labels, progress=progress)
+    results = analyse(experiment, options, progress=progress)
+    return write_results(results, out, experiment=experiment, options=options)

@@ -60,6 +60,7 @@ class _Options:
     variables: dict | None
     grid_step: float | None
     image_shape: tuple[int, int] | None
+    image_pixel_size: float | None = None
 
 
 _LENGTH_ALIASES = {

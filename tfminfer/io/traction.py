@@ -13,6 +13,7 @@ coordinates and sign once, in :func:`_build`, the same way for every format.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 from collections.abc import Mapping, Sequence
@@ -66,6 +67,7 @@ def _check_options(
     variables: Mapping | None,
     grid_step: float | None,
     image_shape: Sequence[int] | None,
+    image_pixel_size: float | None = None,
 ) -> _Options:
     if not isinstance(format, str) or format not in ("auto", *FORMATS):
         raise InputError(
@@ -90,6 +92,9 @@ def _check_options(
         coordinates = canon
     if pixel_size is not None:
         pixel_size = _checks.positive_float(pixel_size, "pixel_size", unit="µm per pixel")
+    if image_pixel_size is not None:
+        image_pixel_size = _checks.positive_float(image_pixel_size, "image_pixel_size",
+                                                  unit="µm per pixel")
     if grid_step is not None:
         grid_step = _checks.positive_float(grid_step, "grid_step",
                                            unit="pixels between grid points")
@@ -138,6 +143,7 @@ def _check_options(
         variables=variables,
         grid_step=grid_step,
         image_shape=image_shape,
+        image_pixel_size=image_pixel_size,
     )
 
 
@@ -159,6 +165,7 @@ def read_traction(
     variables: Mapping[str, str | int] | None = None,
     grid_step: float | None = None,
     image_shape: tuple[int, int] | None = None,
+    image_pixel_size: float | None = None,
 ) -> TractionField:
     """Read one frame of a traction field from a file or a folder.
 
@@ -193,6 +200,12 @@ def read_traction(
         ``"y"``, ``"magnitude"``: MATLAB variables (``"S.Tx"`` for a struct
         field), ``.npz`` keys, or table header names or 0-based column numbers.
         Default: detected from common names (see Notes).
+    image_pixel_size : float, optional
+        Pixel size of the image the tractions belong to [µm]; used as
+        ``pixel_size`` when that is not given and the coordinates are in
+        pixels or of unknown unit (a traction grid computed on images of the
+        same camera), ignored for physical coordinates. The size used is in
+        ``metadata["pixel_size_um"]``.
     grid_step : float, optional
         For bare grids with no coordinates (``.npy`` pairs, ``.npz`` without
         x/y, uncalibrated TIFF): distance between grid points in ``coordinates``
@@ -239,14 +252,23 @@ def read_traction(
 
     Examples
     --------
-    >>> t = read_traction("Traction_PIV1.txt", pixel_size=0.646875)  # doctest: +SKIP
-    >>> t = read_traction("traction_force.mat", pixel_size=0.646875, frame=0)  # doctest: +SKIP
-    >>> t = read_traction("KO_analyzed/05tx.npy", pixel_size=0.201,
-    ...                   image_shape=(1984, 2026))  # doctest: +SKIP
+    An ImageJ FTTC table (``x y tx ty |t|``, coordinates in pixels of 0.5 µm):
+
+    >>> import pathlib, tempfile
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "Traction_PIV1.txt"
+    >>> _ = path.write_text("\\n".join(f"{x} {y} 10.0 0.0 10.0" for y in (8, 24) for x in (8, 24)))
+    >>> t = read_traction(path, pixel_size=0.5)
+    >>> t.shape, t.element_size, float(t.tx[0, 0]), t.length_unit, t.traction_unit
+    ((2, 2), 8.0, 10.0, 'um', 'Pa')
+
+    The same call reads ``traction_force.mat`` (``frame=0`` of a movie) or a
+    pyTFM folder (``read_traction("KO_analyzed/05tx.npy", pixel_size=0.201,
+    image_shape=(1984, 2026))``).
     """
     opts = _check_options(
         format=format, units=units, pixel_size=pixel_size, coordinates=coordinates,
         sign=sign, variables=variables, grid_step=grid_step, image_shape=image_shape,
+        image_pixel_size=image_pixel_size,
     )  # fmt: skip
     src = _load(path, opts)
     n = len(src.frames)
@@ -282,6 +304,7 @@ def read_traction_series(
     variables: Mapping[str, str | int] | None = None,
     grid_step: float | None = None,
     image_shape: tuple[int, int] | None = None,
+    image_pixel_size: float | None = None,
 ) -> list[TractionField]:
     """Read every frame of one multi-frame file, or of several files in order.
 
@@ -292,6 +315,7 @@ def read_traction_series(
         frames concatenated in the given order; sort file names yourself, e.g.
         ``Traction_PIV1.txt ... Traction_PIV15.txt`` numerically).
     format, units, pixel_size, coordinates, sign, variables, grid_step, image_shape
+    image_pixel_size
         As in :func:`read_traction`, applied to every file.
 
     Returns
@@ -302,6 +326,7 @@ def read_traction_series(
     opts = _check_options(
         format=format, units=units, pixel_size=pixel_size, coordinates=coordinates,
         sign=sign, variables=variables, grid_step=grid_step, image_shape=image_shape,
+        image_pixel_size=image_pixel_size,
     )  # fmt: skip
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -342,9 +367,10 @@ def _emit_warnings(notes: list[str], fields: list[TractionField], *, stacklevel:
 # --------------------------------------------------------------------------------------
 
 
-def _resolve_units(src: _Source, opts: _Options) -> tuple[str, str]:
-    """Return (traction unit in file, coordinate unit in file)."""
+def _resolve_units(src: _Source, opts: _Options) -> tuple[str, str, float | None]:
+    """Return (traction unit in file, coordinate unit in file, pixel size used [µm])."""
     where = src.path
+    opts = _with_image_pixel_size(src, opts)
     for given, declared, arg in (
         (opts.units, src.traction_unit, "units"),
         (opts.coordinates, src.length_unit, "coordinates"),
@@ -384,13 +410,24 @@ def _resolve_units(src: _Source, opts: _Options) -> tuple[str, str]:
             f"{where}: coordinates in {c_unit!r} with tractions in {t_unit!r}; simulation "
             "units must be used for both (coordinates='sim', units='sim') or for neither."
         )
-    return t_unit, c_unit
+    return t_unit, c_unit, opts.pixel_size
+
+
+def _with_image_pixel_size(src: _Source, opts: _Options) -> _Options:
+    """``opts`` with ``pixel_size`` from ``image_pixel_size`` where the coordinates need one."""
+    if opts.pixel_size is not None or opts.image_pixel_size is None:
+        return opts
+    c_unit = opts.coordinates or src.length_unit
+    t_unit = opts.units or src.traction_unit
+    if c_unit == "px" or (c_unit is None and t_unit != "sim"):
+        return dataclasses.replace(opts, pixel_size=opts.image_pixel_size)
+    return opts
 
 
 def _build(src: _Source, k: int, opts: _Options) -> TractionField:
     fr = src.frames[k]
     where = src.path
-    t_unit, c_unit = _resolve_units(src, opts)
+    t_unit, c_unit, pixel_size = _resolve_units(src, opts)
     factor = TRACTION_UNITS[t_unit] * opts.sign
     tx = np.asarray(fr.tx, dtype=float) * factor
     ty = np.asarray(fr.ty, dtype=float) * factor
@@ -416,7 +453,7 @@ def _build(src: _Source, k: int, opts: _Options) -> TractionField:
         "traction_unit_in_file": t_unit,
         "traction_factor": TRACTION_UNITS[t_unit],
         "coordinates_in_file": c_unit,
-        "pixel_size_um": opts.pixel_size,
+        "pixel_size_um": pixel_size,
     }
     if fr.label is not None:
         meta["frame_label"] = fr.label
@@ -450,7 +487,7 @@ def _build(src: _Source, k: int, opts: _Options) -> TractionField:
                 f"{where}: the grid has a single element, so its size cannot be inferred "
                 "from the coordinates; such a field cannot be read."
             )
-    scale = opts.pixel_size if c_unit == "px" else 1.0
+    scale = pixel_size if c_unit == "px" else 1.0
     length_unit = "sim" if c_unit == "sim" else "um"
     try:
         return TractionField(
