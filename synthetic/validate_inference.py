@@ -47,8 +47,8 @@ from tfminfer import plot as tp  # noqa: E402
 from tfminfer import spv  # noqa: E402
 from tfminfer import stress as st  # noqa: E402
 from tfminfer import vertexmodel as vm  # noqa: E402
-from tfminfer.metrics import r_squared  # noqa: E402
 from tfminfer.io import read_surface_evolver  # noqa: E402
+from tfminfer.metrics import r_squared  # noqa: E402
 from tfminfer.network import edge_lengths, shape_indices  # noqa: E402
 from tfminfer.synthetic import experiment as ex  # noqa: E402
 from tfminfer.synthetic import tractions as tr  # noqa: E402
@@ -559,7 +559,8 @@ def evolver_checks(path, axes):
                     continue
                 a = r.edge_tension[sel] / r.edge_tension[sel].mean()
                 b = t.edge_tension[sel] / t.edge_tension[sel].mean()
-                rows.append(common + [which, int(sel.sum()), fmt(r_squared(a, b)), fmt(med_rel(a, b))])
+                rows.append(common + [which, int(sel.sum()), fmt(r_squared(a, b)),
+                                      fmt(med_rel(a, b))])
                 summary[(chords, outside, which)] = (r_squared(a, b), med_rel(a, b), imb, nxt)
             if not chords:
                 # Aggregate pieces to chords: length-weighted mean of the piece tensions.

@@ -105,7 +105,8 @@ def test_honeycomb_hides_a_uniform_tension():
         r = inf.infer(net, field, method="pinv")
     # Rank 2 short of the unknowns: the pressure gauge and the uniform tension.
     assert r.rank == 2 * net.n_cells - 2
-    np.testing.assert_allclose(r.cell_tension, 0, atol=1e-12)  # minimum norm: the invisible part is 0
+    # Minimum norm: the invisible part is 0.
+    np.testing.assert_allclose(r.cell_tension, 0, atol=1e-12)
     # At the vertex level each regular hexagon also hides a Laplace mode
     # (dT = sqrt(3) l dPi / 2), one per cell.
     with pytest.warns(inf.InferenceWarning):

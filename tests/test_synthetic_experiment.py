@@ -9,8 +9,8 @@ import tifffile
 
 from tfminfer import InputError
 from tfminfer import stress as st
-from tfminfer.synthetic import experiment as ex
 from tfminfer.io import read_traction
+from tfminfer.synthetic import experiment as ex
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,10 @@ The package turns cell-boundary images and traction-force-microscopy fields into
 per-cell pressures, tensions and stress tensors, and ships a Self-Propelled
 Voronoi (SPV) simulator whose tissues have exact answers to check against.
 
-Modules, in the order data flows through them:
+Modules, in the order data flows through them (``docs/architecture.md``):
 
+- :mod:`tfminfer.grid`, :mod:`tfminfer.units`: the one grid convention and the
+  two unit systems every other module uses;
 - :mod:`tfminfer.segment`, :mod:`tfminfer.extract`: boundary images -> labels ->
   :class:`CellNetwork`; :mod:`tfminfer.spv`: simulated tissues;
 - :mod:`tfminfer.raster`: the way back, cell polygons on pixel grids (exact label
@@ -17,8 +19,10 @@ Modules, in the order data flows through them:
   inversion; :mod:`tfminfer.stress`: cell, tissue and swim stresses;
 - :mod:`tfminfer.synthetic`: synthetic experiments with ground truth;
 - :mod:`tfminfer.tracking`, :mod:`tfminfer.pipeline`, :mod:`tfminfer.export`:
-  whole experiments; :mod:`tfminfer.rheology`, :mod:`tfminfer.sweep`: time series
-  and parameter sweeps; :mod:`tfminfer.plot`: figures (the only module that uses
+  whole experiments (:mod:`tfminfer.metrics`: agreement with the truth);
+  :mod:`tfminfer.rheology`, :mod:`tfminfer.timeseries`,
+  :mod:`tfminfer.traction_patches`, :mod:`tfminfer.sweep`: time series and
+  parameter sweeps; :mod:`tfminfer.plot`: figures (the only module that uses
   matplotlib).
 
 Importing the package has no side effects; submodules are imported on use.

@@ -101,7 +101,8 @@ def tissue_columns(units, tissue):
 
 def _stress_columns(units, xx, xy, yy, normal, shear):
     names = ("sigma_xx", "sigma_xy", "sigma_yy", "sigma_n", "sigma_s")
-    return {units.column(n, "stress"): v for n, v in zip(names, (xx, xy, yy, normal, shear))}
+    values = (xx, xy, yy, normal, shear)
+    return {units.column(n, "stress"): v for n, v in zip(names, values, strict=True)}
 
 
 def edge_table(result, *, frame=0):

@@ -42,11 +42,11 @@ from tfminfer._cell_polygons import PendingRepairs, build_polygons
 from tfminfer._crack_trace import BORDER, trace_loops
 from tfminfer._label_repairs import (
     apply_merges,
-    close_gaps as close_label_gaps,
     fill_holes,
     medium_holes,
     merge_tiny_and_split,
 )
+from tfminfer._label_repairs import close_gaps as close_label_gaps
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork, Outside
 

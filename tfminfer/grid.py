@@ -70,7 +70,7 @@ class Grid:
 
     @classmethod
     def from_centres(cls, x, y, spacing, *, period=None) -> Grid:
-        """The grid whose element centres are ``x (nx,)`` and ``y (ny,)``, uniform at ``spacing``."""
+        """The grid whose element centres are ``x (nx,)`` and ``y (ny,)`` at ``spacing``."""
         h = _checks.positive_float(spacing, "spacing", unit="length")
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         return cls((float(x[0] - h / 2), float(y[0] - h / 2)), h, (y.size, x.size), period)

@@ -309,7 +309,8 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     row_index, row_component = rows // 2, rows % 2
     free_colony = medium.any() and network.box is None and not unknown.any()
     if free_colony and moment_weight > 0:
-        coef, data, origin = _moment_rows(grid, operator, forces, keep, valid & (has_tissue | moved))
+        coef, data, origin = _moment_rows(grid, operator, forces, keep,
+                                          valid & (has_tissue | moved))
         scale = np.sqrt(matrix.multiply(matrix).sum() / max(matrix.shape[0], 1))
         scale /= np.sqrt(coef.multiply(coef).sum() / 3.0) or 1.0
         w = moment_weight * scale
@@ -911,7 +912,8 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         edge_tension=edge_tension, cell_stress=cell_stress, tissue_stress=tissue,
         residual=info["residual"], pressure_stderr=stderr[:c],
         cell_tension_stderr=stderr[c:] if cell_model else None,
-        edge_tension_stderr=None if cell_model else stderr[c:], stderr_method=info["stderr_method"], rank=info["rank"],
+        edge_tension_stderr=None if cell_model else stderr[c:],
+        stderr_method=info["stderr_method"], rank=info["rank"],
         condition=info["condition"], gauge=info["gauge"], determined=info["determined"],
         uncertain=system.uncertain, regularization=info["regularization"], system=system,
         parameters={"tension_model": tension_model, "outside": outside if isinstance(

@@ -227,7 +227,8 @@ class CellNetwork:
         wrong = outer != (kinds != Outside.INTERIOR)
         if wrong.any():
             raise InputError(
-                f"edge_outside disagrees with edge_cells at edges {np.flatnonzero(wrong)[:5].tolist()}: "
+                f"edge_outside disagrees with edge_cells at edges "
+                f"{np.flatnonzero(wrong)[:5].tolist()}: "
                 "an edge with -1 on one side is MEDIUM or UNKNOWN, an edge between two cells "
                 "is INTERIOR")
         kappa = self.edge_curvatures
@@ -545,7 +546,7 @@ def cell_perimeters(network: CellNetwork) -> np.ndarray:
 
 
 def cell_centroids(network: CellNetwork) -> np.ndarray:
-    """Area centroid of every cell's polygon, ``(C, 2)`` [length]; wrapped into the box if periodic."""
+    """Area centroid of every cell's polygon, ``(C, 2)`` [length]; wrapped into a periodic box."""
     _, p, q, cross, owner, origin = _polygon_sums(network)
     n = network.n_cells
     area6 = 3.0 * np.bincount(owner, weights=cross, minlength=n)

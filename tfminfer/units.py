@@ -80,10 +80,11 @@ class Units:
 PHYSICAL = Units(
     key="um",
     traction_key="Pa",
-    labels={"length": "µm", "area": "µm²", "curvature": "1/µm", "traction": "Pa", "force": "nN", "tension": "nN",
-            "pressure": "nN/µm", "stress": "nN/µm", "time": "s"},
-    suffixes={"length": "um", "area": "um2", "curvature": "per_um", "traction": "Pa", "force": "nN", "tension": "nN",
-              "pressure": "nN_per_um", "stress": "nN_per_um", "time": "s"},
+    labels={"length": "µm", "area": "µm²", "curvature": "1/µm", "traction": "Pa", "force": "nN",
+            "tension": "nN", "pressure": "nN/µm", "stress": "nN/µm", "time": "s"},
+    suffixes={"length": "um", "area": "um2", "curvature": "per_um", "traction": "Pa",
+              "force": "nN", "tension": "nN", "pressure": "nN_per_um", "stress": "nN_per_um",
+              "time": "s"},
     description="physical (µm, Pa, nN; 2-D pressure and stress in nN/µm = mN/m; s)",
 )
 

@@ -49,10 +49,23 @@ positively oriented cell.
 
 Examples
 --------
+Two unit squares side by side, as a dump of a 2-D string model:
+
+>>> import pathlib, tempfile
 >>> from tfminfer.io import read_surface_evolver
->>> tissue = read_surface_evolver("step_0.dmp")  # doctest: +SKIP
->>> tissue.network.n_cells, tissue.edge_tension.shape  # doctest: +SKIP
-(37, (108,))
+>>> dump = pathlib.Path(tempfile.mkdtemp()) / "two_cells.dmp"
+>>> _ = dump.write_text("\\n".join([
+...     "SPACE_DIMENSION 2", "STRING", "", "vertices", "1 0 0", "2 1 0", "3 2 0", "4 0 1",
+...     "5 1 1", "6 2 1", "", "edges", "1 1 2 density 1", "2 2 5 density 1",
+...     "3 5 4 density 1", "4 4 1 density 1", "5 2 3 density 1", "6 3 6 density 1",
+...     "7 6 5 density 1", "", "faces", "1 1 2 3 4", "2 5 6 7 -2", "", "bodies",
+...     "1 1 volume 1 lagrange_multiplier 0.5", "2 2 volume 1 lagrange_multiplier 0.25",
+...     "", "read", ""]))
+>>> tissue = read_surface_evolver(dump)
+>>> tissue.network.n_cells, tissue.pressure.tolist()
+(2, [0.5, 0.25])
+>>> [Outside(k).name for k in tissue.network.edge_outside].count("MEDIUM")
+4
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ import numpy as np
 from tfminfer.io._source import _guarded, _Options, _Source
 from tfminfer.io.arrays import _frames_from_tree
 
+
 def _load_mat(p: Path, opts: _Options) -> _Source:
     import h5py
 

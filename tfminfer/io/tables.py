@@ -27,9 +27,9 @@ from tfminfer._atomic import atomic_write_text
 from tfminfer.errors import InputError
 from tfminfer.io._source import (
     _ALIASES,
-    _check_field,
     _LENGTH_ALIASES,
     _TRACTION_ALIASES,
+    _check_field,
     _Frame,
     _guarded,
     _norm,

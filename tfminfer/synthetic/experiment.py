@@ -30,14 +30,15 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from tfminfer import raster, spv
+from tfminfer import export, raster, spv
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_json, atomic_write_text
 from tfminfer.errors import InputError
 from tfminfer.io import write_calibrated_tiff, write_traction_csv, write_traction_tiff
-from tfminfer.network import CellNetwork, cell_areas, cell_centroids, cell_perimeters
+from tfminfer.network import CellNetwork
 from tfminfer.synthetic import images, tractions
 from tfminfer.traction import TractionField
+from tfminfer.units import SIMULATION
 
 __all__ = [
     "Case",
@@ -316,24 +317,9 @@ def truth_tables(frame: Frame, *, frame_index=0):
     import pandas as pd
 
     net, t = frame.network, frame.truth
-    normal, _, shear = st.stress_components(t.stress)
-    centroids = cell_centroids(net)
-    cells = pd.DataFrame({
-        "frame": frame_index,
-        "cell": np.arange(net.n_cells),
-        "label": np.arange(net.n_cells) + 1,
-        "area_sim2": cell_areas(net),
-        "perimeter_sim": cell_perimeters(net),
-        "centroid_x_sim": centroids[:, 0],
-        "centroid_y_sim": centroids[:, 1],
-        "pressure_sim": t.pressure,
-        "tension_sim": t.tension,
-        "sigma_xx_sim": t.stress[:, 0, 0],
-        "sigma_xy_sim": t.stress[:, 0, 1],
-        "sigma_yy_sim": t.stress[:, 1, 1],
-        "sigma_n_sim": normal,
-        "sigma_s_sim": shear,
-    })
+    cells = pd.DataFrame({"frame": frame_index, "cell": np.arange(net.n_cells),
+                          "label": np.arange(net.n_cells) + 1}
+                         | export.cell_columns(net, t.pressure, t.stress, cell_tension=t.tension))
     edges = pd.DataFrame({
         "frame": frame_index,
         "edge": np.arange(net.n_edges),
@@ -385,12 +371,8 @@ def write_experiment(exp: Experiment, out) -> dict:
         write_traction_csv(f.exact_field, out / f"traction_exact_{k:04d}.csv")
         for key, df in truth_tables(f, frame_index=k).items():
             tables[key].append(df)
-        tissue_rows.append({
-            "frame": k, "step": f.step, "time_sim": f.step * exp.case.params.dt,
-            "sigma_xx_sim": f.tissue.tensor[0, 0], "sigma_xy_sim": f.tissue.tensor[0, 1],
-            "sigma_yy_sim": f.tissue.tensor[1, 1], "sigma_n_sim": f.tissue.normal,
-            "sigma_s_sim": f.tissue.shear, "area_sim2": f.tissue.area,
-        })
+        tissue_rows.append({"frame": k, "step": f.step, "time_sim": f.step * exp.case.params.dt}
+                           | export.tissue_columns(SIMULATION, f.tissue))
     for key, parts in tables.items():
         atomic_write_text(out / f"truth_{key}.csv", pd.concat(parts).to_csv(index=False))
     atomic_write_text(out / "truth_tissue.csv", pd.DataFrame(tissue_rows).to_csv(index=False))

@@ -5,9 +5,9 @@ like in a widefield or confocal image of a tissue: bright lines of a given
 width on the boundaries of a label image, blurred by a Gaussian point spread
 function, on a background, with Poisson shot noise and Gaussian camera read
 noise; given a label stack it renders a time-lapse on one fixed grid, with
-independent noise in every frame. The exact label images they start from, and the pixel convention, are
-in :mod:`tfminfer.raster` (:func:`~tfminfer.raster.label_image`,
-:func:`~tfminfer.raster.label_stack`).
+independent noise in every frame. The exact label images it starts from, and
+the pixel convention, are in :mod:`tfminfer.raster`
+(:func:`~tfminfer.raster.label_image`, :func:`~tfminfer.raster.label_stack`).
 
 Lengths (``pixel_size``, ``line_width``, ``psf_sigma``) are in the length unit
 of the network (simulation units √a0 for SPV, µm for data); intensities are in
