@@ -330,10 +330,11 @@ def test_invariants_on_random_voronoi_images(ny, nx, cell_px, seed, zero_fractio
     h = 0.25
     bound = AREA_PER_CRACK_MERGED if merge else AREA_PER_CRACK
     net, rep = extract_network(labels, pixel_size=h, outline_tolerance=1.0, merge_distance=merge,
-                          min_cell_area=4)
+                          min_piece_pixels=4)
     check_invariants(net, rep, labels, pixel_size=h, area_per_crack=bound)
     # Straight sides between junctions only: the interior cells obey the same bound.
-    plain, plain_rep = extract_network(labels, pixel_size=h, merge_distance=merge, min_cell_area=4)
+    plain, plain_rep = extract_network(labels, pixel_size=h, merge_distance=merge,
+                                       min_piece_pixels=4)
     check_invariants(plain, plain_rep, labels, pixel_size=h, outline=False, area_per_crack=bound)
     assert set(plain.cell_ids.tolist()) <= set(np.unique(labels).tolist()) | set(
         r["new_id"] for r in plain_rep.repairs["split"])
@@ -496,18 +497,18 @@ def test_four_fold_vertex_is_one_vertex():
 
 def test_one_pixel_gap_is_closed():
     labels = np.array([[1, 1, 1, 0, 2, 2, 2]] * 6)
-    net, rep = extract_network(labels, pixel_size=1.0, min_cell_area=0)
+    net, rep = extract_network(labels, pixel_size=1.0, min_piece_pixels=0)
     assert rep.repairs["gap_pixels_closed"] == 6
     assert not (rep.labels == 0).any()
     assert neighbour_pairs(net, net.cell_ids) == {(1, 2)}
     assert set(net.edge_outside.tolist()) == {Outside.INTERIOR, Outside.UNKNOWN}
     # Without gap closing the line is medium between the two cells.
-    kept, _ = extract_network(labels, pixel_size=1.0, min_cell_area=0, close_gaps=False)
+    kept, _ = extract_network(labels, pixel_size=1.0, min_piece_pixels=0, close_gaps=False)
     assert neighbour_pairs(kept, kept.cell_ids) == set()
     assert kept.medium_edges.sum() == 2
     # A three-pixel gap is a 0-region, not a gap.
     wide = np.array([[1, 1, 1, 0, 0, 0, 2, 2, 2]] * 6)
-    net, rep = extract_network(wide, pixel_size=1.0, min_cell_area=0)
+    net, rep = extract_network(wide, pixel_size=1.0, min_piece_pixels=0)
     assert rep.repairs["gap_pixels_closed"] == 0
     assert net.medium_edges.sum() == 2
 
@@ -552,14 +553,14 @@ def test_tiny_cell_is_merged_into_the_longest_neighbour():
         {"label": 9, "pixels": 6, "into": 1, "fragment": False}]
     # Cell 1 lost 4 px to the tiny cell and gets all 6 back; cell 2 lost 2 px.
     assert rep.pixel_areas.tolist() == [15 * 30 + 2, 15 * 30 - 2]
-    # A speck alone in the medium is dropped; min_cell_area=0 keeps everything.
+    # A speck alone in the medium is dropped; min_piece_pixels=0 keeps everything.
     specks = np.zeros((20, 20), dtype=int)
     specks[2:12, 2:12] = 1
     specks[15:17, 15:17] = 4
     net, rep = extract_network(specks, pixel_size=1.0)
     assert net.cell_ids.tolist() == [1]
     assert rep.repairs["tiny_dropped"] == [{"label": 4, "pixels": 4}]
-    assert extract_network(specks, pixel_size=1.0, min_cell_area=0)[0].n_cells == 2
+    assert extract_network(specks, pixel_size=1.0, min_piece_pixels=0)[0].n_cells == 2
 
 
 def test_holes():
@@ -705,7 +706,7 @@ NOISY = [
 
 def test_invalid_polygon_repairs():
     labels = np.array([[int(ch) for ch in row] for row in NOISY])
-    net, rep = extract_network(labels, pixel_size=1.0, close_gaps=False, min_cell_area=0)
+    net, rep = extract_network(labels, pixel_size=1.0, close_gaps=False, min_piece_pixels=0)
     check_invariants(net, rep, labels, pixel_size=1.0, area_per_crack=np.inf)
     actions = [e["action"] for e in rep.repairs["invalid_repaired"]]
     assert actions[0] == "vertices not merged"
@@ -786,12 +787,12 @@ def test_bad_pixel_size(pixel_size):
     [
         ({"border": "outside"}, "border"),
         ({"merge_distance": -1}, "merge_distance"),
-        ({"min_cell_area": math.nan}, "min_cell_area"),
+        ({"min_piece_pixels": math.nan}, "min_piece_pixels"),
         ({"outline_tolerance": -0.5}, "outline_tolerance"),
         ({"periodic": 1}, "periodic"),
         ({"close_gaps": "yes"}, "close_gaps"),
         ({"length_unit": 1e-6}, "length_unit"),
-        ({"min_cell_area": 100}, "no cell after removing"),
+        ({"min_piece_pixels": 100}, "no cell after removing"),
     ],
 )
 def test_bad_options(options, match):
@@ -810,7 +811,7 @@ def test_input_is_not_modified():
 # ------------------------------------------------------------------ the report
 REPAIR_KEYS = {  # docs/extract.md, "The report"
     "shape", "pixel_size", "length_unit", "periodic", "border", "merge_distance_px",
-    "min_cell_area_px", "close_gaps", "outline_tolerance_px", "n_labels", "gap_pixels_closed",
+    "min_piece_pixels", "close_gaps", "outline_tolerance_px", "n_labels", "gap_pixels_closed",
     "tiny_merged", "tiny_dropped", "split", "holes_filled", "degenerate_merged",
     "invalid_repaired", "parallel_edges_split", "vertices_added", "outline_vertices",
     "raw_vertices", "vertices_merged", "medium_holes", "passes",

@@ -50,13 +50,13 @@ from tfminfer._label_repairs import close_gaps as close_label_gaps
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork, Outside
 
-__all__ = ["DEFAULT_MERGE_DISTANCE", "DEFAULT_MIN_CELL_AREA", "ExtractionReport",
+__all__ = ["DEFAULT_MERGE_DISTANCE", "DEFAULT_MIN_PIECE_PIXELS", "ExtractionReport",
            "extract_network"]
 
 #: Default ``merge_distance`` [px]: sides shorter than this are contracted to one vertex.
 DEFAULT_MERGE_DISTANCE = 2.0
-#: Default ``min_cell_area`` [px, a pixel count]: smaller pieces are merged into a neighbour.
-DEFAULT_MIN_CELL_AREA = 10
+#: Default ``min_piece_pixels`` (a pixel count): smaller pieces are merged into a neighbour.
+DEFAULT_MIN_PIECE_PIXELS = 10
 # Label-level repairs (hole filling, degenerate or invalid cells) redo the tracing; a
 # pathological image that still needs repairs after this many passes is an error.
 _MAX_PASSES = 20
@@ -109,7 +109,7 @@ def extract_network(
     periodic=False,
     border="unknown",
     merge_distance=DEFAULT_MERGE_DISTANCE,
-    min_cell_area=DEFAULT_MIN_CELL_AREA,
+    min_piece_pixels=DEFAULT_MIN_PIECE_PIXELS,
     close_gaps=True,
     outline_tolerance=None,
 ) -> tuple[CellNetwork, ExtractionReport]:
@@ -139,11 +139,11 @@ def extract_network(
         Polygon sides shorter than this are contracted to one vertex [px];
         0 disables merging. The default 2 px merges digital four-fold
         junctions and staircase corners while keeping edges of 2 px and more.
-    min_cell_area : float
-        Pieces with fewer pixels than this are merged into a neighbour; 0 keeps
-        all. A pixel count [px], not an area in length² (unlike
-        ``tfminfer.segment.segment(min_area=)``): divide an area by
-        ``pixel_size**2`` to get it.
+    min_piece_pixels : float
+        Pieces (4-connected parts of a label) with fewer pixels than this are
+        merged into a neighbour; 0 keeps all. A pixel count, for digitisation
+        fragments; the smallest plausible *cell* is ``segment(min_area=)``, an
+        area in length².
     close_gaps : bool
         Close one- and two-pixel gaps between labels (``docs/extract.md``, step 1).
     outline_tolerance : float, optional
@@ -203,7 +203,7 @@ def extract_network(
     close_gaps = _checks.flag(close_gaps, "close_gaps")
     border = _checks.choice(border, "border", _BORDERS)
     merge_px = _checks.nonnegative_float(merge_distance, "merge_distance", unit="px")
-    min_area = _checks.nonnegative_float(min_cell_area, "min_cell_area", unit="px")
+    min_area = _checks.nonnegative_float(min_piece_pixels, "min_piece_pixels", unit="pixels")
     outline_px = None
     if outline_tolerance is not None:
         outline_px = _checks.nonnegative_float(outline_tolerance, "outline_tolerance", unit="px")
@@ -220,8 +220,8 @@ def extract_network(
     lab, cell_ids = merge_tiny_and_split(lab, ids, min_area, periodic, repairs)
     if lab.max() == 0:
         raise InputError(
-            f"labels hold no cell after removing pieces below min_cell_area={min_cell_area!r} "
-            "px; lower min_cell_area"
+            f"labels hold no cell after removing pieces below "
+            f"min_piece_pixels={min_piece_pixels!r}; lower min_piece_pixels"
         )
 
     pending = PendingRepairs()
@@ -242,7 +242,7 @@ def extract_network(
         raise InputError(
             f"could not extract a valid network after {_MAX_PASSES} repair passes; the label "
             "image has many degenerate cells: clean the segmentation (e.g. raise "
-            "min_cell_area)"
+            "min_piece_pixels)"
         )
     return _network(built, lab, cell_ids, h, periodic, border, length_unit, repairs)
 
@@ -257,7 +257,7 @@ def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, cl
         "periodic": periodic,
         "border": border,
         "merge_distance_px": merge_px,
-        "min_cell_area_px": min_area,
+        "min_piece_pixels": min_area,
         "close_gaps": close_gaps,
         "n_labels": 0,
         "gap_pixels_closed": 0,
