@@ -16,7 +16,8 @@ def test_every_quantity_has_a_label_and_a_column_suffix():
     assert PHYSICAL.column("area") == "area_um2" and SIMULATION.column("area") == "area_sim2"
     assert units_of("um") is PHYSICAL and units_of(SIMULATION) is SIMULATION
     assert PHYSICAL.physical and not SIMULATION.physical
-    assert PHYSICAL.metadata()["pressure"] == "nN/µm"
+    assert PHYSICAL.metadata()["pressure"] == "nN/µm (= mN/m)"
+    assert "simulation units" in SIMULATION.metadata()["length"]
     with pytest.raises(InputError, match="length_unit must be one of"):
         units_of("mm")
 

@@ -65,6 +65,7 @@ import math
 import numpy as np
 from numba import njit
 
+from tfminfer import _checks
 from tfminfer.errors import InputError
 
 __all__ = [
@@ -206,8 +207,8 @@ def segment(
     cached on disk.
     """
     frames = _image(image)
-    h = _positive(pixel_size, "pixel_size", "length per pixel")
-    diameter = _positive(cell_diameter, "cell_diameter", "length")
+    h = _checks.positive_float(pixel_size, "pixel_size", unit="length per pixel")
+    diameter = _checks.positive_float(cell_diameter, "cell_diameter", unit="length")
     d_px = diameter / h
     if d_px < MIN_PIXELS_PER_DIAMETER:
         raise InputError(
@@ -218,12 +219,12 @@ def segment(
         )
     line_px = None
     if line_width is not None:
-        line_px = _positive(line_width, "line_width", "length") / h
+        line_px = _checks.positive_float(line_width, "line_width", unit="length") / h
     if min_area is None:
         min_area_px = _MIN_AREA_FRACTION * math.pi * d_px * d_px / 4.0
     else:
-        min_area_px = _positive(min_area, "min_area", "length^2") / (h * h)
-    depth = _positive(seed_depth, "seed_depth", "noise standard deviations")
+        min_area_px = _checks.positive_float(min_area, "min_area", unit="length^2") / (h * h)
+    depth = _checks.positive_float(seed_depth, "seed_depth", unit="noise standard deviations")
     if not isinstance(detect_outside, (bool, np.bool_)):
         raise InputError(f"detect_outside must be True or False; got {detect_outside!r}")
     masks = _tissue_mask(tissue_mask, frames.shape)
@@ -690,7 +691,7 @@ def labels_from_boundaries(boundaries, *, max_gap=0, max_area=None, border_outsi
     if not isinstance(max_gap, (int, np.integer)) or isinstance(max_gap, bool) or max_gap < 0:
         raise InputError(f"max_gap must be an integer >= 0 [px]; got {max_gap!r}")
     if max_area is not None:
-        max_area = _positive(max_area, "max_area", "px")
+        max_area = _checks.positive_float(max_area, "max_area", unit="px")
     if not isinstance(border_outside, (bool, np.bool_)):
         raise InputError(f"border_outside must be True or False; got {border_outside!r}")
     lines = arr.astype(bool)
@@ -738,16 +739,6 @@ def _closed(lines, radius):
 
 
 # ------------------------------------------------------------------------ input checks
-def _positive(value, name, unit):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = float("nan")
-    if isinstance(value, bool) or not (math.isfinite(v) and v > 0):
-        raise InputError(f"{name} must be a positive finite number [{unit}]; got {value!r}")
-    return v
-
-
 def _image(image):
     """Frames (n_frames, ny, nx) float32 of a validated 2-D image or 3-D stack."""
     arr = np.asarray(image)

@@ -265,7 +265,8 @@ def swim_stress(polarity, displacements, *, v0, mu, total_area, lag):
     total_area : float
         ``A_T`` [length²].
     lag : int
-        Frames back for ``dr``; choose ``lag * frame_interval`` several times ``1/dr``.
+        Frames back for ``dr``; choose ``lag * interval`` (the time between frames)
+        several times ``1/dr``.
 
     Returns
     -------

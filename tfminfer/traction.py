@@ -55,12 +55,14 @@ import numpy as np
 from tfminfer import _checks
 from tfminfer.errors import InputError
 from tfminfer.grid import Grid
+from tfminfer.units import PHYSICAL, SIMULATION
 
 __all__ = ["TractionField", "TractionWarning"]
 
 _SPACING_RTOL = 1e-6  # uniform grid spacing, relative to the spacing
 _NN_PER_PA_UM2 = 1e-3  # 1 Pa * 1 um^2 = 1e-12 N = 1e-3 nN
-_UNIT_PAIRS = {("um", "Pa"): "nN", ("sim", "sim"): "sim"}
+# The (length_unit, traction_unit) pair of each unit system, and the unit of forces.
+_UNIT_PAIRS = {(u.key, u.traction_key): u.label("force") for u in (PHYSICAL, SIMULATION)}
 
 
 class TractionWarning(UserWarning):

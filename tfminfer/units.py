@@ -50,6 +50,9 @@ class Units:
         Human-readable unit of each quantity in :data:`QUANTITIES`.
     suffixes : dict of str -> str
         Column-name suffix of each quantity (ASCII, no spaces).
+    dimensions : dict of str -> str
+        What the unit of each quantity is, for metadata files (for the
+        simulation: in terms of ``a0``, ``ka`` and ``mu``).
     description : str
         One line for metadata files.
     """
@@ -58,6 +61,7 @@ class Units:
     traction_key: str
     labels: dict
     suffixes: dict
+    dimensions: dict
     description: str
 
     @property
@@ -74,7 +78,7 @@ class Units:
 
     def metadata(self) -> dict:
         """The unit of every quantity, as written to ``metadata.json``."""
-        return {q: self.labels[q] for q in QUANTITIES} | {"system": self.description}
+        return {q: self.dimensions[q] for q in QUANTITIES} | {"system": self.description}
 
 
 PHYSICAL = Units(
@@ -85,6 +89,9 @@ PHYSICAL = Units(
     suffixes={"length": "um", "area": "um2", "curvature": "per_um", "traction": "Pa",
               "force": "nN", "tension": "nN", "pressure": "nN_per_um", "stress": "nN_per_um",
               "time": "s"},
+    dimensions={"length": "µm", "area": "µm²", "curvature": "1/µm", "traction": "Pa",
+                "force": "nN", "tension": "nN", "pressure": "nN/µm (= mN/m)",
+                "stress": "nN/µm (= mN/m)", "time": "s"},
     description="physical (µm, Pa, nN; 2-D pressure and stress in nN/µm = mN/m; s)",
 )
 
@@ -93,6 +100,10 @@ SIMULATION = Units(
     traction_key="sim",
     labels=dict.fromkeys(QUANTITIES, "sim"),
     suffixes=dict.fromkeys(QUANTITIES, "sim") | {"area": "sim2"},
+    dimensions={"length": "sqrt(a0) (simulation units)", "area": "a0", "curvature": "a0^(-1/2)",
+                "traction": "ka a0^(1/2) (force per area, simulation units)",
+                "force": "ka a0^(3/2)", "tension": "ka a0^(3/2)", "pressure": "ka a0",
+                "stress": "ka a0", "time": "1/(mu ka a0)"},
     description="simulation (length sqrt(a0), time 1/(mu ka a0), energy ka a0^2)",
 )
 

@@ -360,7 +360,8 @@ def write_experiment(exp: Experiment, out) -> dict:
     for name, stack, what in (("labels", [f.labels for f in frames], "labels (0 = none)"),
                               ("membrane", [f.membrane for f in frames], "membrane stain")):
         stack = np.stack(stack).squeeze()
-        write_calibrated_tiff(out / f"{name}.tif", stack, pixel_size=exp.pixel_size, unit="sim",
+        write_calibrated_tiff(out / f"{name}.tif", stack, pixel_size=exp.pixel_size,
+                              unit=SIMULATION.key,
                               metadata={"axes": "TYX" if stack.ndim == 3 else "YX",
                                         "Info": f"tfminfer synthetic case {exp.case.name}: {what}"})
     tables = {"cells": [], "edges": [], "vertices": []}
@@ -380,9 +381,7 @@ def write_experiment(exp: Experiment, out) -> dict:
         "format": "tfminfer-synthetic-experiment/1",
         "tfminfer_version": __version__,
         "case": exp.case.to_dict(),
-        "units": {"length": "sqrt(a0) (simulation units)", "time": "1/(mu ka a0)",
-                  "traction": "ka a0^(1/2) (force per area, simulation units)",
-                  "pressure": "ka a0", "tension": "ka a0^(3/2)"},
+        "units": SIMULATION.metadata(),
         "pixel_size_sim": exp.pixel_size,
         "element_size_sim": exp.element_size,
         "box_sim": list(frames[0].network.box),

@@ -132,13 +132,9 @@ def grid_tractions(network: CellNetwork, pressure, edge_tension, *, element_size
             f"part of the tissue lies outside the grid (net force {outside.tolist()} lost); "
             "enlarge shape or move origin so the grid covers every vertex"
         )
-    units = {"sim": "sim", "um": "Pa"}
-    if network.length_unit not in units:
-        raise InputError(f"network length_unit must be 'sim' or 'um'; got "
-                         f"{network.length_unit!r}")
     return TractionField.from_forces(
         forces[..., 0], forces[..., 1], element_size=float(element_size),
-        length_unit=network.length_unit, traction_unit=units[network.length_unit],
+        length_unit=network.length_unit, traction_unit=network.units.traction_key,
         origin=tuple(origin), coverage=coverage,
         metadata={"source": "tfminfer.synthetic.grid_tractions", "exact": True,
                   "partial_elements": int(np.count_nonzero(coverage < 1))},
