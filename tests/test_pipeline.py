@@ -217,3 +217,49 @@ def test_coarsen_sums_forces(physical_inputs):
     assert c.element_size == pytest.approx(2 * f.element_size)
     with pytest.raises(InputError, match="positive integer"):
         coarsen(f, 0)
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
+def test_the_three_steps_are_run_and_the_cli_flags_map_to_options(physical_inputs, tmp_path,
+                                                                   capsys):
+    exp, src, fields, px = physical_inputs
+    traction = [src / f"t{k}.csv" for k in range(3)]
+    options = Options(pixel_size=px, figures=False, regularization=None)
+    experiment = pipeline.load_experiment(labels=src / "labels.tif", traction=traction,
+                                          options=options)
+    assert experiment.labels.shape[0] == 3 and len(experiment.fields) == 3
+    assert not experiment.segmented and experiment.coarsening_factor is None
+    results = pipeline.analyse(experiment, options)
+    assert len(results.frames) == 3 and set(results.cells["frame"]) == {0, 1, 2}
+    pipeline.write_results(results, tmp_path / "steps", experiment=experiment, options=options)
+    pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "run",
+                 options=options)
+    for name in ("cells.csv", "edges.csv", "tissue.csv", "labels.tif", "metadata.json"):
+        assert (tmp_path / "steps" / name).read_bytes() == (tmp_path / "run" / name).read_bytes()
+    # --traction-sign -1 and --substrate-on-cells both flip every traction: pressures and
+    # tensions change sign, byte for byte the same tables.
+    args = ["infer", "--labels", str(src / "labels.tif"), "--traction", *map(str, traction),
+            "--pixel-size", str(px), "--regularization", "none", "--no-figures", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "sign"), "--traction-sign", "-1"]) == 0
+    assert main([*args, "--out", str(tmp_path / "flag"), "--substrate-on-cells"]) == 0
+    capsys.readouterr()
+    flipped = pd.read_csv(tmp_path / "sign" / "cells.csv")
+    assert flipped.equals(pd.read_csv(tmp_path / "flag" / "cells.csv"))
+    plain = pd.read_csv(tmp_path / "run" / "cells.csv")
+    np.testing.assert_allclose(flipped["tension_nN"], -plain["tension_nN"], rtol=1e-9,
+                               atol=1e-12 * plain["tension_nN"].abs().max())
+    meta = json.loads((tmp_path / "sign" / "metadata.json").read_text())
+    assert meta["parameters"]["traction_sign"] == -1
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"pixel_size": 0}, "pixel_size must be a positive"),
+    ({"pixel_size": 1, "traction_sign": 2}, "traction_sign must be 1 or -1"),
+    ({"pixel_size": 1, "outside": "beyond"}, "outside must be one of"),
+    ({"pixel_size": 1, "grid": -1.0}, "grid must be a positive"),
+    ({"pixel_size": 1, "offset": (1.0, np.nan)}, "offset must be two finite"),
+    ({"pixel_size": 1, "figures": "no"}, "figures must be True or False"),
+])
+def test_options_are_checked_once(kwargs, match):
+    with pytest.raises(InputError, match=match):
+        Options(**kwargs)
