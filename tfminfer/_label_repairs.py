@@ -12,7 +12,10 @@ from __future__ import annotations
 import heapq
 
 import numpy as np
+import scipy.sparse as sp
 from scipy import ndimage
+from scipy.sparse.csgraph import connected_components
+from skimage.measure import label as sk_label
 
 from tfminfer.errors import InputError
 
@@ -62,8 +65,6 @@ def close_gaps(lab, periodic):
 
 def _pieces(lab, periodic):
     """4-connected pieces of equal value (0 stays 0), wrapped across the seams if periodic."""
-    from skimage.measure import label as sk_label
-
     pieces = sk_label(lab, background=0, connectivity=1).astype(np.int32)
     if periodic and pieces.max() > 0:
         a = np.concatenate([pieces[:, -1], pieces[-1, :]])
@@ -72,9 +73,6 @@ def _pieces(lab, periodic):
         vb = np.concatenate([lab[:, 0], lab[0, :]])
         join = (va == vb) & (va > 0) & (a != b)
         if join.any():
-            import scipy.sparse as sp
-            from scipy.sparse.csgraph import connected_components
-
             n = int(pieces.max()) + 1
             g = sp.coo_matrix((np.ones(join.sum()), (a[join], b[join])), shape=(n, n))
             _, comp = connected_components(g, directed=False)
@@ -299,9 +297,6 @@ def medium_holes(lab, periodic):
         b = np.concatenate([comp[:, 0], comp[0, :]])
         join = (a > 0) & (b > 0) & (a != b)
         if join.any():
-            import scipy.sparse as sp
-            from scipy.sparse.csgraph import connected_components
-
             g = sp.coo_matrix((np.ones(join.sum()), (a[join], b[join])), shape=(n + 1, n + 1))
             n_comp, _ = connected_components(g, directed=False)
             return int(n_comp - 1)

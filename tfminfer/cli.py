@@ -130,7 +130,7 @@ def _sweep(args) -> int:
                       progress=not args.quiet)
     print(f"{len(table)} points in {args.out}")
     if args.figure:
-        from tfminfer.plot import save_phase_diagrams
+        from tfminfer.plot import save_phase_diagrams  # matplotlib: imported only when drawing
 
         print(f"phase diagrams in {save_phase_diagrams(args.figure, table)}")
     return 0

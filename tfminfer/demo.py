@@ -21,12 +21,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+import tifffile
 
 from tfminfer import pipeline, rheology, spv
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_json
 from tfminfer.metrics import r_squared
 from tfminfer.synthetic import experiment
+from tfminfer.tracking import match_labels
 
 __all__ = ["DemoReport", "agreement", "run_demo"]
 
@@ -163,11 +166,6 @@ def agreement(exp, results) -> dict:
     tissue is unknown to the pipeline) are left out. Pressures are compared
     without their mean, which tractions cannot see.
     """
-    import pandas as pd
-    import tifffile
-
-    from tfminfer.tracking import match_labels
-
     cells = pd.read_csv(Path(results) / "cells.csv")
     labels = np.asarray(tifffile.imread(Path(results) / "labels.tif"))
     if labels.ndim == 2:

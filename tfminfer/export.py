@@ -12,6 +12,7 @@ with :func:`~tfminfer.io.write_metadata`.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from tfminfer import stress as st
 from tfminfer.network import cell_areas, cell_centroids, cell_perimeters, edge_lengths
@@ -32,8 +33,6 @@ def cell_table(result, *, frame=0, track_ids=None):
     (geometry, pressure and tension (cell model) with their standard errors,
     stresses), boundary, uncertain.
     """
-    import pandas as pd
-
     net = result.system.network
     data = {
         "frame": frame,
@@ -107,8 +106,6 @@ def _stress_columns(units, xx, xy, yy, normal, shear):
 
 def edge_table(result, *, frame=0):
     """Per-edge results of one frame: vertices, cells on each side, length, tension."""
-    import pandas as pd
-
     net = result.system.network
     u = net.units
     data = {

@@ -36,6 +36,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -122,8 +123,6 @@ class ForceBalanceSystem:
 
     def describe(self):
         """Rows and columns as pandas DataFrames (what each equation and unknown is)."""
-        import pandas as pd
-
         rows = pd.DataFrame({"kind": self.row_kind, "index": self.row_index,
                              "component": np.where(self.row_component == 0, "x", "y"),
                              "rhs": self.rhs})

@@ -400,7 +400,7 @@ class CellNetwork:
             perimeter, shape_index, centroid_x, centroid_y, boundary), each
             indexed by its id. Units in the column names (:mod:`tfminfer.units`).
         """
-        import pandas as pd
+        import pandas as pd  # local: ``import tfminfer`` imports this module; pandas takes ~0.25 s
 
         u = self.units
         centroids = cell_centroids(self)

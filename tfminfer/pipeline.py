@@ -486,7 +486,7 @@ def write_results(results: Results, out, *, experiment: Experiment,
     for res in results.frames:
         _frame_maps(res, maps)
         if options.figures:
-            from tfminfer.plot import save_stress_map
+            from tfminfer.plot import save_stress_map  # matplotlib: imported only when drawing
 
             report.files.append(save_stress_map(
                 out / f"stress_map_{res.frame:04d}.png", res.network, res.inference.cell_stress,

@@ -22,11 +22,14 @@ stick out of the box, clipped to the box, so the box is filled.
 
 from __future__ import annotations
 
+import io
+
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.collections import PolyCollection
 from matplotlib.patches import Rectangle
 
+from tfminfer._atomic import atomic_write_bytes
 from tfminfer.errors import InputError
 from tfminfer.metrics import r_squared
 from tfminfer.network import CellNetwork, cell_polygons
@@ -368,11 +371,7 @@ def save_stress_map(path, network: CellNetwork, stress, *, field=None, component
     title : str, optional
     dpi : int
     """
-    import io
-
     from matplotlib.figure import Figure
-
-    from tfminfer._atomic import atomic_write_bytes
 
     fig = Figure(figsize=(6, 6))
     ax = fig.add_subplot()
@@ -523,11 +522,7 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
         values of ``dr`` or ``a0`` (a map over (v0, p0) would average them as if
         they were seeds: draw each value's rows separately).
     """
-    import io
-
     from matplotlib.figure import Figure
-
-    from tfminfer._atomic import atomic_write_bytes
 
     if len(table) == 0:
         raise InputError("the sweep table is empty: run the sweep first")

@@ -62,8 +62,10 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 from numba import njit
+from scipy import ndimage
 
 from tfminfer import _checks
 from tfminfer.errors import InputError
@@ -319,8 +321,6 @@ def _absorb_weakly_bounded(labels, ridge, outside_label):
 
 # ------------------------------------------------------------------ image processing
 def _blur(image, sigma):
-    import cv2
-
     if sigma <= 0:
         return image
     return cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma,
@@ -329,8 +329,6 @@ def _blur(image, sigma):
 
 def _background_corrected(frame, d_px):
     """Frame minus its background: a grey opening by a square of side d/2, blurred by d/2."""
-    import cv2
-
     side = max(3, 2 * int(round(_BACKGROUND_SIZE * d_px / 2.0)) + 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (side, side))
     background = cv2.morphologyEx(frame, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REFLECT)
@@ -363,8 +361,6 @@ def _normalised(corrected, mask):
 
 def _noise_sigma(image):
     """Pixel noise standard deviation from the median absolute Laplacian (Immerkaer 1996)."""
-    import cv2
-
     kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
     response = cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REFLECT)
     # The kernel has norm 6; the median of |N(0, 1)| is 0.6745.
@@ -373,8 +369,6 @@ def _noise_sigma(image):
 
 def _line_sigma(image, d_px):
     """Standard deviation [px] of the lines' profile by ridge scale selection (gamma = 3/4)."""
-    import cv2
-
     ny, nx = image.shape
     r0 = max(0, (ny - _LINE_CROP_PX) // 2)
     c0 = max(0, (nx - _LINE_CROP_PX) // 2)
@@ -401,8 +395,6 @@ def _far_from_lines(ridge, d_px):
     Only connected areas of at least two expected cell areas count, so that a
     cell with faint boundaries in a confluent tissue is not taken for medium.
     """
-    import cv2
-
     not_line = (ridge <= _OUTSIDE_LINE_LEVEL).astype(np.uint8)
     distance = cv2.distanceTransform(not_line, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     far = (distance > _OUTSIDE_DISTANCE * d_px).astype(np.uint8)
@@ -681,8 +673,6 @@ def labels_from_boundaries(boundaries, *, max_gap=0, max_area=None, border_outsi
     >>> labels_from_boundaries(b, max_area=100)[0].tolist()
     [1, 1, 1, 1, 2, 2, 2]
     """
-    from scipy import ndimage
-
     arr = np.asarray(boundaries)
     if arr.ndim != 2 or arr.size == 0:
         raise InputError(
@@ -730,8 +720,6 @@ def labels_from_boundaries(boundaries, *, max_gap=0, max_area=None, border_outsi
 
 def _closed(lines, radius):
     """Binary closing of a boolean image by a disk (gaps up to ~2 radius px bridged)."""
-    import cv2
-
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
     closed = cv2.morphologyEx(lines.astype(np.uint8), cv2.MORPH_CLOSE, disk,
                               borderType=cv2.BORDER_REPLICATE)

@@ -32,14 +32,24 @@ crashed sweep resumes where it stopped.
 from __future__ import annotations
 
 import itertools
+import json
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
 
+from tfminfer import rheology, spv
+from tfminfer import stress as st
+from tfminfer._atomic import atomic_write_json, atomic_write_text
 from tfminfer._checks import positive_float, positive_int
 from tfminfer.errors import InputError
 from tfminfer.spv.params import Params, check_n_cells, check_seed
+from tfminfer.synthetic.tractions import vertex_tractions
+from tfminfer.timeseries import block_mean
+from tfminfer.traction_patches import patch_means, patch_members, traction_autocorrelation
 
 __all__ = ["SweepSpec", "observe", "point_seed", "run_point", "run_sweep", "sample_run"]
 
@@ -167,11 +177,6 @@ def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
         ``disp``, ``pol (F, N, 2)``, ``areas``, ``perims (F, N)``, ``stress
         (F, 2, 2)``, ``euler``, ``lagrange (F, P, 2)``.
     """
-    from tfminfer import spv
-    from tfminfer import stress as st
-    from tfminfer.synthetic.tractions import vertex_tractions
-    from tfminfer.traction_patches import patch_means, patch_members
-
     box = state.box
     radius = 0.1 * float(np.sqrt(np.prod(box)))
     centres = rng.random((n_patches, 2)) * box
@@ -198,8 +203,6 @@ def sample_run(state, params, n_steps, *, sample_every, rng, n_patches=7):
 
 def run_point(point, spec: SweepSpec) -> dict:
     """Simulate one grid point and reduce it to a row of observables."""
-    from tfminfer import spv
-
     params = spec.params(point)
     rng = np.random.default_rng(point_seed(point))
     state = spv.init(spec.n_cells, params, rng=rng,
@@ -219,8 +222,6 @@ def run_point(point, spec: SweepSpec) -> dict:
 
 def _mean_err(series):
     """Mean and block error; the error is NaN when the series is too short for 5 blocks."""
-    from tfminfer.timeseries import block_mean
-
     if len(series) < 5:
         return float(np.mean(series)), np.nan
     return block_mean(series)
@@ -246,11 +247,6 @@ def observe(samples, *, params, interval, area) -> dict:
     dict
         The observables of the module docstring, one value each.
     """
-    from tfminfer import rheology
-    from tfminfer import stress as st
-    from tfminfer.timeseries import block_mean
-    from tfminfer.traction_patches import traction_autocorrelation
-
     n_frames = len(samples["disp"])
     # correlation times are searched over lags up to half the record: beyond it the
     # unbiased estimator averages so few time origins that its noise crosses any threshold
@@ -296,8 +292,6 @@ def observe(samples, *, params, interval, area) -> dict:
 
 
 def _read_done(path):
-    import pandas as pd
-
     if not path.exists():
         return pd.DataFrame()
     try:
@@ -314,10 +308,6 @@ def _read_done(path):
 
 
 def _write(path, rows):
-    import pandas as pd
-
-    from tfminfer._atomic import atomic_write_text
-
     table = pd.DataFrame(rows).sort_values(list(_KEY)).reset_index(drop=True)
     # the parameters round-trip exactly (repr), so a resumed sweep recognises its points
     for k in ("v0", "p0", "dr", "a0"):
@@ -348,17 +338,11 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
     pandas.DataFrame
         One row per point.
     """
-    from tqdm.auto import tqdm
-
-    from tfminfer._atomic import atomic_write_json
-
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     spec_file = out.with_suffix(".json")
     description = {**asdict(spec), "observables": OBSERVABLES}
     if spec_file.exists():
-        import json
-
         old = json.loads(spec_file.read_text())
         if old.get("observables") != OBSERVABLES:
             raise InputError(f"{out} was computed with other definitions of the observables "
@@ -376,13 +360,14 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
     bar = tqdm(total=len(todo), disable=not progress, unit="point")
     if scheduler is not None:
         try:
-            from distributed import Client, as_completed
+            from distributed import Client
+            from distributed import as_completed as distributed_as_completed
         except ImportError:
             raise InputError("a dask scheduler needs the optional extra: "
                              "pip install 'tfminfer[dask]'") from None
         client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
         futures = [client.submit(run_point, p, spec, pure=False) for p in todo]
-        for fut in as_completed(futures):
+        for fut in distributed_as_completed(futures):
             rows.append(fut.result())
             _write(out, rows)
             bar.update(1)
@@ -394,8 +379,6 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
             _write(out, rows)
             bar.update(1)
     else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = [pool.submit(run_point, p, spec) for p in todo]
             for fut in as_completed(futures):

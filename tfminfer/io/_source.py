@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tifffile
+from scipy.io.matlab import MatReadError
 
 from tfminfer.errors import InputError
 from tfminfer.traction import TractionField
@@ -112,9 +114,6 @@ def _guarded(p: Path, what: str, fn: Callable[[], Any]) -> Any:
 
 
 def _optional_errors() -> tuple[type[BaseException], ...]:
-    import tifffile
-    from scipy.io.matlab import MatReadError
-
     return (MatReadError, tifffile.TiffFileError)
 
 

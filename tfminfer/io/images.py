@@ -9,6 +9,7 @@ convention of :mod:`tfminfer.grid`: pixel ``[row, col]`` centred at
 from __future__ import annotations
 
 import numpy as np
+import tifffile
 
 from tfminfer.errors import InputError
 
@@ -36,8 +37,6 @@ def read_stack(path, *, what):
     InputError
         Missing or unreadable file, or an array that is not 2-D or 3-D.
     """
-    import tifffile
-
     try:
         data = tifffile.imread(path)
     except FileNotFoundError:

@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.io import loadmat
+from scipy.io.matlab import mat_struct
 
 from tfminfer.io._source import _guarded, _Options, _Source
 from tfminfer.io.arrays import _frames_from_tree
@@ -32,16 +34,12 @@ def _load_mat(p: Path, opts: _Options) -> _Source:
 
 
 def _read_mat5(p: Path) -> dict:
-    from scipy.io import loadmat
-
     raw = loadmat(p, struct_as_record=False, squeeze_me=False)
     return {k: _decode_mat5(v) for k, v in raw.items() if not k.startswith("__")}
 
 
 def _decode_mat5(v: Any) -> Any:
     """MATLAB v5 value -> numeric ndarray, list (cell array, MATLAB order) or dict (struct)."""
-    from scipy.io.matlab import mat_struct
-
     if isinstance(v, mat_struct):
         return {f: _decode_mat5(getattr(v, f)) for f in v._fieldnames}
     if isinstance(v, np.ndarray) and v.dtype == object:

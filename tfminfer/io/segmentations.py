@@ -21,10 +21,13 @@ no cell, ``1..n`` are cells.
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
+import tifffile
 
 from tfminfer.errors import InputError
 from tfminfer.segment import _label_dtype, labels_from_boundaries, relabel
@@ -219,8 +222,6 @@ def _read_file(p, kind, trust, key):
 
 
 def _read_tiff(p):
-    import tifffile
-
     try:
         return tifffile.imread(p)
     except (tifffile.TiffFileError, ValueError, OSError, KeyError, IndexError) as exc:
@@ -229,8 +230,6 @@ def _read_tiff(p):
 
 
 def _read_png(p):
-    import cv2
-
     raw = np.fromfile(p, dtype=np.uint8)
     image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
     if image is None:
@@ -269,8 +268,6 @@ def _read_npy(p, *, trust):
 
 
 def _read_npz(p, key):
-    import zipfile
-
     if not zipfile.is_zipfile(p):
         raise InputError(f"{p}: not a readable .npz archive (not a zip file); check that the "
                          "file is complete and was written by numpy.savez")
@@ -381,8 +378,6 @@ def _neighbour_changes(image):
 
 def _is_thin(lines):
     """Whether boundary pixels form 1-px lines: a 3x3 cross erosion leaves (almost) nothing."""
-    import cv2
-
     cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
     kept = 0
     for frame in lines.reshape((-1, *lines.shape[-2:])):

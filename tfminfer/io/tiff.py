@@ -22,6 +22,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import tifffile
 
 from tfminfer._atomic import atomic_write_bytes
 from tfminfer.errors import InputError
@@ -65,8 +66,6 @@ def write_calibrated_tiff(path, data, *, pixel_size, unit, metadata=None, imagej
     pathlib.Path
         The file written.
     """
-    import tifffile
-
     buf = io.BytesIO()
     options = {} if photometric is None else {"photometric": photometric}
     tifffile.imwrite(buf, data, imagej=imagej, resolution=(1.0 / pixel_size, 1.0 / pixel_size),
@@ -188,8 +187,6 @@ def write_traction_tiff(
 
 def _read_tiff(p: Path) -> tuple[np.ndarray, dict]:
     """Array, axes and calibration of the first series of a TIFF."""
-    import tifffile
-
     with tifffile.TiffFile(p) as tif:
         series = tif.series[0]
         data = series.asarray()

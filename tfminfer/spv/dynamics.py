@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork, cell_areas
@@ -248,8 +249,6 @@ def run(state: State, params: Params, n_steps: int, *, progress=False, on_chunk=
         raise InputError(f"n_steps must be a non-negative integer; got {n_steps!r}")
     if chunk is not None and (not isinstance(chunk, (int, np.integer)) or chunk < 1):
         raise InputError(f"chunk must be a positive integer; got {chunk!r}")
-    from tqdm.auto import tqdm
-
     pos = state.positions.copy()
     disp = state.displacements.copy()
     theta = state.theta.copy()

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tfminfer import __version__
 from tfminfer._atomic import atomic_savez, atomic_write_json
 from tfminfer.errors import InputError
 from tfminfer.spv.dynamics import State, geometry, run
@@ -173,8 +174,6 @@ def simulate(state: State, params: Params, n_steps: int, *, out, save_every: int
     path.mkdir(parents=True, exist_ok=True)
     for old in path.glob("frames_*.npz"):
         old.unlink()
-    from tfminfer import __version__
-
     atomic_write_json(path / "run.json", {
         "format": "tfminfer-spv-trajectory/1",
         "tfminfer_version": __version__,

@@ -28,9 +28,10 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from scipy import ndimage
 
-from tfminfer import export, raster, spv
+from tfminfer import __version__, export, raster, spv
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_json, atomic_write_text
 from tfminfer.errors import InputError
@@ -314,8 +315,6 @@ def truth_tables(frame: Frame, *, frame_index=0):
 
     Units are simulation units, named in the columns (``_sim``).
     """
-    import pandas as pd
-
     net, t = frame.network, frame.truth
     cells = pd.DataFrame({"frame": frame_index, "cell": np.arange(net.n_cells),
                           "label": np.arange(net.n_cells) + 1}
@@ -350,10 +349,6 @@ def write_experiment(exp: Experiment, out) -> dict:
     ``truth_edges.csv``, ``truth_vertices.csv``, ``truth_tissue.csv`` and
     ``metadata.json``. Every file is written atomically.
     """
-    import pandas as pd
-
-    from tfminfer import __version__
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     frames = exp.frames

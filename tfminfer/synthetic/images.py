@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from tfminfer import _checks
@@ -227,8 +228,6 @@ def _membrane_options(
 # -------------------------------------------------------------------- membrane model
 def _membrane_signal(labels, opts):
     """Noise-free membrane image ``(ny, nx)`` float64 [counts] of one label image."""
-    import cv2
-
     s_line, s_psf = opts["line_sigma_px"], opts["psf_sigma_px"]
     # Far enough that the truncated line profile and PSF kernel see the true neighbourhood.
     margin = int(math.ceil(6.0 * s_line + 4.0 * s_psf)) + 2
