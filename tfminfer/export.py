@@ -20,6 +20,7 @@ from tfminfer.network import cell_areas, cell_centroids, cell_perimeters, edge_l
 __all__ = [
     "cell_columns",
     "cell_table",
+    "edge_columns",
     "edge_table",
     "per_cell_map",
     "tissue_columns",
@@ -107,21 +108,37 @@ def _stress_columns(units, xx, xy, yy, normal, shear):
 def edge_table(result, *, frame=0):
     """Per-edge results of one frame: vertices, cells on each side, length, tension."""
     net = result.system.network
-    u = net.units
-    data = {
-        "frame": frame,
-        "edge": np.arange(net.n_edges),
-        "srce": net.edges[:, 0],
-        "trgt": net.edges[:, 1],
-        "cell_left": net.edge_cells[:, 0],
-        "cell_right": net.edge_cells[:, 1],
-        u.column("length"): edge_lengths(net),
-        u.column("tension"): result.edge_tension,
-        "medium": result.system.medium,
-    }
+    data = {"frame": frame} | edge_columns(net, result.edge_tension)
+    data["medium"] = result.system.medium
     if result.edge_tension_stderr is not None:
-        data[u.column("tension_stderr", "tension")] = result.edge_tension_stderr
+        data[net.units.column("tension_stderr", "tension")] = result.edge_tension_stderr
     return pd.DataFrame(data)
+
+
+def edge_columns(network, edge_tension):
+    """The per-edge columns shared by results and ground-truth tables.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    edge_tension : (E,) array_like
+
+    Returns
+    -------
+    dict of str -> (E,) ndarray
+        edge, srce, trgt, cell_left, cell_right, chord length and tension,
+        units from ``network.units``.
+    """
+    u = network.units
+    return {
+        "edge": np.arange(network.n_edges),
+        "srce": network.edges[:, 0],
+        "trgt": network.edges[:, 1],
+        "cell_left": network.edge_cells[:, 0],
+        "cell_right": network.edge_cells[:, 1],
+        u.column("length"): edge_lengths(network),
+        u.column("tension"): np.asarray(edge_tension),
+    }
 
 
 def tissue_row(result, *, frame=0, time=None):

@@ -319,15 +319,7 @@ def truth_tables(frame: Frame, *, frame_index=0):
     cells = pd.DataFrame({"frame": frame_index, "cell": np.arange(net.n_cells),
                           "label": np.arange(net.n_cells) + 1}
                          | export.cell_columns(net, t.pressure, t.stress, cell_tension=t.tension))
-    edges = pd.DataFrame({
-        "frame": frame_index,
-        "edge": np.arange(net.n_edges),
-        "srce": net.edges[:, 0],
-        "trgt": net.edges[:, 1],
-        "cell_left": net.edge_cells[:, 0],
-        "cell_right": net.edge_cells[:, 1],
-        "tension_sim": t.edge_tension,
-    })
+    edges = pd.DataFrame({"frame": frame_index} | export.edge_columns(net, t.edge_tension))
     vertices = pd.DataFrame({
         "frame": frame_index,
         "vertex": np.arange(net.n_vertices),
