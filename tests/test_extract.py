@@ -38,6 +38,7 @@ from tests.networks import window_network
 from tfminfer import CellNetwork, InputError, spv
 from tfminfer._crack_trace import trace_loops
 from tfminfer.extract import ExtractionReport, extract_network
+from tfminfer.inference import vertex_system
 from tfminfer.network import Outside, cell_areas, cell_polygons, edge_lengths, minimum_image
 from tfminfer.raster import label_image
 
@@ -734,16 +735,17 @@ def test_outline_tolerance_follows_a_curved_colony_edge():
 
 
 def test_medium_edges_fit_the_inference():
-    from tfminfer.inference import _medium_edges
-
     labels = np.zeros((30, 30), dtype=int)
     labels[5:25, 3:15] = 1
     labels[5:25, 15:27] = 2
     labels[:5, 3:27] = 3
     net, rep = extract_network(labels, pixel_size=0.5)
     medium = net.medium_edges
-    assert (_medium_edges(net, None) == medium).all()  # outside=None reads edge_outside
-    assert (_medium_edges(net, medium) == medium).all()
+    # outside=None reads edge_outside; the same mask passed explicitly changes nothing.
+    default = vertex_system(net)
+    assert (default.medium == medium).all()
+    assert (default.uncertain == net.uncertain).all() and net.uncertain.any()
+    assert (vertex_system(net, outside=medium).medium == medium).all()
     border = rep.border_edges
     assert border.any() and not (medium & border).any()
 

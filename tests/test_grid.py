@@ -14,10 +14,12 @@ def test_centres_and_conversions_follow_the_image_convention():
     np.testing.assert_allclose(y, 2.0 + (np.arange(3) + 0.5) * 0.5)
     rows, cols = np.meshgrid(np.arange(3), np.arange(4), indexing="ij")
     px, py = g.to_physical(rows, cols)
-    np.testing.assert_allclose(px[0], x) and np.testing.assert_allclose(py[:, 0], y)
+    np.testing.assert_allclose(px[0], x)
+    np.testing.assert_allclose(py[:, 0], y)
     # The same as the rasteriser's pixel convention, and an exact round trip.
     rx, ry = raster.pixel_to_physical(rows, cols, pixel_size=0.5, origin=(-1.0, 2.0))
-    np.testing.assert_array_equal(px, rx) and np.testing.assert_array_equal(py, ry)
+    np.testing.assert_array_equal(px, rx)
+    np.testing.assert_array_equal(py, ry)
     back = g.to_index(px, py)
     np.testing.assert_allclose(back[0], rows, atol=1e-12)
     np.testing.assert_allclose(back[1], cols, atol=1e-12)
@@ -48,9 +50,20 @@ def test_coverage_of_a_periodic_box_that_is_not_a_whole_number_of_elements():
     ({"spacing": 0.0}, "grid spacing must be a positive"),
     ({"spacing": True}, "grid spacing must be a positive"),
     ({"origin": (0.0, np.nan)}, "grid origin must be two finite"),
-    ({"shape": (2, -1)}, "grid shape must be two integers"),
+    ({"shape": (2, -1)}, "grid shape must be"),
+    ({"shape": (2.5, 3)}, "grid shape must be"),
+    ({"shape": 3}, "grid shape must be two integers"),
+    ({"period": (-1.0, 2.0)}, "grid period must be two positive"),
+    ({"period": "ab"}, "grid period must be two finite"),
 ])
 def test_bad_grids_are_refused(kwargs, match):
     args = {"origin": (0.0, 0.0), "spacing": 1.0, "shape": (2, 2)} | kwargs
     with pytest.raises(InputError, match=match):
         Grid(**args)
+
+
+def test_bad_centres_and_factors_are_refused():
+    with pytest.raises(InputError, match="non-empty 1-D"):
+        Grid.from_centres([], [], 1.0)
+    with pytest.raises(InputError, match="factor must be a positive integer"):
+        Grid((0.0, 0.0), 1.0, (4, 4)).coarsened(0)

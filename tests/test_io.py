@@ -25,13 +25,16 @@ from tfminfer.io import (
 
 def test_map_tiff_is_calibrated_and_byte_stable(tmp_path):
     stack = np.random.default_rng(0).random((2, 4, 5))
-    a = write_map_tiff(tmp_path / "a.tif", stack, pixel_size=0.5, unit="um", quantity="pressure")
-    b = write_map_tiff(tmp_path / "b.tif", stack, pixel_size=0.5, unit="um", quantity="pressure")
+    quantity = "pressure [nN/µm]"
+    a = write_map_tiff(tmp_path / "a.tif", stack, pixel_size=0.5, unit="um", quantity=quantity)
+    b = write_map_tiff(tmp_path / "b.tif", stack, pixel_size=0.5, unit="um", quantity=quantity)
     assert a.read_bytes() == b.read_bytes()
     with tifffile.TiffFile(a) as tif:
         data = tif.asarray()
         res = tif.pages[0].tags["XResolution"].value
         assert tif.imagej_metadata["unit"] == "micron"
+        # The quantity and its unit (non-ASCII included) survive in ImageJ's Info.
+        assert tif.imagej_metadata["Info"] == f"tfminfer per-cell map: {quantity}"
     assert data.dtype == np.float32 and data.shape == (2, 4, 5)
     assert res[0] / res[1] == pytest.approx(2.0)
 

@@ -172,3 +172,14 @@ def test_a_curvature_no_arc_can_have_is_refused():
         _bulged(2.5)
     with pytest.raises(InputError, match="edge_curvatures must be"):
         _bulged(np.nan)
+
+
+@pytest.mark.parametrize("codes", [["unknown"] * 8, [7] * 8, [1.7] * 8])
+def test_side_outside_and_edge_outside_take_outside_codes_only(codes):
+    net = two_squares()
+    with pytest.raises(InputError, match="must hold Outside codes"):
+        CellNetwork.from_polygons(net.vertices, [0, 4, 8], [0, 1, 4, 3, 1, 2, 5, 4],
+                                  side_outside=codes)
+    with pytest.raises(InputError, match="must hold Outside codes"):
+        CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
+                    net.cell_vertices, net.cell_edges, edge_outside=codes[:7])

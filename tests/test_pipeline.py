@@ -229,7 +229,7 @@ def test_the_three_steps_are_run_and_the_cli_flags_map_to_options(physical_input
                                           options=options)
     assert experiment.labels.shape[0] == 3 and len(experiment.fields) == 3
     assert not experiment.segmented and experiment.coarsening_factor is None
-    results = pipeline.analyse(experiment, options)
+    results = pipeline.analyse(experiment, options=options)
     assert len(results.frames) == 3 and set(results.cells["frame"]) == {0, 1, 2}
     pipeline.write_results(results, tmp_path / "steps", experiment=experiment, options=options)
     pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "run",
@@ -242,7 +242,10 @@ def test_the_three_steps_are_run_and_the_cli_flags_map_to_options(physical_input
             "--pixel-size", str(px), "--regularization", "none", "--no-figures", "--quiet"]
     assert main([*args, "--out", str(tmp_path / "sign"), "--traction-sign", "-1"]) == 0
     assert main([*args, "--out", str(tmp_path / "flag"), "--substrate-on-cells"]) == 0
-    capsys.readouterr()
+    with pytest.raises(SystemExit):  # contradictory sign flags are refused by the parser
+        main([*args, "--out", str(tmp_path / "both"), "--traction-sign", "1",
+              "--substrate-on-cells"])
+    assert "not allowed with argument" in capsys.readouterr().err
     flipped = pd.read_csv(tmp_path / "sign" / "cells.csv")
     assert flipped.equals(pd.read_csv(tmp_path / "flag" / "cells.csv"))
     plain = pd.read_csv(tmp_path / "run" / "cells.csv")
@@ -259,7 +262,18 @@ def test_the_three_steps_are_run_and_the_cli_flags_map_to_options(physical_input
     ({"pixel_size": 1, "grid": -1.0}, "grid must be a positive"),
     ({"pixel_size": 1, "offset": (1.0, np.nan)}, "offset must be two finite"),
     ({"pixel_size": 1, "figures": "no"}, "figures must be True or False"),
+    ({"pixel_size": 1, "regularization": "bogus"}, "regularization must be one of"),
+    ({"pixel_size": 1, "regularization": -1.0}, "regularization must be a finite number"),
+    ({"pixel_size": 1, "prior": "bogus"}, "prior must be one of"),
+    ({"pixel_size": 1, "traction_units": 5}, "traction_units must be a unit name"),
+    ({"pixel_size": 1, "medium_reach": -2.0}, "medium_reach must be a finite number >= 0"),
 ])
 def test_options_are_checked_once(kwargs, match):
     with pytest.raises(InputError, match=match):
         Options(**kwargs)
+
+
+def test_options_are_keyword_only_and_record_integers():
+    with pytest.raises(TypeError):
+        Options(0.5)  # options are keyword-only
+    assert Options(pixel_size=0.5, traction_sign=-1.0).parameters()["traction_sign"] == -1

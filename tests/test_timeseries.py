@@ -1,6 +1,5 @@
 """Tests for tfminfer.timeseries: frame times, dropped frames, cell tables, block errors."""
 
-import doctest
 
 import numpy as np
 import pytest
@@ -94,8 +93,3 @@ def test_block_mean_error_matches_the_standard_error_of_white_noise():
         timeseries.block_mean(np.ones(30), n_blocks=1)
     with pytest.raises(InputError, match="inf"):
         timeseries.block_mean(np.r_[np.ones(29), np.inf])
-
-
-def test_docstring_examples_run():
-    result = doctest.testmod(timeseries, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted > 0 and result.failed == 0

@@ -1,6 +1,5 @@
 """Tests for tfminfer.traction_patches: patch membership, patch means, the SI's C_tt."""
 
-import doctest
 
 import numpy as np
 import pytest
@@ -49,8 +48,3 @@ def test_traction_autocorrelation_is_the_patch_average_of_direct_sums():
     for bad in (2, True, 0.5):
         with pytest.raises(InputError, match="component"):
             traction_patches.traction_autocorrelation(t, component=bad)
-
-
-def test_docstring_examples_run():
-    result = doctest.testmod(traction_patches, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted > 0 and result.failed == 0

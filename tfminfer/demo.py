@@ -33,6 +33,9 @@ from tfminfer.tracking import match_labels
 
 __all__ = ["DemoReport", "agreement", "run_demo"]
 
+#: Motility of both tissues: the literature values in CASES are for these, whatever the
+#: library's defaults.
+MOTILITY = {"v0": 0.1, "dr": 1.0}
 CASES = {
     # name: (p0, what the literature reports for v0 = 0.1, dr = 1)
     "solid": (3.6, "solid: q ~ 3.81 whatever p0; D_eff <~ 1e-3 once aged (~1500 time "
@@ -108,7 +111,7 @@ def run_demo(*, out="tfminfer-demo", seed=2017, n_cells=400, relax_steps=2000,
     out = Path(out)
     report = DemoReport(out=out)
     for k, (name, (p0, expected)) in enumerate(CASES.items()):
-        params = spv.Params(p0=p0, v0=0.1, dr=1.0, dt=0.01)
+        params = spv.Params(p0=p0, **MOTILITY)
         state = spv.init(n_cells, params, rng=[seed, k])
         state = spv.run(state, params, relax_steps, progress=progress)
         state = spv.simulate(state, params, steps, out=out / name, save_every=save_every,

@@ -123,8 +123,9 @@ def extract_network(
     pixel_size : float
         Side of a square pixel [length]; corner ``(r, c)`` of the pixel grid is
         at ``(x, y) = (c, r) * pixel_size``.
-    length_unit : str
-        Unit of ``pixel_size``, stored as the network's ``length_unit``.
+    length_unit : {"um", "sim"}
+        Unit of ``pixel_size`` (µm, or simulation units), stored as the
+        network's ``length_unit`` (:mod:`tfminfer.units`).
     periodic : bool
         The image is one period of a periodic tissue: the lattice wraps and
         the network gets ``box = (nx, ny) * pixel_size``. Every edge must be

@@ -58,21 +58,28 @@ class Grid:
         put(self, "origin", _checks.finite_pair(self.origin, "grid origin", unit="length"))
         put(self, "spacing", _checks.positive_float(self.spacing, "grid spacing", unit="length"))
         try:
-            ny, nx = (int(s) for s in self.shape)
+            ny, nx = self.shape
+            ny = _checks.positive_int(ny, "grid shape", minimum=0)
+            nx = _checks.positive_int(nx, "grid shape", minimum=0)
         except (TypeError, ValueError):
-            raise InputError(f"grid shape must be two integers (ny, nx); got {self.shape!r}") \
-                from None
-        if ny < 0 or nx < 0:
-            raise InputError(f"grid shape must be two integers >= 0 (ny, nx); got {self.shape!r}")
+            raise InputError(f"grid shape must be two integers >= 0 (ny, nx); got "
+                             f"{self.shape!r}") from None
         put(self, "shape", (ny, nx))
         if self.period is not None:
-            put(self, "period", tuple(float(p) for p in self.period))
+            px, py = _checks.finite_pair(self.period, "grid period", unit="length")
+            if px <= 0 or py <= 0:
+                raise InputError(f"grid period must be two positive lengths (Lx, Ly); got "
+                                 f"{self.period!r}")
+            put(self, "period", (px, py))
 
     @classmethod
     def from_centres(cls, x, y, spacing, *, period=None) -> Grid:
         """The grid whose element centres are ``x (nx,)`` and ``y (ny,)`` at ``spacing``."""
         h = _checks.positive_float(spacing, "spacing", unit="length")
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        if x.ndim != 1 or y.ndim != 1 or x.size == 0 or y.size == 0:
+            raise InputError(f"element centres must be two non-empty 1-D arrays x (nx,), y (ny,); "
+                             f"got shapes {x.shape} and {y.shape}")
         return cls((float(x[0] - h / 2), float(y[0] - h / 2)), h, (y.size, x.size), period)
 
     @property
@@ -137,6 +144,7 @@ class Grid:
 
     def coarsened(self, factor: int) -> Grid:
         """The grid of ``factor x factor`` blocks of elements (trailing partial blocks dropped)."""
+        factor = _checks.positive_int(factor, "factor")
         ny, nx = self.shape
         return Grid(self.origin, self.spacing * factor, (ny // factor, nx // factor), self.period)
 

@@ -48,7 +48,7 @@ from tfminfer import stress as st
 from tfminfer.errors import InputError
 from tfminfer.forcebalance import edge_pieces, grid_operator, vertex_element, vertex_operator
 from tfminfer.grid import Grid
-from tfminfer.network import CellNetwork, cell_areas
+from tfminfer.network import CellNetwork, Outside, cell_areas, cells_beside
 from tfminfer.raster import cells_on_grid
 from tfminfer.traction import TractionField
 
@@ -64,6 +64,9 @@ __all__ = [
 
 TENSION_MODELS = ("cell", "edge")
 METHODS = ("lsmr", "direct", "pinv")
+PRIORS = ("smooth", "ridge")
+#: Rules that choose the regularisation weight (see :func:`solve`).
+WEIGHT_RULES = ("gcv", "lcurve", "auto")
 #: Largest number of unknowns for which exact standard errors, rank and
 #: condition number come from a dense eigen-decomposition by default.
 DENSE_LIMIT = 1200
@@ -137,23 +140,32 @@ def _check_network(network):
         raise InputError("the network has no cells")
 
 
-def _medium_edges(network, outside):
-    """Edges with the medium beyond them: the network's own ``edge_outside`` unless overridden."""
-    on_outside = (network.edge_cells == -1).any(axis=1)
+def _outside_codes(network, outside):
+    """What lies beyond each edge, ``(E,)`` :class:`Outside` codes: the network's own
+    ``edge_outside`` unless ``outside`` overrides it."""
     if outside is None:
-        return network.medium_edges
+        return network.edge_outside
+    outer = network.edge_outside != Outside.INTERIOR
     if isinstance(outside, str):
-        if outside == "medium":
-            return on_outside.copy()
-        if outside == "unknown":
-            return np.zeros(network.n_edges, dtype=bool)
-        raise InputError(f"outside must be None (the network's edge_outside), 'medium', "
-                         f"'unknown' or a boolean array per edge; got {outside!r}")
-    medium = np.asarray(outside, dtype=bool)
-    if medium.shape != (network.n_edges,):
-        raise InputError(f"outside as an array must have shape ({network.n_edges},), True where "
-                         f"an edge borders the medium; got {medium.shape}")
-    return medium & on_outside
+        if outside not in ("medium", "unknown"):
+            raise InputError(f"outside must be None (the network's edge_outside), 'medium', "
+                             f"'unknown' or a boolean array per edge; got {outside!r}")
+        medium = np.full(network.n_edges, outside == "medium")
+    else:
+        medium = np.asarray(outside)
+        if medium.shape != (network.n_edges,) or medium.dtype != bool:
+            raise InputError(f"outside as an array must be booleans of shape "
+                             f"({network.n_edges},), True where an edge borders the medium; "
+                             f"got {medium.dtype} of shape {medium.shape}")
+    codes = np.where(medium, Outside.MEDIUM, Outside.UNKNOWN).astype(np.int8)
+    return np.where(outer, codes, Outside.INTERIOR).astype(np.int8)
+
+
+def _medium_and_unknown(network, outside):
+    """Medium edges, unknown-outside edges and the cells beside the latter (uncertain)."""
+    codes = _outside_codes(network, outside)
+    unknown = codes == Outside.UNKNOWN
+    return codes == Outside.MEDIUM, unknown, cells_beside(network, unknown)
 
 
 def _column_map(network, tension_model):
@@ -175,15 +187,6 @@ def _column_map(network, tension_model):
         kind = np.array(["pressure"] * c + ["tension"] * c)
         index = np.concatenate([np.arange(c), np.arange(c)])
     return cmap, kind, index
-
-
-def _unknown_outside(network, medium):
-    """Edges on an unknown outside (beyond the field of view) and the cells beside them."""
-    unknown = (network.edge_cells == -1).any(axis=1) & ~medium
-    cells = network.edge_cells[unknown].ravel()
-    uncertain = np.zeros(network.n_cells, dtype=bool)
-    uncertain[cells[cells >= 0]] = True
-    return unknown, uncertain
 
 
 def vertex_system(network: CellNetwork, vertex_tractions=None, *, tension_model="cell",
@@ -208,8 +211,7 @@ def vertex_system(network: CellNetwork, vertex_tractions=None, *, tension_model=
     ForceBalanceSystem
     """
     _check_network(network)
-    medium = _medium_edges(network, outside)
-    unknown, uncertain = _unknown_outside(network, medium)
+    medium, unknown, uncertain = _medium_and_unknown(network, outside)
     cmap, kind, index = _column_map(network, tension_model)
     if vertex_tractions is None:
         t = np.zeros((network.n_vertices, 2))
@@ -275,8 +277,7 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     """
     _check_network(network)
     _check_field(network, field)
-    medium = _medium_edges(network, outside)
-    unknown, uncertain = _unknown_outside(network, medium)
+    medium, unknown, uncertain = _medium_and_unknown(network, outside)
     cmap, kind, index = _column_map(network, tension_model)
     grid = _grid_of(network, field)
     pieces = edge_pieces(network, grid)
@@ -493,7 +494,7 @@ def _prior_matrix(system, prior):
     if prior == "ridge":
         return sp.identity(n, format="csr")
     if prior != "smooth":
-        raise InputError(f"prior must be 'smooth' or 'ridge'; got {prior!r}")
+        raise InputError(f"prior must be one of {PRIORS}; got {prior!r}")
     net = system.network
     c = net.n_cells
     ec = net.edge_cells
@@ -915,8 +916,9 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         stderr_method=info["stderr_method"], rank=info["rank"],
         condition=info["condition"], gauge=info["gauge"], determined=info["determined"],
         uncertain=system.uncertain, regularization=info["regularization"], system=system,
-        parameters={"tension_model": tension_model, "outside": outside if isinstance(
-            outside, str) else "per edge", "medium_reach": system.diagnostics.get(
+        parameters={"tension_model": tension_model, "outside": (
+            "network edge_outside" if outside is None else outside if isinstance(outside, str)
+            else "per edge"), "medium_reach": system.diagnostics.get(
             "medium_reach"), "method": info["method"], "equilibrium": equilibrium,
             "uncertainty": uncertainty, "prior": prior if regularization is not None else None},
     )

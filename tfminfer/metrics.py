@@ -35,8 +35,11 @@ def r_squared(predicted, truth) -> float:
         1 for perfect agreement, 0 for predicting the mean, negative for worse;
         NaN when fewer than two pairs are finite or the truth does not vary.
     """
-    p = np.asarray(predicted, dtype=float).ravel()
-    t = np.asarray(truth, dtype=float).ravel()
+    try:
+        p = np.asarray(predicted, dtype=float).ravel()
+        t = np.asarray(truth, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise InputError("predicted and truth must be arrays of numbers") from None
     if p.shape != t.shape:
         raise InputError(f"predicted and truth must pair up; got {p.size} and {t.size} values")
     ok = np.isfinite(p) & np.isfinite(t)

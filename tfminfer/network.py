@@ -50,6 +50,7 @@ __all__ = [
     "CellNetwork",
     "Outside",
     "arc_lengths",
+    "cells_beside",
     "cell_areas",
     "cell_centroids",
     "cell_perimeters",
@@ -129,7 +130,7 @@ class CellNetwork:
         if self.edge_outside is None and outer is not None:
             put("edge_outside", np.where(outer, Outside.MEDIUM, Outside.INTERIOR).astype(np.int8))
         elif self.edge_outside is not None:
-            put("edge_outside", np.ascontiguousarray(self.edge_outside, dtype=np.int8))
+            put("edge_outside", _outside_codes(self.edge_outside, "edge_outside"))
         if self.edge_curvatures is None:
             put("edge_curvatures", np.zeros(len(self.edges), dtype=float))
         else:
@@ -252,10 +253,7 @@ class CellNetwork:
     @property
     def boundary(self) -> np.ndarray:
         """Cells with an outer edge (medium or unknown beyond it), ``(C,)`` bool."""
-        on_outside = np.zeros(self.n_cells, dtype=bool)
-        outer = self.edge_cells[self.edge_outside != Outside.INTERIOR]
-        on_outside[outer[outer >= 0]] = True
-        return on_outside
+        return cells_beside(self, self.edge_outside != Outside.INTERIOR)
 
     @property
     def medium_edges(self) -> np.ndarray:
@@ -265,10 +263,7 @@ class CellNetwork:
     @property
     def uncertain(self) -> np.ndarray:
         """Cells next to an unknown outside (beyond the field of view), ``(C,)`` bool."""
-        cells = self.edge_cells[self.edge_outside == Outside.UNKNOWN].ravel()
-        out = np.zeros(self.n_cells, dtype=bool)
-        out[cells[cells >= 0]] = True
-        return out
+        return cells_beside(self, self.edge_outside == Outside.UNKNOWN)
 
     @property
     def n_vertices(self) -> int:
@@ -366,7 +361,7 @@ class CellNetwork:
         edge_cells[inverse, side] = owner
         edge_outside = None
         if side_outside is not None:
-            codes = np.asarray(side_outside)
+            codes = _outside_codes(side_outside, "side_outside")
             if codes.shape != cv.shape:
                 raise InputError(f"side_outside must give one Outside code per polygon side, "
                                  f"shape {cv.shape}; got {codes.shape}")
@@ -436,6 +431,16 @@ class CellNetwork:
         return {"vertices": vertices, "edges": edges, "cells": cells}
 
 
+def _outside_codes(values, name):
+    """``values`` as int8 :class:`Outside` codes, refusing anything else."""
+    arr = np.asarray(values)
+    if arr.dtype.kind not in "iu" or not np.isin(arr, list(Outside)).all():
+        raise InputError(f"{name} must hold Outside codes (Outside.INTERIOR = 0, MEDIUM = 1, "
+                         f"UNKNOWN = 2); got dtype {arr.dtype} with values "
+                         f"{np.unique(arr)[:5].tolist()}")
+    return np.ascontiguousarray(arr, dtype=np.int8)
+
+
 def _next_in_cell(cell_offsets):
     """Index of the next corner of the same cell for every CSR position."""
     off = np.asarray(cell_offsets)
@@ -443,6 +448,20 @@ def _next_in_cell(cell_offsets):
     ends = off[1:] - 1
     idx[ends] = off[:-1]
     return idx
+
+
+def cells_beside(network: CellNetwork, edges) -> np.ndarray:
+    """Cells on either side of the selected edges, ``(C,)`` bool.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    edges : (E,) bool array_like
+    """
+    cells = network.edge_cells[np.asarray(edges, dtype=bool)].ravel()
+    out = np.zeros(network.n_cells, dtype=bool)
+    out[cells[cells >= 0]] = True
+    return out
 
 
 # ---------------------------------------------------------------- geometry

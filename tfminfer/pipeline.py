@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 
 from tfminfer import _checks, export, inference
 from tfminfer.errors import InputError
-from tfminfer.extract import extract_network
+from tfminfer.extract import ExtractionReport, extract_network
 from tfminfer.io import (
     read_segmentation,
     read_stack,
@@ -78,7 +78,7 @@ OUTSIDE = ("auto", "medium", "unknown")
 _MAPS = ("pressure", "tension", "sigma_n", "sigma_s")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Options:
     """Every option of an analysis, checked once; the CLI's flags map one to one.
 
@@ -110,6 +110,10 @@ class Options:
         ``"auto"``: what the extraction found (label 0 is the medium, the image
         border the unknown beyond the field of view); otherwise every outer
         edge is the medium, or every outer edge is unknown.
+    medium_reach : float, optional
+        Medium tractions within this distance [µm] of the tissue count for the
+        nearest tissue element (:func:`tfminfer.inference.grid_system`);
+        default five traction elements.
     tension_model, method, prior
         Passed to :func:`tfminfer.inference.infer`.
     regularization : None, float, "gcv", "lcurve" or "auto"
@@ -134,6 +138,7 @@ class Options:
     grid: float | None = None
     frame_interval: float | None = None
     outside: str = "auto"
+    medium_reach: float | None = None
     tension_model: str = "cell"
     method: str = "lsmr"
     regularization: object = "auto"
@@ -151,13 +156,27 @@ class Options:
             value = getattr(self, name)
             if value is not None:
                 put(self, name, _checks.positive_float(value, name, unit=unit))
-        if self.traction_sign not in (1, -1) or isinstance(self.traction_sign, bool):
+        if self.medium_reach is not None:
+            put(self, "medium_reach", _checks.nonnegative_float(self.medium_reach,
+                                                                "medium_reach", unit="µm"))
+        if isinstance(self.traction_sign, bool) or self.traction_sign not in (1, -1):
             raise InputError(f"traction_sign must be 1 or -1; got {self.traction_sign!r}")
+        put(self, "traction_sign", int(self.traction_sign))
+        if self.traction_units is not None and not isinstance(self.traction_units, str):
+            raise InputError(f"traction_units must be a unit name such as 'Pa' or 'kPa'; got "
+                             f"{self.traction_units!r}")
         if self.offset is not None:
             put(self, "offset", _checks.finite_pair(self.offset, "offset", unit="µm"))
         _checks.choice(self.outside, "outside", OUTSIDE)
         _checks.choice(self.tension_model, "tension_model", inference.TENSION_MODELS)
         _checks.choice(self.method, "method", inference.METHODS)
+        _checks.choice(self.prior, "prior", inference.PRIORS)
+        if isinstance(self.regularization, str):
+            _checks.choice(self.regularization, "regularization", inference.WEIGHT_RULES)
+        elif self.regularization is not None:
+            put(self, "regularization", _checks.nonnegative_float(
+                self.regularization, "regularization", fix="give a weight >= 0, None, "
+                f"or one of {', '.join(inference.WEIGHT_RULES)}"))
         _checks.flag(self.trust_pickle, "trust_pickle")
         _checks.flag(self.figures, "figures")
 
@@ -169,7 +188,8 @@ class Options:
             "traction_grid_step_px": self.traction_grid_step,
             "offset_um": None if self.offset is None else list(self.offset),
             "grid_um": self.grid, "frame_interval_s": self.frame_interval,
-            "outside": self.outside, "tension_model": self.tension_model,
+            "outside": self.outside, "medium_reach_um": self.medium_reach,
+            "tension_model": self.tension_model,
             "method": self.method, "regularization": self.regularization, "prior": self.prior,
         }
 
@@ -192,8 +212,9 @@ class Experiment:
     traction_pixel_size : float or None
         Pixel size used for traction coordinates in pixels [µm]; None when
         the file's coordinates were physical.
-    coarsening_factor : int or None
-        Elements of the file per element of ``fields`` along each axis.
+    coarsening_factor : int, list of int or None
+        Elements of the file per element of ``fields`` along each axis (one
+        per frame when the frames' spacings differ).
     """
 
     labels: np.ndarray
@@ -201,7 +222,7 @@ class Experiment:
     inputs: list
     segmented: bool
     traction_pixel_size: float | None
-    coarsening_factor: int | None
+    coarsening_factor: int | list | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,7 +232,7 @@ class FrameResult:
     frame: int
     labels: np.ndarray
     network: CellNetwork
-    extraction: object
+    extraction: ExtractionReport
     field: TractionField
     inference: inference.Inference
     track_ids: np.ndarray
@@ -288,8 +309,11 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
             f"the image stack has {len(stack)} frame(s) but the traction input has "
             f"{len(fields)}; give one traction field per frame")
     used = fields[0].metadata.get("pixel_size_um")
-    factor = _coarsening_factor(fields[0], options.grid)
-    aligned = [coarsen(_shifted(f, options.offset), factor or 1) for f in fields]
+    factors = [_coarsening_factor(f, options.grid, source=f"frame {k}")
+               for k, f in enumerate(fields)]
+    aligned = [coarsen(_shifted(f, options.offset), factor or 1)
+               for f, factor in zip(fields, factors, strict=True)]
+    factor = factors[0] if len(set(factors)) == 1 else factors
     return Experiment(labels=stack, fields=aligned, inputs=[Path(images or labels)] +
                       [Path(p) for p in paths], segmented=images is not None,
                       traction_pixel_size=used, coarsening_factor=factor)
@@ -317,13 +341,13 @@ def _label_stack(labels, options):
     return read_segmentation(labels, trust=options.trust_pickle).labels[None]
 
 
-def _coarsening_factor(field, grid):
+def _coarsening_factor(field, grid, *, source):
     if grid is None:
         return None
     ratio = grid / field.element_size
     factor = int(round(ratio))
     if factor < 1 or abs(ratio - factor) > 1e-6 * ratio:
-        raise InputError(f"grid {grid:g} µm is not a whole multiple of the traction "
+        raise InputError(f"{source}: grid {grid:g} µm is not a whole multiple of the traction "
                          f"spacing {field.element_size:g} µm")
     return factor
 
@@ -364,15 +388,26 @@ def _shifted(field, offset):
 
 
 # ------------------------------------------------------------------------ analysis
-def analyse(experiment: Experiment, options: Options, *, progress=False) -> Results:
+def analyse(experiment: Experiment, *, options: Options, progress=False) -> Results:
     """Extract, infer and track every frame of an experiment.
 
     Warnings raised while a frame is analysed are re-issued with the frame's
     number in front.
 
+    Parameters
+    ----------
+    experiment : Experiment
+        From :func:`load_experiment`.
+    options : Options
+        The same options the experiment was loaded with.
+    progress : bool
+        Show a progress bar.
+
     Returns
     -------
     Results
+        Per-frame :class:`FrameResult` and the ``cells``, ``edges`` and
+        ``tissue`` tables (units in the column names).
     """
     tracks = track_labels(experiment.labels)
     frames, cells, edges, tissue = [], [], [], []
@@ -428,7 +463,8 @@ def analyse_frame(labels, field: TractionField, *, options: Options, frame=0, tr
     result = inference.infer(network, field,
                              outside=None if options.outside == "auto" else options.outside,
                              tension_model=options.tension_model, method=options.method,
-                             regularization=options.regularization, prior=options.prior)
+                             regularization=options.regularization, prior=options.prior,
+                             medium_reach=options.medium_reach)
     ids = (network.cell_ids if tracks is None
            else np.array([tracks.get(int(c), -1) for c in network.cell_ids]))
     return FrameResult(frame, np.asarray(labels), network, report, field, result, ids)
@@ -473,6 +509,17 @@ def write_results(results: Results, out, *, experiment: Experiment,
     repaired labels the results refer to), ``pressure.tif``, ``tension.tif``,
     ``sigma_n.tif``, ``sigma_s.tif`` (float32, NaN outside cells),
     ``stress_map_FFFF.png`` (with ``options.figures``) and ``metadata.json``.
+
+    Parameters
+    ----------
+    results : Results
+        From :func:`analyse`.
+    out : path
+        Output folder (created if missing).
+    experiment : Experiment
+        The experiment analysed: its inputs are hashed into ``metadata.json``.
+    options : Options
+        Recorded in ``metadata.json``; ``figures`` and ``pixel_size`` apply.
 
     Returns
     -------
@@ -533,11 +580,21 @@ def run(*, traction, out, options: Options, images=None, labels=None,
     """Load, analyse and write a whole experiment: :func:`load_experiment`,
     :func:`analyse`, :func:`write_results`.
 
+    Parameters
+    ----------
+    traction, images, labels
+        As in :func:`load_experiment`.
+    out : path
+        Output folder.
+    options : Options
+    progress : bool
+        Show progress bars.
+
     Returns
     -------
     RunReport
     """
     experiment = load_experiment(traction=traction, options=options, images=images,
                                  labels=labels, progress=progress)
-    results = analyse(experiment, options, progress=progress)
+    results = analyse(experiment, options=options, progress=progress)
     return write_results(results, out, experiment=experiment, options=options)

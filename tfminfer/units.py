@@ -66,7 +66,7 @@ class Units:
 
     @property
     def physical(self) -> bool:
-        return self is PHYSICAL
+        return self.key == PHYSICAL.key
 
     def label(self, quantity) -> str:
         """Unit of ``quantity`` for axes and metadata, e.g. ``"nN/µm"``."""

@@ -145,7 +145,7 @@ def read_segmentation(
         Missing or unreadable file, unknown format or kind, a pickled file
         without ``trust=True``, an image that is not 2-D or a 3-D stack (or
         their grey RGB), a float image with non-integer values or an integer
-        intensity image (use :func:`segment`), a ``_seg.npy`` without
+        intensity image (use :func:`tfminfer.segment.segment`), a ``_seg.npy`` without
         ``"masks"``, or an ambiguous binary image.
 
     Examples

@@ -86,7 +86,7 @@ def write_map_tiff(path, stack, *, pixel_size, unit, quantity) -> Path:
         [``unit``] per pixel.
     unit : {"um", "sim"}
     quantity : str
-        What the map holds, with its unit (``"pressure [nN/um]"``), written to ``Info``.
+        What the map holds, with its unit (``"pressure [nN/µm]"``), written to ``Info``.
 
     Returns
     -------

@@ -179,7 +179,7 @@ def read_traction(
     units : {"Pa", "kPa", "nN/um2", "sim"}, optional
         Unit of the tractions in the file. Default: the unit the file declares
         (unit-suffixed table headers such as ``tx_kPa``, the metadata of TIFFs
-        written by :func:`write_traction_tiff`), else Pa. kPa and nN/µm² are
+        written by :func:`tfminfer.io.write_traction_tiff`), else Pa. kPa and nN/µm² are
         multiplied by 1000; the result is stored in Pa. ``"sim"``: no conversion.
     pixel_size : float, optional
         Micrometres per pixel [µm/px] of the image the coordinates refer to.
