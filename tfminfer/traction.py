@@ -11,6 +11,8 @@ Conventions (see also the project's conventions page):
 
 * **Grid.** Element ``(iy, ix)`` is a square of side ``h = element_size``
   centred at ``(x[ix], y[iy])``; arrays are indexed ``[iy, ix]`` (row = y).
+  :attr:`TractionField.grid` is that element grid as a
+  :class:`tfminfer.grid.Grid`, the convention every grid in tfminfer shares.
   ``y`` grows downward (image convention, row 0 at the top), so ``ty > 0``
   points down the image.
 * **Sign.** ``(tx, ty)`` is the traction the tissue exerts ON the substrate;
