@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -51,6 +52,9 @@ CURVE_RUN = dict(n_cells=100, n_steps=1_000_000, relax_steps=5_000, sample_every
 A0 = dict(v0=(0.2,), p0=(3.6, 3.7, 3.8, 3.9, 4.0), a0=(0.8, 1.0, 1.2))  # all seeds
 DR01 = dict(v0=(0.2, 0.5, 1.0), p0=(3.4, 3.7, 4.0), dr=(0.1,))  # the paper's Fig 3 D_r
 LONG = dict(n_steps=500_000)  # the main grid over a 5x longer record
+T_MAIN = MAIN["n_steps"] * MAIN["dt"]  # record lengths, in time units
+T_LONG = LONG["n_steps"] * MAIN["dt"]
+T_CURVE = CURVE_RUN["n_steps"] * CURVE_RUN["dt"]
 
 
 def _spec(seed, **over):
@@ -264,68 +268,31 @@ def _seed_mean(table, keys=("v0", "p0")):
     return mean
 
 
-def report():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _load(pattern):
+    """The cached sweep tables matching ``pattern``, concatenated (empty if there are none)."""
     import pandas as pd
 
-    from tfminfer import plot, rheology
+    parts = [pd.read_csv(p) for p in sorted(CACHE.glob(pattern))]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
 
-    FIGS.mkdir(parents=True, exist_ok=True)
-    for old in FIGS.glob("rheology_*.png"):  # figures of an earlier design must not linger
-        old.unlink()
 
-    def load(pattern):
-        parts = [pd.read_csv(p) for p in sorted(CACHE.glob(pattern))]
-        return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
-
-    main = load("main_seed*.csv")
-    small = _seed_mean(main)
-    long = load(_long_name("*"))
-    partial_long = 0
+def _complete_long(long, small):
+    """The long-record table and 0, or an empty table and its row count if it is incomplete."""
     if not long.empty and long.groupby(["v0", "p0"]).ngroups < small.groupby(["v0", "p0"]).ngroups:
         # a grid still running would mix record lengths point by point: leave it out
-        partial_long, long = len(long), long.iloc[0:0]
-        print(f"the T = {LONG['n_steps'] * MAIN['dt']:g} grid is incomplete ({partial_long} "
-              "points): reported without it; rerun --stage sim to finish it", file=sys.stderr)
-    # correlation times come from the longest records there are
-    slow = _seed_mean(long) if not long.empty else small
-    figs = {}
+        print(f"the T = {T_LONG:g} grid is incomplete ({len(long)} points): reported without "
+              "it; rerun --stage sim to finish it", file=sys.stderr)
+        return long.iloc[0:0], len(long)
+    return long, 0
 
-    def save(fig, name):
-        path = FIGS / f"rheology_{name}.png"
-        fig.savefig(path, dpi=100, bbox_inches="tight")
-        plt.close(fig)
-        figs[name] = path.name
 
-    # (a) phase diagram
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
-    plot.phase_diagram(small, "q", ax=axs[0], cmap="viridis", label="shape index q")
-    plot.phase_diagram(small, "d_eff", ax=axs[1], cmap="magma", log=True,
-                       label=r"$D_\mathrm{eff}=D_s/D_0$")
-    axs[0].set_title("shape index q (dashed: q = 3.813)")
-    axs[1].set_title(r"$D_\mathrm{eff}$ (dashed: q = 3.813; hatched: fit $\leq 0$)")
-    save(fig, "phase")
+def _curve_runs():
+    """The cached curve runs at ``CURVE_P0``: their rows and their C_ss and C_tt curves.
 
-    # (b) normal stresses
-    fig, axs = plt.subplots(2, 3, figsize=(15, 8), layout="constrained")
-    for k, (col, title) in enumerate((("sigma_n_int", r"interaction $\sigma_n^{int}$"),
-                                      ("sigma_n_swim", r"swim $\sigma_n^{swim}$"),
-                                      ("sigma_n_total", r"total $\sigma_n$"))):
-        m = float(np.nanmax(np.abs(small[col])))
-        plot.phase_diagram(small, col, ax=axs[0, k], cmap="RdBu_r", vmin=-m, vmax=m,
-                           label=col)
-        axs[0, k].set_title(title + " (red contractile)")
-        shown = sorted(small.v0.unique())[::2]
-        p0s = sorted(small.p0.unique())
-        plot.curve(p0s, _curves(small, col, "v0", shown, p0s), ax=axs[1, k], xlabel="p0",
-                   ylabel=col, errors=_curves(small, f"{col}_se", "v0", shown, p0s))
-        axs[1, k].axhline(0, color="k", lw=0.7)
-    save(fig, "normal_stress")
+    Each row gains the 2 % times of the traction autocovariance (``None`` if not reached).
+    """
+    from tfminfer import rheology
 
-    # (c) C_ss curves and tau_m / eta_eff; (d) traction curves
     curves = {}
     traction_curves = {}
     curve_rows = []
@@ -343,17 +310,79 @@ def report():
                                            threshold=rheology.TRACTION_THRESHOLD)
             row[f"tau_{key}"] = ct.value if ct.reached else None
         curve_rows.append(row)
+    return curve_rows, curves, traction_curves
+
+
+def _save(fig, name, figs):
+    """Write ``fig`` as ``figures/rheology_<name>.png`` and record its file name in ``figs``."""
+    import matplotlib.pyplot as plt
+
+    path = FIGS / f"rheology_{name}.png"
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    figs[name] = path.name
+
+
+def _fig_phase(small):
+    """(a) The phase diagram: q and D_eff over (v0, p0)."""
+    import matplotlib.pyplot as plt
+
+    from tfminfer import plot
+
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
+    plot.phase_diagram(small, "q", ax=axs[0], cmap="viridis", label="shape index q")
+    plot.phase_diagram(small, "d_eff", ax=axs[1], cmap="magma", log=True,
+                       label=r"$D_\mathrm{eff}=D_s/D_0$")
+    axs[0].set_title("shape index q (dashed: q = 3.813)")
+    axs[1].set_title(r"$D_\mathrm{eff}$ (dashed: q = 3.813; hatched: fit $\leq 0$)")
+    return fig
+
+
+def _fig_normal_stress(small):
+    """(b) The three normal stresses: maps over (v0, p0) and curves against p0."""
+    import matplotlib.pyplot as plt
+
+    from tfminfer import plot
+
+    fig, axs = plt.subplots(2, 3, figsize=(15, 8), layout="constrained")
+    for k, (col, title) in enumerate((("sigma_n_int", r"interaction $\sigma_n^{int}$"),
+                                      ("sigma_n_swim", r"swim $\sigma_n^{swim}$"),
+                                      ("sigma_n_total", r"total $\sigma_n$"))):
+        m = float(np.nanmax(np.abs(small[col])))
+        plot.phase_diagram(small, col, ax=axs[0, k], cmap="RdBu_r", vmin=-m, vmax=m,
+                           label=col)
+        axs[0, k].set_title(title + " (red contractile)")
+        shown = sorted(small.v0.unique())[::2]
+        p0s = sorted(small.p0.unique())
+        plot.curve(p0s, _curves(small, col, "v0", shown, p0s), ax=axs[1, k], xlabel="p0",
+                   ylabel=col, errors=_curves(small, f"{col}_se", "v0", shown, p0s))
+        axs[1, k].axhline(0, color="k", lw=0.7)
+    return fig
+
+
+def _fig_viscosity(curves, slow, t_slow):
+    """(c) C_ss curves of the curve runs, and the tau_m and eta_eff maps."""
+    import matplotlib.pyplot as plt
+
+    from tfminfer import plot
+
     fig, axs = plt.subplots(1, 3, figsize=(16, 4.2), layout="constrained")
     if curves:
         plot.correlation_curves(curves, ax=axs[0], logx=True)
         axs[0].axhline(0.01, color="grey", ls=":", lw=0.8)
         axs[0].set_title(rf"$C_{{ss}}(\tau)/C_{{ss}}(0)$ at p0 = {CURVE_P0:g}")
-    t_slow = (LONG if not long.empty else MAIN)["n_steps"] * MAIN["dt"]
     plot.phase_diagram(slow, "tau_m", ax=axs[1], log=True, label=r"$\tau_m$")
     axs[1].set_title(rf"$\tau_m$, T = {t_slow:g} (hatched: not reached)")
     plot.phase_diagram(slow, "eta_eff", ax=axs[2], log=True, label=r"$\eta_\mathrm{eff}$")
     axs[2].set_title(rf"$\eta_\mathrm{{eff}}$, T = {t_slow:g} (hatched: not reached)")
-    save(fig, "viscosity")
+    return fig
+
+
+def _fig_traction_curves(traction_curves):
+    """(d) C_tt curves of the curve runs per frame: the paper's and the autocovariance."""
+    import matplotlib.pyplot as plt
+
+    from tfminfer import plot
 
     fig, axs = plt.subplots(2, 2, figsize=(11, 8), layout="constrained")
     for k, frame in enumerate(("euler", "lagrange")):
@@ -365,40 +394,63 @@ def report():
                 axs[j, k].axhline(0.02, color="grey", ls=":", lw=0.8)
             axs[j, k].set_title(f"{frame.capitalize()}, p0 = {CURVE_P0:g}: {what}",
                                 fontsize="medium")
-    save(fig, "traction_curves")
+    return fig
+
+
+def _fig_traction_maps(slow, t_slow):
+    """(d) The Eulerian and Lagrangian traction correlation times over (v0, p0)."""
+    import matplotlib.pyplot as plt
+
+    from tfminfer import plot
+
     fig, axs = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     for k, frame in enumerate(("euler", "lagrange")):
         plot.phase_diagram(slow, f"tau_traction_{frame}", ax=axs[k], log=True,
                            label=r"$\tau_{tt}$")
         axs[k].set_title(f"{frame.capitalize()} traction correlation time (2 %), "
                          f"T = {t_slow:g}", fontsize="medium")
-    save(fig, "traction_maps")
+    return fig
 
-    # (e) A0 at fixed mean area
-    a0 = load("a0_seed*.csv")
-    if not a0.empty:
-        fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
-        for ax, col in zip(axs, ("q", "sigma_n_int"), strict=True):
-            p0s, a0s = sorted(a0.p0.unique()), sorted(a0.a0.unique())
-            am = _seed_mean(a0, keys=("a0", "p0"))
-            plot.curve(p0s, _curves(am, col, "a0", a0s, p0s), ax=ax, xlabel="p0", ylabel=col,
-                       errors=_curves(am, f"{col}_se", "a0", a0s, p0s))
-            if col == "q":
-                ax.axhline(Q_STAR, color="k", ls="--", lw=0.8)
-            ax.set_title(f"{col}, v0 = {A0['v0'][0]:g}, mean cell area 1")
-        save(fig, "a0")
 
-    dr01 = load("dr0.1_seed*.csv")
-    if not dr01.empty:
-        dmean = _seed_mean(dr01)
-        fig, axs = plt.subplots(1, 3, figsize=(15, 3.9), layout="constrained")
-        for ax, col in zip(axs, ("sigma_n_int", "sigma_n_swim", "sigma_n_total"), strict=True):
-            p0s, v0s = sorted(dmean.p0.unique()), sorted(dmean.v0.unique())
-            plot.curve(p0s, _curves(dmean, col, "v0", v0s, p0s), ax=ax, xlabel="p0",
-                       ylabel=col, errors=_curves(dmean, f"{col}_se", "v0", v0s, p0s))
-            ax.axhline(0, color="k", lw=0.7)
-            ax.set_title(f"{col}, D_r = 0.1")
-        save(fig, "normal_stress_dr01")
+def _fig_a0(a0):
+    """(e) q and the interaction normal stress against p0, one curve per A0."""
+    import matplotlib.pyplot as plt
+
+    from tfminfer import plot
+
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+    for ax, col in zip(axs, ("q", "sigma_n_int"), strict=True):
+        p0s, a0s = sorted(a0.p0.unique()), sorted(a0.a0.unique())
+        am = _seed_mean(a0, keys=("a0", "p0"))
+        plot.curve(p0s, _curves(am, col, "a0", a0s, p0s), ax=ax, xlabel="p0", ylabel=col,
+                   errors=_curves(am, f"{col}_se", "a0", a0s, p0s))
+        if col == "q":
+            ax.axhline(Q_STAR, color="k", ls="--", lw=0.8)
+        ax.set_title(f"{col}, v0 = {A0['v0'][0]:g}, mean cell area 1")
+    return fig
+
+
+def _fig_normal_stress_dr01(dr01):
+    """(b') The normal stresses at D_r = 0.1 against p0, one curve per v0."""
+    import matplotlib.pyplot as plt
+
+    from tfminfer import plot
+
+    dmean = _seed_mean(dr01)
+    fig, axs = plt.subplots(1, 3, figsize=(15, 3.9), layout="constrained")
+    for ax, col in zip(axs, ("sigma_n_int", "sigma_n_swim", "sigma_n_total"), strict=True):
+        p0s, v0s = sorted(dmean.p0.unique()), sorted(dmean.v0.unique())
+        plot.curve(p0s, _curves(dmean, col, "v0", v0s, p0s), ax=ax, xlabel="p0",
+                   ylabel=col, errors=_curves(dmean, f"{col}_se", "v0", v0s, p0s))
+        ax.axhline(0, color="k", lw=0.7)
+        ax.set_title(f"{col}, D_r = 0.1")
+    return fig
+
+
+def _write_sweep_csv(main, dr01, a0, long):
+    """Write every sweep row to ``rheology_sweep.csv`` if under 200 KB; return whether it was."""
+    import pandas as pd
+
     # run settings are in the report's design table; the rows keep parameters and observables
     drop = ["n_cells", "relax_steps", "sample_every", "dt", "area"]
     parts = [main.assign(table="main")]
@@ -411,6 +463,38 @@ def report():
     keep_csv = len(csv_text.encode()) < 200_000
     if keep_csv:
         (DOCS / "rheology_sweep.csv").write_text(csv_text)
+    return keep_csv
+
+
+def report():
+    """Figures, ``rheology_sweep.csv`` and ``rheology.md`` from the cached runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    FIGS.mkdir(parents=True, exist_ok=True)
+    for old in FIGS.glob("rheology_*.png"):  # figures of an earlier design must not linger
+        old.unlink()
+    main = _load("main_seed*.csv")
+    small = _seed_mean(main)
+    long, partial_long = _complete_long(_load(_long_name("*")), small)
+    # correlation times come from the longest records there are
+    slow = _seed_mean(long) if not long.empty else small
+    t_slow = T_LONG if not long.empty else T_MAIN
+    figs = {}
+    _save(_fig_phase(small), "phase", figs)
+    _save(_fig_normal_stress(small), "normal_stress", figs)
+    curve_rows, curves, traction_curves = _curve_runs()
+    _save(_fig_viscosity(curves, slow, t_slow), "viscosity", figs)
+    _save(_fig_traction_curves(traction_curves), "traction_curves", figs)
+    _save(_fig_traction_maps(slow, t_slow), "traction_maps", figs)
+    a0 = _load("a0_seed*.csv")  # A0 at fixed mean area
+    if not a0.empty:
+        _save(_fig_a0(a0), "a0", figs)
+    dr01 = _load("dr0.1_seed*.csv")
+    if not dr01.empty:
+        _save(_fig_normal_stress_dr01(dr01), "normal_stress_dr01", figs)
+    keep_csv = _write_sweep_csv(main, dr01, a0, long)
     _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01, partial_long)
 
 
@@ -435,12 +519,21 @@ def _timing():
 
 def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
                   partial_long=0):
-    timing = _timing()
-    v0s, p0s = sorted(small.v0.unique()), sorted(small.p0.unique())
-    n_seeds = main.groupby(["v0", "p0"]).size()
-    T = MAIN["n_steps"] * MAIN["dt"]
-    T_curve = CURVE_RUN["n_steps"] * CURVE_RUN["dt"]
-    T_long = LONG["n_steps"] * MAIN["dt"]
+    """``rheology.md``: design, sections (a)-(e), files, and the summary of their verdicts."""
+    lines = (_report_intro(main, small, partial_long)
+             + _section_a(main, small, long, slow, figs)
+             + _section_b(main, small, dr01, figs)
+             + _section_c(main, small, curve_rows, long, slow, figs)
+             + _section_d(main, small, curve_rows, long, slow, figs)
+             + _section_e(a0, figs)
+             + _section_files(figs, keep_csv))
+    at = next(i for i, line in enumerate(lines) if line.startswith("## (a)"))
+    lines[at:at] = _summary("\n".join(lines))
+    (DOCS / "rheology.md").write_text("\n".join(lines) + "\n")
+
+
+def _report_intro(main, small, partial_long):
+    """Title, the design against the paper's, the error convention and the wall times."""
     L = []
     w = L.append
     w("# Rheology of the SPV: tfminfer against the paper\n")
@@ -448,13 +541,46 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
       "--stage report` to rebuild from the cache). Every number below is computed by that "
       "script from the simulations; the verdicts state their criterion.\n")
     if partial_long:
-        w(f"**Incomplete:** the T = {T_long:g} grid has only {partial_long} of its points, so "
+        w(f"**Incomplete:** the T = {T_LONG:g} grid has only {partial_long} of its points, so "
           "it is left out: the correlation times below come from the main record. Rerun "
           "`python synthetic/reproduce_paper.py` to finish it.\n")
     w("## Design and what is reduced against the paper\n")
+    w(_design_table(main, small))
+    w("")
+    w(f"Consequences: the records (T = {T_MAIN:g} and {T_LONG:g}) are up to 40x shorter than "
+      f"the paper's Fig 4 and SI runs, so (i) a correlation time is reported only if C/C(0) "
+      f"drops below its threshold within half the record (T/2; later lags average too few time "
+      f"origins), else *not reached* (n.r.): 'diverged' here means 'longer than T/2'; (ii) D_eff "
+      f"below ~1e-3 cannot be told from 0 (the caged MSD plateau dominates the fit); (iii) D_r"
+      f" = 1 instead of 0.1 on the normal-stress maps lowers the swim stress (swim pressure ∝ "
+      f"v0²/D_r for free particles), which is why D_r = 0.1 is run separately.\n")
+    w("The T = " + f"{T_LONG:g} grid and the curve runs use the seed-0 points' seeds: they "
+      "continue the seed-0 trajectories of the main grid (same initial state and noise), so "
+      "they test the record length, and are not extra samples.\n")
+    w("**Errors.** `a ± b`: mean over the seeds ± its standard error, taken as the larger of "
+      "the seed-to-seed standard error and the within-run block error "
+      "(`tfminfer.timeseries.block_mean`, 5 blocks) / sqrt(seeds). `x (k/n)`: only k of n "
+      "seeds reached the correlation time; x is the mean over those k.\n")
+    timing = _timing()
+    if timing:
+        w("Wall time of the simulations (2 worker processes on this 2-core machine):\n")
+        w(_md_table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timing.items()]))
+        total = sum(timing.values())
+        grid = [v for k, v in timing.items() if k.startswith("main grid")]
+        w(f"\nTotal ≈ {total / 60:.0f} min. A 10 x 10 sweep of 100-cell tissues over 10^5 steps "
+          + (f"each takes {grid[0] / 60:.1f} min here (target: about an hour or less)."
+             if grid else "was not timed.") + "\n")
+    return L
+
+
+def _design_table(main, small):
+    """The runs here against the paper's, one row per figure, as a Markdown table."""
+    v0s, p0s = sorted(small.v0.unique()), sorted(small.p0.unique())
+    n_seeds = main.groupby(["v0", "p0"]).size()
     seeds = (f"{int(n_seeds.min())} seed(s) per point" if n_seeds.min() == n_seeds.max()
              else f"{int(n_seeds.min())}–{int(n_seeds.max())} seeds per point")
-    w(_md_table(["", "paper", "here"], [
+    T, T_long = T_MAIN, T_LONG
+    return _md_table(["", "paper", "here"], [
         ["grid (Figs 1B, 3, 4; SI)", "≈ 10 x 10 (v0, p0)",
          f"{len(v0s)} v0 ({', '.join(f'{v:g}' for v in v0s)}) x {len(p0s)} p0 "
          f"({', '.join(f'{v:g}' for v in p0s)}), {seeds}"],
@@ -465,7 +591,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
          f"D_r = 0.1 on v0 {DR01['v0']} x p0 {DR01['p0']}, {len(SEEDS)} seeds, T = {T:g}"],
         ["Fig 4 (C_ss, tau_m, eta)", "100 cells, T = 40000, D_r = 1",
          f"the grid at T = {T_long:g} (seed 0) and T = {T:g} (all seeds); curves at "
-         f"p0 = {CURVE_P0:g}: T = {T_curve:g}"],
+         f"p0 = {CURVE_P0:g}: T = {T_CURVE:g}"],
         ["SI traction_corr", "100 cells, T = 10000, D_r = 1",
          f"the grid at T = {T_long:g} (seed 0) and T = {T:g}"],
         ["SI A0", "400 cells, T = 1000, v0 = 0.2",
@@ -476,32 +602,13 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
                                              f"dt = {MAIN['dt']}, sampled every "
                                              f"{MAIN['sample_every']} steps "
                                              f"({MAIN['sample_every'] * MAIN['dt']:g} time units)"]
-    ]))
-    w("")
-    w(f"Consequences: the records (T = {T:g} and {T_long:g}) are up to 40x shorter than the "
-      f"paper's Fig 4 and SI runs, so (i) a correlation time is reported only if C/C(0) drops "
-      f"below its threshold within half the record (T/2; later lags average too few time "
-      f"origins), else *not reached* (n.r.): 'diverged' here means 'longer than T/2'; (ii) D_eff "
-      f"below ~1e-3 cannot be told from 0 (the caged MSD plateau dominates the fit); (iii) D_r"
-      f" = 1 instead of 0.1 on the normal-stress maps lowers the swim stress (swim pressure ∝ "
-      f"v0²/D_r for free particles), which is why D_r = 0.1 is run separately.\n")
-    w("The T = " + f"{T_long:g} grid and the curve runs use the seed-0 points' seeds: they "
-      "continue the seed-0 trajectories of the main grid (same initial state and noise), so "
-      "they test the record length, and are not extra samples.\n")
-    w("**Errors.** `a ± b`: mean over the seeds ± its standard error, taken as the larger of "
-      "the seed-to-seed standard error and the within-run block error "
-      "(`tfminfer.timeseries.block_mean`, 5 blocks) / sqrt(seeds). `x (k/n)`: only k of n "
-      "seeds reached the correlation time; x is the mean over those k.\n")
-    if timing:
-        w("Wall time of the simulations (2 worker processes on this 2-core machine):\n")
-        w(_md_table(["stage", "seconds"], [[k, f"{v:.0f}"] for k, v in timing.items()]))
-        total = sum(timing.values())
-        grid = [v for k, v in timing.items() if k.startswith("main grid")]
-        w(f"\nTotal ≈ {total / 60:.0f} min. A 10 x 10 sweep of 100-cell tissues over 10^5 steps "
-          + (f"each takes {grid[0] / 60:.1f} min here (target: about an hour or less)."
-             if grid else "was not timed.") + "\n")
+    ])
 
-    # (a)
+
+def _section_a(main, small, long, slow, figs):
+    """(a) Phase boundary: where q crosses 3.813 against where D_eff vanishes."""
+    L = []
+    w = L.append
     w("## (a) Phase boundary: q = 3.813 versus D_eff (Fig 1B)\n")
     w("**Paper:** the boundary from q = 3.813 coincides with the vanishing of D_eff "
       "(Bi et al. 2016). Later work finds q* ≈ 3.813 to be a finite-activity crossover rather "
@@ -509,7 +616,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
       "1e-3 needs ≥ 1e5 steps.\n")
     # q from all seeds; D_eff from the longest record, where 1e-3 is best resolved
     rows, agree = [], []
-    for v0 in v0s:
+    for v0 in sorted(small.v0.unique()):
         sel = small[small.v0 == v0].sort_values("p0")
         dsel = slow[slow.v0 == v0].sort_values("p0")
         pq = _crossing(sel.p0, sel.q, Q_STAR)
@@ -519,21 +626,26 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
                      _fmt(dsel.d_eff.min(), ".2g"), _fmt(dsel.d_eff.max(), ".2g")])
         if pq and pd3:
             agree.append((v0, pq[-1], pd3[-1]))
-    t_d = T_long if not long.empty else T
-    w(_md_table(["v0", f"p0 at q = 3.813 (T = {T:g})", f"p0 at D_eff = 1e-3 (T = {t_d:g})",
+    t_d = T_LONG if not long.empty else T_MAIN
+    w(_md_table(["v0", f"p0 at q = 3.813 (T = {T_MAIN:g})", f"p0 at D_eff = 1e-3 (T = {t_d:g})",
                  "p0 at D_eff = 1e-2", "min D_eff", "max D_eff"], rows))
     w("\n(– : no crossing inside the p0 range; several numbers: the curve crosses several "
       "times, i.e. it is not monotonic in p0 within the noise.) q per point:\n")
     w(_grid_table(main, "q", ".4f"))
-    w("\nD_eff per point (T = " + f"{T:g}, ± seed standard error):\n")
+    w("\nD_eff per point (T = " + f"{T_MAIN:g}, ± seed standard error):\n")
     w(_grid_table(main, "d_eff", ".2g"))
     if not long.empty:
-        w(f"\nD_eff per point (T = {T_long:g}, seed 0):\n")
+        w(f"\nD_eff per point (T = {T_LONG:g}, seed 0):\n")
         w(_grid_table(long, "d_eff", ".2g"))
     w(f"\n![phase]({'figures/' + figs['phase']})\n")
     w("**Verdict:** " + _verdict_a(small, slow, rows, agree) + "\n")
+    return L
 
-    # (b)
+
+def _section_b(main, small, dr01, figs):
+    """(b) Normal stresses on the D_r = 1 grid and, if run, at the paper's D_r = 0.1."""
+    L = []
+    w = L.append
     w("## (b) Normal stresses (Fig 3, SI int_swim)\n")
     w("**Paper:** interaction normal stress contractile (> 0) in solid and liquid, much larger "
       "in the solid; swim stress extensile (< 0), negligible in the solid, significant in the "
@@ -547,7 +659,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
     w("**Verdict (D_r = 1 grid):** " + _verdict_b(small) + "\n")
     if not dr01.empty:
         dmean = _seed_mean(dr01)
-        w(f"### The paper's D_r = 0.1 ({dr01.seed.nunique()} seeds, T = {T:g}, 100 cells)\n")
+        w(f"### The paper's D_r = 0.1 ({dr01.seed.nunique()} seeds, T = {T_MAIN:g}, 100 cells)\n")
         w("The swim stress uses a lag 10/D_r = 100, a tenth of the record: fewer independent "
           "windows, larger errors.\n")
         for col in ("q", "d_eff", "sigma_n_int", "sigma_n_swim", "sigma_n_total"):
@@ -556,8 +668,13 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
             w("")
         w(f"![normal dr0.1]({'figures/' + figs['normal_stress_dr01']})\n")
         w("**Verdict (D_r = 0.1):** " + _verdict_b(dmean) + "\n")
+    return L
 
-    # (c)
+
+def _section_c(main, small, curve_rows, long, slow, figs):
+    """(c) Shear-stress correlations: tau_m and eta_eff, and the record-length check."""
+    L = []
+    w = L.append
     w("## (c) Shear-stress correlations, tau_m and eta_eff (Fig 4)\n")
     w("**Paper:** C_ss decays in the liquid, slows toward the transition and is frozen in the "
       "solid; tau_m (1 % of C_ss(0)) and the Green-Kubo eta_eff grow toward the transition and "
@@ -571,8 +688,8 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
                       _fmt(r['tau_traction_euler']) if r['tau_traction_euler_reached'] else "n.r.",
                       _fmt(r['tau_traction_lagrange']) if r['tau_traction_lagrange_reached']
                       else "n.r."] for r in curve_rows]))
-        w(f"\n(curve runs: T = {T_curve:g}, one seed)\n")
-    for tab, what in ((slow, f"T = {T_long:g}, seed 0"), (main, f"T = {T:g}, all seeds")):
+        w(f"\n(curve runs: T = {T_CURVE:g}, one seed)\n")
+    for tab, what in ((slow, f"T = {T_LONG:g}, seed 0"), (main, f"T = {T_MAIN:g}, all seeds")):
         if tab is slow and long.empty:
             continue
         src = long if tab is slow else main
@@ -584,39 +701,55 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
     w(f"![viscosity]({'figures/' + figs['viscosity']})\n")
     w("**Verdict:** " + _verdict_c(_main_q(slow, small), curve_rows) + "\n")
     if not long.empty:
-        w(f"### Record-length check: T = {T:g} versus T = {T_long:g} (seed 0, every point)\n")
-        w("If 'not reached' were only the record length, the longer runs would reach it; "
-          "where tau_m grows with T the 1 % level sits in the noise of C/C(0). Points whose "
-          "status changes with the record:\n")
-        rows = _long_check(main, long)
-        w(_md_table(["v0", "p0", f"q ({T:g} / {T_long:g})", "D_eff", "tau_m", "tau_tt Lagrange",
-                     "tau_tt Euler"], rows) if rows else "(none)")
-        w("")
-        w("**Record length:** " + _verdict_long(main, long) + "\n")
+        L += _record_length_check(main, long)
+    return L
 
-    # (d)
+
+def _record_length_check(main, long):
+    """(c) The points whose correlation-time status changes from T_MAIN to T_LONG."""
+    L = []
+    w = L.append
+    w(f"### Record-length check: T = {T_MAIN:g} versus T = {T_LONG:g} (seed 0, every point)\n")
+    w("If 'not reached' were only the record length, the longer runs would reach it; "
+      "where tau_m grows with T the 1 % level sits in the noise of C/C(0). Points whose "
+      "status changes with the record:\n")
+    rows = _long_check(main, long)
+    w(_md_table(["v0", "p0", f"q ({T_MAIN:g} / {T_LONG:g})", "D_eff", "tau_m", "tau_tt Lagrange",
+                 "tau_tt Euler"], rows) if rows else "(none)")
+    w("")
+    w("**Record length:** " + _verdict_long(main, long) + "\n")
+    return L
+
+
+def _curve_time(r, key, reached=None):
+    """A curve run's correlation time ``key`` as text, "n.r." where it was not reached."""
+    if reached is not None and not bool(r[reached]):
+        return "n.r."
+    v = r.get(key)
+    return "n.r." if v is None or not np.isfinite(v) else f"{v:.3g}"
+
+
+def _section_d(main, small, curve_rows, long, slow, figs):
+    """(d) Traction autocorrelation times, Eulerian against Lagrangian."""
+    L = []
+    w = L.append
     w("## (d) Traction autocorrelation, Eulerian vs Lagrangian (SI traction_corr)\n")
     w("**Paper:** C_tt(tau) = <t_x(t0) t_x(t0+tau)> of patch-averaged x tractions (7 patches, "
       "R = 0.1 L, no mean removed); its 2 % time grows toward the solid and diverges deep in "
       "it, more clearly in the Lagrangian frame, where the Eulerian frame has a second time "
       "scale from cells crossing the patch. The sweep uses exactly this estimator "
       "(`tfminfer.traction_patches.traction_autocorrelation`).\n")
-    src, what = (long, f"T = {T_long:g}, seed 0") if not long.empty else (main, f"T = {T:g}")
+    src, what = ((long, f"T = {T_LONG:g}, seed 0") if not long.empty
+                 else (main, f"T = {T_MAIN:g}"))
     for frame in ("euler", "lagrange"):
         w(f"`tau_traction_{frame}` ({what}):\n")
         w(_grid_table(src, f"tau_traction_{frame}", ".3g",
                       reached=f"tau_traction_{frame}_reached"))
         w("")
     if curve_rows:
-        w(f"Curve runs at p0 = {CURVE_P0:g} (T = {T_curve:g}): 2 % time of the paper's C_tt "
+        w(f"Curve runs at p0 = {CURVE_P0:g} (T = {T_CURVE:g}): 2 % time of the paper's C_tt "
           "and, for comparison, of the autocovariance (each patch series' mean removed):\n")
-
-        def g(r, key, reached=None):
-            if reached is not None and not bool(r[reached]):
-                return "n.r."
-            v = r.get(key)
-            return "n.r." if v is None or not np.isfinite(v) else f"{v:.3g}"
-
+        g = _curve_time
         w(_md_table(["v0", "q", "Euler, paper", "Lagrange, paper", "Euler, mean removed",
                      "Lagrange, mean removed"],
                     [[f"{r['v0']:g}", f"{r['q']:.4f}",
@@ -627,8 +760,13 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
     w(f"![traction curves]({'figures/' + figs['traction_curves']})\n")
     w(f"![traction maps]({'figures/' + figs['traction_maps']})\n")
     w("**Verdict:** " + _verdict_d(_main_q(slow, small)) + "\n")
+    return L
 
-    # (e)
+
+def _section_e(a0, figs):
+    """(e) q and the interaction normal stress at three A0 values."""
+    L = []
+    w = L.append
     w("## (e) A0 does not affect the transition (SI A0)\n")
     w("**Paper:** at v0 = 0.2 the q = 3.813 boundary in the (A0, P0) plane does not depend on "
       "A0, because A0 only offsets the pressure by 2 K_A A0 (SI).\n")
@@ -640,30 +778,42 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
       "exact statement, forces and trajectories independent of A0 at fixed box for the same "
       "seed, is a unit test (`tests/test_spv_physics.py`).\n")
     if not a0.empty:
-        a0s = sorted(a0.a0.unique())
-        means = {a: _seed_mean(a0[a0.a0 == a]).set_index("p0") for a in a0s}
-
-        def cell(a, p0, col, fmt):
-            m = means[a]
-            if p0 not in m.index:
-                return ""
-            return f"{_fmt(m.loc[p0, col], fmt)} ± {_fmt(m.loc[p0, col + '_se'], '.2g')}"
-
-        w(_md_table(["p0"] + [f"q, A0={a:g}" for a in a0s] + [f"σ_n^int, A0={a:g}" for a in a0s],
-                    [[f"{p0:g}"] + [cell(a, p0, "q", ".4f") for a in a0s]
-                     + [cell(a, p0, "sigma_n_int", ".4g") for a in a0s]
-                     for p0 in sorted(a0.p0.unique())]))
+        w(_a0_table(a0))
         w(f"\n![a0]({'figures/' + figs['a0']})\n")
     w("**Verdict:** " + _verdict_e(a0) + "\n")
-    w("## Files\n")
-    w(f"- figures: {', '.join('`figures/' + f + '`' for f in figs.values())}")
-    w("- table: " + ("`docs/validation/rheology_sweep.csv` (every sweep row; column `table`: "
-                     "main, dr0.1, a0, long; `seed` is the sweep seed)"
-                     if keep_csv else "not kept (> 200 KB); see the cache"))
-    w("- cache (resumable sweep tables, series): `synthetic/.cache/rheology/` (not in git)")
-    import re
+    return L
 
-    text = "\n".join(L)
+
+def _a0_table(a0):
+    """Seed means ± standard errors of q and σ_n^int per p0, one column per A0."""
+    a0s = sorted(a0.a0.unique())
+    means = {a: _seed_mean(a0[a0.a0 == a]).set_index("p0") for a in a0s}
+
+    def cell(a, p0, col, fmt):
+        m = means[a]
+        if p0 not in m.index:
+            return ""
+        return f"{_fmt(m.loc[p0, col], fmt)} ± {_fmt(m.loc[p0, col + '_se'], '.2g')}"
+
+    return _md_table(["p0"] + [f"q, A0={a:g}" for a in a0s]
+                     + [f"σ_n^int, A0={a:g}" for a in a0s],
+                     [[f"{p0:g}"] + [cell(a, p0, "q", ".4f") for a in a0s]
+                      + [cell(a, p0, "sigma_n_int", ".4g") for a in a0s]
+                      for p0 in sorted(a0.p0.unique())])
+
+
+def _section_files(figs, keep_csv):
+    """The figures, the table and the cache the report refers to."""
+    return ["## Files\n",
+            f"- figures: {', '.join('`figures/' + f + '`' for f in figs.values())}",
+            "- table: " + ("`docs/validation/rheology_sweep.csv` (every sweep row; column "
+                           "`table`: main, dr0.1, a0, long; `seed` is the sweep seed)"
+                           if keep_csv else "not kept (> 200 KB); see the cache"),
+            "- cache (resumable sweep tables, series): `synthetic/.cache/rheology/` (not in git)"]
+
+
+def _summary(text):
+    """The summary table of the report ``text``: each section's verdict, read off its text."""
     verdicts = {m.group(1): m.group(2) for m in re.finditer(
         r"^## \((\w)\)[^\n]*\n(?:(?!^## ).*\n)*?\*\*Verdict[^*]*\*\*.*?\*\*([^*]+)\*\*",
         text, re.M)}
@@ -678,9 +828,7 @@ def _write_report(main, small, curve_rows, a0, figs, keep_csv, long, slow, dr01,
     if m01:
         summary[1] += f"\n| (b') normal-stress signs at the paper's D_r = 0.1 | {m01.group(1)} |"
     summary.append("\nSee each section for the numbers and caveats.\n")
-    at = next(i for i, line in enumerate(L) if line.startswith("## (a)"))
-    L[at:at] = summary
-    (DOCS / "rheology.md").write_text("\n".join(L) + "\n")
+    return summary
 
 
 # ---- verdicts: computed from the numbers, with the criterion stated ---------------------------
