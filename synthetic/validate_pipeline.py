@@ -12,6 +12,7 @@ matched to the truth (IoU > 0.9) are compared with the ground truth.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -88,4 +89,5 @@ def main():
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
     sys.exit(main())
