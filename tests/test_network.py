@@ -183,3 +183,24 @@ def test_side_outside_and_edge_outside_take_outside_codes_only(codes):
     with pytest.raises(InputError, match="must hold Outside codes"):
         CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
                     net.cell_vertices, net.cell_edges, edge_outside=codes[:7])
+
+
+@pytest.mark.parametrize("kappa", [0.0, 0.5, -0.5, 1.9])
+def test_edge_tangents_are_those_of_the_densely_sampled_arc(kappa):
+    net = _bulged(kappa)
+    shared = int(np.flatnonzero((net.edge_cells >= 0).all(axis=1))[0])
+    tangents = nw.edge_tangents(net)
+    np.testing.assert_allclose(np.hypot(*tangents.reshape(-1, 2).T), 1.0)
+    if kappa == 0.0:
+        np.testing.assert_allclose(tangents[shared], [[0.0, 1.0], [0.0, -1.0]], atol=1e-15)
+        return
+    # The same arc as in the area test, sampled finely: the first and last chords point
+    # along the tangents at srce (1, 0) and trgt (1, 1) to O(1/n).
+    radius, theta = 1.0 / abs(kappa), np.arcsin(0.5 * abs(kappa))
+    side = np.sign(kappa)
+    phi = np.linspace(-theta, theta, 100_001)
+    arc = np.column_stack([1.0 - side * radius * np.cos(theta) + side * radius * np.cos(phi),
+                           0.5 + radius * np.sin(phi)])
+    first, last = arc[1] - arc[0], arc[-2] - arc[-1]
+    np.testing.assert_allclose(tangents[shared, 0], first / np.hypot(*first), atol=1e-4)
+    np.testing.assert_allclose(tangents[shared, 1], last / np.hypot(*last), atol=1e-4)

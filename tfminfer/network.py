@@ -51,6 +51,7 @@ __all__ = [
     "Outside",
     "arc_lengths",
     "cells_beside",
+    "edge_tangents",
     "cell_areas",
     "cell_centroids",
     "cell_perimeters",
@@ -490,6 +491,27 @@ def arc_lengths(network: CellNetwork) -> np.ndarray:
     out = chords.copy()
     out[curved] = 2.0 * _arc_half_angles(network)[curved] / kappa[curved]
     return out
+
+
+def edge_tangents(network: CellNetwork) -> np.ndarray:
+    """Unit tangents of every edge at its two ends, pointing into the edge, ``(E, 2, 2)``.
+
+    ``[:, 0]`` is the tangent at ``srce`` (towards ``trgt`` along the arc),
+    ``[:, 1]`` the tangent at ``trgt`` (towards ``srce``). A straight edge has
+    ``+u`` and ``-u``, ``u`` its chord's unit vector; an arc of curvature
+    ``kappa`` turns them by its half-angle ``theta`` towards the side it bulges
+    into: ``cos(theta) u + sign(kappa) sin(theta) n`` at ``srce`` and
+    ``-cos(theta) u + sign(kappa) sin(theta) n`` at ``trgt``, with ``n`` the
+    unit normal from the left cell to the right one. An edge under tension
+    ``T`` pulls each of its end vertices with ``T`` times this tangent.
+    """
+    vec = edge_vectors(network)
+    u = vec / np.hypot(*vec.T)[:, None]
+    n = np.column_stack([u[:, 1], -u[:, 0]])  # left -> right
+    theta = _arc_half_angles(network)
+    along = np.cos(theta)[:, None] * u
+    across = (np.sign(network.edge_curvatures) * np.sin(theta))[:, None] * n
+    return np.stack([along + across, -along + across], axis=1)
 
 
 def _segment_areas(network):

@@ -1,0 +1,186 @@
+"""Shape-only inference against exact equilibria: Maxwell's reciprocal tensions of a
+Voronoi tiling, and a double bubble with unequal tensions solved in closed form."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from tfminfer import CellNetwork, InputError, spv
+from tfminfer import shape_inference as si
+from tfminfer.network import Outside, minimum_image
+from tests.networks import window_network
+
+
+def voronoi_tissue(n, seed):
+    state = spv.init(n, spv.Params(), rng=seed)
+    return spv.to_network(state), state.positions
+
+
+def maxwell_tensions(net, centres):
+    """Edge tensions |r_i - r_j| (minimum image): a Voronoi edge is perpendicular to the
+    line between its cells' centres, so at every vertex the three tensions, each along
+    its edge, are a triangle of those lines turned by 90 degrees and add up to zero."""
+    left, right = net.edge_cells.T
+    return np.hypot(*minimum_image(centres[left] - centres[right], net.box).T)
+
+
+def test_voronoi_tensions_are_recovered_exactly():
+    net, centres = voronoi_tissue(80, seed=4)
+    truth = maxwell_tensions(net, centres)
+    r = si.infer_from_shape(net)
+    # Exact data, dense SVD: machine precision up to the conditioning of the system.
+    np.testing.assert_allclose(r.edge_tension, truth / truth.mean(), rtol=1e-9)
+    assert r.rank_deficiency == 0 and r.singular_values[0] < 1e-12 * r.singular_values[-1]
+    assert np.nanmax(r.junction_residual) < 1e-12
+    # Straight edges: no pressure differences; periodic, no medium: zero-mean gauge.
+    np.testing.assert_allclose(r.pressure, 0.0, atol=1e-12)
+    assert "zero mean" in r.gauge
+    assert np.nanmax(r.edge_tension_stderr) < 1e-9  # no residual, no uncertainty
+
+
+def test_sparse_and_dense_solvers_agree(monkeypatch):
+    net, centres = voronoi_tissue(60, seed=7)
+    dense = si.infer_from_shape(net)
+    monkeypatch.setattr(si, "DENSE_LIMIT", 10)
+    sparse = si.infer_from_shape(net)
+    np.testing.assert_allclose(sparse.edge_tension, dense.edge_tension, rtol=1e-8)
+    assert np.isnan(sparse.edge_tension_stderr).all()  # no covariance without the SVD
+
+
+def test_standard_errors_follow_the_scatter_of_noisy_vertices():
+    net, centres = voronoi_tissue(40, seed=2)
+    rng = np.random.default_rng(5)
+    runs, reported = [], []
+    for _ in range(60):
+        moved = CellNetwork(net.vertices + rng.normal(0, 2e-3, net.vertices.shape), net.edges,
+                            net.edge_cells, net.cell_offsets, net.cell_vertices,
+                            net.cell_edges, box=net.box)
+        r = si.infer_from_shape(moved)
+        runs.append(r.edge_tension)
+        reported.append(r.edge_tension_stderr)
+    scatter = np.std(runs, axis=0, ddof=1)
+    ratio = np.median(np.mean(reported, axis=0) / scatter)
+    # The errors are first order in the residual and treat the rows as independent;
+    # a moved vertex disturbs the rows of its neighbours too, which makes them
+    # conservative (measured ~1.8 here). They must be the right size, not exact.
+    assert 1.0 < ratio < 3.0, ratio
+
+
+def double_bubble(t_left, t_right, t_middle, theta_middle):
+    """Two cells in the medium, bounded by circular arcs through J+ = (0, 1), J- = (0, -1).
+
+    Arc k, followed from J+ to J-, leaves J+ along (-sin a_k, -cos a_k): a_k is half the
+    angle it subtends, signed (> 0 bulges to -x), its curvature sin(a_k) (signed as
+    tfminfer's for the direction J+ -> J-) and its midpoint (-tan(a_k / 2), 0). Balance at
+    J+: the three tension vectors close a triangle; Young–Laplace then gives the
+    pressures, consistently because the x balance is sum_k T_k kappa_k = 0.
+    """
+    e = lambda a: np.array([np.sin(a), np.cos(a)])  # noqa: E731
+    c = -t_middle * e(theta_middle)
+    phi = np.arctan2(c[0], c[1])
+    alpha = np.arccos((t_left**2 + t_middle**2 - t_right**2) / (2 * t_left * t_middle))
+    a_left = np.angle(np.exp(1j * (phi - alpha)))  # wrapped into (-pi, pi]
+    rest = c - t_left * e(a_left)
+    a_right = np.arctan2(rest[0], rest[1])
+    assert np.isclose(np.hypot(*rest), t_right) and a_left > 0 > a_right
+    arcs = {"left": (a_left, t_left), "middle": (theta_middle, t_middle),
+            "right": (a_right, t_right)}
+    mids = {k: (-np.tan(a / 2), 0.0) for k, (a, _) in arcs.items()}
+    # vertices: 0 J+, 1 J-, 2 left midpoint, 3 middle midpoint, 4 right midpoint
+    vertices = np.array([(0.0, 1.0), (0.0, -1.0), mids["left"], mids["middle"], mids["right"]])
+    net = CellNetwork.from_polygons(vertices, [0, 4, 8], [0, 2, 1, 3, 0, 3, 1, 4])
+    arc_of_mid = {2: "left", 3: "middle", 4: "right"}
+    kappa, tension = np.zeros(net.n_edges), np.zeros(net.n_edges)
+    for k, (a, b) in enumerate(net.edges):
+        mid = b if b >= 2 else a
+        angle, t = arcs[arc_of_mid[mid]]
+        # Both halves lie on the arc's circle; srce < trgt, so the edge runs J+ -> mid
+        # (the arc's own direction) from vertex 0 and J- -> mid (against it) from 1.
+        kappa[k] = np.sin(angle) * (1.0 if a == 0 else -1.0)
+        tension[k] = t
+    net = CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
+                      net.cell_vertices, net.cell_edges, edge_curvatures=kappa)
+    pressure = np.array([t_left * np.sin(a_left), -t_right * np.sin(a_right)])
+    return net, tension, pressure
+
+
+@pytest.mark.parametrize("tensions, theta", [((1.0, 1.0, 1.0), 0.3), ((1.0, 1.3, 0.8), 0.4),
+                                             ((1.4, 0.9, 1.1), -0.2)])
+def test_double_bubble_tensions_and_pressures_are_exact(tensions, theta):
+    net, truth_t, truth_p = double_bubble(*tensions, theta)
+    assert (net.edge_outside[(net.edge_cells == -1).any(axis=1)] == Outside.MEDIUM).all()
+    r = si.infer_from_shape(net)
+    scale = truth_t.mean()
+    np.testing.assert_allclose(r.edge_tension, truth_t / scale, rtol=1e-10)
+    # The medium around the bubble has pressure 0: pressures are absolute.
+    np.testing.assert_allclose(r.pressure, truth_p / scale, rtol=1e-10, atol=1e-12)
+    assert "absolute" in r.gauge
+    np.testing.assert_allclose(r.laplace_residual, 0.0, atol=1e-12)
+
+
+def test_cell_tension_model_on_a_honeycomb():
+    positions, box = spv.hexagonal_lattice(6, 6)
+    net = spv.to_network(spv.from_positions(positions, box))
+    r = si.infer_from_shape(net, tension_model="cell")
+    np.testing.assert_allclose(r.edge_tension, 1.0, rtol=1e-10)
+    np.testing.assert_allclose(r.cell_tension, 0.5, rtol=1e-10)  # T_e = T_j + T_k
+
+
+def test_field_of_view_cut_edges_are_not_trusted():
+    net, centres = voronoi_tissue(120, seed=3)
+    truth = maxwell_tensions(net, centres)
+    sub, keep = window_network(net, 1.5, 8.5)
+    sides = np.full(sub.cell_vertices.size, Outside.UNKNOWN)
+    cut = CellNetwork.from_polygons(sub.vertices, sub.cell_offsets, sub.cell_vertices,
+                                    cell_ids=sub.cell_ids, side_outside=sides)
+    r = si.infer_from_shape(cut)
+    outer = cut.edge_outside == Outside.UNKNOWN
+    assert np.isnan(r.edge_tension[outer]).all()
+    # Interior edges keep their exact relative tensions (matched through the cells).
+    cells = np.asarray(keep)[cut.edge_cells[~outer]]
+    expect = {tuple(sorted(p)): t for p, t in zip(map(tuple, net.edge_cells), truth,
+                                                  strict=True)}
+    true_inner = np.array([expect[tuple(sorted(c))] for c in cells])
+    got = r.edge_tension[~outer]
+    ok = np.isfinite(got)
+    assert ok.mean() > 0.8  # edges whose both ends are cut junctions stay undetermined
+    np.testing.assert_allclose(got[ok] / got[ok].mean(), true_inner[ok] / true_inner[ok].mean(),
+                               rtol=1e-9)
+
+
+def test_parts_without_a_common_junction_are_undetermined():
+    # Two separate double bubbles: two independent scales; the larger part keeps its
+    # exact relative tensions, the other is undetermined.
+    small, _, _ = double_bubble(1.0, 1.0, 1.0, 0.3)
+    big, truth, _ = double_bubble(1.0, 1.3, 0.8, 0.4)
+    v = np.vstack([big.vertices, small.vertices + [10.0, 0.0]])
+    net = CellNetwork.from_polygons(v, [0, 4, 8, 12, 16], np.concatenate(
+        [big.cell_vertices, small.cell_vertices + big.n_vertices]))
+    # Curvatures of the combined edges: the same arcs, matched by their end vertices.
+    kappa = {tuple(e): k for e, k in zip(map(tuple, big.edges), big.edge_curvatures,
+                                         strict=True)}
+    kappa |= {(a + 5, b + 5): k for (a, b), k in zip(map(tuple, small.edges),
+                                                     small.edge_curvatures, strict=True)}
+    net = CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
+                      net.cell_vertices, net.cell_edges,
+                      edge_curvatures=[kappa[tuple(e)] for e in net.edges])
+    with pytest.warns(si.ShapeWarning, match="2 parts"):
+        r = si.infer_from_shape(net)
+    in_big = (net.edges < big.n_vertices).all(axis=1)
+    assert np.isnan(r.edge_tension[~in_big]).all() and np.isnan(r.pressure[2:]).all()
+    expect = {tuple(e): t for e, t in zip(map(tuple, big.edges), truth, strict=True)}
+    true_big = np.array([expect[tuple(e)] for e in net.edges[in_big]])
+    np.testing.assert_allclose(r.edge_tension[in_big], true_big / true_big.mean(), rtol=1e-10)
+
+
+def test_bad_input():
+    with pytest.raises(InputError, match="CellNetwork"):
+        si.infer_from_shape("network")
+    with pytest.raises(InputError, match="tension_model"):
+        si.infer_from_shape(double_bubble(1, 1, 1, 0.3)[0], tension_model="vertex")
+    # One square whose every side is the field of view's edge: no junction to trust.
+    square = CellNetwork.from_polygons([[0, 0], [1, 0], [1, 1], [0, 1]], [0, 4], [0, 1, 2, 3],
+                                       side_outside=np.full(4, Outside.UNKNOWN))
+    with pytest.raises(InputError, match="no trusted junction"):
+        si.infer_from_shape(square)
