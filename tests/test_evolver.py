@@ -18,9 +18,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.test_shape_inference import double_bubble
 from tfminfer import InputError
 from tfminfer.io import EvolverTissue, read_surface_evolver
 from tfminfer.network import Outside, cell_areas, edge_lengths
+from tfminfer.shape_inference import infer_from_shape
 
 FIXTURE = Path(__file__).parent / "data" / "evolver" / "three_cells.dmp"
 
@@ -113,8 +115,12 @@ def test_polygons_are_counter_clockwise_and_areas_match_face_loops(chords, piece
              3: [1, 11, 4, 16, 7, 2, 9, 8]}  # fmt: skip
     expected = [shoelace(loops[f]) for f in (1, 2, 3)]
     np.testing.assert_array_equal(cell_areas(pieces.network), expected)
-    # Chord polygons: the triangles of the junctions.
-    np.testing.assert_array_equal(cell_areas(chords.network), [8.0, 8.0, 8.0])
+    # Chord polygons: the triangles of the junctions (arcs=False), between the chords and
+    # the pieces with the arcs fitted to the chains (which are not circular here).
+    straight = read_surface_evolver(FIXTURE, arcs=False)
+    np.testing.assert_array_equal(cell_areas(straight.network), [8.0, 8.0, 8.0])
+    assert (straight.arc_residual == 0).all() and not straight.network.edge_curvatures.any()
+    assert (cell_areas(chords.network) > 8.0).all() and (chords.arc_residual > 0).any()
     net = pieces.network
     poly = [net.cell_vertices[net.cell_offsets[c] : net.cell_offsets[c + 1]] for c in range(3)]
     first = [list(pieces.vertex_ids[p]) for p in poly]
@@ -322,7 +328,7 @@ def test_two_cells_sharing_one_interface_stay_polygons(tmp_path):
     faces = {1: [1, 2, 13, 14, 9, 10, 11, 12], 2: [3, 4, 5, 6, 7, 8, -14, -13]}
     path = tmp_path / "two.dmp"
     path.write_text(dump_text(vertices, edges, faces))
-    t = read_surface_evolver(path)
+    t = read_surface_evolver(path, arcs=False)  # right-angled chains: the chord polygons
     np.testing.assert_array_equal(t.vertex_ids, [2, 5, 9, 12, 13])
     np.testing.assert_array_equal(cell_areas(t.network), [0.5, 0.5])
     assert t.metadata["n_kept_subdivision_vertices"] == 3
@@ -412,3 +418,58 @@ def test_not_a_text_file(tmp_path):
     path.write_bytes(b"\xff\xfe\x00vertices")
     with pytest.raises(InputError, match=r"binary\.dmp: cannot be read"):
         read_surface_evolver(path)
+
+
+def test_arcs_of_circular_chains_and_their_shape_inference(tmp_path):
+    # The exact double bubble of test_shape_inference, written as a Surface Evolver dump
+    # whose interfaces are chains of 8 pieces on their circles: the reader recovers the
+    # curvatures, and shape-only inference the tensions and pressures of the file.
+    net, tension, pressure = double_bubble(1.0, 1.3, 0.8, 0.4)
+    # Chains J+ -> J- along the three arcs (vertex 0 = J+, 1 = J-, 2..4 their midpoints).
+    ends = {"J+": (0.0, 1.0), "J-": (0.0, -1.0)}
+    kappa_of = {}
+    for (a, b), k, t in zip(map(tuple, net.edges), net.edge_curvatures, tension, strict=True):
+        mid = b if b >= 2 else a
+        kappa_of[mid] = (k if a == 0 else -k, t)  # curvature along J+ -> J-
+    vertices = {1: ends["J+"], 2: ends["J-"]}
+    edges, chains = {}, {}
+    for mid in (2, 3, 4):
+        _, t = kappa_of[mid]
+        # The whole arc J+ -> J- (more than a half circle for the outer ones): half-angle
+        # a from its midpoint (-tan(a / 2), 0), centre (cot a, 0), turned through 2a.
+        a = -2 * np.arctan(net.vertices[mid, 0])
+        centre = np.array([1 / np.tan(a), 0.0])
+        turn = 2 * a * np.arange(1, 8) / 8
+        start = np.array(ends["J+"]) - centre
+        pts = centre + np.column_stack([np.cos(turn) * start[0] - np.sin(turn) * start[1],
+                                        np.sin(turn) * start[0] + np.cos(turn) * start[1]])
+        ids = [1] + [len(vertices) + 1 + i for i in range(7)] + [2]
+        for i, xy in zip(ids[1:-1], pts, strict=True):
+            vertices[i] = tuple(xy)
+        chain = []
+        for a, b in zip(ids[:-1], ids[1:], strict=True):
+            e = len(edges) + 1
+            edges[e] = (a, b, t)
+            chain.append(e)
+        chains[mid] = chain
+    # Cell 0 (left): down the left arc, back up the middle; cell 1: down the middle,
+    # up the right arc; counter-clockwise in (x, y) as in double_bubble.
+    faces = {1: chains[2] + [-e for e in reversed(chains[3])],
+             2: chains[3] + [-e for e in reversed(chains[4])]}
+    text = ["SPACE_DIMENSION 2", "STRING", "", "vertices"]
+    text += [f"{k} {float(x)!r} {float(y)!r}" for k, (x, y) in vertices.items()]
+    text += ["", "edges"] + [f"{k} {a} {b} density {float(t)!r}"
+                             for k, (a, b, t) in edges.items()]
+    text += ["", "faces"] + [f"{k} " + " ".join(map(str, loop)) for k, loop in faces.items()]
+    text += ["", "bodies"] + [f"{k} {k} volume 1 lagrange_multiplier {float(p)!r}"
+                              for k, p in zip((1, 2), pressure, strict=True)]
+    dump = tmp_path / "bubble.dmp"
+    dump.write_text("\n".join(text + ["", "read", ""]))
+    tissue = read_surface_evolver(dump)
+    # Two-gons otherwise: each chain keeps its middle vertex, two arcs per interface.
+    assert tissue.network.n_cells == 2 and tissue.network.n_edges == 6
+    np.testing.assert_allclose(tissue.arc_residual, 0.0, atol=1e-12)
+    r = infer_from_shape(tissue.network)
+    scale = tissue.edge_tension.mean()
+    np.testing.assert_allclose(r.edge_tension, tissue.edge_tension / scale, rtol=1e-9)
+    np.testing.assert_allclose(r.pressure, tissue.pressure / scale, rtol=1e-9)

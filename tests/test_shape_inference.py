@@ -1,15 +1,14 @@
 """Shape-only inference against exact equilibria: Maxwell's reciprocal tensions of a
 Voronoi tiling, and a double bubble with unequal tensions solved in closed form."""
 
-import warnings
 
 import numpy as np
 import pytest
 
+from tests.networks import window_network
 from tfminfer import CellNetwork, InputError, spv
 from tfminfer import shape_inference as si
 from tfminfer.network import Outside, minimum_image
-from tests.networks import window_network
 
 
 def voronoi_tissue(n, seed):

@@ -70,6 +70,7 @@ Two unit squares side by side, as a dump of a 2-D string model:
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from dataclasses import dataclass
@@ -77,6 +78,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tfminfer.arcs import fit_arcs
 from tfminfer.errors import InputError
 from tfminfer.io._evolver_text import _logical_lines, _parse
 from tfminfer.network import CellNetwork, Outside
@@ -112,6 +114,9 @@ class EvolverTissue:
     arc_chord_ratio : (E,) ndarray of float
         ``arc_length / edge length`` (>= 1; exactly 1 for a single piece and
         for pieces on one straight line, up to rounding).
+    arc_residual : (E,) ndarray of float
+        RMS distance of each chain's vertices to the arc fitted to it
+        [length]; 0 without arcs.
     edge_piece_offsets : (E + 1,) ndarray of int
         CSR offsets into ``edge_pieces``.
     edge_pieces : (P,) ndarray of int
@@ -135,6 +140,7 @@ class EvolverTissue:
     pressure: np.ndarray
     arc_length: np.ndarray
     arc_chord_ratio: np.ndarray
+    arc_residual: np.ndarray
     edge_piece_offsets: np.ndarray
     edge_pieces: np.ndarray
     vertex_ids: np.ndarray
@@ -148,7 +154,8 @@ class EvolverTissue:
         return self.network.metadata
 
 
-def read_surface_evolver(path: str | os.PathLike, *, chords: bool = True) -> EvolverTissue:
+def read_surface_evolver(path: str | os.PathLike, *, chords: bool = True,
+                         arcs: bool = True) -> EvolverTissue:
     """Read a 2D Surface Evolver dump (STRING model) into a tissue.
 
     Parameters
@@ -165,6 +172,12 @@ def read_surface_evolver(path: str | os.PathLike, *, chords: bool = True) -> Evo
         as well (counted in ``metadata["n_kept_subdivision_vertices"]``).
         A ``FIXED`` degree-2 vertex is not a junction. False: every piece is
         an edge and every vertex on a face is kept.
+    arcs : bool, optional
+        With ``chords``: give every chord the circular arc through its ends
+        that best fits its chain's vertices (:func:`tfminfer.arcs.fit_arcs`),
+        so that the network's areas, perimeters and end tangents follow the
+        curved interfaces; ``arc_residual`` says how well. False: straight
+        chords.
 
     Returns
     -------
@@ -188,6 +201,8 @@ def read_surface_evolver(path: str | os.PathLike, *, chords: bool = True) -> Evo
     """
     if not isinstance(chords, (bool, np.bool_)):
         raise InputError(f"chords: expected True or False, got {chords!r}.")
+    if not isinstance(arcs, (bool, np.bool_)):
+        raise InputError(f"arcs: expected True or False, got {arcs!r}.")
     if not isinstance(path, (str, os.PathLike)):
         raise InputError(f"path: expected a file path, got {type(path).__name__}.")
     p = Path(path)
@@ -209,7 +224,7 @@ def read_surface_evolver(path: str | os.PathLike, *, chords: bool = True) -> Evo
         except ValueError:
             pass
     try:
-        return _build(dump, p, bool(chords))
+        return _build(dump, p, bool(chords), bool(arcs) and bool(chords))
     except InputError as err:
         if str(err).startswith(str(p)):
             raise
@@ -221,7 +236,7 @@ def read_surface_evolver(path: str | os.PathLike, *, chords: bool = True) -> Evo
 # --------------------------------------------------------------------------------------
 
 
-def _build(dump, path, chords):
+def _build(dump, path, chords, arcs):
     vids = np.array(sorted(dump.vertices), dtype=np.int64)
     vindex = {v: k for k, v in enumerate(vids.tolist())}
     xy = np.array([dump.vertices[v][:2] for v in vids.tolist()], dtype=float)
@@ -268,6 +283,11 @@ def _build(dump, path, chords):
                                                    new_index)
     tension, arc_length, chord_length, notes = _edge_tensions(
         path, network, dump.edges, vindex, xy, vids[keep], edge_piece_offsets, edge_pieces)
+    residual = np.zeros(network.n_edges)
+    if arcs:
+        curvature, residual = _chain_arcs(network, dump.edges, vindex, xy, edge_piece_offsets,
+                                          edge_pieces)
+        network = dataclasses.replace(network, edge_curvatures=curvature)
     pressure, body_ids, target_area, n_flipped = _pressures(dump, path, face_ids, written_areas)
     network.metadata.update(
         **notes,
@@ -284,6 +304,7 @@ def _build(dump, path, chords):
         pressure=pressure,
         arc_length=arc_length,
         arc_chord_ratio=arc_length / chord_length,
+        arc_residual=residual,
         edge_piece_offsets=edge_piece_offsets,
         edge_pieces=edge_pieces,
         vertex_ids=vids[keep],
@@ -462,6 +483,19 @@ def _edge_tensions(path, network, edges, vindex, xy, kept_ids, edge_piece_offset
         "density_max_relative_spread": max_spread,
     }
     return tension, arc_length, chord_length, notes
+
+
+def _chain_arcs(network, edges, vindex, xy, edge_piece_offsets, edge_pieces):
+    """Curvature and residual of the arc fitted to every chain's interior vertices."""
+    counts = np.diff(edge_piece_offsets)
+    first = np.zeros(edge_pieces.size, dtype=bool)
+    first[edge_piece_offsets[:-1][counts > 0]] = True
+    # The interior vertices of a chain are the starts of all its pieces but the first.
+    starts = [vindex[edges[abs(s)][0] if s > 0 else edges[abs(s)][1]] for s in edge_pieces]
+    owner = np.repeat(np.arange(network.n_edges), counts)
+    v = network.vertices
+    return fit_arcs(v[network.edges[:, 0]], v[network.edges[:, 1]],
+                    xy[np.asarray(starts, dtype=np.int64)[~first]], owner[~first])
 
 
 def _chain_end(chain, edges, vindex):
