@@ -146,3 +146,20 @@ def test_boundary_stress_normal_part_is_the_virial_but_shear_differs():
     assert boundary[0, 1] == pytest.approx(boundary[1, 0], abs=1e-6)
     # The Voronoi constraint changes the shear part (SI, "Effect of Voronoi constraint").
     assert abs(shear - shape.shear) > 0.1 * abs(shape.shear)
+
+
+@pytest.mark.parametrize("n_sides", [3, 5, 12])
+def test_a_circular_drop_in_young_laplace_balance_is_stress_free(n_sides):
+    # A cell whose sides are arcs of one circle of radius R (tension T, pressure T / R,
+    # the medium outside): no traction, so its mean stress -(1/A) integral x t dA is 0.
+    radius, tension = 2.0, 1.5
+    phi = 2 * np.pi * np.arange(n_sides) / n_sides
+    net = CellNetwork.from_polygons(radius * np.column_stack([np.cos(phi), np.sin(phi)]),
+                                    [0, n_sides], np.arange(n_sides))
+    # Counter-clockwise sides bulge outwards, to their right: positive curvature.
+    net = CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
+                      net.cell_vertices, net.cell_edges,
+                      edge_curvatures=np.where(net.edge_cells[:, 0] == 0, 1.0, -1.0) / radius)
+    np.testing.assert_allclose(cell_areas(net), np.pi * radius**2, rtol=1e-12)
+    stress = st.cell_stress(net, [tension / radius], np.full(net.n_edges, tension))
+    np.testing.assert_allclose(stress, 0.0, atol=1e-12)

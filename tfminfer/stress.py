@@ -138,6 +138,28 @@ def _per_cell(network, values, name):
     return values
 
 
+def _tangent_dyads(network):
+    """The integral of ``t (x) t`` along every edge, ``(E, 2, 2)`` [length].
+
+    For an arc of radius ``R`` and half-angle ``theta`` about the chord
+    direction ``u`` (normal ``n``): ``R ((theta + sin cos) u u + (theta - sin cos) n n)``;
+    ``|l| u u`` for a straight edge.
+    """
+    vec = edge_vectors(network)
+    length = np.hypot(vec[:, 0], vec[:, 1])
+    u = vec / np.where(length > 0, length, 1.0)[:, None]
+    n = np.column_stack([u[:, 1], -u[:, 0]])
+    kappa = np.abs(network.edge_curvatures)
+    theta = np.arcsin(np.clip(0.5 * kappa * length, 0.0, 1.0))
+    curved = kappa > 0
+    sc = np.sin(theta) * np.cos(theta)
+    radius = np.where(curved, 1.0 / np.where(curved, kappa, 1.0), 0.0)
+    along = np.where(curved, radius * (theta + sc), length)
+    across = np.where(curved, radius * (theta - sc), 0.0)
+    return (along[:, None, None] * u[:, :, None] * u[:, None, :]
+            + across[:, None, None] * n[:, :, None] * n[:, None, :])
+
+
 def cell_stress(network: CellNetwork, pressure, edge_tension) -> np.ndarray:
     """Cell interaction stress tensors from pressures and edge tensions.
 
@@ -155,22 +177,20 @@ def cell_stress(network: CellNetwork, pressure, edge_tension) -> np.ndarray:
         ``sigma^(i) = -Pi_i I + (1/2A_i) sum_edges T_ab l (x) l / |l|``; an
         edge on the outside (``-1``), having no second cell to share it,
         counts in full (factor ``1/A_i``); edges of zero length contribute
-        nothing.
+        nothing. A curved edge contributes ``T_ab`` times the integral of
+        ``t (x) t`` along its arc (``t`` the unit tangent), which is
+        ``l (x) l / |l|`` for a straight one; areas include the arcs.
     """
     pressure = _per_cell(network, pressure, "pressure")
     edge_tension = np.asarray(edge_tension, dtype=float)
     if edge_tension.shape != (network.n_edges,):
         raise InputError(f"edge_tension must have shape ({network.n_edges},), one per edge; "
                          f"got {edge_tension.shape}")
-    vec = edge_vectors(network)
-    length = np.hypot(vec[:, 0], vec[:, 1])
     # An edge shared by two cells gives each half of its tension; an edge on the
     # outside has one cell to give it to (this keeps sum_i A_i sigma_i equal to
     # minus the first moment of the tractions for a free colony).
     share = np.where((network.edge_cells >= 0).all(axis=1), 0.5, 1.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        weight = np.where(length > 0, 2.0 * share * edge_tension / length, 0.0)
-    dyad = weight[:, None, None] * vec[:, :, None] * vec[:, None, :]
+    dyad = (2.0 * share * edge_tension)[:, None, None] * _tangent_dyads(network)
     owner = network.cell_of_corner
     per_corner = dyad[network.cell_edges].reshape(-1, 4)
     sums = np.stack(
