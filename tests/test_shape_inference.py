@@ -183,3 +183,13 @@ def test_bad_input():
                                        side_outside=np.full(4, Outside.UNKNOWN))
     with pytest.raises(InputError, match="no trusted junction"):
         si.infer_from_shape(square)
+
+
+def test_a_free_double_bubble_has_no_mean_stress():
+    # No traction on a free colony: sum_i A_i sigma_i = -integral x t dA = 0, with the
+    # tensions integrated along the arcs and the areas between them.
+    net, _, _ = double_bubble(1.0, 1.3, 0.8, 0.4)
+    r = si.infer_from_shape(net)
+    np.testing.assert_allclose(r.tissue_stress.tensor, 0.0, atol=1e-10)
+    assert np.isfinite(r.cell_stress).all() and np.abs(r.cell_stress).max() > 0.1
+    assert r.units.column("tension") == "tension_rel" and r.condition > 1

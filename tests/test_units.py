@@ -20,6 +20,11 @@ def test_every_quantity_has_a_label_and_a_column_suffix():
     assert "simulation units" in SIMULATION.metadata()["length"]
     with pytest.raises(InputError, match="length_unit must be one of"):
         units_of("mm")
+    rel = PHYSICAL.relative()
+    assert rel.column("tension") == "tension_rel" and rel.column("area") == "area_um2"
+    assert rel.column("sigma_n", "stress") == "sigma_n_rel_per_um" and rel.physical
+    assert SIMULATION.relative().column("pressure") == "pressure_rel_per_sim"
+    assert "nN" not in str(rel.metadata())
 
 
 @pytest.mark.parametrize("value", [0, -1.0, np.inf, np.nan, True, "1", None])

@@ -34,7 +34,7 @@ def cell_table(result, *, frame=0, track_ids=None):
     (geometry, pressure and tension (cell model) with their standard errors,
     stresses), boundary, uncertain.
     """
-    net = result.system.network
+    net = result.network
     data = {
         "frame": frame,
         "cell": np.arange(net.n_cells),
@@ -44,13 +44,14 @@ def cell_table(result, *, frame=0, track_ids=None):
     data.update(cell_columns(net, result.pressure, result.cell_stress,
                              cell_tension=result.cell_tension,
                              pressure_stderr=result.pressure_stderr,
-                             cell_tension_stderr=result.cell_tension_stderr))
+                             cell_tension_stderr=result.cell_tension_stderr,
+                             units=result.units))
     data.update({"boundary": net.boundary, "uncertain": result.uncertain})
     return pd.DataFrame(data)
 
 
 def cell_columns(network, pressure, stress, *, cell_tension=None, pressure_stderr=None,
-                 cell_tension_stderr=None):
+                 cell_tension_stderr=None, units=None):
     """The per-cell columns shared by results and ground-truth tables, named with their units.
 
     Parameters
@@ -61,6 +62,9 @@ def cell_columns(network, pressure, stress, *, cell_tension=None, pressure_stder
         Cell stress tensors.
     cell_tension, pressure_stderr, cell_tension_stderr : (C,) array_like, optional
         Left out when None.
+    units : Units, optional
+        Of the mechanical columns (default ``network.units``; e.g. its
+        ``relative()`` for shape-only results); geometry uses ``network.units``.
 
     Returns
     -------
@@ -69,17 +73,18 @@ def cell_columns(network, pressure, stress, *, cell_tension=None, pressure_stder
         (+ stderr), tension (+ stderr), sigma_xx, sigma_xy, sigma_yy,
         sigma_n, sigma_s; units from ``network.units``.
     """
-    u = network.units
+    g = network.units
+    u = units or g
     centroids = cell_centroids(network)
     areas = cell_areas(network)
     perims = cell_perimeters(network)
     stress = np.asarray(stress)
     normal, _, shear = st.stress_components(stress)
     data = {
-        u.column("centroid_x", "length"): centroids[:, 0],
-        u.column("centroid_y", "length"): centroids[:, 1],
-        u.column("area"): areas,
-        u.column("perimeter", "length"): perims,
+        g.column("centroid_x", "length"): centroids[:, 0],
+        g.column("centroid_y", "length"): centroids[:, 1],
+        g.column("area"): areas,
+        g.column("perimeter", "length"): perims,
         "shape_index": perims / np.sqrt(areas),
         u.column("pressure"): pressure,
     }
@@ -106,45 +111,49 @@ def _stress_columns(units, xx, xy, yy, normal, shear):
 
 
 def edge_table(result, *, frame=0):
-    """Per-edge results of one frame: vertices, cells on each side, length, tension."""
-    net = result.system.network
-    data = {"frame": frame} | edge_columns(net, result.edge_tension)
-    data["medium"] = result.system.medium
+    """Per-edge results of one frame: vertices, cells on each side, length, curvature,
+    tension (with its standard error when the model estimates edge tensions)."""
+    net = result.network
+    data = {"frame": frame} | edge_columns(net, result.edge_tension, units=result.units)
+    data["medium"] = result.medium
     if result.edge_tension_stderr is not None:
-        data[net.units.column("tension_stderr", "tension")] = result.edge_tension_stderr
+        data[result.units.column("tension_stderr", "tension")] = result.edge_tension_stderr
     return pd.DataFrame(data)
 
 
-def edge_columns(network, edge_tension):
+def edge_columns(network, edge_tension, *, units=None):
     """The per-edge columns shared by results and ground-truth tables.
 
     Parameters
     ----------
     network : CellNetwork
     edge_tension : (E,) array_like
+    units : Units, optional
+        Of the tension (default ``network.units``).
 
     Returns
     -------
     dict of str -> (E,) ndarray
-        edge, srce, trgt, cell_left, cell_right, chord length and tension,
-        units from ``network.units``.
+        edge, srce, trgt, cell_left, cell_right, chord length, signed
+        curvature (0 = straight), tension.
     """
-    u = network.units
+    g = network.units
     return {
         "edge": np.arange(network.n_edges),
         "srce": network.edges[:, 0],
         "trgt": network.edges[:, 1],
         "cell_left": network.edge_cells[:, 0],
         "cell_right": network.edge_cells[:, 1],
-        u.column("length"): edge_lengths(network),
-        u.column("tension"): np.asarray(edge_tension),
+        g.column("length"): edge_lengths(network),
+        g.column("curvature"): network.edge_curvatures,
+        (units or g).column("tension"): np.asarray(edge_tension),
     }
 
 
 def tissue_row(result, *, frame=0, time=None):
     """Tissue-level mean stress of one frame as a dict (one row of the time series)."""
-    net = result.system.network
-    u = net.units
+    net = result.network
+    u = result.units
     t = result.tissue_stress
     row = {"frame": frame}
     if time is not None:

@@ -51,6 +51,7 @@ from tfminfer.grid import Grid
 from tfminfer.network import CellNetwork, Outside, cell_areas, cells_beside
 from tfminfer.raster import cells_on_grid
 from tfminfer.traction import TractionField
+from tfminfer.units import Units
 
 __all__ = [
     "ForceBalanceSystem",
@@ -476,6 +477,21 @@ class Inference:
     regularization: dict
     system: ForceBalanceSystem
     parameters: dict
+
+    @property
+    def network(self) -> CellNetwork:
+        """The network inferred."""
+        return self.system.network
+
+    @property
+    def units(self) -> Units:
+        """Units of the results: those of the network and the tractions."""
+        return self.system.network.units
+
+    @property
+    def medium(self) -> np.ndarray:
+        """Edges on the medium, ``(E,)`` bool."""
+        return self.system.medium
 
     def residual_map(self):
         """Residual force per grid element ``(ny, nx, 2)`` (NaN where unused), or per vertex."""

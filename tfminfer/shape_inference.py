@@ -54,8 +54,17 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from tfminfer import _checks
+from tfminfer import stress as st
 from tfminfer.errors import InputError
-from tfminfer.network import CellNetwork, Outside, arc_lengths, edge_tangents
+from tfminfer.network import (
+    CellNetwork,
+    Outside,
+    arc_lengths,
+    cell_areas,
+    cells_beside,
+    edge_tangents,
+)
+from tfminfer.units import Units
 
 __all__ = ["DENSE_LIMIT", "ShapeInference", "ShapeWarning", "infer_from_shape",
            "junction_system"]
@@ -87,6 +96,14 @@ class ShapeInference:
         where no edge ties the cell.
     edge_tension_stderr, pressure_stderr : ndarray
         Standard errors from the residuals (dense systems), NaN otherwise.
+    cell_tension_stderr : (C,) ndarray or None
+        The same for the cell tensions of the ``"cell"`` model.
+    cell_stress : (C, 2, 2) ndarray
+        Cell stress tensors from the pressures and tensions
+        (:func:`tfminfer.stress.cell_stress`, arcs included), relative; NaN
+        for cells with an undetermined pressure or tension.
+    tissue_stress : TissueStress
+        Area-weighted mean over the cells whose stress is known.
     junction_residual : (V,) ndarray
         ``|sum_e T_e t_e(a)|`` at each trusted junction [relative tension]; NaN
         at other vertices.
@@ -111,6 +128,9 @@ class ShapeInference:
     pressure: np.ndarray
     edge_tension_stderr: np.ndarray
     pressure_stderr: np.ndarray
+    cell_tension_stderr: np.ndarray | None
+    cell_stress: np.ndarray
+    tissue_stress: st.TissueStress
     junction_residual: np.ndarray
     laplace_residual: np.ndarray
     trusted_junctions: np.ndarray
@@ -119,6 +139,38 @@ class ShapeInference:
     gauge: str
     tension_model: str
     network: CellNetwork
+
+    @property
+    def units(self) -> Units:
+        """Units of the results: the network's lengths, forces in a relative scale."""
+        return self.network.units.relative()
+
+    @property
+    def medium(self) -> np.ndarray:
+        """Edges on the medium, ``(E,)`` bool."""
+        return self.network.medium_edges
+
+    @property
+    def uncertain(self) -> np.ndarray:
+        """Cells next to the unknown outside, ``(C,)`` bool."""
+        return self.network.uncertain
+
+    @property
+    def rank(self) -> None:
+        """Not computed for the homogeneous system (see ``singular_values``)."""
+        return None
+
+    @property
+    def condition(self) -> float:
+        """Largest over second-smallest singular value: how sharply the scale-free
+        solution stands out (inf when the shape fixes more than one scale)."""
+        sv = self.singular_values
+        return float(sv[-1] / sv[1]) if sv.size > 1 and sv[1] > 0 else np.inf
+
+    @property
+    def residual(self) -> np.ndarray:
+        """Junction imbalance at every trusted junction [relative tension]."""
+        return self.junction_residual[self.trusted_junctions]
 
 
 def junction_system(network: CellNetwork):
@@ -218,9 +270,13 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
     forces = (matrix @ np.nan_to_num(edge_tension)).reshape(-1, 2)
     residual[junctions] = np.hypot(*forces.T)
     pressure, p_err, laplace, gauge = _young_laplace(network, edge_tension)
+    stress, tissue = _stresses(network, pressure, edge_tension)
+    cell_model = tension_model == "cell"
     return ShapeInference(
-        edge_tension=edge_tension, cell_tension=unknowns if tension_model == "cell" else None,
+        edge_tension=edge_tension, cell_tension=unknowns if cell_model else None,
         pressure=pressure, edge_tension_stderr=edge_err, pressure_stderr=p_err,
+        cell_tension_stderr=stderr if cell_model else None, cell_stress=stress,
+        tissue_stress=tissue,
         junction_residual=residual, laplace_residual=laplace,
         trusted_junctions=np.isin(np.arange(network.n_vertices), junctions),
         singular_values=sv, rank_deficiency=extra,
@@ -313,6 +369,22 @@ def _normalised_stderr(root, scale, values, weights, mean):
     scaled = scale[:, None] * root.T
     moved = (scaled - np.outer(values, weights @ scaled)) / mean
     return np.sqrt(np.sum(moved**2, axis=1))
+
+
+def _stresses(network, pressure, edge_tension):
+    """Cell stresses (NaN where a pressure or tension is unknown) and their tissue mean."""
+    known_edges = np.isfinite(edge_tension)
+    stress = st.cell_stress(network, np.nan_to_num(pressure),
+                            np.where(known_edges, edge_tension, 0.0))
+    unknown = ~np.isfinite(pressure) | cells_beside(network, ~known_edges
+                                                   & (network.edge_outside != Outside.UNKNOWN))
+    unknown |= network.uncertain
+    stress[unknown] = np.nan
+    areas = cell_areas(network)
+    known = ~unknown
+    tissue = st.tissue_stress(network, np.where(known[:, None, None], stress, 0.0),
+                              total_area=float(areas[known].sum()) if known.any() else 1.0)
+    return stress, tissue
 
 
 def _young_laplace(network, edge_tension):

@@ -80,6 +80,31 @@ class Units:
         """The unit of every quantity, as written to ``metadata.json``."""
         return {q: self.dimensions[q] for q in QUANTITIES} | {"system": self.description}
 
+    def relative(self) -> Units:
+        """The same lengths, times and areas, with forces in a relative scale.
+
+        Shape alone fixes tensions and pressures only up to one factor
+        (:mod:`tfminfer.shape_inference` reports them with mean edge tension 1):
+        tension columns end in ``_rel``, pressure and stress columns in
+        ``_rel_per_um`` (``_rel_per_sim``), and nothing claims nN.
+        """
+        per = f"rel_per_{self.suffixes['length']}"
+        length = self.labels["length"]
+        forces = {"traction": ("none", "none", "none (shape only)"),
+                  "force": ("rel", "relative", "relative: mean edge tension 1"),
+                  "tension": ("rel", "relative", "relative: mean edge tension 1"),
+                  "pressure": (per, f"relative/{length}", f"relative tension per {length}"),
+                  "stress": (per, f"relative/{length}", f"relative tension per {length}")}
+        return Units(
+            key=self.key, traction_key=self.traction_key,
+            labels=self.labels | {q: v[1] for q, v in forces.items()},
+            suffixes=self.suffixes | {q: v[0] for q, v in forces.items()},
+            dimensions=self.dimensions | {q: v[2] for q, v in forces.items()},
+            description=(f"lengths in {length}, times in {self.labels['time']}; tensions, "
+                         "pressures and stresses relative (shape-only inference: mean edge "
+                         "tension 1)"),
+        )
+
 
 PHYSICAL = Units(
     key="um",
