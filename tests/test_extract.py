@@ -813,10 +813,11 @@ def test_input_is_not_modified():
 # ------------------------------------------------------------------ the report
 REPAIR_KEYS = {  # docs/extract.md, "The report"
     "shape", "pixel_size", "length_unit", "periodic", "border", "merge_distance_px",
-    "min_piece_pixels", "close_gaps", "outline_tolerance_px", "n_labels", "gap_pixels_closed",
+    "min_piece_pixels", "close_gaps", "outline_tolerance_px", "fit_arcs", "n_labels",
+    "gap_pixels_closed",
     "tiny_merged", "tiny_dropped", "split", "holes_filled", "degenerate_merged",
     "invalid_repaired", "parallel_edges_split", "vertices_added", "outline_vertices",
-    "raw_vertices", "vertices_merged", "medium_holes", "passes",
+    "raw_vertices", "vertices_merged", "medium_holes", "passes", "curved_edges",
 }
 
 

@@ -41,6 +41,8 @@ class Polygons:
     corners: np.ndarray  # (S,) vertex ids
     side_nb: np.ndarray  # (S,) value across the side leaving each corner
     values: np.ndarray  # (C,) label value of each polygon
+    side_start: np.ndarray  # (S,) loop entry (into the path arrays) where each side starts
+    side_steps: np.ndarray  # (S,) cracks the side's traced stretch follows along its loop
 
 
 @dataclass
@@ -86,7 +88,7 @@ def build_polygons(lab, loops, cell_ids, periodic, merge_px, outline_px, repairs
     box_px = np.array([nx, ny], dtype=float) if periodic else None
     if periodic:
         _check_periodic_sides(loops, corners, box_px, merge_px, cell_ids)
-    new_pos, junction, poly, side_nb, offsets = _merge_vertices(
+    new_pos, junction, poly, side_nb, offsets, kept = _merge_vertices(
         loops, corners, n_junctions, lab.shape, merge_px, box_px, periodic, pending.frozen,
         repairs)
 
@@ -104,6 +106,12 @@ def build_polygons(lab, loops, cell_ids, periodic, merge_px, outline_px, repairs
     used_v = np.unique(poly)
     remap = np.full(new_pos.shape[0], -1, dtype=np.int64)
     remap[used_v] = np.arange(used_v.size)
+    # The traced stretch of each side: from its corner (the last member of its vertex's
+    # cluster along the loop) to the next corner (the first member of the next cluster).
+    at = corners.poly_at
+    start, stop = at[kept], at[_next(corners.voff)][kept]
+    loop_len = np.diff(loops.loop_off)[np.repeat(np.arange(offsets.size - 1), np.diff(offsets))]
+    steps = (stop - start) % loop_len
     return Polygons(
         vertices=new_pos[used_v],
         added=~junction[used_v],
@@ -111,6 +119,8 @@ def build_polygons(lab, loops, cell_ids, periodic, merge_px, outline_px, repairs
         corners=remap[poly],
         side_nb=side_nb.astype(np.int64),
         values=loops.loop_cell.astype(np.int64),
+        side_start=start.astype(np.int64),
+        side_steps=np.where(steps == 0, loop_len, steps).astype(np.int64),
     )
 
 
@@ -265,7 +275,8 @@ def _merge_vertices(loops, corners, n_junctions, shape, merge_px, box_px, period
     """Contract short sides (``docs/extract.md``, step 10) and rebuild the polygons.
 
     Returns the vertex positions (one per cluster), whether each cluster holds a
-    junction, and the polygons' corners (cluster ids), values across and CSR offsets.
+    junction, the polygons' corners (cluster ids), values across and CSR offsets, and
+    which of the loop corners are kept as polygon corners.
     """
     ny, nx = shape
     poly_v, voff, pos = corners.poly_v, corners.voff, corners.pos
@@ -287,7 +298,7 @@ def _merge_vertices(loops, corners, n_junctions, shape, merge_px, box_px, period
     junction = np.zeros(used.size, dtype=bool)
     np.logical_or.at(junction, inverse, np.arange(pos.shape[0]) < n_junctions)
     offsets = np.concatenate([[0], np.cumsum(counts)])
-    return new_pos, junction, inverse[poly_v[keep]], corners.poly_nb[keep], offsets
+    return new_pos, junction, inverse[poly_v[keep]], corners.poly_nb[keep], offsets, keep
 
 
 class _PixelCounts:

@@ -1,22 +1,25 @@
-"""Label image -> CellNetwork: vertices where three or more regions meet, straight edges.
+"""Label image -> CellNetwork: vertices where three or more regions meet, edges between.
 
 :func:`extract_network` turns a label image (``0`` = no cell / medium, any
 other integer = one cell) into a :class:`~tfminfer.network.CellNetwork` in
 physical units, with the outside of every outer edge typed in
 ``network.edge_outside`` (medium next to label 0, unknown along the image
 border), and an :class:`ExtractionReport` of the repaired label image, the
-pixel areas and every repair made on the way. Vertices sit on pixel corners:
+pixel areas and every repair made on the way. Edges are straight chords, or
+with ``fit_arcs=True`` circular arcs fitted to their traced boundaries
+(``network.edge_curvatures``). Vertices sit on pixel corners:
 corner ``(r, c)`` is at ``(x, y) = (c, r) * pixel_size``, so pixel centres are
 at ``(col + 0.5, row + 0.5) * pixel_size`` (``docs/conventions``; y grows
 downward).
 
 ``docs/extract.md`` describes the algorithm step by step (gap closing, tiny
 and split cells, tracing, holes, vertices, polygons, merging, validation and
-its repairs), the outside edges, periodic images, the area accuracy and the
-cost. The work is done by private modules named for their concept:
-:mod:`tfminfer._crack_trace` (boundary loops along pixel sides),
-:mod:`tfminfer._label_repairs` (changes to the labels) and
-:mod:`tfminfer._cell_polygons` (polygons from the loops).
+its repairs), the outside edges, periodic images, the arc fits, the area
+accuracy and the cost. The work is done by private modules named for their
+concept: :mod:`tfminfer._crack_trace` (boundary loops along pixel sides),
+:mod:`tfminfer._label_repairs` (changes to the labels),
+:mod:`tfminfer._cell_polygons` (polygons from the loops) and
+:mod:`tfminfer._arc_fit` (arcs through the vertices of each edge).
 
 >>> import numpy as np
 >>> labels = np.kron([[1, 2], [3, 3]], np.ones((4, 4), dtype=int))  # 8 x 8 pixels
@@ -33,11 +36,14 @@ cost. The work is done by private modules named for their concept:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from tfminfer import _checks
+from tfminfer._arc_fit import fit_arcs as fit_edge_arcs
+from tfminfer._arc_fit import stretch_points
 from tfminfer._cell_polygons import PendingRepairs, build_polygons
 from tfminfer._crack_trace import BORDER, trace_loops
 from tfminfer._label_repairs import (
@@ -48,7 +54,7 @@ from tfminfer._label_repairs import (
 )
 from tfminfer._label_repairs import close_gaps as close_label_gaps
 from tfminfer.errors import InputError
-from tfminfer.network import CellNetwork, Outside
+from tfminfer.network import CellNetwork, Outside, minimum_image
 
 __all__ = ["DEFAULT_MERGE_DISTANCE", "DEFAULT_MIN_PIECE_PIXELS", "ExtractionReport",
            "extract_network"]
@@ -90,6 +96,13 @@ class ExtractionReport:
         The options and everything changed, as plain ints, floats, strings,
         None and lists of dicts (JSON-serialisable); keys in
         ``docs/extract.md`` ("The report").
+    edge_fit_residuals : (E,) ndarray of float, or None
+        With ``fit_arcs=True``: RMS distance [length] of each edge's traced
+        boundary points (the midpoints of its pixel sides) to its fitted arc,
+        or to its chord where it was kept straight. None without ``fit_arcs``.
+    edge_points : (E,) ndarray of int64, or None
+        With ``fit_arcs=True``: the number of traced points each edge was
+        fitted to (its pixel sides). None without ``fit_arcs``.
     """
 
     labels: np.ndarray
@@ -98,6 +111,8 @@ class ExtractionReport:
     border_edges: np.ndarray
     vertex_added: np.ndarray
     repairs: dict
+    edge_fit_residuals: np.ndarray | None = None
+    edge_points: np.ndarray | None = None
 
 
 # ------------------------------------------------------------------------ public API
@@ -112,6 +127,7 @@ def extract_network(
     min_piece_pixels=DEFAULT_MIN_PIECE_PIXELS,
     close_gaps=True,
     outline_tolerance=None,
+    fit_arcs=False,
 ) -> tuple[CellNetwork, ExtractionReport]:
     """The cell network of a 2-D label image, in physical units, and what was repaired.
 
@@ -152,7 +168,21 @@ def extract_network(
         boundary, with straight edges between junction vertices. A number
         [px]: medium and border stretches get extra vertices (degree 2) so that
         they follow the traced outline within this distance (Douglas-Peucker),
-        e.g. 1 for a curved colony edge. Interior edges stay straight.
+        e.g. 1 for a curved colony edge. Interior edges stay straight. With
+        ``fit_arcs`` leave it None: the outside stretches become arcs, and
+        the extra vertices would cut them into pieces too flat to fit.
+    fit_arcs : bool
+        False (default): every edge is the straight chord between its
+        vertices. True: every edge (interior, medium and border) gets the
+        circular arc through its two vertices that best fits its traced
+        boundary, in ``network.edge_curvatures``, where the arc is clearly
+        better than a straight line: a sagitta of 1 px or more, the RMS
+        distance of the traced points lowered 1.3-fold against both the
+        chord and their best straight line, 8 points or more, at most a
+        semicircle. The others stay straight. ``report.edge_fit_residuals``
+        and ``report.edge_points`` say how well each edge fits. The method,
+        the criterion and the accuracy are in ``docs/extract.md`` ("Curved
+        membranes (fit_arcs)").
 
     Returns
     -------
@@ -163,7 +193,9 @@ def extract_network(
         and ``UNKNOWN`` along the image border (``MEDIUM`` with
         ``border="medium"``), so that :func:`tfminfer.inference.infer` reads
         it with ``outside=None``. ``metadata`` is ``{"source":
-        "extract_network"}``.
+        "extract_network"}``. ``edge_curvatures`` are 0 unless ``fit_arcs``;
+        then positive where the edge bulges into its right cell
+        (``edge_cells[:, 1]``), as ``docs/conventions`` defines them.
     report : ExtractionReport
         The repaired label image, pixel areas, border cells and edges, added
         vertices and every repair.
@@ -174,8 +206,9 @@ def extract_network(
     are in ``docs/extract.md``. In short: a polygon's area differs from its
     pixel count by at most 0.5 px² per boundary pixel side without vertex
     merging and 0.75 with the default merging (straight cell edges); a
-    2048 x 2048 image of 5 000 cells takes about 1-2 s on one core after a
-    one-time numba compilation of the tracer, cached on disk.
+    2048 x 2048 image of 5 000 cells takes about 0.5-1 s on one core after a
+    one-time numba compilation of the tracer, cached on disk, and the arc fits
+    add about 0.06 s.
 
     Raises
     ------
@@ -197,11 +230,27 @@ def extract_network(
     ...                               length_unit="sim")
     >>> net.n_cells, net.box, report.repairs["passes"]
     (36, (6.0, 6.0), 1)
+
+    A disk of radius 20 px (label 5) between four cells: its four edges are arcs
+    whose centre of curvature lies in the disk, so they bulge into the other cells.
+
+    >>> import numpy as np
+    >>> yy, xx = np.mgrid[0:80, 0:80] + 0.5                  # pixel centres
+    >>> labels = 1 + (xx > 40) + 2 * (yy > 40)
+    >>> labels[(xx - 40.3) ** 2 + (yy - 39.6) ** 2 < 20**2] = 5
+    >>> net, report = extract_network(labels, pixel_size=1.0, fit_arcs=True)
+    >>> kappa = net.edge_curvatures
+    >>> np.round(1 / np.abs(kappa[kappa != 0]), 1).tolist()   # radii [px]
+    [19.7, 18.9, 21.7, 20.2]
+    >>> disk_left = net.edge_cells[kappa != 0, 0] == 4        # the disk is cell 4
+    >>> bool((np.sign(kappa[kappa != 0]) == np.where(disk_left, 1, -1)).all())
+    True
     """
     arr = _check_labels(labels)
     h = _checks.positive_float(pixel_size, "pixel_size", unit="length per pixel")
     periodic = _checks.flag(periodic, "periodic")
     close_gaps = _checks.flag(close_gaps, "close_gaps")
+    fit_arcs = _checks.flag(fit_arcs, "fit_arcs")
     border = _checks.choice(border, "border", _BORDERS)
     merge_px = _checks.nonnegative_float(merge_distance, "merge_distance", unit="px")
     min_area = _checks.nonnegative_float(min_piece_pixels, "min_piece_pixels", unit="pixels")
@@ -212,7 +261,7 @@ def extract_network(
         raise InputError(f"length_unit must be a string such as 'um'; got {length_unit!r}")
 
     repairs = _new_repairs(arr.shape, h, length_unit, periodic, border, merge_px, min_area,
-                           close_gaps, outline_px)
+                           close_gaps, outline_px, fit_arcs)
     lab, ids = _compact(arr)
     repairs["n_labels"] = int(ids.size)
     if close_gaps:
@@ -245,11 +294,12 @@ def extract_network(
             "image has many degenerate cells: clean the segmentation (e.g. raise "
             "min_piece_pixels)"
         )
-    return _network(built, lab, cell_ids, h, periodic, border, length_unit, repairs)
+    return _network(built, loops if fit_arcs else None, lab, cell_ids, h, periodic, border,
+                    length_unit, repairs)
 
 
 def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, close_gaps,
-                 outline_px):
+                 outline_px, fit_arcs):
     """The report's ``repairs`` dict: the options, and nothing changed yet."""
     return {
         "shape": [int(shape[0]), int(shape[1])],
@@ -260,6 +310,7 @@ def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, cl
         "merge_distance_px": merge_px,
         "min_piece_pixels": min_area,
         "close_gaps": close_gaps,
+        "fit_arcs": fit_arcs,
         "n_labels": 0,
         "gap_pixels_closed": 0,
         "tiny_merged": [],
@@ -276,6 +327,7 @@ def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, cl
         "vertices_merged": 0,
         "medium_holes": 0,
         "passes": 0,
+        "curved_edges": 0,
     }
 
 
@@ -330,8 +382,11 @@ def _compact(arr):
 
 
 # ------------------------------------------------------------------ the network
-def _network(built, lab, cell_ids, h, periodic, border, length_unit, repairs):
-    """The CellNetwork of the polygons (ordered by cell id) and the report beside it."""
+def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repairs):
+    """The CellNetwork of the polygons (ordered by cell id) and the report beside it.
+
+    With the traced ``loops`` (``fit_arcs``), every edge gets its fitted arc.
+    """
     ny, nx = lab.shape
     values = built.values
     order = np.argsort(cell_ids[values], kind="stable")
@@ -361,6 +416,13 @@ def _network(built, lab, cell_ids, h, periodic, border, length_unit, repairs):
     )
     border_edges = np.zeros(net.n_edges, dtype=bool)
     border_edges[net.cell_edges[side_nb == BORDER]] = True
+    residuals = points = None
+    if loops is not None:
+        sides = (built.side_start[idx], built.side_steps[idx], np.repeat(order, sizes[order]))
+        box_px = np.array([nx, ny], dtype=float) if periodic else None
+        kappa, residuals, points = _edge_arcs(net, built.vertices, loops, sides, box_px, h)
+        net = dataclasses.replace(net, edge_curvatures=kappa)
+        repairs["curved_edges"] = int(np.count_nonzero(kappa))
     report = ExtractionReport(
         labels=cells,
         pixel_areas=pixel_areas.astype(np.int64),
@@ -368,5 +430,32 @@ def _network(built, lab, cell_ids, h, periodic, border, length_unit, repairs):
         border_edges=border_edges,
         vertex_added=built.added,
         repairs=repairs,
+        edge_fit_residuals=residuals,
+        edge_points=points,
     )
     return net, report
+
+
+def _edge_arcs(net, vertices_px, loops, sides, box_px, h):
+    """Fitted curvatures [1/length], RMS residuals [length] and point counts of every edge.
+
+    ``vertices_px``: the network's vertices in pixels; ``sides``: the traced stretch of
+    every polygon side in the network's CSR order (first loop entry, cracks, loop);
+    ``box_px``: the periodic box in pixels, or None. Each edge is fitted once, along the
+    first side that lists it, and its curvature turned to the edge's ``srce -> trgt``.
+    """
+    start, steps, loop = sides
+    _, first = np.unique(net.cell_edges, return_index=True)  # one side per edge, by edge id
+    start, steps, loop = start[first], steps[first], loop[first]
+    x, y, owner, end = stretch_points(loops.path_i, loops.path_j, loops.loop_off, loop, start,
+                                      steps)
+    cell = net.cell_of_corner[first]
+    after = np.where(first + 1 == net.cell_offsets[cell + 1], net.cell_offsets[cell], first + 1)
+    va, vb = net.cell_vertices[first], net.cell_vertices[after]
+    origin = np.column_stack([loops.path_j[start], loops.path_i[start]]).astype(float)
+    a = minimum_image(vertices_px[va] - origin, box_px)
+    b = end + minimum_image(vertices_px[vb] - (origin + end), box_px)
+    fit = fit_edge_arcs(x, y, owner, a, b)
+    forward = va == net.edges[:, 0]
+    kappa = np.where(forward, fit.curvatures, -fit.curvatures) / h
+    return kappa, fit.residuals * h, fit.points
