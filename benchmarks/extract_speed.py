@@ -3,13 +3,17 @@
 Label images are nearest-seed (Voronoi) tilings of random seeds, about 840 px
 per cell (a 10 µm cell at 0.3 µm/px), in two flavours: confluent labels, and
 the same with one-pixel 0-lines between the cells (a watershed segmentation
-with lines), which exercises the gap closing. The project target is segment +
-extract + infer a 2048 x 2048 frame with ~5 000 cells in < 15 s; extraction
-should take well under 5 s of that.
+with lines), which exercises the gap closing; the confluent labels once more with
+``fit_arcs=True`` (an arc fitted to every edge; the Voronoi edges are straight, but
+the fit costs the same whatever it finds). The project targets are segment +
+extract + infer a 2048 x 2048 frame with ~5 000 cells in < 15 s, extraction well
+under 5 s of that, and the geometry-only path (extraction with arc fits, then the
+equilibrium solve) for 10 000 cells in < 5 s: ``--solve`` times that on a
+2896 x 2896 image (~10 000 cells).
 
-Run: ``python benchmarks/extract_speed.py [--sizes 512 1024 2048] [--repeats 3]``.
-Times are wall-clock, best of the repeats, after one warm-up call that also
-compiles (or loads from the numba cache) the boundary tracer.
+Run: ``python benchmarks/extract_speed.py [--sizes 512 1024 2048] [--repeats 3]
+[--solve]``. Times are wall-clock, best of the repeats, after one warm-up call
+that also compiles (or loads from the numba cache) the boundary tracer.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from tfminfer.extract import extract_network
+from tfminfer.inference import infer
 
 PIXELS_PER_CELL = 840
 
@@ -44,19 +49,34 @@ def voronoi_labels(size, rng, *, lines=False):
     return labels, n
 
 
-def best_time(labels, repeats):
+def best_time(labels, repeats, *, fit_arcs=False):
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        net, report = extract_network(labels, pixel_size=0.3)
+        net, report = extract_network(labels, pixel_size=0.3, fit_arcs=fit_arcs)
         best = min(best, time.perf_counter() - t0)
     return best, net, report
+
+
+def geometry_only_time(labels, repeats):
+    """Best times of extraction with arcs and of the equilibrium solve that follows it."""
+    best_extract = best_solve = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        net, _ = extract_network(labels, pixel_size=0.3, fit_arcs=True)
+        t1 = time.perf_counter()
+        infer(net)
+        best_extract = min(best_extract, t1 - t0)
+        best_solve = min(best_solve, time.perf_counter() - t1)
+    return best_extract, best_solve, net
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[512, 1024, 2048])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--solve", action="store_true",
+                        help="also time extraction with arcs + equilibrium solve, 10 000 cells")
     args = parser.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -65,13 +85,20 @@ def main(argv=None) -> int:
     print(f"{'image':>11} {'cells':>6} {'kind':>10} {'time [s]':>9} {'V':>7} {'E':>7} "
           f"{'gaps closed':>11}")
     for size in args.sizes:
-        for lines in (False, True):
-            labels, n = voronoi_labels(size, 1, lines=lines)
-            seconds, net, report = best_time(labels, args.repeats)
+        for kind in ("confluent", "lines", "fit_arcs"):
+            labels, n = voronoi_labels(size, 1, lines=kind == "lines")
+            seconds, net, report = best_time(labels, args.repeats,
+                                             fit_arcs=kind == "fit_arcs")
             gaps = report.repairs["gap_pixels_closed"]
-            kind = "lines" if lines else "confluent"
             print(f"{size:>5}x{size:<5} {net.n_cells:>6} {kind:>10} {seconds:>9.2f} "
                   f"{net.n_vertices:>7} {net.n_edges:>7} {gaps:>11}")
+    if args.solve:
+        size = 2896  # ~10 000 cells of PIXELS_PER_CELL
+        labels, _ = voronoi_labels(size, 1)
+        extract_s, solve_s, net = geometry_only_time(labels, args.repeats)
+        print(f"geometry-only, {size}x{size}, {net.n_cells} cells: extraction with arcs "
+              f"{extract_s:.2f} s + equilibrium solve {solve_s:.2f} s = "
+              f"{extract_s + solve_s:.2f} s")
     return 0
 
 
