@@ -30,10 +30,18 @@ import pytest
 from scipy import ndimage
 
 from tfminfer import spv
-from tfminfer._arc_fit import MIN_POINTS, MIN_SAGITTA, fit_arcs
+from tfminfer._arc_fit import MIN_POINTS, MIN_SAGITTA, accept_arcs
+from tfminfer.arcs import fit_arcs
 from tfminfer.extract import extract_network
 from tfminfer.network import cell_areas, edge_lengths, edge_vectors, minimum_image
 from tfminfer.raster import label_image
+
+
+def extraction_fit(x, y, owner, a, b):
+    """The arcs extraction keeps: :func:`fit_arcs` with its acceptance criteria."""
+    fit = fit_arcs(a, b, np.column_stack([x, y]), owner)
+    curvatures, residuals = accept_arcs(fit)
+    return fit._replace(curvatures=curvatures, residuals=residuals)
 
 DELTA = 1 / math.sqrt(2)  # px: a pixel-corner vertex lies within this of the true point
 FIT = 0.1  # px of sagitta: the fit to the crack midpoints (module docstring)
@@ -166,15 +174,15 @@ def test_fit_recovers_exact_arcs_with_the_sign_convention():
     pts = np.vstack(pieces)
     owner = np.repeat(np.arange(40), 30)
     a, b = (np.array(x) for x in zip(*ends, strict=True))
-    fit = fit_arcs(pts[:, 0], pts[:, 1], owner, a, b)
+    fit = extraction_fit(pts[:, 0], pts[:, 1], owner, a, b)
     assert np.allclose(fit.curvatures, truth, rtol=1e-9, atol=1e-12)
     assert np.allclose(fit.residuals, 0.0, atol=1e-9)
     assert (fit.points == 30).all()
     # Reversing every edge (b -> a) flips the sign, as the left and right cells swap.
-    back = fit_arcs(pts[:, 0], pts[:, 1], owner, b, a)
+    back = extraction_fit(pts[:, 0], pts[:, 1], owner, b, a)
     assert np.allclose(back.curvatures, -fit.curvatures, rtol=1e-9, atol=1e-12)
     # Each edge alone gives what it gives among the others (the reductions are per edge).
-    one = fit_arcs(pieces[3][:, 0], pieces[3][:, 1], np.zeros(30, int), a[3:4], b[3:4])
+    one = extraction_fit(pieces[3][:, 0], pieces[3][:, 1], np.zeros(30, int), a[3:4], b[3:4])
     assert one.curvatures[0] == pytest.approx(fit.curvatures[3], rel=1e-12)
 
 
@@ -184,7 +192,7 @@ def test_points_on_a_major_arc_keep_the_chord():
     minor = arc_points(a, b, 1 / 15, 40)
     centre = np.array([10.0, math.sqrt(15**2 - 10**2)])  # left of a -> b (y down: below)
     major = 2 * centre - minor  # on the rest of the circle, all on the centre's side (y > 0)
-    fit = fit_arcs(major[:, 0], major[:, 1], np.zeros(len(major), int), a[None], b[None])
+    fit = extraction_fit(major[:, 0], major[:, 1], np.zeros(len(major), int), a[None], b[None])
     assert fit.curvatures[0] == 0.0
     assert fit.residuals[0] == pytest.approx(np.sqrt(np.mean((major[:, 1]) ** 2)))
 
@@ -359,7 +367,8 @@ def test_criterion_between_arc_and_chord():
     a, b = np.array([0.0, 0.0]), np.array([30.0, 0.0])
 
     def kept(points):
-        fit = fit_arcs(points[:, 0], points[:, 1], np.zeros(len(points), int), a[None], b[None])
+        fit = extraction_fit(points[:, 0], points[:, 1], np.zeros(len(points), int), a[None],
+                             b[None])
         return fit.curvatures[0] != 0
 
     def arc_with_sagitta(s, n):
@@ -373,8 +382,8 @@ def test_criterion_between_arc_and_chord():
     # halves the RMS distance to the chord, but the line through the points is exact.
     offset = np.column_stack([np.linspace(1, 29, 40), np.full(40, 1.5)])
     assert not kept(offset)
-    fit = fit_arcs(offset[:, 0], offset[:, 1], np.zeros(40, int), a[None], b[None])
-    assert abs(fit.sagittas[0]) > MIN_SAGITTA and fit.arc_residuals[0] < fit.chord_residuals[0] / 2
+    fit = fit_arcs(a[None], b[None], offset, np.zeros(40, int))  # the best arc, not kept
+    assert abs(fit.sagittas[0]) > MIN_SAGITTA and fit.residuals[0] < fit.chord_residuals[0] / 2
 
 
 def test_outline_bulging_past_a_semicircle_keeps_its_chord():

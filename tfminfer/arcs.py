@@ -1,37 +1,67 @@
 """Circular arcs through two end points, fitted to the points of a traced membrane.
 
-A curved membrane between two junctions ``A`` and ``B`` is modelled as the
-circular arc through both (``CellNetwork.edge_curvatures``). Among the circles
-through ``A`` and ``B`` (one free parameter), :func:`fit_arcs` picks the one
-closest to the membrane's interior points in the algebraic sense, which is
-linear in that parameter and so solved for every edge at once: in coordinates
-along the chord (``x``, origin at its midpoint, ``A = (-h, 0)``) and across it
-(``y``, towards the left of ``A -> B``), every circle through ``A`` and ``B`` is
-``x² + y² - h² + 2 g y = 0``, centre ``(0, -g)``, radius ``sqrt(h² + g²)``, and
-``g = -sum((x² + y² - h²) y) / (2 sum(y²))`` minimises the algebraic residual.
-The signed curvature follows tfminfer's convention: positive when the arc
-bulges to the right of ``A -> B`` (its centre on the left). Arcs are at most
-half circles, as in :class:`~tfminfer.network.CellNetwork`: points that bulge
-further are given the half circle, and their residual says how far off it is.
+A curved membrane between two junctions ``a`` and ``b`` is modelled as the
+circular arc through both (``CellNetwork.edge_curvatures``). In each edge's own
+frame (``u`` along the chord from its midpoint, ``v`` along the left normal,
+half chord ``h``) the circles through both ends form a one-parameter pencil,
+
+    w (u² + v² - h²) - 2 v = 0,
+
+with centre ``(u, v) = (0, 1 / w)``: ``w = 0`` is the chord itself, ``w > 0``
+puts the centre on the left, so the (minor) arc bulges to the right. The signed
+distance of a point to the circle is exactly
+
+    r = (w (u² + v² - h²) - 2 v) / g,   g = sqrt(w² u² + (w v - 1)²) + sqrt(w² h² + 1),
+
+so the geometric least-squares fit is a 1-D problem per edge: the algebraic fit
+(``g = 2``) in closed form, then Gauss-Newton steps on ``r``, all edges at once
+through ``np.bincount``. The arc's curvature is ``kappa = w / sqrt(1 + w² h²)``,
+positive when it bulges to the right of ``a -> b`` (tfminfer's convention), at
+most ``1 / h`` (a half circle), and its sagitta ``s = (sqrt(1 + w² h²) - 1) / w``.
+Points that bulge further than a half circle (their centre on their own side)
+lie on a major arc, which no edge curvature represents: ``minor`` is False
+there and the curvature is that of the half circle on their side.
+
+:func:`fit_arcs` fits every edge; which arcs replace chords is the caller's
+choice (extraction keeps an arc only where it clearly beats a straight line,
+``docs/extract.md``; the Surface Evolver reader keeps every fitted arc).
 
 >>> theta = np.linspace(0.2, np.pi - 0.2, 9)          # a circle of radius 2 about (0, 0)
 >>> points = 2 * np.column_stack([np.cos(theta), np.sin(theta)])
->>> kappa, residual = fit_arcs(points[:1], points[-1:], points[1:-1], np.zeros(7, int))
->>> float(abs(kappa[0])), float(residual[0]) < 1e-12
-(0.5, True)
+>>> fit = fit_arcs(points[:1], points[-1:], points[1:-1], np.zeros(7, int))
+>>> float(abs(fit.curvatures[0])), float(fit.residuals[0]) < 1e-12, bool(fit.minor[0])
+(0.5, True, True)
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 from tfminfer.errors import InputError
 
-__all__ = ["fit_arcs"]
+__all__ = ["ArcFit", "fit_arcs"]
+
+# Gauss-Newton steps after the closed-form algebraic fit: on the arcs of label images the
+# algebraic sagitta is within 0.1 % of the geometric one, and two steps converge to rounding.
+_STEPS = 2
 
 
-def fit_arcs(starts, ends, points, point_edge, *, box=None):
-    """Curvature of the arc through each edge's ends that best fits its interior points.
+class ArcFit(NamedTuple):
+    """Per-edge result of :func:`fit_arcs`, in the unit of the points."""
+
+    curvatures: np.ndarray  # (E,) signed [1/length] of the best arc: > 0 bulges right; 0 chord
+    residuals: np.ndarray  # (E,) RMS distance of the points to that arc [length]
+    minor: np.ndarray  # (E,) bool: the points lie on a minor arc (not beyond a half circle)
+    points: np.ndarray  # (E,) int64: points fitted
+    sagittas: np.ndarray  # (E,) signed sagitta of the best arc [length] (> 0 bulges right)
+    chord_residuals: np.ndarray  # (E,) RMS distance of the points to the chord [length]
+    line_residuals: np.ndarray  # (E,) RMS distance to their best straight line [length]
+
+
+def fit_arcs(starts, ends, points, point_edge, *, box=None) -> ArcFit:
+    """Fit the circle through ``starts[e]`` and ``ends[e]`` to the points of each edge ``e``.
 
     Parameters
     ----------
@@ -42,17 +72,14 @@ def fit_arcs(starts, ends, points, point_edge, *, box=None):
     point_edge : (P,) array_like of int
         The edge each point belongs to.
     box : (2,) array_like, optional
-        Periodic box: points and ``ends`` are taken at their minimum image
-        from ``starts``.
+        Periodic box: points and ends are taken at their minimum image from
+        ``starts``.
 
     Returns
     -------
-    curvature : (E,) ndarray
-        Signed curvature [1/length], positive when the arc bulges to the right
-        of ``srce -> trgt``; 0 for an edge without interior points or whose
-        points lie on its chord.
-    residual : (E,) ndarray
-        RMS distance of the edge's points to the fitted arc [length]; 0 without points.
+    ArcFit
+        Curvature 0 (and residuals 0) for an edge without points; the chord
+        for points on it.
     """
     a = np.asarray(starts, dtype=float)
     b = np.asarray(ends, dtype=float)
@@ -61,34 +88,99 @@ def fit_arcs(starts, ends, points, point_edge, *, box=None):
     if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 2 or owner.shape != (len(p),):
         raise InputError(f"fit_arcs: starts and ends must be (E, 2) and point_edge one edge "
                          f"per point; got {a.shape}, {b.shape}, {p.shape} and {owner.shape}")
-    n = len(a)
-    if owner.size and (owner.min() < 0 or owner.max() >= n):
-        raise InputError(f"fit_arcs: point_edge must hold edge ids 0..{n - 1}")
-    chord = b - a
+    n_e = len(a)
+    if owner.size and (owner.min() < 0 or owner.max() >= n_e):
+        raise InputError(f"fit_arcs: point_edge must hold edge ids 0..{n_e - 1}")
+    d = b - a
     rel = p - a[owner]
     if box is not None:
         period = np.asarray(box, dtype=float)
-        chord = chord - period * np.round(chord / period)
+        d = d - period * np.round(d / period)
         rel = rel - period * np.round(rel / period)
-    h = 0.5 * np.hypot(*chord.T)
-    u = chord / np.where(h > 0, 2 * h, 1.0)[:, None]
-    left = np.column_stack([-u[:, 1], u[:, 0]])
-    rel = rel - 0.5 * chord[owner]
-    x = np.einsum("ij,ij->i", rel, u[owner])
-    y = np.einsum("ij,ij->i", rel, left[owner])
-    f0 = x**2 + y**2 - h[owner] ** 2
-    syy = np.bincount(owner, weights=y * y, minlength=n)
-    sfy = np.bincount(owner, weights=f0 * y, minlength=n)
-    curved = syy > 1e-24 * np.maximum(h, 1e-300) ** 2
-    g = np.where(curved, -sfy / (2 * np.where(curved, syy, 1.0)), 0.0)
-    side = np.sign(np.bincount(owner, weights=y, minlength=n))  # > 0: bulges to the left
-    # A centre (0, -g) on the side the points bulge to means more than a half circle:
-    # the closest arc a CellNetwork can hold is the half circle (g = 0).
-    g = np.where(np.sign(-g) == side, 0.0, g)
-    radius = np.hypot(h, g)
-    curvature = np.where(curved & (side != 0), -side / radius, 0.0)
-    dist_arc = np.abs(np.hypot(x, y + g[owner]) - radius[owner])
-    dist = np.where(curvature[owner] != 0, dist_arc, np.abs(y))
-    count = np.bincount(owner, minlength=n)
-    residual = np.sqrt(np.bincount(owner, weights=dist**2, minlength=n) / np.maximum(count, 1))
-    return curvature, residual
+    c = np.hypot(d[:, 0], d[:, 1])
+    t = d / np.where(c > 0, c, 1.0)[:, None]
+    px, py = rel[:, 0] - 0.5 * d[owner, 0], rel[:, 1] - 0.5 * d[owner, 1]
+    tx, ty = t[owner, 0], t[owner, 1]
+    u = px * tx + py * ty
+    v = py * tx - px * ty  # along the left normal (-ty, tx)
+    h = 0.5 * c
+    hh = (h * h)[owner]
+    count = np.bincount(owner, minlength=n_e)
+    w = _fit_pencil(u, v, hh, owner, h)
+
+    def rms(values):
+        return np.sqrt(np.bincount(owner, weights=values * values, minlength=n_e)
+                       / np.maximum(count, 1))
+
+    wh = np.sqrt(1.0 + (w * h) ** 2)
+    curved = w != 0
+    sagitta = np.zeros(n_e)
+    sagitta[curved] = (wh[curved] - 1.0) / w[curved]
+    # Points on the centre's side of the chord lie on a major arc.
+    side = np.bincount(owner, weights=v, minlength=n_e)
+    minor = ~curved | (side * w < 0)
+    half_circle = -np.sign(side) / np.where(h > 0, h, 1.0)
+    return ArcFit(
+        curvatures=np.where(minor, w / wh, half_circle),
+        residuals=rms(_distances(w[owner], u, v, hh)),
+        minor=minor,
+        points=count.astype(np.int64),
+        sagittas=sagitta,
+        chord_residuals=rms(v),
+        line_residuals=_line_residuals(u, v, owner, count),
+    )
+
+
+def _distances(w, u, v, hh):
+    """Signed distance of points ``(u, v)`` to the circle ``w`` of their edge (``-v``: chord)."""
+    q = u * u + v * v - hh
+    return (w * q - 2.0 * v) / (np.sqrt(w * w * u * u + (w * v - 1.0) ** 2)
+                                + np.sqrt(w * w * hh + 1.0))
+
+
+def _fit_pencil(u, v, hh, owner, h):
+    """Least-squares pencil parameter ``w`` of each edge's points: algebraic, then Gauss-Newton.
+
+    ``h``: half chords ``(E,)``. ``|w| h`` is kept below 1e6 (a semicircle to rounding:
+    ``w = +-inf`` is the circle on the chord as diameter).
+    """
+    n_e = h.size
+
+    def total(values):
+        return np.bincount(owner, weights=values, minlength=n_e)
+
+    limit = 1e6 / h
+    q = u * u + v * v - hh
+    den = total(q * q)
+    w = np.zeros(n_e)
+    np.divide(2.0 * total(q * v), den, out=w, where=den > 0)
+    w = np.clip(w, -limit, limit)
+    for _ in range(_STEPS):
+        wp = w[owner]
+        root = np.maximum(np.sqrt(wp * wp * u * u + (wp * v - 1.0) ** 2), 1e-12)
+        rh = np.sqrt(wp * wp * hh + 1.0)
+        g = root + rh
+        r = (wp * q - 2.0 * v) / g
+        dg = (wp * u * u + (wp * v - 1.0) * v) / root + wp * hh / rh
+        jac = (q - r * dg) / g
+        jj = total(jac * jac)
+        step = np.zeros(n_e)
+        np.divide(total(jac * r), jj, out=step, where=jj > 0)
+        w = np.clip(w - step, -limit, limit)
+    return w
+
+
+def _line_residuals(u, v, owner, points):
+    """RMS distance of each edge's points ``(u, v)`` to their least-squares line ``v(u)``."""
+    n = points.astype(float)
+
+    def total(values):
+        return np.bincount(owner, weights=values, minlength=n.size)
+
+    su, sv, suu, suv, svv = total(u), total(v), total(u * u), total(u * v), total(v * v)
+    safe = np.maximum(n, 1.0)
+    cuu = suu - su * su / safe
+    cuv = suv - su * sv / safe
+    cvv = svv - sv * sv / safe
+    sse = cvv - np.divide(cuv * cuv, cuu, out=np.zeros_like(cuu), where=cuu > 1e-12 * safe)
+    return np.sqrt(np.maximum(sse, 0.0) / safe)

@@ -42,8 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tfminfer import _checks
-from tfminfer._arc_fit import fit_arcs as fit_edge_arcs
-from tfminfer._arc_fit import stretch_points
+from tfminfer._arc_fit import accept_arcs, stretch_points
 from tfminfer._cell_polygons import PendingRepairs, build_polygons
 from tfminfer._crack_trace import BORDER, trace_loops
 from tfminfer._label_repairs import (
@@ -53,6 +52,7 @@ from tfminfer._label_repairs import (
     merge_tiny_and_split,
 )
 from tfminfer._label_repairs import close_gaps as close_label_gaps
+from tfminfer.arcs import fit_arcs
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork, Outside, minimum_image
 
@@ -455,7 +455,8 @@ def _edge_arcs(net, vertices_px, loops, sides, box_px, h):
     origin = np.column_stack([loops.path_j[start], loops.path_i[start]]).astype(float)
     a = minimum_image(vertices_px[va] - origin, box_px)
     b = end + minimum_image(vertices_px[vb] - (origin + end), box_px)
-    fit = fit_edge_arcs(x, y, owner, a, b)
+    fit = fit_arcs(a, b, np.column_stack([x, y]), owner)
+    curvatures, residuals = accept_arcs(fit)
     forward = va == net.edges[:, 0]
-    kappa = np.where(forward, fit.curvatures, -fit.curvatures) / h
-    return kappa, fit.residuals * h, fit.points
+    kappa = np.where(forward, curvatures, -curvatures) / h
+    return kappa, residuals * h, fit.points

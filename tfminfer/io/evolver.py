@@ -494,8 +494,9 @@ def _chain_arcs(network, edges, vindex, xy, edge_piece_offsets, edge_pieces):
     starts = [vindex[edges[abs(s)][0] if s > 0 else edges[abs(s)][1]] for s in edge_pieces]
     owner = np.repeat(np.arange(network.n_edges), counts)
     v = network.vertices
-    return fit_arcs(v[network.edges[:, 0]], v[network.edges[:, 1]],
-                    xy[np.asarray(starts, dtype=np.int64)[~first]], owner[~first])
+    fit = fit_arcs(v[network.edges[:, 0]], v[network.edges[:, 1]],
+                   xy[np.asarray(starts, dtype=np.int64)[~first]], owner[~first])
+    return fit.curvatures, fit.residuals
 
 
 def _chain_end(chain, edges, vindex):
