@@ -277,3 +277,25 @@ def test_options_are_keyword_only_and_record_integers():
     with pytest.raises(TypeError):
         Options(0.5)  # options are keyword-only
     assert Options(pixel_size=0.5, traction_sign=-1.0).parameters()["traction_sign"] == -1
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.shape_inference.ShapeWarning")
+def test_without_tractions_the_cli_infers_from_shape(physical_inputs, tmp_path, capsys):
+    exp, src, _, px = physical_inputs
+    out = tmp_path / "shape"
+    code = main(["infer", "--labels", str(src / "labels.tif"), "--pixel-size", str(px),
+                 "--tension-model", "edge", "--out", str(out), "--no-figures", "--quiet"])
+    assert code == 0 and "shape only" in capsys.readouterr().out
+    cells = pd.read_csv(out / "cells.csv")
+    edges = pd.read_csv(out / "edges.csv")
+    # A relative scale, named as such: nothing claims nN.
+    assert {"pressure_rel_per_um", "sigma_n_rel_per_um"} <= set(cells.columns)
+    assert {"tension_rel", "curvature_per_um"} <= set(edges.columns)
+    assert not any("nN" in c for c in [*cells.columns, *edges.columns])
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["units"]["tension"].startswith("relative") and len(meta["inputs"]) == 1
+    # Mean edge tension 1 over the determined edges of every frame; the field of view's
+    # edges (the image border) undetermined.
+    for _, frame in edges.groupby("frame"):
+        known = frame["tension_rel"].dropna()
+        assert known.mean() == pytest.approx(1.0) and len(known) > 0.7 * len(frame)

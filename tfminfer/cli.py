@@ -78,7 +78,8 @@ def _pipeline(args) -> int:
         figures=not args.no_figures)
     report = pipeline.run(
         images=getattr(args, "images", None), labels=getattr(args, "labels", None),
-        traction=args.traction if len(args.traction) > 1 else args.traction[0],
+        traction=(None if args.traction is None
+                  else args.traction if len(args.traction) > 1 else args.traction[0]),
         out=args.out, options=options, progress=not args.quiet)
     print(report.summary())
     return 0
@@ -90,8 +91,9 @@ def _inference_options(p):
     def default(name):
         return pipeline.Options.__dataclass_fields__[name].default
 
-    p.add_argument("--traction", nargs="+", required=True,
-                   help="traction file(s): one multi-frame file or one per frame")
+    p.add_argument("--traction", nargs="+", default=None,
+                   help="traction file(s): one multi-frame file or one per frame; without "
+                        "them, relative tensions and pressures from the cells' shapes alone")
     p.add_argument("--pixel-size", type=float, required=True, help="image pixel size [µm]")
     p.add_argument("--traction-pixel-size", type=float, default=None,
                    help="pixel size [µm] of the traction coordinates (default: --pixel-size)")
@@ -251,7 +253,8 @@ COMMANDS = {
     "demo": ("simulate a tissue and report what tfminfer measures", _demo_options),
     "synthesize": ("write a synthetic experiment: images, tractions, ground truth",
                    _synthesize_options),
-    "infer": ("infer stresses from a label image and tractions", _infer_options),
+    "infer": ("infer stresses from a label image and tractions (or its shape alone)",
+              _infer_options),
     "run": ("segment boundary images, then infer as `infer`", _run_options),
     "sweep": ("SPV parameter sweep reduced to rheological observables", _sweep_options),
     "simulate": ("run an SPV simulation and save its trajectory", _simulate_options),

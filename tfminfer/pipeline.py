@@ -30,6 +30,7 @@ not cover the tissue is an error that says by how much.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,12 +51,13 @@ from tfminfer.io import (
     write_map_tiff,
     write_metadata,
 )
-from tfminfer.network import CellNetwork
+from tfminfer.network import CellNetwork, Outside
 from tfminfer.segment import segment
+from tfminfer.shape_inference import ShapeInference, infer_from_shape
 from tfminfer.stress import stress_components
 from tfminfer.tracking import track_labels
 from tfminfer.traction import TractionField
-from tfminfer.units import units_of
+from tfminfer.units import PHYSICAL, units_of
 
 __all__ = [
     "Experiment",
@@ -202,9 +204,9 @@ class Experiment:
     ----------
     labels : (T, Y, X) ndarray of int
         One label image per frame (0 = no cell), segmented or read.
-    fields : list of TractionField
+    fields : list of TractionField or None
         One per frame, aligned with the image (``offset``) and coarsened
-        (``grid``), in µm and Pa.
+        (``grid``), in µm and Pa; None for every frame of a shape-only analysis.
     inputs : list of Path
         The files read (their hashes go into ``metadata.json``).
     segmented : bool
@@ -233,8 +235,8 @@ class FrameResult:
     labels: np.ndarray
     network: CellNetwork
     extraction: ExtractionReport
-    field: TractionField
-    inference: inference.Inference
+    field: TractionField | None
+    inference: inference.Inference | ShapeInference
     track_ids: np.ndarray
 
 
@@ -259,10 +261,13 @@ class RunReport:
     def summary(self) -> str:
         lines = [f"{len(self.frames)} frame(s) analysed; results in {self.out}"]
         for row in self.frames:
-            lines.append(
-                f"  frame {row['frame']}: {row['n_cells']} cells, tissue sigma_n = "
-                f"{row['sigma_n']:.4g} {row['stress_unit']}, rank {row['rank']}, "
-                f"{row['elements_used']} traction elements used")
+            head = (f"  frame {row['frame']}: {row['n_cells']} cells, tissue sigma_n = "
+                    f"{row['sigma_n']:.4g} {row['stress_unit']}, ")
+            if "junctions_used" in row:
+                lines.append(head + f"shape only, {row['junctions_used']} junctions balanced")
+            else:
+                lines.append(head + f"rank {row['rank']}, {row['elements_used']} traction "
+                                    "elements used")
         return "\n".join(lines)
 
 
@@ -273,9 +278,11 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
 
     Parameters
     ----------
-    traction : path or list of paths
+    traction : path, list of paths or None
         One multi-frame traction file or one file per frame (any format of
-        :func:`tfminfer.io.read_traction`).
+        :func:`tfminfer.io.read_traction`); None for shape-only inference
+        (:mod:`tfminfer.shape_inference`: relative tensions and pressures
+        from the curved membranes).
     options : Options
     images : path, optional
         Boundary-image TIFF (2-D or a (T, Y, X) stack) to segment.
@@ -295,9 +302,14 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
                          f"{type(options).__name__}")
     if (images is None) == (labels is None):
         raise InputError("give either images (to segment) or labels, not both or neither")
-    paths = [traction] if isinstance(traction, (str, Path)) else list(traction)
     stack = (_segment_stack(images, options, progress) if images is not None
              else _label_stack(labels, options))
+    inputs = [Path(images or labels)]
+    if traction is None:
+        return Experiment(labels=stack, fields=[None] * len(stack), inputs=inputs,
+                          segmented=images is not None, traction_pixel_size=None,
+                          coarsening_factor=None)
+    paths = [traction] if isinstance(traction, (str, Path)) else list(traction)
     source = traction if isinstance(traction, (str, Path)) else paths
     fields = read_traction_series(source, units=options.traction_units,
                                   pixel_size=options.traction_pixel_size,
@@ -314,9 +326,9 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
     aligned = [coarsen(_shifted(f, options.offset), factor or 1)
                for f, factor in zip(fields, factors, strict=True)]
     factor = factors[0] if len(set(factors)) == 1 else factors
-    return Experiment(labels=stack, fields=aligned, inputs=[Path(images or labels)] +
-                      [Path(p) for p in paths], segmented=images is not None,
-                      traction_pixel_size=used, coarsening_factor=factor)
+    return Experiment(labels=stack, fields=aligned, inputs=inputs + [Path(p) for p in paths],
+                      segmented=images is not None, traction_pixel_size=used,
+                      coarsening_factor=factor)
 
 
 def _segment_stack(images, options, progress):
@@ -428,21 +440,24 @@ def analyse(experiment: Experiment, *, options: Options, progress=False) -> Resu
                    tissue=pd.DataFrame(tissue))
 
 
-def analyse_frame(labels, field: TractionField, *, options: Options, frame=0, tracks=None,
-                  source="frame") -> FrameResult:
+def analyse_frame(labels, field: TractionField | None, *, options: Options, frame=0,
+                  tracks=None, source="frame") -> FrameResult:
     """Extract the network of one label image and infer its mechanics.
 
     Parameters
     ----------
     labels : (Y, X) ndarray of int
         Label image (0 = no cell).
-    field : TractionField
+    field : TractionField or None
         In µm and Pa (or simulation units for synthetic data), aligned with the
-        image (same physical origin).
+        image (same physical origin). None: shape-only inference
+        (:func:`tfminfer.shape_inference.infer_from_shape`) on the network
+        extracted with arcs fitted to the membranes, lengths in µm.
     options : Options
         ``pixel_size`` is the image's [µm, or the field's length unit];
         ``outside``, ``tension_model``, ``method``, ``regularization`` and
-        ``prior`` go to the inference.
+        ``prior`` go to the inference (``outside`` and ``tension_model`` only,
+        shape-only).
     frame : int
     tracks : dict of int -> int, optional
         Track id of each input label (from :func:`tfminfer.tracking.track_labels`);
@@ -454,19 +469,27 @@ def analyse_frame(labels, field: TractionField, *, options: Options, frame=0, tr
     -------
     FrameResult
     """
-    unit = units_of(field.length_unit)
+    unit = PHYSICAL if field is None else units_of(field.length_unit)
     if unit.physical:
         _check_cell_size(labels, options.pixel_size, source)
     network, report = extract_network(labels, pixel_size=options.pixel_size,
-                                      length_unit=unit.key)
+                                      length_unit=unit.key, fit_arcs=field is None)
+    ids = (network.cell_ids if tracks is None
+           else np.array([tracks.get(int(c), -1) for c in network.cell_ids]))
+    if field is None:
+        if options.outside != "auto":
+            outer = network.edge_outside != Outside.INTERIOR
+            code = Outside.MEDIUM if options.outside == "medium" else Outside.UNKNOWN
+            network = dataclasses.replace(network, edge_outside=np.where(
+                outer, code, Outside.INTERIOR).astype(np.int8))
+        result = infer_from_shape(network, tension_model=options.tension_model)
+        return FrameResult(frame, np.asarray(labels), network, report, None, result, ids)
     _check_coverage(network, field, source)
     result = inference.infer(network, field,
                              outside=None if options.outside == "auto" else options.outside,
                              tension_model=options.tension_model, method=options.method,
                              regularization=options.regularization, prior=options.prior,
                              medium_reach=options.medium_reach)
-    ids = (network.cell_ids if tracks is None
-           else np.array([tracks.get(int(c), -1) for c in network.cell_ids]))
     return FrameResult(frame, np.asarray(labels), network, report, field, result, ids)
 
 
@@ -527,7 +550,8 @@ def write_results(results: Results, out, *, experiment: Experiment,
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    units = units_of(experiment.fields[0].length_unit)
+    units = results.frames[0].inference.units
+    shape_only = experiment.fields[0] is None
     report = RunReport(out=out)
     maps = {name: [] for name in _MAPS}
     for res in results.frames:
@@ -535,16 +559,12 @@ def write_results(results: Results, out, *, experiment: Experiment,
         if options.figures:
             from tfminfer.plot import save_stress_map  # matplotlib: imported only when drawing
 
+            what = "from shape alone" if shape_only else "tractions (arrows)"
             report.files.append(save_stress_map(
                 out / f"stress_map_{res.frame:04d}.png", res.network, res.inference.cell_stress,
                 field=res.field, title=f"frame {res.frame}: inferred normal stress "
-                                       f"[{units.label('stress')}], tractions (arrows)"))
-        report.frames.append({
-            "frame": res.frame, "n_cells": res.network.n_cells,
-            "sigma_n": res.inference.tissue_stress.normal, "stress_unit": units.label("stress"),
-            "rank": res.inference.rank,
-            "elements_used": res.inference.system.diagnostics.get("elements_used"),
-        })
+                                       f"[{units.label('stress')}], {what}"))
+        report.frames.append(_frame_summary(res, units))
     labels = np.stack([res.extraction.labels for res in results.frames])
     report.files.append(write_label_tiff(out / "labels.tif", labels, pixel_size=options.pixel_size,
                                          unit=units.key))
@@ -564,6 +584,16 @@ def write_results(results: Results, out, *, experiment: Experiment,
                                        units=units.metadata(), inputs=experiment.inputs,
                                        extra={"frames": report.frames}))
     return report
+
+
+def _frame_summary(res, units):
+    inf = res.inference
+    row = {"frame": res.frame, "n_cells": res.network.n_cells,
+           "sigma_n": inf.tissue_stress.normal, "stress_unit": units.label("stress")}
+    if isinstance(inf, ShapeInference):
+        return row | {"rank_deficiency": inf.rank_deficiency,
+                      "junctions_used": int(inf.trusted_junctions.sum())}
+    return row | {"rank": inf.rank, "elements_used": inf.system.diagnostics.get("elements_used")}
 
 
 def _frame_maps(res, maps):

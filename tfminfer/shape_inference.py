@@ -19,8 +19,7 @@ its relative line tensions and pressures (CellFIT, ForSys, DLITE):
    when the tissue borders the medium, otherwise up to an offset, reported with
    zero mean. Each equation is weighted by the edge's arc length (it is the
    edge's net normal force), so short edges, whose curvature is least certain,
-   count least: on the shared Surface Evolver sample this raises the
-   correlation of inferred and true pressure differences from 0.23 to 0.93.
+   count least (``docs/shape_inference.md``).
 
 A junction is trusted when none of its edges lies on the unknown outside
 (``Outside.UNKNOWN``: the field of view cuts the tissue there); edges on the
