@@ -1,6 +1,8 @@
 """Shape-only inference against exact equilibria: Maxwell's reciprocal tensions of a
-Voronoi tiling, and a double bubble with unequal tensions solved in closed form."""
+Voronoi tiling, a double bubble with unequal tensions solved in closed form, and
+foams relaxed by Surface Evolver."""
 
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,6 +10,7 @@ import pytest
 from tests.networks import window_network
 from tfminfer import CellNetwork, InputError, spv
 from tfminfer import shape_inference as si
+from tfminfer.io import read_surface_evolver
 from tfminfer.network import Outside, minimum_image
 
 
@@ -193,3 +196,34 @@ def test_a_free_double_bubble_has_no_mean_stress():
     np.testing.assert_allclose(r.tissue_stress.tensor, 0.0, atol=1e-10)
     assert np.isfinite(r.cell_stress).all() and np.abs(r.cell_stress).max() > 0.1
     assert r.units.column("tension") == "tension_rel" and r.condition > 1
+
+
+FOAMS = sorted((Path(__file__).parent / "data" / "evolver_foams").glob("*.dmp"))
+
+
+@pytest.mark.parametrize("dump", FOAMS, ids=[p.stem for p in FOAMS])
+def test_surface_evolver_foams_give_their_tensions_and_pressures(dump):
+    # Foams relaxed by the real Surface Evolver (tests/data/README.md): their junctions
+    # balance along the arc tangents to 3e-4 - 2e-2 of the mean tension and Young-Laplace
+    # holds to ~1e-3, which bounds what the inference can match; measured errors are
+    # 0.03-0.35 %, so 1 % leaves room for rounding without hiding a real loss.
+    tissue = read_surface_evolver(dump)
+    r = si.infer_from_shape(tissue.network)
+    truth = tissue.edge_tension
+    ok = np.isfinite(r.edge_tension)
+    assert ok.all()
+    scale = np.sum(r.edge_tension * truth) / np.sum(truth**2)
+    assert np.median(np.abs(r.edge_tension / (scale * truth) - 1)) < 0.01
+    ec = tissue.network.edge_cells
+    inner = (ec >= 0).all(axis=1)
+    dp = r.pressure[ec[inner, 0]] - r.pressure[ec[inner, 1]]
+    dp_true = tissue.pressure[ec[inner, 0]] - tissue.pressure[ec[inner, 1]]
+    assert np.corrcoef(dp, dp_true)[0, 1] > 0.999
+    # The medium around the colony fixes the pressures absolutely, on the tensions' scale.
+    # (inferred tensions = scale x true ones, so pressures = scale x true ones too).
+    np.testing.assert_allclose(r.pressure, scale * tissue.pressure, rtol=0.01,
+                               atol=0.002 * scale * np.abs(tissue.pressure).max())
+
+
+def test_the_foams_are_there():
+    assert len(FOAMS) >= 9  # the benchmark set of synthetic/evolver/make_foams.py
