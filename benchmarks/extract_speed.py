@@ -8,7 +8,7 @@ with lines), which exercises the gap closing; the confluent labels once more wit
 the fit costs the same whatever it finds). The project targets are segment +
 extract + infer a 2048 x 2048 frame with ~5 000 cells in < 15 s, extraction well
 under 5 s of that, and the geometry-only path (extraction with arc fits, then the
-equilibrium solve) for 10 000 cells in < 5 s: ``--solve`` times that on a
+shape-only solve, tfminfer.shape_inference) for 10 000 cells in < 5 s: ``--solve`` times that on a
 2896 x 2896 image (~10 000 cells).
 
 Run: ``python benchmarks/extract_speed.py [--sizes 512 1024 2048] [--repeats 3]
@@ -25,7 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from tfminfer.extract import extract_network
-from tfminfer.inference import infer
+from tfminfer.shape_inference import infer_from_shape
 
 PIXELS_PER_CELL = 840
 
@@ -59,13 +59,13 @@ def best_time(labels, repeats, *, fit_arcs=False):
 
 
 def geometry_only_time(labels, repeats):
-    """Best times of extraction with arcs and of the equilibrium solve that follows it."""
+    """Best times of extraction with arcs and of the shape-only solve that follows it."""
     best_extract = best_solve = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
         net, _ = extract_network(labels, pixel_size=0.3, fit_arcs=True)
         t1 = time.perf_counter()
-        infer(net)
+        infer_from_shape(net)
         best_extract = min(best_extract, t1 - t0)
         best_solve = min(best_solve, time.perf_counter() - t1)
     return best_extract, best_solve, net
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[512, 1024, 2048])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--solve", action="store_true",
-                        help="also time extraction with arcs + equilibrium solve, 10 000 cells")
+                        help="also time extraction with arcs + shape-only solve, 10 000 cells")
     args = parser.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -97,7 +97,7 @@ def main(argv=None) -> int:
         labels, _ = voronoi_labels(size, 1)
         extract_s, solve_s, net = geometry_only_time(labels, args.repeats)
         print(f"geometry-only, {size}x{size}, {net.n_cells} cells: extraction with arcs "
-              f"{extract_s:.2f} s + equilibrium solve {solve_s:.2f} s = "
+              f"{extract_s:.2f} s + shape-only solve {solve_s:.2f} s = "
               f"{extract_s + solve_s:.2f} s")
     return 0
 

@@ -1,0 +1,235 @@
+"""Shape-only inference on Surface Evolver foams: from the dumps and through images.
+
+Writes ``docs/validation/shape_inference.md`` and its figure. For every foam in
+``tests/data/evolver_foams/`` (made by ``synthetic/evolver/make_foams.py`` with
+the real Surface Evolver, exact tensions and pressures) and, with
+``--evolver PATH``, any other dump:
+
+1. **From the dump**: ``read_surface_evolver`` with arcs fitted to the chains,
+   then :func:`tfminfer.shape_inference.infer_from_shape`; against the file's
+   tensions (Pearson r, median relative error after the common scale) and
+   pressure differences across edges (Pearson r); the same with straight chords.
+2. **Through images**: the foam's pieces rasterised at about 20 px per cell
+   diameter, drawn as a membrane image (optical blur, camera noise),
+   segmented, extracted with ``fit_arcs=True``, inferred; cells matched to the
+   truth by overlap (IoU >= 0.5) and edges by the cells on their two sides.
+
+    python synthetic/validate_shape_inference.py [--evolver step_0.dmp] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from tfminfer import CellNetwork  # noqa: E402
+from tfminfer import plot as tp  # noqa: E402
+from tfminfer.extract import extract_network  # noqa: E402
+from tfminfer.io import read_surface_evolver  # noqa: E402
+from tfminfer.network import Outside, cell_areas  # noqa: E402
+from tfminfer.raster import label_image  # noqa: E402
+from tfminfer.segment import segment  # noqa: E402
+from tfminfer.shape_inference import infer_from_shape  # noqa: E402
+from tfminfer.synthetic.images import membrane_image  # noqa: E402
+from tfminfer.tracking import match_labels  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FOAMS = ROOT / "tests" / "data" / "evolver_foams"
+OUT = ROOT / "docs" / "validation"
+PX_PER_DIAMETER = 20.0
+# The foam drawn at several resolutions to show what limits the image path.
+RESOLUTION_FOAM = "disc60_curved_h02.dmp"
+
+
+def pearson(a, b):
+    ok = np.isfinite(a) & np.isfinite(b)
+    return float(np.corrcoef(a[ok], b[ok])[0, 1]) if ok.sum() > 2 else np.nan
+
+
+def scaled_error(found, truth):
+    """Median |found / truth - 1| after the best common scale (found is relative)."""
+    ok = np.isfinite(found) & np.isfinite(truth)
+    scale = np.sum(found[ok] * truth[ok]) / np.sum(truth[ok] ** 2)
+    return float(np.median(np.abs(found[ok] / (scale * truth[ok]) - 1)))
+
+
+def pressure_differences(network, pressure):
+    """``P_left - P_right`` across the interior edges."""
+    ec = network.edge_cells
+    inner = (ec >= 0).all(axis=1)
+    return pressure[ec[inner, 0]] - pressure[ec[inner, 1]]
+
+
+def from_dump(path, arcs):
+    tissue = read_surface_evolver(path, arcs=arcs)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = infer_from_shape(tissue.network)
+    seconds = time.perf_counter() - t0
+    net = tissue.network
+    return {
+        "cells": net.n_cells, "edges": net.n_edges,
+        "r_tension": pearson(r.edge_tension, tissue.edge_tension),
+        "err_tension": scaled_error(r.edge_tension, tissue.edge_tension),
+        "r_dp": pearson(pressure_differences(net, r.pressure),
+                        pressure_differences(net, tissue.pressure)),
+        "seconds": seconds, "found": r.edge_tension, "truth": tissue.edge_tension,
+    }
+
+
+def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER):
+    """Render the foam's pieces, segment, extract with arcs, infer; match to the truth."""
+    pieces = read_surface_evolver(path, chords=False).network
+    tissue = read_surface_evolver(path)
+    diameter = float(np.sqrt(4 * np.mean(cell_areas(pieces)) / np.pi))
+    h = diameter / px_per_diameter
+    lo = pieces.vertices.min(axis=0) - 2 * diameter
+    shifted = _translated(pieces, -lo)
+    span = pieces.vertices.max(axis=0) - lo + 2 * diameter
+    shape = tuple(int(s) for s in np.ceil(span[::-1] / h))
+    truth_labels = label_image(shifted, pixel_size=h, shape=shape)
+    image = membrane_image(truth_labels, pixel_size=h, rng=rng)
+    labels = segment(image, pixel_size=h, cell_diameter=diameter, detect_outside=True)
+    net, report = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = infer_from_shape(net)
+    pairs, _ = match_labels(truth_labels, report.labels, min_iou=0.5)
+    cell_of = {int(b) - 1: int(a) - 1 for a, b in pairs}  # extracted cell -> true cell
+    true_t = {}
+    for (a, b), t in zip(map(tuple, tissue.network.edge_cells), tissue.edge_tension,
+                         strict=True):
+        true_t.setdefault(frozenset((a, b)), []).append(t)
+    found, truth = [], []
+    for (a, b), t in zip(map(tuple, net.edge_cells), r.edge_tension, strict=True):
+        key = frozenset((cell_of.get(a, -2) if a >= 0 else -1,
+                         cell_of.get(b, -2) if b >= 0 else -1))
+        if -2 in key or key not in true_t or len(true_t[key]) != 1 or not np.isfinite(t):
+            continue
+        found.append(t)
+        truth.append(true_t[key][0])
+    found, truth = np.array(found), np.array(truth)
+    return {"matched_cells": len(pairs), "matched_edges": len(found),
+            "r_tension": pearson(found, truth),
+            "err_tension": scaled_error(found, truth) if len(found) else np.nan,
+            "curved": int((net.edge_curvatures != 0).sum()),
+            "outside_edges": int((net.edge_outside != Outside.INTERIOR).sum())}
+
+
+def _translated(network, offset):
+    return CellNetwork(network.vertices + offset, network.edges, network.edge_cells,
+                       network.cell_offsets, network.cell_vertices, network.cell_edges,
+                       cell_ids=network.cell_ids, edge_outside=network.edge_outside,
+                       length_unit=network.length_unit)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--evolver", type=Path, action="append", default=[],
+                        help="another Surface Evolver dump to include (e.g. step_0.dmp)")
+    parser.add_argument("--quick", action="store_true", help="skip the images")
+    args = parser.parse_args()
+    dumps = sorted(FOAMS.glob("*.dmp")) + args.evolver
+    if not dumps:
+        print(f"no dumps in {FOAMS}; run synthetic/evolver/make_foams.py", file=sys.stderr)
+        return 1
+    rng = np.random.default_rng(2017)
+    rows, scatter = [], []
+    for path in dumps:
+        arcs, chords = from_dump(path, True), from_dump(path, False)
+        image = None if args.quick else through_images(path, rng)
+        rows.append((path.name, arcs, chords, image))
+        scatter.append((path.name, arcs["found"], arcs["truth"]))
+        print(path.name, {k: v for k, v in arcs.items() if k not in ("found", "truth")},
+              image, flush=True)
+    resolution = [] if args.quick else [
+        (px, through_images(FOAMS / RESOLUTION_FOAM, rng, px)) for px in (20, 40, 80)]
+    _figure(scatter)
+    _report(rows, args.quick, resolution)
+    return 0
+
+
+def _figure(scatter):
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for name, found, truth in scatter:
+        ok = np.isfinite(found)
+        tp.comparison(truth[ok] / truth[ok].mean(), found[ok], ax=ax, label=name, size=6,
+                      xlabel="true tension / mean", ylabel="inferred tension (mean 1)")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(OUT / "figures" / "shape_inference_foams.png", dpi=120)
+    plt.close(fig)
+
+
+def _report(rows, quick, resolution):
+    def f(x, digits=3):
+        return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+    lines = ["# Shape-only inference on Surface Evolver foams", "",
+             "Regenerated by `python synthetic/validate_shape_inference.py`. Method: "
+             "`docs/shape_inference.md`. Foams: `tests/data/evolver_foams/` (made with the "
+             "real Surface Evolver by `synthetic/evolver/make_foams.py`, exact tensions and "
+             "pressures). Tension r: Pearson correlation of inferred and true edge tensions; "
+             "error: median relative error after the best common scale; ΔP r: correlation "
+             "of pressure differences across interior edges.", "",
+             "## From the dumps", "",
+             "| foam | cells | edges | tension r (arcs) | error (arcs) | ΔP r (arcs) | "
+             "tension r (chords) | ΔP r (chords) | solve [s] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, arcs, chords, _ in rows:
+        lines.append(f"| {name} | {arcs['cells']} | {arcs['edges']} | {f(arcs['r_tension'])} | "
+                     f"{f(100 * arcs['err_tension'], 1)} % | {f(arcs['r_dp'])} | "
+                     f"{f(chords['r_tension'])} | {f(chords['r_dp'])} | "
+                     f"{f(arcs['seconds'], 3)} |")
+    med = {k: float(np.nanmedian([r[1][k] for r in rows]))
+           for k in ("r_tension", "err_tension", "r_dp")}
+    lines += ["", f"Medians over the foams: tension r {f(med['r_tension'])}, error "
+              f"{f(100 * med['err_tension'], 1)} %, ΔP r {f(med['r_dp'])} (issue targets: "
+              "≥ 0.97, ≤ 5 %, ≥ 0.95).", "",
+              "![inferred against true tensions](figures/shape_inference_foams.png)", ""]
+    if not quick:
+        lines += ["## Through images", "",
+                  f"Pieces rasterised at {PX_PER_DIAMETER:.0f} px per mean cell diameter, "
+                  "membrane image with the default optical blur and camera noise, "
+                  "`segment(detect_outside=True)`, `extract_network(fit_arcs=True, "
+                  "border=\"medium\")`, `infer_from_shape`.", "",
+                  "| foam | cells matched | edges matched | curved edges | tension r | error |",
+                  "|---|---|---|---|---|---|"]
+        for name, _, _, im in rows:
+            lines.append(f"| {name} | {im['matched_cells']} | {im['matched_edges']} | "
+                         f"{im['curved']} | {f(im['r_tension'])} | "
+                         f"{f(100 * im['err_tension'], 1)} % |")
+        lines += ["", "Median tension r through images: "
+                  f"{f(float(np.nanmedian([r[3]['r_tension'] for r in rows])))} "
+                  "(issue target ≥ 0.9; not met).", "",
+                  f"The same foam ({RESOLUTION_FOAM}) at three resolutions:", "",
+                  "| px per cell diameter | curved edges | tension r | error |",
+                  "|---|---|---|---|"]
+        for px, im in resolution:
+            lines.append(f"| {px} | {im['curved']} | {f(im['r_tension'])} | "
+                         f"{f(100 * im['err_tension'], 1)} % |")
+        lines += ["", "What limits the image path: the junctions. Extraction puts them on "
+                  "pixel corners (within about 0.7 px of the truth) and keeps an arc only "
+                  "where its sagitta reaches 1 px, so at 20 px per cell most interfaces "
+                  "of these foams (sagittas well below a pixel) stay chords whose "
+                  "directions are off by a few degrees at each end; junction balance "
+                  "turns those angle errors into tension errors of 10-20 %. The dumps "
+                  "themselves, with exact junctions and fitted arcs, give 0.1 %. Sub-pixel "
+                  "junctions (intersections of the fitted membranes) are the next step.",
+                  ""]
+    (OUT / "shape_inference.md").write_text("\n".join(lines))
+    print(f"wrote {OUT / 'shape_inference.md'}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
