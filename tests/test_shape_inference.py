@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from tests.networks import window_network
-from tfminfer import CellNetwork, InputError, spv
+from tfminfer import CellNetwork, InputError, inference, spv
 from tfminfer import shape_inference as si
+from tfminfer.forcebalance import grid_for, grid_operator, vertex_operator
 from tfminfer.io import read_surface_evolver
 from tfminfer.network import Outside, minimum_image
 
@@ -227,3 +228,26 @@ def test_surface_evolver_foams_give_their_tensions_and_pressures(dump):
 
 def test_the_foams_are_there():
     assert len(FOAMS) >= 9  # the benchmark set of synthetic/evolver/make_foams.py
+
+
+def test_the_traction_operators_see_an_arc_foam_in_balance():
+    # With curved edges the vertex operator loads each end with the tangent tension and
+    # the unbalanced pressure jump (P_left - P_right - T kappa) n l / 2: a double bubble
+    # in Young-Laplace balance exerts no force anywhere, so its tractions vanish.
+    net, tension, pressure = double_bubble(1.0, 1.3, 0.8, 0.4)
+    unknowns = np.concatenate([pressure, tension])
+    np.testing.assert_allclose(vertex_operator(net) @ unknowns, 0.0, atol=1e-12)
+    op, outside = grid_operator(net, grid_for(net, element_size=0.25))
+    # Element forces sum to the vertex forces: zero in total. Per element the chord loads
+    # are not exactly where the arc is, so only the sum is exact.
+    total = (op @ unknowns).reshape(-1, 2).sum(axis=0) + (outside @ unknowns)
+    np.testing.assert_allclose(total, 0.0, atol=1e-12)
+
+
+def test_on_straight_edges_shape_only_and_vertex_model_equilibria_agree():
+    # Equal pressures, straight edges: the vertex model's equilibrium (tractions-free
+    # inference.infer) and the junction balance are the same equations.
+    net, centres = voronoi_tissue(50, seed=8)
+    shape = si.infer_from_shape(net)
+    vertex = inference.infer(net, tension_model="edge")
+    np.testing.assert_allclose(vertex.edge_tension, shape.edge_tension, rtol=1e-8)

@@ -18,6 +18,17 @@ operators that both the synthetic experiment (forward) and inference
 ``n_LR`` is the unit normal from the left cell to the right one. The outside
 (``-1``) is the medium (pressure 0, no tension): its pressure column does not
 exist. Rows are ordered ``(x, y)`` per vertex, and per element ``k = iy * nx + ix``.
+
+Curved edges (``network.edge_curvatures``): a tension pulls each end along
+the arc's tangent there instead of the chord, and the arc's own curvature load
+``-T kappa n_LR`` joins the pressure jump along the chord, so an edge loads
+its ends and elements with ``(Pi_left - Pi_right - T kappa) n_LR`` per unit
+length plus its end tangent forces. An arc in Young–Laplace balance thus
+transmits only the tangent forces (the junction balance of
+:mod:`tfminfer.shape_inference`), and a straight edge (``kappa = 0``) gives
+exactly the paper's vertex model above. The loads stay on the chord: for the
+elements an arc crosses that is accurate while its sagitta is small against an
+element.
 """
 
 from __future__ import annotations
@@ -29,7 +40,7 @@ from numba import njit
 from tfminfer import _checks
 from tfminfer.errors import InputError
 from tfminfer.grid import Grid
-from tfminfer.network import CellNetwork, edge_vectors
+from tfminfer.network import CellNetwork, edge_tangents, edge_vectors
 
 __all__ = ["edge_pieces", "grid_for", "grid_operator", "vertex_operator"]
 
@@ -219,17 +230,38 @@ def _pressure_entries(network, row_of_edge_piece, weight):
 
 
 def _tension_entries(network, vertex_row, n_cells):
-    """COO entries of edge-tension columns: +u at srce, -u at trgt, in the rows of their vertex."""
-    unit, _, _ = _unit_and_normal(network)
+    """COO entries of edge-tension columns: the edge's tangent at each end (``+u`` at srce,
+    ``-u`` at trgt for a straight edge), in the rows of that end's vertex."""
+    tangents = edge_tangents(network)
     rows, cols, vals = [], [], []
     e = np.arange(network.n_edges)
-    for end, sign in ((0, 1.0), (1, -1.0)):
+    for end in (0, 1):
         r0 = vertex_row[network.edges[:, end]]
         ok = r0 >= 0
         for comp in range(2):
             rows.append((2 * r0 + comp)[ok])
             cols.append((n_cells + e)[ok])
-            vals.append((sign * unit[:, comp])[ok])
+            vals.append(tangents[ok, end, comp])
+    return rows, cols, vals
+
+
+def _curvature_entries(network, row_of_edge_piece, weight, n_cells):
+    """COO entries of edge-tension columns for the arcs: ``-kappa n`` per unit chord.
+
+    An arc pulls its ends along its tangents, ``T sin(theta)`` further towards
+    its bulge than a chord would; ``-T kappa n`` along the chord takes that
+    back, so that an arc in Young–Laplace balance (``P_left - P_right =
+    T kappa``) leaves exactly its tangent forces at its ends.
+    """
+    _, normal, _ = _unit_and_normal(network)
+    edge, row = row_of_edge_piece
+    kappa = network.edge_curvatures[edge]
+    ok = (kappa != 0) & (row >= 0)
+    rows, cols, vals = [], [], []
+    for comp in range(2):
+        rows.append((2 * row + comp)[ok])
+        cols.append((n_cells + edge)[ok])
+        vals.append((-kappa * weight * normal[edge, comp])[ok])
     return rows, cols, vals
 
 
@@ -239,10 +271,12 @@ def vertex_operator(network: CellNetwork) -> sp.csr_matrix:
     e = np.arange(network.n_edges)
     rows, cols, vals = _tension_entries(network, np.arange(network.n_vertices), network.n_cells)
     for end in (0, 1):
-        pr, pc, pv = _pressure_entries(network, (e, network.edges[:, end]), 0.5 * length)
-        rows += pr
-        cols += pc
-        vals += pv
+        ends = (e, network.edges[:, end])
+        for more in (_pressure_entries(network, ends, 0.5 * length),
+                     _curvature_entries(network, ends, 0.5 * length, network.n_cells)):
+            rows += more[0]
+            cols += more[1]
+            vals += more[2]
     shape = (2 * network.n_vertices, network.n_cells + network.n_edges)
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                          shape=shape)
@@ -268,10 +302,11 @@ def grid_operator(network: CellNetwork, grid: Grid, *, pieces=None, vertex_eleme
     rows, cols, vals = _tension_entries(network, vrow, network.n_cells)
     edge, element, length = edge_pieces(network, grid) if pieces is None else pieces
     element = np.where(element >= 0, element, n_el)
-    pr, pc, pv = _pressure_entries(network, (edge, element), length)
-    rows += pr
-    cols += pc
-    vals += pv
+    for more in (_pressure_entries(network, (edge, element), length),
+                 _curvature_entries(network, (edge, element), length, network.n_cells)):
+        rows += more[0]
+        cols += more[1]
+        vals += more[2]
     full = sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
         shape=(2 * (n_el + 1), network.n_cells + network.n_edges),
