@@ -470,6 +470,6 @@ def test_arcs_of_circular_chains_and_their_shape_inference(tmp_path):
     assert tissue.network.n_cells == 2 and tissue.network.n_edges == 6
     np.testing.assert_allclose(tissue.arc_residual, 0.0, atol=1e-12)
     r = infer_from_shape(tissue.network)
-    scale = tissue.edge_tension.mean()
+    scale = tissue.edge_tension[(tissue.network.edge_cells >= 0).all(axis=1)].mean()
     np.testing.assert_allclose(r.edge_tension, tissue.edge_tension / scale, rtol=1e-9)
     np.testing.assert_allclose(r.pressure, tissue.pressure / scale, rtol=1e-9)

@@ -7,6 +7,7 @@ each supported file format. Every format must give the same answer as the CSV.
 
 import hashlib
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -299,3 +300,17 @@ def test_without_tractions_the_cli_infers_from_shape(physical_inputs, tmp_path, 
     for _, frame in edges.groupby("frame"):
         known = frame["tension_rel"].dropna()
         assert known.mean() == pytest.approx(1.0) and len(known) > 0.7 * len(frame)
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.shape_inference.ShapeWarning")
+def test_an_rgb_skeleton_tiff_is_one_image_not_a_stack(tmp_path, capsys):
+    # A (Y, X, 3) skeleton (ForSys style) read as labels: one frame with every cell of
+    # the truth it was drawn from, not Y frames of (X, 3) images.
+    data = Path(__file__).parent / "data" / "segment"
+    truth = tifffile.imread(data / "truth.tif")
+    out = tmp_path / "skeleton"
+    assert main(["infer", "--labels", str(data / "skeleton_rgb.tif"), "--pixel-size", "0.5",
+                 "--out", str(out), "--no-figures", "--quiet"]) == 0
+    capsys.readouterr()
+    cells = pd.read_csv(out / "cells.csv")
+    assert set(cells["frame"]) == {0} and len(cells) == truth.max()

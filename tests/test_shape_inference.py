@@ -15,6 +15,11 @@ from tfminfer.io import read_surface_evolver
 from tfminfer.network import Outside, minimum_image
 
 
+def interior(net):
+    """Edges with a cell on both sides: the ones whose mean tension sets the scale."""
+    return (net.edge_cells >= 0).all(axis=1)
+
+
 def voronoi_tissue(n, seed):
     state = spv.init(n, spv.Params(), rng=seed)
     return spv.to_network(state), state.positions
@@ -114,7 +119,7 @@ def test_double_bubble_tensions_and_pressures_are_exact(tensions, theta):
     net, truth_t, truth_p = double_bubble(*tensions, theta)
     assert (net.edge_outside[(net.edge_cells == -1).any(axis=1)] == Outside.MEDIUM).all()
     r = si.infer_from_shape(net)
-    scale = truth_t.mean()
+    scale = truth_t[interior(net)].mean()  # the gauge: mean interior tension 1
     np.testing.assert_allclose(r.edge_tension, truth_t / scale, rtol=1e-10)
     # The medium around the bubble has pressure 0: pressures are absolute.
     np.testing.assert_allclose(r.pressure, truth_p / scale, rtol=1e-10, atol=1e-12)
@@ -174,7 +179,8 @@ def test_parts_without_a_common_junction_are_undetermined():
     assert np.isnan(r.edge_tension[~in_big]).all() and np.isnan(r.pressure[2:]).all()
     expect = {tuple(e): t for e, t in zip(map(tuple, big.edges), truth, strict=True)}
     true_big = np.array([expect[tuple(e)] for e in net.edges[in_big]])
-    np.testing.assert_allclose(r.edge_tension[in_big], true_big / true_big.mean(), rtol=1e-10)
+    scale = true_big[interior(net)[in_big]].mean()
+    np.testing.assert_allclose(r.edge_tension[in_big], true_big / scale, rtol=1e-10)
 
 
 def test_bad_input():

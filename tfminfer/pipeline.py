@@ -344,7 +344,9 @@ def _segment_stack(images, options, progress):
 def _label_stack(labels, options):
     if Path(labels).suffix.lower() in (".tif", ".tiff"):
         raw = read_stack(labels, what="labels")
-        if raw.shape[0] > 1:
+        # (Y, X, 3 or 4) is one colour image (an RGB skeleton), not a stack of frames.
+        colour = raw.ndim == 3 and raw.shape[-1] in (3, 4) and raw.shape[0] > 4
+        if raw.shape[0] > 1 and not colour:
             # A label stack keeps its ids (tracking matches cells by overlap anyway).
             if not np.issubdtype(raw.dtype, np.integer) or raw.min() < 0:
                 raise InputError(f"{labels}: a label stack must hold non-negative integers; "

@@ -11,7 +11,7 @@ its relative line tensions and pressures (CellFIT, ForSys, DLITE):
    from the two cells beside the edge, the medium contributing nothing). The
    system is homogeneous: tensions are found up to one scale, as the smallest
    right singular vector of the column-scaled matrix, and reported with mean 1
-   over the edges determined.
+   over the determined interior edges.
 2. **Young–Laplace.** Across every trusted edge ``P_left - P_right = T kappa``
    (``kappa`` the signed curvature of ``network.edge_curvatures``, positive
    when the edge bulges into its right cell), solved by least squares for the
@@ -87,7 +87,8 @@ class ShapeInference:
     ----------
     edge_tension : (E,) ndarray
         Line tension of every edge [relative: mean 1 over the determined
-        edges]; NaN where undetermined.
+        interior edges, or over all determined edges where none is
+        interior]; NaN where undetermined.
     cell_tension : (C,) ndarray or None
         Cortical tension per cell in the ``"cell"`` model, same scale.
     pressure : (C,) ndarray
@@ -251,8 +252,13 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
     unknowns[solved] = scale[solved] * y
     edge_tension = _edge_tensions(network, cmap, unknowns)
     determined = np.isfinite(edge_tension)
-    # One scale for both models: the mean edge tension is 1 over the determined edges.
-    weights = np.asarray(cmap[determined].sum(axis=0)).ravel() / max(determined.sum(), 1)
+    # One scale for both models: the mean tension of the determined interior edges is 1.
+    # The colony's outline is left out of the mean: its tensions are often several times
+    # the interior ones and would set the scale of every other edge.
+    gauge = determined & (network.edge_outside == Outside.INTERIOR)
+    if not gauge.any():
+        gauge = determined
+    weights = np.asarray(cmap[gauge].sum(axis=0)).ravel() / gauge.sum()
     mean = float(weights @ np.nan_to_num(unknowns))
     unknowns = unknowns / mean
     edge_tension = edge_tension / mean
@@ -279,7 +285,7 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
         junction_residual=residual, laplace_residual=laplace,
         trusted_junctions=np.isin(np.arange(network.n_vertices), junctions),
         singular_values=sv, rank_deficiency=extra,
-        gauge=f"tensions: mean 1 over the determined edges; pressures: {gauge}",
+        gauge=f"tensions: mean 1 over the determined interior edges; pressures: {gauge}",
         tension_model=tension_model, network=network)
 
 

@@ -84,15 +84,15 @@ class Units:
         """The same lengths, times and areas, with forces in a relative scale.
 
         Shape alone fixes tensions and pressures only up to one factor
-        (:mod:`tfminfer.shape_inference` reports them with mean edge tension 1):
+        (:mod:`tfminfer.shape_inference` reports them with mean interior edge tension 1):
         tension columns end in ``_rel``, pressure and stress columns in
         ``_rel_per_um`` (``_rel_per_sim``), and nothing claims nN.
         """
         per = f"rel_per_{self.suffixes['length']}"
         length = self.labels["length"]
         forces = {"traction": ("none", "none", "none (shape only)"),
-                  "force": ("rel", "relative", "relative: mean edge tension 1"),
-                  "tension": ("rel", "relative", "relative: mean edge tension 1"),
+                  "force": ("rel", "relative", "relative: mean interior edge tension 1"),
+                  "tension": ("rel", "relative", "relative: mean interior edge tension 1"),
                   "pressure": (per, f"relative/{length}", f"relative tension per {length}"),
                   "stress": (per, f"relative/{length}", f"relative tension per {length}")}
         return Units(
