@@ -295,11 +295,17 @@ def test_without_tractions_the_cli_infers_from_shape(physical_inputs, tmp_path, 
     assert not any("nN" in c for c in [*cells.columns, *edges.columns])
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["units"]["tension"].startswith("relative") and len(meta["inputs"]) == 1
-    # Mean edge tension 1 over the determined edges of every frame; the field of view's
-    # edges (the image border) undetermined.
-    for _, frame in edges.groupby("frame"):
+    # The scale: mean tension 1 over the interior edges away from the cells on the image
+    # border (uncertain); the border's own edges undetermined.
+    for k, frame in edges.groupby("frame"):
+        uncertain = cells[cells["frame"] == k].set_index("cell")["uncertain"]
+        left, right = frame["cell_left"], frame["cell_right"]
+        away = (left >= 0) & (right >= 0)
+        away &= ~left.map(uncertain).fillna(True).astype(bool)
+        away &= ~right.map(uncertain).fillna(True).astype(bool)
         known = frame["tension_rel"].dropna()
-        assert known.mean() == pytest.approx(1.0) and len(known) > 0.7 * len(frame)
+        assert frame.loc[away, "tension_rel"].mean() == pytest.approx(1.0)
+        assert len(known) > 0.7 * len(frame)
 
 
 @pytest.mark.filterwarnings("ignore::tfminfer.shape_inference.ShapeWarning")

@@ -87,8 +87,8 @@ class ShapeInference:
     ----------
     edge_tension : (E,) ndarray
         Line tension of every edge [relative: mean 1 over the determined
-        interior edges, or over all determined edges where none is
-        interior]; NaN where undetermined.
+        interior edges that do not border a cell on the field of view's edge
+        (else over the interior edges, else over all)]; NaN where undetermined.
     cell_tension : (C,) ndarray or None
         Cortical tension per cell in the ``"cell"`` model, same scale.
     pressure : (C,) ndarray
@@ -252,12 +252,13 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
     unknowns[solved] = scale[solved] * y
     edge_tension = _edge_tensions(network, cmap, unknowns)
     determined = np.isfinite(edge_tension)
-    # One scale for both models: the mean tension of the determined interior edges is 1.
-    # The colony's outline is left out of the mean: its tensions are often several times
-    # the interior ones and would set the scale of every other edge.
-    gauge = determined & (network.edge_outside == Outside.INTERIOR)
-    if not gauge.any():
-        gauge = determined
+    # One scale for both models: the mean tension of the determined interior edges is 1,
+    # leaving out the colony's outline (often several times tenser) and the cells on the
+    # field of view's edge (their junctions are the least certain), where any are left.
+    interior = determined & (network.edge_outside == Outside.INTERIOR)
+    ec = network.edge_cells
+    away = interior & ~(network.uncertain[ec[:, 0]] | network.uncertain[ec[:, 1]])
+    gauge = next(g for g in (away, interior, determined) if g.any())
     weights = np.asarray(cmap[gauge].sum(axis=0)).ravel() / gauge.sum()
     mean = float(weights @ np.nan_to_num(unknowns))
     unknowns = unknowns / mean
