@@ -134,20 +134,24 @@ def _best_of(repeats, fn):
 # --------------------------------------------------------------------------------------
 
 
-def _evolver_edges(path):
-    """Surface Evolver edge id -> (v1, v2), from the dump's edges section."""
-    ends, inside = {}, False
+def _edge_records(path):
+    """The fields of every record of the dump's edges section, in order."""
+    inside = False
     for line in Path(path).read_text().splitlines():
         line = line.split("//")[0]
         if re.match(r"\s*edges\b", line, re.I):
             inside = True
             continue
         if inside and re.match(r"\s*(faces|facets|bodies|read)\b", line, re.I):
-            break
+            return
         fields = line.split()
-        if inside and len(fields) >= 3 and fields[0].isdigit():
-            ends[int(fields[0])] = (int(fields[1]), int(fields[2]))
-    return ends
+        if inside and fields and fields[0].isdigit():
+            yield fields
+
+
+def _evolver_edges(path):
+    """Surface Evolver edge id -> (v1, v2), from the dump's edges section."""
+    return {int(f[0]): (int(f[1]), int(f[2])) for f in _edge_records(path) if len(f) >= 3}
 
 
 def run_tfminfer(path, repeats):
@@ -303,19 +307,11 @@ def with_default_density(path, folder):
 
 def _mixed_density_chains(path, tissue):
     """(chains whose pieces differ in density, how many of them lie on the outline)."""
-    density, inside = {}, False
-    for line in Path(path).read_text().splitlines():
-        line = line.split("//")[0]
-        if re.match(r"\s*edges\b", line, re.I):
-            inside = True
-            continue
-        if inside and re.match(r"\s*(faces|facets|bodies|read)\b", line, re.I):
-            break
-        fields = line.split()
-        if inside and fields and fields[0].isdigit():
-            words = [w.lower() for w in fields]
-            k = next((i for i, w in enumerate(words) if w in ("density", "tension")), None)
-            density[int(fields[0])] = float(fields[k + 1]) if k is not None else 1.0
+    density = {}
+    for fields in _edge_records(path):
+        words = [w.lower() for w in fields]
+        k = next((i for i, w in enumerate(words) if w in ("density", "tension")), None)
+        density[int(fields[0])] = float(fields[k + 1]) if k is not None else 1.0
     net, offsets = tissue.network, tissue.edge_piece_offsets
     outline = (net.edge_cells < 0).any(axis=1)
     mixed = [e for e in range(net.n_edges)
