@@ -420,10 +420,16 @@ def _parallel_stretches(poly_v, poly_nb, poly_at, voff, loop_cell, loop_off, pat
 
 def _boundary_vertices(pi, pj, ks, tolerance):
     """Douglas-Peucker corners (positions in the loop) along every stretch of one loop."""
-    n = pi.size
     ks = sorted(ks) or [0]
+    return _douglas_peucker(pi, pj, [(a, ks[(t + 1) % len(ks)]) for t, a in enumerate(ks)],
+                            tolerance)
+
+
+def _douglas_peucker(pi, pj, stretches, tolerance):
+    """Loop positions that bring every stretch ``(a, b)`` within ``tolerance`` of its chords."""
+    n = pi.size
     added = []
-    stack = [(a, ks[(t + 1) % len(ks)]) for t, a in enumerate(ks)]
+    stack = list(stretches)
     while stack:
         a, b = stack.pop()
         q, d = _farthest(pi, pj, a, b, n)
@@ -453,13 +459,9 @@ def _outside_vertices(pi, pj, nb, ks, tolerance):
         ks = [0]
         needed.append(0)
     if tolerance is not None:
-        stack = [(a, ks[(t + 1) % len(ks)]) for t, a in enumerate(ks) if nb[a] <= 0]
-        while stack:
-            a, b = stack.pop()
-            q, d = _farthest(pi, pj, a, b, n)
-            if q is not None and d > tolerance:
-                outline.append(q)
-                stack += [(a, q), (q, b)]
+        outline = _douglas_peucker(
+            pi, pj, [(a, ks[(t + 1) % len(ks)]) for t, a in enumerate(ks) if nb[a] <= 0],
+            tolerance)
         ks = sorted(set(ks) | set(outline))
     while len(ks) < 3:
         best, best_d = None, 0.0

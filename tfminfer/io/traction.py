@@ -57,6 +57,17 @@ _PLAUSIBLE_PA = 1e6
 _ROLES = ("x", "y", "tx", "ty", "magnitude")
 
 
+def _canonical_unit(value, name, aliases, allowed, what):
+    """``value`` as its canonical unit name (None stays None), or an error naming ``name``."""
+    if value is None:
+        return None
+    canon = aliases.get(value.lower()) if isinstance(value, str) else None
+    if canon is None:
+        raise InputError(f"{name}: expected one of {', '.join(map(repr, allowed))} ({what}), "
+                         f"got {value!r}.")
+    return canon
+
+
 def _check_options(
     *,
     format: str,
@@ -74,22 +85,10 @@ def _check_options(
             f"format: expected 'auto' or one of {', '.join(map(repr, FORMATS))}, got "
             f"{format!r}; leave format='auto' to detect it from the file."
         )
-    if units is not None:
-        canon = _TRACTION_ALIASES.get(units.lower()) if isinstance(units, str) else None
-        if canon is None:
-            raise InputError(
-                f"units: expected one of {', '.join(map(repr, TRACTION_UNITS))} (the unit of "
-                f"the tractions in the file), got {units!r}."
-            )
-        units = canon
-    if coordinates is not None:
-        canon = _LENGTH_ALIASES.get(coordinates.lower()) if isinstance(coordinates, str) else None
-        if canon is None:
-            raise InputError(
-                f"coordinates: expected one of {', '.join(map(repr, COORDINATE_UNITS))} (the "
-                f"unit of the file's coordinates), got {coordinates!r}."
-            )
-        coordinates = canon
+    units = _canonical_unit(units, "units", _TRACTION_ALIASES, TRACTION_UNITS,
+                            "the unit of the tractions in the file")
+    coordinates = _canonical_unit(coordinates, "coordinates", _LENGTH_ALIASES,
+                                  COORDINATE_UNITS, "the unit of the file's coordinates")
     if pixel_size is not None:
         pixel_size = _checks.positive_float(pixel_size, "pixel_size", unit="µm per pixel")
     if image_pixel_size is not None:
