@@ -3,24 +3,9 @@
 import numpy as np
 import pytest
 
+from tests.test_arc_fit import arc_points
 from tfminfer import InputError
 from tfminfer.arcs import fit_arcs
-
-
-def arc_points(a, b, kappa, n):
-    """n interior points of the arc a -> b of signed curvature kappa (> 0: bulges right)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    h = 0.5 * np.hypot(*(b - a))
-    u = (b - a) / (2 * h)
-    left = np.array([-u[1], u[0]])
-    theta = np.arcsin(abs(kappa) * h)
-    radius = 1 / abs(kappa)
-    centre = 0.5 * (a + b) + np.sign(kappa) * left * radius * np.cos(theta)
-    start = np.arctan2(*(a - centre)[::-1])
-    stop = np.arctan2(*(b - centre)[::-1])
-    sweep = np.angle(np.exp(1j * (stop - start)))  # the minor way round
-    phi = start + sweep * np.linspace(0, 1, n + 2)[1:-1]
-    return centre + radius * np.column_stack([np.cos(phi), np.sin(phi)])
 
 
 def test_curvatures_of_many_arcs_at_once_and_their_sign():

@@ -213,22 +213,6 @@ def _unit_and_normal(network):
     return unit, normal, length
 
 
-def _pressure_entries(network, row_of_edge_piece, weight):
-    """COO entries of pressure columns: +w n for the left cell, -w n for the right."""
-    _, normal, _ = _unit_and_normal(network)
-    rows, cols, vals = [], [], []
-    for side, sign in ((0, 1.0), (1, -1.0)):
-        cell = network.edge_cells[:, side]
-        for comp in range(2):
-            r = row_of_edge_piece[1] * 2 + comp
-            c = cell[row_of_edge_piece[0]]
-            ok = (c >= 0) & (row_of_edge_piece[1] >= 0)
-            rows.append(r[ok])
-            cols.append(c[ok])
-            vals.append((sign * weight * normal[row_of_edge_piece[0], comp])[ok])
-    return rows, cols, vals
-
-
 def _tension_entries(network, vertex_row, n_cells):
     """COO entries of edge-tension columns: the edge's tangent at each end (``+u`` at srce,
     ``-u`` at trgt for a straight edge), in the rows of that end's vertex."""
@@ -245,38 +229,44 @@ def _tension_entries(network, vertex_row, n_cells):
     return rows, cols, vals
 
 
-def _curvature_entries(network, row_of_edge_piece, weight, n_cells):
-    """COO entries of edge-tension columns for the arcs: ``-kappa n`` per unit chord.
+def _line_load_entries(network, normal, edge, row, weight):
+    """COO entries of the load ``(Pi_left - Pi_right - T kappa) n`` that edge pieces put
+    on their rows: ``weight`` is each piece's share of its edge's chord [length].
 
-    An arc pulls its ends along its tangents, ``T sin(theta)`` further towards
-    its bulge than a chord would; ``-T kappa n`` along the chord takes that
-    back, so that an arc in Young–Laplace balance (``P_left - P_right =
-    T kappa``) leaves exactly its tangent forces at its ends.
+    Pressure columns get ``+w n`` for the left cell and ``-w n`` for the right;
+    an arc's tension column ``-kappa w n``: an arc pulls its ends along its
+    tangents, ``T sin(theta)`` further towards its bulge than a chord would,
+    and this takes it back, so that an arc in Young–Laplace balance
+    (``P_left - P_right = T kappa``) leaves exactly its tangent forces.
     """
-    _, normal, _ = _unit_and_normal(network)
-    edge, row = row_of_edge_piece
     kappa = network.edge_curvatures[edge]
-    ok = (kappa != 0) & (row >= 0)
     rows, cols, vals = [], [], []
+    placed = row >= 0
     for comp in range(2):
+        load = weight * normal[edge, comp]
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            cell = network.edge_cells[edge, side]
+            ok = (cell >= 0) & placed
+            rows.append((2 * row + comp)[ok])
+            cols.append(cell[ok])
+            vals.append((sign * load)[ok])
+        ok = (kappa != 0) & placed
         rows.append((2 * row + comp)[ok])
-        cols.append((n_cells + edge)[ok])
-        vals.append((-kappa * weight * normal[edge, comp])[ok])
+        cols.append((network.n_cells + edge)[ok])
+        vals.append((-kappa * load)[ok])
     return rows, cols, vals
 
 
 def vertex_operator(network: CellNetwork) -> sp.csr_matrix:
     """Force at every vertex as a linear map of ``[Pi (C); T (E)]``, ``(2V, C + E)`` sparse."""
-    _, _, length = _unit_and_normal(network)
+    _, normal, length = _unit_and_normal(network)
     e = np.arange(network.n_edges)
     rows, cols, vals = _tension_entries(network, np.arange(network.n_vertices), network.n_cells)
     for end in (0, 1):
-        ends = (e, network.edges[:, end])
-        for more in (_pressure_entries(network, ends, 0.5 * length),
-                     _curvature_entries(network, ends, 0.5 * length, network.n_cells)):
-            rows += more[0]
-            cols += more[1]
-            vals += more[2]
+        more = _line_load_entries(network, normal, e, network.edges[:, end], 0.5 * length)
+        rows += more[0]
+        cols += more[1]
+        vals += more[2]
     shape = (2 * network.n_vertices, network.n_cells + network.n_edges)
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                          shape=shape)
@@ -302,11 +292,11 @@ def grid_operator(network: CellNetwork, grid: Grid, *, pieces=None, vertex_eleme
     rows, cols, vals = _tension_entries(network, vrow, network.n_cells)
     edge, element, length = edge_pieces(network, grid) if pieces is None else pieces
     element = np.where(element >= 0, element, n_el)
-    for more in (_pressure_entries(network, (edge, element), length),
-                 _curvature_entries(network, (edge, element), length, network.n_cells)):
-        rows += more[0]
-        cols += more[1]
-        vals += more[2]
+    _, normal, _ = _unit_and_normal(network)
+    more = _line_load_entries(network, normal, edge, element, length)
+    rows += more[0]
+    cols += more[1]
+    vals += more[2]
     full = sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
         shape=(2 * (n_el + 1), network.n_cells + network.n_edges),

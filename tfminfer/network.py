@@ -221,10 +221,10 @@ class CellNetwork:
 
     def _validate_edge_fields(self):
         n_edges = len(self.edges)
-        kinds = self.edge_outside
-        if kinds.shape != (n_edges,) or not np.isin(kinds, list(Outside)).all():
-            raise InputError(f"edge_outside must hold one Outside code (0 interior, 1 medium, "
-                             f"2 unknown) per edge, shape ({n_edges},); got shape {kinds.shape}")
+        kinds = self.edge_outside  # codes checked by _outside_codes
+        if kinds.shape != (n_edges,):
+            raise InputError(f"edge_outside must hold one Outside code per edge, shape "
+                             f"({n_edges},); got shape {kinds.shape}")
         outer = (self.edge_cells == -1).any(axis=1)
         wrong = outer != (kinds != Outside.INTERIOR)
         if wrong.any():

@@ -267,11 +267,8 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
     if root is not None:
         stderr[solved] = _normalised_stderr(root, scale[solved], unknowns[solved],
                                             weights[solved], mean)
-    if tension_model == "edge":
-        edge_err = stderr
-    else:
-        edge_err = np.sqrt(abs(cmap).power(2) @ np.nan_to_num(stderr, nan=np.inf) ** 2)
-        edge_err[~determined] = np.nan
+    # Cell model: T_e = T_j + T_k, errors added in quadrature (NaN where one is unknown).
+    edge_err = stderr if tension_model == "edge" else np.sqrt(abs(cmap) @ stderr**2)
     residual = np.full(network.n_vertices, np.nan)
     forces = (matrix @ np.nan_to_num(edge_tension)).reshape(-1, 2)
     residual[junctions] = np.hypot(*forces.T)
