@@ -29,20 +29,40 @@ transmits only the tangent forces (the junction balance of
 exactly the paper's vertex model above. The loads stay on the chord: for the
 elements an arc crosses that is accurate while its sagitta is small against an
 element.
+
+The TFM point spread (``psf``): a measured traction field is not the true
+traction but its convolution with the method's point-spread function (PIV
+windows, FTTC regularisation), integrated over each element. With ``psf = s >
+0`` :func:`grid_operator` models that for a Gaussian of standard deviation
+``s``: every force (each vertex's tension forces, and the line loads sampled
+along each edge at most ``s / 2`` apart, :func:`force_points`) is shared among
+the elements around it by the Gaussian's integral over each element,
+``[Phi((x1 - x) / s) - Phi((x0 - x) / s)] * [...]_y`` (:func:`spread_kernel`).
+The spread keeps the net force and the first moment of a point force exactly
+(it is symmetric), and ``psf = 0`` is the exact element assignment above: a
+vertex that moves by a pixel moves its force smoothly instead of jumping to
+the next element.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
+from scipy.special import ndtr
 
 from tfminfer import _checks
 from tfminfer.errors import InputError
 from tfminfer.grid import Grid
 from tfminfer.network import CellNetwork, edge_tangents, edge_vectors
 
-__all__ = ["edge_pieces", "grid_for", "grid_operator", "vertex_operator"]
+__all__ = ["ForcePoints", "edge_pieces", "force_points", "grid_for", "grid_operator",
+           "spread_kernel", "vertex_element", "vertex_operator"]
+
+#: Half-width of the Gaussian point spread kept, in standard deviations.
+PSF_TRUNCATE = 3.0
 
 
 def grid_for(network: CellNetwork, *, element_size, origin=None, shape=None) -> Grid:
@@ -272,11 +292,157 @@ def vertex_operator(network: CellNetwork) -> sp.csr_matrix:
                          shape=shape)
 
 
-def grid_operator(network: CellNetwork, grid: Grid, *, pieces=None, vertex_elements=None):
+@dataclass(frozen=True, eq=False)
+class ForcePoints:
+    """Where a network's forces act, for spreading them by a point-spread function.
+
+    Points ``0 .. V-1`` are the vertices (their tension forces); the rest
+    sample the edges' line loads (midpoints of equal parts of each chord).
+
+    Attributes
+    ----------
+    positions : (N, 2) ndarray
+        Point positions [length] (periodic networks: wrapped into the box).
+    edge : (N,) ndarray of int
+        Edge sampled by each point, ``-1`` for the vertex points.
+    length : (N,) ndarray
+        Length of chord each sample point stands for [length]; 0 for vertices.
+    n_vertices : int
+    """
+
+    positions: np.ndarray
+    edge: np.ndarray
+    length: np.ndarray
+    n_vertices: int
+
+
+def force_points(network: CellNetwork, *, spacing) -> ForcePoints:
+    """The vertices, and points at most ``spacing`` apart along every edge's chord.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    spacing : float
+        Largest distance between sample points [length]; the line loads are
+        integrated by the midpoint rule on this spacing.
+    """
+    h = _checks.positive_float(spacing, "spacing", unit="length")
+    vec = edge_vectors(network)
+    length = np.hypot(vec[:, 0], vec[:, 1])
+    parts = np.maximum(np.ceil(length / h).astype(np.int64), 1)
+    edge = np.repeat(np.arange(network.n_edges), parts)
+    first = np.concatenate([[0], np.cumsum(parts)[:-1]])
+    t = (np.arange(edge.size) - np.repeat(first, parts) + 0.5) / parts[edge]
+    samples = network.vertices[network.edges[edge, 0]] + t[:, None] * vec[edge]
+    positions = np.vstack([network.vertices, samples])
+    if network.box is not None:
+        positions = np.mod(positions, np.asarray(network.box, dtype=float))
+    return ForcePoints(
+        positions=positions,
+        edge=np.concatenate([np.full(network.n_vertices, -1), edge]),
+        length=np.concatenate([np.zeros(network.n_vertices), (length / parts)[edge]]),
+        n_vertices=network.n_vertices)
+
+
+def _axis_weights(coord, origin, h, n, period, psf, reach):
+    """Share of a unit Gaussian at each ``coord`` falling in elements ``i0 - reach .. i0 + reach``
+    along one axis: ``(index (N, 2 reach + 1), weight (N, 2 reach + 1))``; index -1 is off
+    an open grid.
+
+    The Gaussian is cut at ``PSF_TRUNCATE`` standard deviations each side of the point and
+    scaled to sum to 1, so that the cut-off loses no force and keeps the centroid.
+    """
+    i0 = np.floor((coord - origin) / h).astype(np.int64)
+    k = i0[:, None] + np.arange(-reach, reach + 1)
+    if period is None:
+        lo = origin + h * k
+        hi = lo + h
+        index = np.where((k >= 0) & (k < n), k, -1)
+    else:
+        # One period's element boundaries: the last element is partial when h does not divide it.
+        bounds = origin + h * np.arange(n + 1, dtype=float)
+        bounds[-1] = origin + period
+        wrap, index = np.divmod(k, n)
+        lo = bounds[index] + wrap * period
+        hi = bounds[index + 1] + wrap * period
+    c = coord[:, None]
+    # Cut symmetrically about the point, so that the spread keeps its centroid.
+    upper = np.clip((hi - c) / psf, -PSF_TRUNCATE, PSF_TRUNCATE)
+    lower = np.clip((lo - c) / psf, -PSF_TRUNCATE, PSF_TRUNCATE)
+    weight = ndtr(upper) - ndtr(lower)
+    weight /= weight.sum(axis=1, keepdims=True)
+    return index, np.where(index >= 0, weight, 0.0)
+
+
+def spread_kernel(positions, grid: Grid, psf) -> sp.csr_matrix:
+    """Share of a point force at each position that a Gaussian point spread puts in each element.
+
+    Parameters
+    ----------
+    positions : (N, 2) array_like
+        Where the forces act [length].
+    grid : Grid
+    psf : float
+        Standard deviation of the Gaussian [length], > 0; cut at
+        :data:`PSF_TRUNCATE` standard deviations.
+
+    Returns
+    -------
+    (n_elements, N) scipy.sparse.csr_matrix
+        Column ``j`` holds the fraction of a force at point ``j`` that each
+        element receives; columns sum to 1 (up to the cut-off) except where
+        the spread reaches beyond an open grid.
+    """
+    s = _checks.positive_float(psf, "psf", unit="length")
+    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+    h = grid.spacing
+    reach = int(np.ceil(PSF_TRUNCATE * s / h))
+    ny, nx = grid.shape
+    px, py = (None, None) if grid.period is None else grid.period
+    ix, wx = _axis_weights(pos[:, 0], grid.origin[0], h, nx, px, s, reach)
+    iy, wy = _axis_weights(pos[:, 1], grid.origin[1], h, ny, py, s, reach)
+    weight = (wy[:, :, None] * wx[:, None, :]).reshape(pos.shape[0], -1)
+    element = (iy[:, :, None] * nx + ix[:, None, :]).reshape(pos.shape[0], -1)
+    ok = (iy[:, :, None] >= 0) & (ix[:, None, :] >= 0)
+    ok = ok.reshape(pos.shape[0], -1) & (weight > 0)
+    point = np.broadcast_to(np.arange(pos.shape[0])[:, None], weight.shape)
+    # Sum duplicates: a wide spread on a small periodic grid wraps onto itself.
+    return sp.csr_matrix((weight[ok], (element[ok], point[ok])),
+                         shape=(grid.n_elements, pos.shape[0]))
+
+
+def _point_forces(network, points):
+    """Force at every point of ``points`` as a linear map of ``[Pi; T]``, ``(2N, C + E)``."""
+    _, normal, _ = _unit_and_normal(network)
+    rows, cols, vals = _tension_entries(network, np.arange(network.n_vertices),
+                                        network.n_cells)
+    sample = np.arange(points.n_vertices, points.edge.size)
+    more = _line_load_entries(network, normal, points.edge[sample], sample,
+                              points.length[sample])
+    rows += more[0]
+    cols += more[1]
+    vals += more[2]
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(2 * points.edge.size, network.n_cells + network.n_edges))
+
+
+def grid_operator(network: CellNetwork, grid: Grid, *, psf=0.0, pieces=None,
+                  vertex_elements=None, points=None, kernel=None):
     """Force in every grid element as a linear map of ``[Pi (C); T (E)]``.
 
-    ``pieces`` (from :func:`edge_pieces`) and ``vertex_elements`` (from
-    :func:`vertex_element`) may be passed when the caller already has them.
+    Parameters
+    ----------
+    network : CellNetwork
+    grid : Grid
+    psf : float
+        Standard deviation of the Gaussian point spread of the tractions
+        [length]; 0 (default) assigns every force to the element it acts in.
+    pieces, vertex_elements : optional
+        For ``psf = 0``: the results of :func:`edge_pieces` and
+        :func:`vertex_element`, when the caller already has them.
+    points, kernel : optional
+        For ``psf > 0``: the results of :func:`force_points` (spacing
+        ``psf / 2``) and :func:`spread_kernel` of their positions.
 
     Returns
     -------
@@ -285,6 +451,17 @@ def grid_operator(network: CellNetwork, grid: Grid, *, pieces=None, vertex_eleme
         The same map for everything that falls outside an open grid (its
         product with the unknowns is the force the grid misses).
     """
+    psf = _checks.nonnegative_float(psf, "psf", unit="length")
+    if psf > 0:
+        if points is None:
+            points = force_points(network, spacing=psf / 2)
+        if kernel is None:
+            kernel = spread_kernel(points.positions, grid, psf)
+        forces = _point_forces(network, points)
+        operator = (sp.kron(kernel, sp.identity(2), format="csr") @ forces).tocsr()
+        missed = [np.asarray(forces[c::2].sum(axis=0) - operator[c::2].sum(axis=0)).ravel()
+                  for c in (0, 1)]
+        return operator, sp.csr_matrix(np.vstack(missed))
     n_el = grid.n_elements
     vrow = vertex_element(network, grid) if vertex_elements is None else vertex_elements
     # Rows beyond the grid are collected in one extra element, index n_el.

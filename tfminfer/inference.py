@@ -46,7 +46,14 @@ from threadpoolctl import threadpool_limits
 from tfminfer import _checks
 from tfminfer import stress as st
 from tfminfer.errors import InputError
-from tfminfer.forcebalance import edge_pieces, grid_operator, vertex_element, vertex_operator
+from tfminfer.forcebalance import (
+    edge_pieces,
+    force_points,
+    grid_operator,
+    spread_kernel,
+    vertex_element,
+    vertex_operator,
+)
 from tfminfer.grid import Grid
 from tfminfer.network import CellNetwork, Outside, cell_areas, cells_beside
 from tfminfer.raster import cells_on_grid
@@ -243,7 +250,8 @@ def _grid_of(network, field):
 
 
 def grid_system(network: CellNetwork, field: TractionField, *, tension_model="cell",
-                outside=None, medium_reach=None, moment_weight=10.0) -> ForceBalanceSystem:
+                outside=None, psf=0.0, medium_reach=None, moment_weight=10.0,
+                moment_area=None) -> ForceBalanceSystem:
     """Two force-balance rows per grid element, ``F_S(Pi, T) = ∫_S t dA``.
 
     Parameters
@@ -255,7 +263,16 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     tension_model : {"cell", "edge"}
     outside : {"medium", "unknown"} or (E,) bool array
         As in :func:`vertex_system`. Elements containing part of an edge or a
-        vertex on an unknown outside are left out.
+        vertex on an unknown outside (with ``psf > 0``: receiving any of their
+        spread force) are left out.
+    psf : float
+        Standard deviation of the Gaussian point spread of the measured
+        tractions [length] (:mod:`tfminfer.forcebalance`): 0 models exact
+        tractions; TFM blurs them over a few µm (PIV windows, FTTC
+        regularisation), and a model that knows the blur recovers per-cell
+        values the exact-element model loses (:func:`estimate_psf` chooses it
+        from the data). Elements the spread of the tissue reaches get rows,
+        medium ones included.
     medium_reach : float, optional
         For a tissue bordering the medium: traction measured in medium elements
         (no cell inside) within this distance [length] of the tissue is added
@@ -271,6 +288,10 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
         tractions leaves that moment unchanged, so these rows undo most of the
         low bias that blurred tractions cause; with exact data they hold
         exactly. 0 leaves them out.
+    moment_area : (ny, nx) array_like of bool, optional
+        Elements whose measured force counts in the first moment (e.g. the
+        traction integration area drawn around a colony); default: the
+        elements used plus the medium ones within ``medium_reach``.
 
     Returns
     -------
@@ -281,14 +302,13 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     medium, unknown, uncertain = _medium_and_unknown(network, outside)
     cmap, kind, index = _column_map(network, tension_model)
     grid = _grid_of(network, field)
-    pieces = edge_pieces(network, grid)
-    velem = vertex_element(network, grid)
-    operator, _ = grid_operator(network, grid, pieces=pieces, vertex_elements=velem)
+    psf = _checks.nonnegative_float(psf, "psf", unit="length")
+    operator, footprint = _operator_and_footprint(network, grid, psf)
     operator = (operator @ cmap).tocsr()
     forces = field.forces().reshape(grid.n_elements, 2)
     valid = field.mask.ravel().copy()
-    has_tissue = _tissue_elements(network, field, grid, pieces, velem)
-    blocked = _blocked_elements(network, grid, unknown, pieces, velem)
+    has_tissue = _tissue_elements(network, field, grid, footprint)
+    blocked = _blocked_elements(network, grid, unknown, footprint)
     diagnostics = {
         "elements": grid.n_elements,
         "elements_masked": int((~valid).sum()),
@@ -310,8 +330,10 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     row_index, row_component = rows // 2, rows % 2
     free_colony = medium.any() and network.box is None and not unknown.any()
     if free_colony and moment_weight > 0:
-        coef, data, origin = _moment_rows(grid, operator, forces, keep,
-                                          valid & (has_tissue | moved))
+        used = valid & (has_tissue | moved)
+        if moment_area is not None:
+            used = valid & _moment_area(moment_area, grid)
+        coef, data, origin = _moment_rows(grid, operator, forces, keep, used)
         scale = np.sqrt(matrix.multiply(matrix).sum() / max(matrix.shape[0], 1))
         scale /= np.sqrt(coef.multiply(coef).sum() / 3.0) or 1.0
         w = moment_weight * scale
@@ -341,12 +363,47 @@ def _check_field(network, field):
         raise InputError("the traction field has no valid element (all masked or NaN)")
 
 
-def _tissue_elements(network, field, grid, pieces, velem):
-    """Elements that hold tissue: any edge piece or vertex inside, ``(n_elements,)`` bool."""
-    _, element, _ = pieces
+def _operator_and_footprint(network, grid, psf):
+    """The grid operator, and which elements each force reaches.
+
+    Returns the ``(2 n_elements, C + E)`` operator and the footprint
+    ``(edge, vertex, element)``: one entry per (force, element) pair with edge
+    ``-1`` for a vertex force and vertex ``-1`` for an edge's line load. With a
+    point spread, every element within its cut-off counts as reached.
+    """
+    if psf == 0:
+        pieces = edge_pieces(network, grid)
+        velem = vertex_element(network, grid)
+        operator, _ = grid_operator(network, grid, pieces=pieces, vertex_elements=velem)
+        edge, element, _ = pieces
+        n_v = network.n_vertices
+        footprint = (np.concatenate([edge, np.full(n_v, -1)]),
+                     np.concatenate([np.full(edge.size, -1), np.arange(n_v)]),
+                     np.concatenate([element, velem]))
+        return operator, footprint
+    points = force_points(network, spacing=psf / 2)
+    kernel = spread_kernel(points.positions, grid, psf)
+    operator, _ = grid_operator(network, grid, psf=psf, points=points, kernel=kernel)
+    k = kernel.tocoo()
+    point, element = k.col, k.row
+    vertex = np.where(point < points.n_vertices, point, -1)
+    return operator, (points.edge[point], vertex, element)
+
+
+def _moment_area(area, grid):
+    a = np.asarray(area)
+    if a.shape != grid.shape or a.dtype != bool:
+        raise InputError(f"moment_area must be a boolean array of the traction grid's shape "
+                         f"{grid.shape}, True inside the traction integration area; got "
+                         f"{a.dtype} of shape {a.shape}")
+    return a.ravel()
+
+
+def _tissue_elements(network, field, grid, footprint):
+    """Elements that tissue forces reach (an edge piece or a vertex), ``(n_elements,)``."""
+    element = footprint[2]
     has_tissue = np.zeros(grid.n_elements, dtype=bool)
     has_tissue[element[element >= 0]] = True
-    has_tissue[velem[velem >= 0]] = True
     if not has_tissue.any():
         raise InputError(
             f"the traction field (extent {field.extent}) does not overlap the network "
@@ -356,15 +413,16 @@ def _tissue_elements(network, field, grid, pieces, velem):
     return has_tissue
 
 
-def _blocked_elements(network, grid, unknown, pieces, velem):
-    """Elements holding part of an edge or a vertex on an unknown outside, ``(n_elements,)``."""
+def _blocked_elements(network, grid, unknown, footprint):
+    """Elements reached by an edge or a vertex on an unknown outside, ``(n_elements,)``."""
     blocked = np.zeros(grid.n_elements, dtype=bool)
     if unknown.any():
-        edge, element, _ = pieces
-        on_bad = np.isin(edge, np.flatnonzero(unknown)) & (element >= 0)
-        blocked[element[on_bad]] = True
-        bad_vertices = velem[network.edges[unknown].ravel()]
-        blocked[bad_vertices[bad_vertices >= 0]] = True
+        edge, vertex, element = footprint
+        bad_vertex = np.zeros(network.n_vertices + 1, dtype=bool)
+        bad_vertex[network.edges[unknown].ravel()] = True
+        bad = ((edge >= 0) & unknown[np.maximum(edge, 0)]) | bad_vertex[vertex]
+        bad &= element >= 0
+        blocked[element[bad]] = True
     return blocked
 
 
@@ -873,8 +931,9 @@ def _normalise_equilibrium(system):
 
 
 def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tractions=None,
-          tension_model="cell", outside=None, medium_reach=None, moment_weight=10.0,
-          method="lsmr", regularization=None, prior="smooth", uncertainty="auto") -> Inference:
+          tension_model="cell", outside=None, psf=0.0, medium_reach=None, moment_weight=10.0,
+          moment_area=None, method="lsmr", regularization=None, prior="smooth",
+          uncertainty="auto") -> Inference:
     """Infer pressures, tensions and stresses of a network from tractions.
 
     Parameters
@@ -886,7 +945,7 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         a scale (normalised to mean tension 1) and pressures up to an offset.
     vertex_tractions : (V, 2) array_like, optional
         Tractions at the vertices (simulations); exclusive with ``field``.
-    tension_model, outside, medium_reach, moment_weight
+    tension_model, outside, psf, medium_reach, moment_weight, moment_area
         See :func:`grid_system` and :func:`vertex_system`.
     method, regularization, prior, uncertainty
         See :func:`solve`.
@@ -899,7 +958,8 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         raise InputError("give either a traction field or vertex tractions, not both")
     if field is not None:
         system = grid_system(network, field, tension_model=tension_model, outside=outside,
-                             medium_reach=medium_reach, moment_weight=moment_weight)
+                             psf=psf, medium_reach=medium_reach, moment_weight=moment_weight,
+                             moment_area=moment_area)
     else:
         system = vertex_system(network, vertex_tractions, tension_model=tension_model,
                                outside=outside)
@@ -934,7 +994,8 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         uncertain=system.uncertain, regularization=info["regularization"], system=system,
         parameters={"tension_model": tension_model, "outside": (
             "network edge_outside" if outside is None else outside if isinstance(outside, str)
-            else "per edge"), "medium_reach": system.diagnostics.get(
+            else "per edge"), "psf": float(psf) if field is not None else None,
+            "medium_reach": system.diagnostics.get(
             "medium_reach"), "method": info["method"], "equilibrium": equilibrium,
             "uncertainty": uncertainty, "prior": prior if regularization is not None else None},
     )

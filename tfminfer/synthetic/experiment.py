@@ -9,7 +9,7 @@ every frame, produces
   (pressures, tensions, cell and tissue stresses; ``tfminfer.stress``);
 - exact vertex tractions and exact gridded tractions on square elements of
   side ``element_size`` (``tfminfer.synthetic.tractions``), and the
-  "observed" field after optional smoothing (like FTTC regularisation) and
+  "observed" field after an optional Gaussian point spread (like TFM's blur) and
   Gaussian noise at a chosen signal-to-noise ratio;
 - an exact label image (``tfminfer.raster``) and a membrane-stain image
   (``tfminfer.synthetic.images``) at ``px_per_diameter`` pixels per cell diameter.
@@ -85,8 +85,10 @@ class Case:
         Signal-to-noise ratio of the observed tractions (rms traction over
         noise standard deviation per component); None for no noise.
     traction_smoothing : float
-        Standard deviation of the Gaussian smoothing of the observed tractions
-        [cell diameters]; 0 for none.
+        Standard deviation of the Gaussian point spread of the observed
+        tractions [cell diameters] (TFM's blur, applied to the continuous
+        traction before it is integrated over the elements:
+        :func:`~tfminfer.synthetic.tractions.blurred_grid_tractions`); 0 for none.
     line_width, psf_sigma : float
         Membrane line width (FWHM) and PSF standard deviation [cell diameters].
     background, peak, read_noise : float
@@ -293,7 +295,11 @@ def make_experiment(case: Case, *, progress=False) -> Experiment:
         truth = st.shape_stress(net, ka=p.ka, kp=p.kp, a0=p.a0, p0=p.p0)
         exact = tractions.grid_tractions(net, truth.pressure, truth.edge_tension,
                                          element_size=h)
-        observed = smooth_tractions(exact, sigma=case.traction_smoothing * d, periodic=True)
+        observed = exact
+        if case.traction_smoothing > 0:
+            observed = tractions.blurred_grid_tractions(
+                net, truth.pressure, truth.edge_tension, element_size=h,
+                psf=case.traction_smoothing * d, oversample=16)
         if case.traction_snr is not None:
             observed = add_traction_noise(observed, snr=case.traction_snr, rng=rng)
         labels = raster.label_image(net, pixel_size=pixel_size)

@@ -23,13 +23,14 @@ with the known ``[Pi; T]``, the same operators inference inverts.
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from tfminfer.errors import InputError
 from tfminfer.forcebalance import grid_for, grid_operator, vertex_operator
 from tfminfer.network import CellNetwork
 from tfminfer.traction import TractionField
 
-__all__ = ["grid_forces", "grid_tractions", "vertex_tractions"]
+__all__ = ["blurred_grid_tractions", "grid_forces", "grid_tractions", "vertex_tractions"]
 
 
 def _check(network, pressure, edge_tension):
@@ -139,3 +140,55 @@ def grid_tractions(network: CellNetwork, pressure, edge_tension, *, element_size
         metadata={"source": "tfminfer.synthetic.grid_tractions", "exact": True,
                   "partial_elements": int(np.count_nonzero(coverage < 1))},
     )
+
+
+def blurred_grid_tractions(network: CellNetwork, pressure, edge_tension, *, element_size, psf,
+                           oversample=16) -> TractionField:
+    """Tractions seen through a Gaussian point spread of standard deviation ``psf``, as in TFM.
+
+    Independent of the point-spread model of :func:`tfminfer.forcebalance.grid_operator`
+    (which integrates the Gaussian analytically): the exact forces are computed on a grid
+    ``oversample`` times finer, blurred there by a sampled Gaussian and summed back into the
+    elements of side ``element_size``. The two agree to the discretisation of the fine grid.
+
+    Parameters
+    ----------
+    network : CellNetwork
+        A periodic network (the blur wraps around its box); the box must be a whole number
+        of elements.
+    pressure, edge_tension : array_like
+        As in :func:`grid_tractions`.
+    element_size : float
+        Side of the observed elements [length].
+    psf : float
+        Standard deviation of the Gaussian point spread [length], >= 0.
+    oversample : int
+        Fine elements per observed element side.
+
+    Returns
+    -------
+    TractionField
+        Traction = blurred element force / element area; metadata record ``psf``.
+    """
+    if network.box is None:
+        raise InputError("blurred_grid_tractions needs a periodic network (the blur wraps "
+                         "around its box)")
+    h = float(element_size)
+    n = np.asarray(network.box, dtype=float) / h
+    if not np.allclose(n, np.round(n), rtol=0, atol=1e-9):
+        raise InputError(f"the box {tuple(network.box)} is not a whole number of elements of "
+                         f"side {h:g}; choose element_size = box side / integer")
+    if not psf >= 0:
+        raise InputError(f"psf must be >= 0 [length]; got {psf!r}")
+    o = int(oversample)
+    fine, _, _, _ = grid_forces(network, pressure, edge_tension, element_size=h / o)
+    sigma = psf / (h / o)
+    blurred = np.stack([ndimage.gaussian_filter(fine[..., c], sigma, mode="wrap", truncate=6.0)
+                        for c in (0, 1)], axis=-1) if psf > 0 else fine
+    ny, nx = (int(round(v)) for v in n[::-1])
+    forces = blurred.reshape(ny, o, nx, o, 2).sum(axis=(1, 3))
+    return TractionField.from_forces(
+        forces[..., 0], forces[..., 1], element_size=h, length_unit=network.length_unit,
+        traction_unit=network.units.traction_key, origin=(0.0, 0.0),
+        metadata={"source": "tfminfer.synthetic.blurred_grid_tractions", "exact": psf == 0,
+                  "psf": float(psf), "oversample": o})
