@@ -2,11 +2,23 @@
 
 The steps of ``docs/extract.md`` that work on the boundary rather than on the
 pixels: polygon corners at the junction corners of each loop, extra vertices
-on outside stretches (degenerate cells, ``outline_tolerance``), stretches that
-would double an edge split, short sides contracted into one vertex, and the
+on outside stretches (the outline, degenerate cells), stretches that would
+double an edge split, short sides contracted into one vertex, and the
 validation whose failures climb the repair ladder of step 11. Positions are
 ``(col, row)`` in pixel units. A pass either returns the polygons or records in
 :class:`PendingRepairs` what the next pass must change.
+
+The outside of the tissue (next to the medium, label 0, and along an open
+image's border) follows its traced outline: every outside stretch gets the
+Douglas-Peucker vertices (degree 2) that bring it within the outline
+tolerance of its chords, ``DEFAULT_OUTLINE_TOLERANCE`` unless
+``extract_network(outline_tolerance=)`` sets one. A colony cell on a curved
+edge keeps its area this way; drawn as one chord between its two junctions it
+can lose most of it. Border stretches are straight between their vertices
+(image corners are vertices), so in practice only the medium gets vertices.
+Cell-cell edges always join their two junctions. With ``fit_arcs`` and no
+tolerance given the outside stretches are left to the arc fits, which the
+extra vertices would cut into pieces too flat to fit.
 """
 
 from __future__ import annotations
@@ -19,6 +31,12 @@ import numpy as np
 from tfminfer._crack_trace import vertex_map
 from tfminfer._label_repairs import longest_neighbour
 from tfminfer.errors import InputError
+
+#: Outline tolerance [px] of the outside stretches when ``extract_network`` gets
+#: ``outline_tolerance=None`` without ``fit_arcs``: 1 px keeps a curved colony edge within
+#: a pixel of its traced outline (within the digitisation) with a vertex every few pixels
+#: on tight curves and few on straight stretches.
+DEFAULT_OUTLINE_TOLERANCE = 1.0
 
 
 @dataclass
@@ -59,10 +77,14 @@ class _Corners:
 def build_polygons(lab, loops, cell_ids, periodic, merge_px, outline_px, repairs, pending):
     """Polygons of the traced cells, or None after recording repairs in ``pending``.
 
-    ``repairs`` (the report's dict) gets the vertex counts of this pass and every repair
+    ``outline_px``: the outline tolerance [px] of the outside stretches, None for the
+    default (:func:`outline_tolerance`). ``repairs`` (the report's dict, holding the
+    options) gets the tolerance used, the vertex counts of this pass and every repair
     decided; ``pending`` the repairs the next pass applies.
     """
     ny, nx = lab.shape
+    outline_px = outline_tolerance(outline_px, fit_arcs=repairs["fit_arcs"])
+    repairs["outline_tolerance_px"] = outline_px
     repairs["vertices_added"] = []  # describes the last pass, like the vertex counts
     pixels = _PixelCounts(lab)
     raw, vid, n_junctions = _junction_corners(lab, loops, periodic, pending.forced)
@@ -122,6 +144,17 @@ def build_polygons(lab, loops, cell_ids, periodic, merge_px, outline_px, repairs
         side_start=start.astype(np.int64),
         side_steps=np.where(steps == 0, loop_len, steps).astype(np.int64),
     )
+
+
+def outline_tolerance(outline_px, *, fit_arcs):
+    """The outline tolerance [px] to use: ``outline_px`` if given, else the default.
+
+    None stays None with ``fit_arcs`` (the arcs follow the outline) and is
+    ``DEFAULT_OUTLINE_TOLERANCE`` otherwise.
+    """
+    if outline_px is not None or fit_arcs:
+        return outline_px
+    return DEFAULT_OUTLINE_TOLERANCE
 
 
 def _junction_corners(lab, loops, periodic, forced):
