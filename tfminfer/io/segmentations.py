@@ -12,7 +12,14 @@ they had in the file):
   skeletons) and binary boundary masks of any width (hand-drawn borders):
   cells are the 4-connected components of the non-boundary pixels, then the
   boundary pixels go to the nearest cell
-  (:func:`tfminfer.segment.labels_from_boundaries`).
+  (:func:`tfminfer.segment.labels_from_boundaries`);
+- pyTFM masks (``kind="pytfm"``; the ``mask`` array of pyTFM's clickpoints
+  database export, or the same values in ``.npy``, TIFF or PNG): ``1`` draws
+  the outline of the traction-integration area, ``2`` the cell borders, the
+  colony's own outline included. The cells are the regions the borders
+  enclose, the borders split between the cells beside them, everything else
+  is medium (0); ``Segmentation.area`` is the integration area (the outline
+  with its inside), on the same pixel grid.
 
 Label images follow the project's convention (``docs/conventions``): ``0`` is
 no cell, ``1..n`` are cells.
@@ -28,14 +35,21 @@ from pathlib import Path
 import cv2
 import numpy as np
 import tifffile
+from scipy import ndimage
 
 from tfminfer.errors import InputError
-from tfminfer.segment import _label_dtype, labels_from_boundaries, relabel
+from tfminfer.segment import (
+    _SPECK_AREA_FRACTION,
+    _closed,
+    _label_dtype,
+    labels_from_boundaries,
+    relabel,
+)
 
 __all__ = ["KINDS", "Segmentation", "read_segmentation"]
 
 #: What ``read_segmentation(kind=...)`` can read a file as.
-KINDS = ("auto", "labels", "cellpose", "skeleton", "boundaries")
+KINDS = ("auto", "labels", "cellpose", "skeleton", "boundaries", "pytfm")
 
 # Default gap closing of "boundaries" masks [px]; a boundary image is a 1-px "skeleton"
 # when an erosion by a 3x3 cross keeps less than this fraction of it.
@@ -43,6 +57,13 @@ _BOUNDARY_GAP_PX = 3
 _SKELETON_ERODED_FRACTION = 0.05
 # An auto-read image whose 4-neighbours differ more often than this is an intensity image.
 _INTENSITY_CHANGES = 0.5
+# pyTFM's values: the traction-integration area's outline and the cell borders.
+_PYTFM_OUTLINE, _PYTFM_BORDER = 1, 2
+# An auto-read {0, 1, 2} image is a pyTFM mask only if its 1-pixels are a line (at most this
+# fraction of the area they enclose) around every 2-pixel; a label image of two cells is not.
+_PYTFM_LINE_FRACTION = 0.5
+_FOUR = ndimage.generate_binary_structure(2, 1)
+_EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,9 +80,13 @@ class Segmentation:
         for skeletons and boundary masks, which have no ids, ``1..n``.
     kind : str
         What the file was read as: ``"labels"``, ``"cellpose"``,
-        ``"skeleton"`` or ``"boundaries"``.
+        ``"skeleton"``, ``"boundaries"`` or ``"pytfm"``.
     source : str
         The path read.
+    area : (ny, nx) ndarray of bool, or None
+        pyTFM masks: the traction-integration area (its outline and all
+        inside it), on the pixel grid of ``labels``; it holds every cell.
+        None for the other kinds, which have no such area.
 
     ``numpy.asarray(segmentation)`` is ``segmentation.labels``.
     """
@@ -70,6 +95,7 @@ class Segmentation:
     original_ids: np.ndarray
     kind: str
     source: str
+    area: np.ndarray | None = None
 
     @property
     def n_cells(self) -> int:
@@ -89,6 +115,7 @@ def read_segmentation(
     trust=False,
     key=None,
     boundary_value=None,
+    outline_value=None,
     max_gap=None,
     max_area=None,
     border_outside=False,
@@ -101,17 +128,22 @@ def read_segmentation(
         A TIFF (``.tif``, ``.tiff``; one frame or a ``(n_frames, ny, nx)``
         stack), PNG, ``.npy`` or ``.npz`` file. RGB(A) images must be grey
         (R = G = B).
-    kind : {"auto", "labels", "cellpose", "skeleton", "boundaries"}
+    kind : {"auto", "labels", "cellpose", "skeleton", "boundaries", "pytfm"}
         ``"labels"``: instance labels, 0 = background (Cellpose ``_masks``
         files, any tool's label image). ``"cellpose"``: a Cellpose
         ``_seg.npy`` (needs ``trust=True``). ``"skeleton"``: 1-px cell
         boundaries. ``"boundaries"``: boundary lines of any width, with small
-        gaps. ``"auto"``: a pickled ``.npy`` is ``"cellpose"``; an image
-        with ``boundary_value`` given, or with exactly two values (0 and one
-        other, on at most half the pixels) is ``"skeleton"`` when its lines
-        are 1 px wide, else ``"boundaries"``; any other integer image is
-        ``"labels"``, unless neighbouring pixels differ so often that it
-        must be an intensity image (then InputError).
+        gaps. ``"pytfm"``: a pyTFM mask (see Notes). ``"auto"``: a pickled
+        ``.npy`` is ``"cellpose"``; an image with ``outline_value`` given is
+        ``"pytfm"``; an image with ``boundary_value`` given, or with exactly
+        two values (0 and one other, on at most half the pixels) is
+        ``"skeleton"`` when its lines are 1 px wide, else ``"boundaries"``;
+        a 2-D image of the values 0, 1 and 2 whose 1-pixels form a closed
+        line around all its 2-pixels is ``"pytfm"`` (a label image of two
+        cells is never read so, unless cell 1 is a thin ring around cell 2);
+        any other integer image is ``"labels"``, unless neighbouring pixels
+        differ so often that it must be an intensity image (then
+        InputError).
     trust : bool
         Allow unpickling (``numpy.load(allow_pickle=True)``), needed for
         ``_seg.npy`` files. Unpickling runs code stored in the file: pass
@@ -121,21 +153,29 @@ def read_segmentation(
         the first of ``"mask"``, ``"masks"``, ``"labels"`` it holds.
     boundary_value : int or sequence of int, optional
         For skeletons and boundary masks, the pixel value(s) that are
-        boundaries (pyTFM masks: 2). Default: every nonzero pixel.
+        boundaries; default every nonzero pixel. For pyTFM masks the value
+        of the cell borders (one int); default 2.
+    outline_value : int, optional
+        For pyTFM masks, the value of the traction-integration area's
+        outline; default 1. Only for ``kind="pytfm"`` (or ``"auto"``, which
+        it makes ``"pytfm"``).
     max_gap : int, optional
         Gaps in the lines [px] closed before labelling (see
         :func:`labels_from_boundaries`). Default 3 for ``"boundaries"``, 0
-        for ``"skeleton"``. Not used for labels, which are kept as they are
-        (only renumbered).
+        for ``"skeleton"`` and ``"pytfm"`` (hand-drawn borders are closed;
+        closing also fills cells narrower than about ``max_gap``). Not used
+        for labels, which are kept as they are (only renumbered).
     max_area, border_outside
         What counts as outside for skeletons and boundary masks, as in
-        :func:`labels_from_boundaries`.
+        :func:`labels_from_boundaries`. Not used for pyTFM masks, where the
+        borders say what is a cell.
 
     Returns
     -------
     Segmentation
         ``labels`` renumbered ``1..n`` (0 = none), ``original_ids`` the
-        file's ids, ``kind`` as read, ``source`` the path. A stack of
+        file's ids, ``kind`` as read, ``source`` the path, ``area`` the
+        traction-integration area of a pyTFM mask (else None). A stack of
         skeletons or boundary masks is labelled frame by frame, each frame
         ``1..n_k`` (``original_ids`` is then ``1..max n_k``).
 
@@ -146,7 +186,35 @@ def read_segmentation(
         without ``trust=True``, an image that is not 2-D or a 3-D stack (or
         their grey RGB), a float image with non-integer values or an integer
         intensity image (use :func:`tfminfer.segment.segment`), a ``_seg.npy`` without
-        ``"masks"``, or an ambiguous binary image.
+        ``"masks"``, or an ambiguous binary image. For pyTFM masks: a stack,
+        values other than 0, the outline and the borders, no outline, an
+        outline that encloses nothing, borders outside the area, or borders
+        that enclose no cell.
+
+    Notes
+    -----
+    A pyTFM mask (Bauer et al., PLoS Comput Biol 2021; pyTFM's clickpoints
+    add-on saves it as the ``mask`` array, uint8, on the bead image's pixel
+    grid) holds 0, the outline of the traction-integration area
+    (``outline_value``, 1) and the cell borders (``boundary_value``, 2;
+    hand-drawn, often 10 px wide, the colony's outline among them). It is
+    read as:
+
+    - ``area``: the outline with its holes filled (where the borders are
+      drawn over the outline and break it, the outline and the borders
+      together; then only the regions the outline takes part in);
+    - ``labels``: the 4-connected regions the borders enclose (holes of the
+      border pixels smaller than 5 % of the median cell are specks of the
+      lines), numbered in raster order; every border pixel of the colony
+      (the borders with their holes filled) then goes to the nearest cell, so
+      that neighbours touch, a line between two cells is split down its
+      middle and the colony's outline line belongs to its cells (pyTFM's
+      "area Cell Area"). Everything else, the band between the colony and
+      the area's outline included, is 0 (medium).
+
+    The pixel size is the bead image's (pyTFM's ``pixelsize``, e.g.
+    0.201 µm); :func:`tfminfer.extract.extract_network` turns the labels into
+    a network whose colony outline follows the cells.
 
     Examples
     --------
@@ -171,10 +239,18 @@ def read_segmentation(
                          f"{Path.cwd()})")
     if not p.is_file():
         raise InputError(f"{p}: not a file; pass the path of a TIFF, PNG, .npy or .npz file")
+    if outline_value is not None and kind not in ("auto", "pytfm"):
+        raise InputError(f"outline_value is the outline of a pyTFM mask's traction area; "
+                         f"got it with kind={kind!r}: pass kind='pytfm' or leave it out")
     data, kind = _read_file(p, kind, bool(trust), key)
     image = _grey(data, p)
     if kind == "auto":
-        kind = _guess_kind(image, boundary_value, p)
+        kind = "pytfm" if outline_value is not None else _guess_kind(image, boundary_value, p)
+    if kind == "pytfm":
+        labels, area = _read_pytfm(image, outline_value, boundary_value, max_gap, p)
+        n = int(labels.max())
+        return Segmentation(labels=labels, original_ids=np.arange(1, n + 1, dtype=np.int64),
+                            kind=kind, source=str(p), area=area)
     if kind in ("labels", "cellpose"):
         try:
             labels, ids = relabel(image)
@@ -340,10 +416,130 @@ def _boundary_pixels(image, boundary_value, p):
     return mask
 
 
+def _pytfm_values(outline_value, boundary_value):
+    """The outline and border values of a pyTFM mask (defaults 1 and 2), checked."""
+    out = []
+    for value, name, default in ((outline_value, "outline_value", _PYTFM_OUTLINE),
+                                 (boundary_value, "boundary_value", _PYTFM_BORDER)):
+        if value is None:
+            value = default
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise InputError(f"{name} of a pyTFM mask must be one integer pixel value (default "
+                             f"{default}); got {value!r}")
+        out.append(int(value))
+    if out[0] == out[1] or 0 in out:
+        raise InputError(f"a pyTFM mask needs distinct nonzero values for the outline and the "
+                         f"borders; got outline_value={out[0]}, boundary_value={out[1]}")
+    return out
+
+
+def _read_pytfm(image, outline_value, boundary_value, max_gap, p):
+    """Cell labels and traction-integration area of a pyTFM mask (see read_segmentation)."""
+    one, two = _pytfm_values(outline_value, boundary_value)
+    if image.ndim != 2:
+        raise InputError(f"{p}: a pyTFM mask is one (ny, nx) image; got shape {image.shape}; "
+                         "read one frame at a time")
+    values = np.unique(image)
+    extra = values[~np.isin(values, (0, one, two))]
+    if extra.size:
+        raise InputError(
+            f"{p}: a pyTFM mask holds 0, the outline ({one}) and the cell borders ({two}); "
+            f"this image also holds {extra[:10].tolist()}; pass outline_value= and "
+            "boundary_value= if the mask uses other values, or another kind= (a label image "
+            "is kind='labels')")
+    outline, borders = image == one, image == two
+    if not outline.any():
+        raise InputError(
+            f"{p}: no pixel has the outline value {one}, so there is no traction-integration "
+            f"area (the image holds {values.tolist()}); draw the area's outline (pyTFM: "
+            "'Traction Area'), or pass outline_value= if it has another value")
+    if not borders.any():
+        raise InputError(
+            f"{p}: no pixel has the cell border value {two}, so there are no cells (the image "
+            f"holds {values.tolist()}); draw the cell borders (pyTFM: 'Cell Boundary'), or "
+            "pass boundary_value= if they have another value")
+    # Work on the drawing's bounding box (with a margin of outside): the masks are
+    # bead-image sized and the drawing often a small part of them.
+    rows, cols = np.nonzero(outline | borders)
+    box = (slice(max(rows.min() - 1, 0), rows.max() + 2),
+           slice(max(cols.min() - 1, 0), cols.max() + 2))
+    labels, area = _pytfm_cells(outline[box], borders[box], one, two, max_gap, p)
+    full_labels = np.zeros(image.shape, dtype=labels.dtype)
+    full_labels[box] = labels
+    full_area = np.zeros(image.shape, dtype=bool)
+    full_area[box] = area
+    return full_labels, full_area
+
+
+def _pytfm_cells(outline, borders, one, two, max_gap, p):
+    """Labels and area of the outline and border pixels of a pyTFM mask (see above)."""
+    area = _enclosed_area(outline, borders)
+    if not (area & ~outline & ~borders).any():
+        raise InputError(
+            f"{p}: the outline ({one}) encloses no area: it is not a closed line (a gap in it "
+            "joins its inside to the outside); close the outline of the traction area")
+    stray = borders & ~area
+    if stray.any():
+        raise InputError(
+            f"{p}: {int(stray.sum())} cell border pixels ({two}) lie outside the traction "
+            f"area; draw the area's outline ({one}) around all cells, or erase the stray "
+            "borders")
+    if max_gap is None:
+        max_gap = 0
+    if not isinstance(max_gap, (int, np.integer)) or isinstance(max_gap, bool) or max_gap < 0:
+        raise InputError(f"max_gap must be an integer >= 0 [px]; got {max_gap!r}")
+    if max_gap > 0:
+        borders = _closed(borders, int(np.ceil(max_gap / 2.0))) & area
+    colony = ndimage.binary_fill_holes(borders)
+    holes, n = ndimage.label(colony & ~borders, structure=_FOUR)
+    if n == 0:
+        raise InputError(
+            f"{p}: the cell borders ({two}) enclose no cell: every region they bound is open "
+            "to the outside; close the colony's outline and the borders between its cells "
+            "(or pass max_gap= to close small gaps)")
+    sizes = np.bincount(holes.reshape(-1), minlength=n + 1)
+    speck = sizes < _SPECK_AREA_FRACTION * float(np.median(sizes[1:]))
+    speck[0] = True
+    holes[speck[holes]] = 0
+    # Every border pixel of the colony goes to its nearest cell.
+    _, (rows, cols) = ndimage.distance_transform_edt(holes == 0, return_indices=True)
+    cells = np.where(colony, holes[rows, cols], 0)
+    labels, _ = relabel(cells)
+    return labels, area
+
+
+def _enclosed_area(outline, borders):
+    """The outline's filled area; where the borders break it, with the borders."""
+    area = ndimage.binary_fill_holes(outline)
+    if (area & ~outline).any():
+        return area
+    # Borders drawn over the outline leave gaps in it that they close themselves.
+    both = ndimage.binary_fill_holes(outline | borders)
+    parts, n = ndimage.label(both, structure=_EIGHT)
+    keep = np.zeros(n + 1, dtype=bool)
+    keep[parts[outline]] = True
+    keep[0] = False
+    return keep[parts]
+
+
+def _looks_pytfm(image, values):
+    """Whether a 2-D {0, 1, 2} image is unambiguously a pyTFM mask (read_segmentation)."""
+    if image.ndim != 2 or values.tolist() != [0, _PYTFM_OUTLINE, _PYTFM_BORDER]:
+        return False
+    outline = image == _PYTFM_OUTLINE
+    area = ndimage.binary_fill_holes(outline)
+    inside = area & ~outline
+    return bool(inside.any() and outline.sum() <= _PYTFM_LINE_FRACTION * area.sum()
+                and not (image[~area] == _PYTFM_BORDER).any()
+                and (image[inside] == 0).any())
+
+
 def _guess_kind(image, boundary_value, p):
     """The kind of an image read with ``kind="auto"``."""
     if boundary_value is None:
         values = np.unique(image)
+        if _looks_pytfm(image, values):
+            return "pytfm"
         if values.size > 2 or (values.size == 2 and values[0] != 0):
             changes = _neighbour_changes(image)
             if changes > _INTENSITY_CHANGES:
