@@ -485,12 +485,17 @@ def test_four_fold_vertex_is_one_vertex():
     # 1 px edge between cells 2 and 3, merge into one vertex of degree 4 at their mean.
     r, c = np.mgrid[0:21, 0:21]
     labels = np.where(r < 10, np.where(c < 10, 1, 2), np.where(c < 11, 3, 4))
-    net, rep = extract_network(labels, pixel_size=0.1)
+    net, rep = extract_network(labels, pixel_size=0.1, subpixel=False)
     inner = ~on_outside(net)
     assert vertex_degrees(net)[inner].tolist() == [4]
     assert np.allclose(net.vertices[inner], [[1.05, 1.0]])
     assert (2, 3) not in neighbour_pairs(net, net.cell_ids)
     assert rep.repairs["vertices_merged"] == 1
+    # Sub-pixel: the point nearest the four boundary lines (x = 10 and 11 px, y = 10 px,
+    # two each) is again their mean, (10.5, 10) px; the pull of each line depends on how
+    # far its points lie from the vertex, so within 0.1 px.
+    fitted, _ = extract_network(labels, pixel_size=0.1)
+    assert np.allclose(fitted.vertices[~on_outside(fitted)], [[1.05, 1.0]], atol=0.01)
     unmerged, _ = extract_network(labels, pixel_size=0.1, merge_distance=0)
     assert (~on_outside(unmerged)).sum() == 2
     assert (2, 3) in neighbour_pairs(unmerged, unmerged.cell_ids)
@@ -584,32 +589,35 @@ def test_holes():
     net, rep = extract_network(labels, pixel_size=1.0)
     assert rep.repairs["holes_filled"] == []
     assert rep.repairs["medium_holes"] == 1
-    assert net.medium_edges.sum() == 4
+    # Each cell's stretch along the hole is an L: its corner is an outline vertex (the
+    # outline follows the medium by default), so two medium edges per cell.
+    assert net.medium_edges.sum() == 8
     assert net.n_vertices - net.n_edges + net.n_cells == 1 - 1
     check_invariants(net, rep, labels, pixel_size=1.0, outline=False)
 
 
 def test_degenerate_cells():
-    # Two cells on medium, each touching only the other: two junctions per cell, so each
-    # gets a third vertex on its medium stretch (or its true corners with outline_tolerance).
+    # Two cells on medium, each touching only the other: two junctions per cell. With an
+    # outline tolerance too large to add outline vertices, each gets a third vertex on its
+    # medium stretch; by default (1 px) the outline gives them their true corners.
+    no_outline = 1e3  # px: the Douglas-Peucker outline adds no vertex
     labels = np.zeros((20, 30), dtype=int)
     labels[5:15, 5:15] = 1
     labels[5:15, 15:25] = 2
-    net, rep = extract_network(labels, pixel_size=1.0)
+    net, rep = extract_network(labels, pixel_size=1.0, outline_tolerance=no_outline)
     assert net.cell_sizes.tolist() == [3, 3]
     assert rep.repairs["vertices_added"] == [
         {"cell_id": 1, "count": 1}, {"cell_id": 2, "count": 1}]
     assert net.medium_edges.sum() == 4
-    exact, _ = extract_network(labels, pixel_size=1.0, outline_tolerance=0.5)
+    exact, _ = extract_network(labels, pixel_size=1.0)
     assert exact.cell_sizes.tolist() == [4, 4] and np.allclose(cell_areas(exact), 100)
     # A lone cell on medium.
     lone = np.zeros((20, 20), dtype=int)
     lone[5:15, 5:15] = 3
-    net, rep = extract_network(lone, pixel_size=1.0)
+    net, rep = extract_network(lone, pixel_size=1.0, outline_tolerance=no_outline)
     assert net.cell_sizes.tolist() == [3]
     assert rep.repairs["vertices_added"] == [{"cell_id": 3, "count": 3}]
-    assert np.allclose(cell_areas(extract_network(lone, pixel_size=1.0, outline_tolerance=0.5)[0]),
-                       100)
+    assert np.allclose(cell_areas(extract_network(lone, pixel_size=1.0)[0]), 100)
     # The whole image one cell: the four image corners.
     net, rep = extract_network(np.ones((7, 9), dtype=np.uint8), pixel_size=2.0)
     assert net.n_vertices == 4 and np.allclose(cell_areas(net), 7 * 9 * 4)
@@ -721,8 +729,10 @@ def test_outline_tolerance_follows_a_curved_colony_edge():
     r, c = np.mgrid[0:80, 0:80]
     disk = (r - 40) ** 2 + (c - 40) ** 2 < 30**2
     labels = np.where(disk, 1 + (c > 40) + 2 * (r > 40), 0)
-    plain, plain_rep = extract_network(labels, pixel_size=1.0)
-    traced, traced_rep = extract_network(labels, pixel_size=1.0, outline_tolerance=1.0)
+    # One chord per medium stretch (a tolerance too large for any outline vertex) against
+    # the outline followed within 1 px (the default).
+    plain, plain_rep = extract_network(labels, pixel_size=1.0, outline_tolerance=1e3)
+    traced, traced_rep = extract_network(labels, pixel_size=1.0)
     check_invariants(traced, traced_rep, labels, pixel_size=1.0)
     assert plain.n_vertices == 5  # the centre and the 4 rim junctions
     err_plain = np.abs(cell_areas(plain) - plain_rep.pixel_areas)
@@ -818,6 +828,7 @@ REPAIR_KEYS = {  # docs/extract.md, "The report"
     "tiny_merged", "tiny_dropped", "split", "holes_filled", "degenerate_merged",
     "invalid_repaired", "parallel_edges_split", "vertices_added", "outline_vertices",
     "raw_vertices", "vertices_merged", "medium_holes", "passes", "curved_edges",
+    "subpixel", "area_tolerance", "junctions_refined", "junctions_kept", "misshapen_cells",
 }
 
 
@@ -839,6 +850,9 @@ def test_report_fields_have_the_documented_shapes_and_dtypes():
     assert rep.border_cells.shape == (net.n_cells,) and rep.border_cells.dtype == bool
     assert rep.border_edges.shape == (net.n_edges,) and rep.border_edges.dtype == bool
     assert rep.vertex_added.shape == (net.n_vertices,) and rep.vertex_added.dtype == bool
+    assert rep.vertex_shift.shape == (net.n_vertices, 2) and rep.vertex_shift.dtype == float
+    assert rep.area_mismatch.shape == (net.n_cells,) and rep.area_mismatch.dtype == float
+    assert rep.misshapen.shape == (net.n_cells,) and rep.misshapen.dtype == bool
     assert set(rep.repairs) == REPAIR_KEYS
     assert json.loads(json.dumps(rep.repairs)) == rep.repairs  # plain JSON values only
     with pytest.raises(dataclasses.FrozenInstanceError):

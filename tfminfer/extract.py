@@ -7,18 +7,20 @@ physical units, with the outside of every outer edge typed in
 border), and an :class:`ExtractionReport` of the repaired label image, the
 pixel areas and every repair made on the way. Edges are straight chords, or
 with ``fit_arcs=True`` circular arcs fitted to their traced boundaries
-(``network.edge_curvatures``). Vertices sit on pixel corners:
+(``network.edge_curvatures``). Vertices are found on pixel corners:
 corner ``(r, c)`` is at ``(x, y) = (c, r) * pixel_size``, so pixel centres are
 at ``(col + 0.5, row + 0.5) * pixel_size`` (``docs/conventions``; y grows
-downward).
+downward); with ``subpixel=True`` (the default) the junctions then move to where
+the traced boundaries of their edges meet, a fraction of a pixel from the truth.
 
 ``docs/extract.md`` describes the algorithm step by step (gap closing, tiny
 and split cells, tracing, holes, vertices, polygons, merging, validation and
-its repairs), the outside edges, periodic images, the arc fits, the area
-accuracy and the cost. The work is done by private modules named for their
-concept: :mod:`tfminfer._crack_trace` (boundary loops along pixel sides),
-:mod:`tfminfer._label_repairs` (changes to the labels),
-:mod:`tfminfer._cell_polygons` (polygons from the loops) and
+its repairs), the outside edges, periodic images, the sub-pixel junctions, the
+arc fits, the area accuracy and the cost. The work is done by private modules
+named for their concept: :mod:`tfminfer._crack_trace` (boundary loops along
+pixel sides), :mod:`tfminfer._label_repairs` (changes to the labels),
+:mod:`tfminfer._cell_polygons` (polygons from the loops),
+:mod:`tfminfer._junctions` (junctions fitted to the traced boundaries) and
 :mod:`tfminfer._arc_fit` (arcs through the vertices of each edge).
 
 >>> import numpy as np
@@ -45,6 +47,7 @@ from tfminfer import _checks
 from tfminfer._arc_fit import accept_arcs, stretch_points
 from tfminfer._cell_polygons import PendingRepairs, build_polygons
 from tfminfer._crack_trace import BORDER, trace_loops
+from tfminfer._junctions import refine_junctions
 from tfminfer._label_repairs import (
     apply_merges,
     fill_holes,
@@ -54,15 +57,18 @@ from tfminfer._label_repairs import (
 from tfminfer._label_repairs import close_gaps as close_label_gaps
 from tfminfer.arcs import fit_arcs
 from tfminfer.errors import InputError
-from tfminfer.network import CellNetwork, Outside, minimum_image
+from tfminfer.network import CellNetwork, Outside, cell_areas, minimum_image
 
-__all__ = ["DEFAULT_MERGE_DISTANCE", "DEFAULT_MIN_PIECE_PIXELS", "ExtractionReport",
-           "extract_network"]
+__all__ = ["DEFAULT_AREA_TOLERANCE", "DEFAULT_MERGE_DISTANCE", "DEFAULT_MIN_PIECE_PIXELS",
+           "ExtractionReport", "extract_network"]
 
 #: Default ``merge_distance`` [px]: sides shorter than this are contracted to one vertex.
 DEFAULT_MERGE_DISTANCE = 2.0
 #: Default ``min_piece_pixels`` (a pixel count): smaller pieces are merged into a neighbour.
 DEFAULT_MIN_PIECE_PIXELS = 10
+#: Default ``area_tolerance``: cells whose area (arcs included) differs from their pixel
+#: count by more than this fraction are flagged ``misshapen``.
+DEFAULT_AREA_TOLERANCE = 0.25
 # Label-level repairs (hole filling, degenerate or invalid cells) redo the tracing; a
 # pathological image that still needs repairs after this many passes is an error.
 _MAX_PASSES = 20
@@ -103,6 +109,20 @@ class ExtractionReport:
     edge_points : (E,) ndarray of int64, or None
         With ``fit_arcs=True``: the number of traced points each edge was
         fitted to (its pixel sides). None without ``fit_arcs``.
+    vertex_shift : (V, 2) ndarray of float
+        How far each vertex was moved from its pixel corner by the sub-pixel
+        junction refinement [length]: ``network.vertices - vertex_shift`` are
+        the corners (modulo the box if periodic). Zero for vertices that kept
+        their corner (degree-2 outline vertices, ill-conditioned junctions,
+        ``subpixel=False``).
+    area_mismatch : (C,) ndarray of float
+        ``(A - pixel_areas) / pixel_areas`` per cell: the relative difference
+        between the cell's area in the network (polygon with its arcs) and its
+        pixel count.
+    misshapen : (C,) ndarray of bool
+        Cells with ``|area_mismatch| > area_tolerance``: their polygon does
+        not represent the segmented cell (e.g. a cell on a curved colony edge
+        drawn as a chord, a sliver).
     """
 
     labels: np.ndarray
@@ -111,6 +131,9 @@ class ExtractionReport:
     border_edges: np.ndarray
     vertex_added: np.ndarray
     repairs: dict
+    vertex_shift: np.ndarray
+    area_mismatch: np.ndarray
+    misshapen: np.ndarray
     edge_fit_residuals: np.ndarray | None = None
     edge_points: np.ndarray | None = None
 
@@ -128,6 +151,8 @@ def extract_network(
     close_gaps=True,
     outline_tolerance=None,
     fit_arcs=False,
+    subpixel=True,
+    area_tolerance=DEFAULT_AREA_TOLERANCE,
 ) -> tuple[CellNetwork, ExtractionReport]:
     """The cell network of a 2-D label image, in physical units, and what was repaired.
 
@@ -182,7 +207,23 @@ def extract_network(
         semicircle. The others stay straight. ``report.edge_fit_residuals``
         and ``report.edge_points`` say how well each edge fits. The method,
         the criterion and the accuracy are in ``docs/extract.md`` ("Curved
-        membranes (fit_arcs)").
+        membranes (fit_arcs)"). The arcs end at the refined junctions.
+    subpixel : bool
+        True (default): every junction (a vertex where three or more cells,
+        the medium or the border meet) is moved from its pixel corner to the
+        least-squares meeting point of lines fitted to its edges' traced
+        boundaries near it (their end tangents where the membranes are
+        curved); vertices on the border of an open image move along it.
+        Ill-conditioned junctions, moves beyond 1.5 px and moves that would
+        make a cell invalid keep the corner. ``report.vertex_shift`` gives the
+        moves. About 0.1-0.2 px RMS from the true junctions in exact label
+        images (0.5 px at the corners) and 0.25 px in segmented membrane
+        images at 20 px per cell (``docs/extract.md``, "Sub-pixel
+        junctions"). False: every vertex on its pixel corner.
+    area_tolerance : float
+        Cells whose area (with arcs) differs from their pixel count by more
+        than this fraction of it are flagged in ``report.misshapen``
+        (``report.area_mismatch`` holds the relative differences). >= 0.
 
     Returns
     -------
@@ -241,7 +282,7 @@ def extract_network(
     >>> net, report = extract_network(labels, pixel_size=1.0, fit_arcs=True)
     >>> kappa = net.edge_curvatures
     >>> np.round(1 / np.abs(kappa[kappa != 0]), 1).tolist()   # radii [px]
-    [19.7, 18.9, 21.7, 20.2]
+    [19.6, 19.9, 20.2, 20.1]
     >>> disk_left = net.edge_cells[kappa != 0, 0] == 4        # the disk is cell 4
     >>> bool((np.sign(kappa[kappa != 0]) == np.where(disk_left, 1, -1)).all())
     True
@@ -251,6 +292,9 @@ def extract_network(
     periodic = _checks.flag(periodic, "periodic")
     close_gaps = _checks.flag(close_gaps, "close_gaps")
     fit_arcs = _checks.flag(fit_arcs, "fit_arcs")
+    subpixel = _checks.flag(subpixel, "subpixel")
+    area_tol = _checks.nonnegative_float(area_tolerance, "area_tolerance",
+                                         unit="fraction of the pixel area")
     border = _checks.choice(border, "border", _BORDERS)
     merge_px = _checks.nonnegative_float(merge_distance, "merge_distance", unit="px")
     min_area = _checks.nonnegative_float(min_piece_pixels, "min_piece_pixels", unit="pixels")
@@ -262,6 +306,7 @@ def extract_network(
 
     repairs = _new_repairs(arr.shape, h, length_unit, periodic, border, merge_px, min_area,
                            close_gaps, outline_px, fit_arcs)
+    repairs.update(subpixel=subpixel, area_tolerance=area_tol)
     lab, ids = _compact(arr)
     repairs["n_labels"] = int(ids.size)
     if close_gaps:
@@ -294,8 +339,7 @@ def extract_network(
             "image has many degenerate cells: clean the segmentation (e.g. raise "
             "min_piece_pixels)"
         )
-    return _network(built, loops if fit_arcs else None, lab, cell_ids, h, periodic, border,
-                    length_unit, repairs)
+    return _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repairs)
 
 
 def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, close_gaps,
@@ -328,6 +372,9 @@ def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, cl
         "medium_holes": 0,
         "passes": 0,
         "curved_edges": 0,
+        "junctions_refined": 0,
+        "junctions_kept": 0,
+        "misshapen_cells": 0,
     }
 
 
@@ -385,7 +432,8 @@ def _compact(arr):
 def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repairs):
     """The CellNetwork of the polygons (ordered by cell id) and the report beside it.
 
-    With the traced ``loops`` (``fit_arcs``), every edge gets its fitted arc.
+    The traced ``loops`` give every edge its boundary points: for the sub-pixel
+    junctions (``repairs["subpixel"]``) and the arcs (``repairs["fit_arcs"]``).
     """
     ny, nx = lab.shape
     values = built.values
@@ -416,33 +464,58 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
     )
     border_edges = np.zeros(net.n_edges, dtype=bool)
     border_edges[net.cell_edges[side_nb == BORDER]] = True
+    box_px = np.array([nx, ny], dtype=float) if periodic else None
+    sides = (built.side_start[idx], built.side_steps[idx], np.repeat(order, sizes[order]))
+    shift = np.zeros((net.n_vertices, 2))
     residuals = points = None
-    if loops is not None:
-        sides = (built.side_start[idx], built.side_steps[idx], np.repeat(order, sizes[order]))
-        box_px = np.array([nx, ny], dtype=float) if periodic else None
-        kappa, residuals, points = _edge_arcs(net, built.vertices, loops, sides, box_px, h)
+    if repairs["subpixel"] or repairs["fit_arcs"]:
+        ends, traced, owner, forward = _edge_traces(net, built.vertices, loops, sides, box_px)
+    if repairs["subpixel"]:
+        vertices_px, shift, moved = refine_junctions(
+            built.vertices, ends, traced, owner, ~built.added, (offsets, corners),
+            shape=(ny, nx), periodic=periodic)
+        net = dataclasses.replace(net, vertices=vertices_px * h)
+        vid = ends[:, :, 0].astype(np.int64)
+        ends[:, :, 1:] += shift[vid]
+        repairs["junctions_refined"] = int(moved.sum())
+        repairs["junctions_kept"] = int((~built.added & ~moved).sum())
+    if repairs["fit_arcs"]:
+        fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], traced, owner)
+        curvatures, residuals = accept_arcs(fit)
+        kappa = np.where(forward, curvatures, -curvatures) / h
+        residuals, points = residuals * h, fit.points
         net = dataclasses.replace(net, edge_curvatures=kappa)
         repairs["curved_edges"] = int(np.count_nonzero(kappa))
+    pixel_areas = pixel_areas.astype(np.int64)
+    mismatch = cell_areas(net) / h**2 / pixel_areas - 1.0
+    misshapen = np.abs(mismatch) > repairs["area_tolerance"]
+    repairs["misshapen_cells"] = int(misshapen.sum())
     report = ExtractionReport(
         labels=cells,
-        pixel_areas=pixel_areas.astype(np.int64),
+        pixel_areas=pixel_areas,
         border_cells=border_cells[1:],
         border_edges=border_edges,
         vertex_added=built.added,
         repairs=repairs,
+        vertex_shift=shift * h,
+        area_mismatch=mismatch,
+        misshapen=misshapen,
         edge_fit_residuals=residuals,
         edge_points=points,
     )
     return net, report
 
 
-def _edge_arcs(net, vertices_px, loops, sides, box_px, h):
-    """Fitted curvatures [1/length], RMS residuals [length] and point counts of every edge.
+def _edge_traces(net, vertices_px, loops, sides, box_px):
+    """The traced boundary points of every edge [px] and its ends in their frame.
 
     ``vertices_px``: the network's vertices in pixels; ``sides``: the traced stretch of
     every polygon side in the network's CSR order (first loop entry, cracks, loop);
-    ``box_px``: the periodic box in pixels, or None. Each edge is fitted once, along the
-    first side that lists it, and its curvature turned to the edge's ``srce -> trgt``.
+    ``box_px``: the periodic box in pixels, or None. Each edge is taken once, along the
+    first side that lists it. Returns ``ends (E, 2, 3)``: per edge its first and last
+    end along the trace as (vertex id, x, y), the ends placed by minimum image relative
+    to the path so that the points (crack midpoints) run continuously between them; the
+    points ``(P, 2)``, their edge ``(P,)``, and whether the trace runs ``srce -> trgt``.
     """
     start, steps, loop = sides
     _, first = np.unique(net.cell_edges, return_index=True)  # one side per edge, by edge id
@@ -455,8 +528,5 @@ def _edge_arcs(net, vertices_px, loops, sides, box_px, h):
     origin = np.column_stack([loops.path_j[start], loops.path_i[start]]).astype(float)
     a = minimum_image(vertices_px[va] - origin, box_px)
     b = end + minimum_image(vertices_px[vb] - (origin + end), box_px)
-    fit = fit_arcs(a, b, np.column_stack([x, y]), owner)
-    curvatures, residuals = accept_arcs(fit)
-    forward = va == net.edges[:, 0]
-    kappa = np.where(forward, curvatures, -curvatures) / h
-    return kappa, residuals * h, fit.points
+    ends = np.stack([np.column_stack([va, a]), np.column_stack([vb, b])], axis=1)
+    return ends, np.column_stack([x, y]), owner, va == net.edges[:, 0]

@@ -1,0 +1,242 @@
+"""Junctions to a fraction of a pixel: the network fitted to its traced membranes.
+
+Used by :func:`tfminfer.extract.extract_network` (``subpixel=True``,
+``docs/extract.md``, "Sub-pixel junctions"). Everything here is in pixel units.
+
+A junction found on the pixel-corner lattice sits at the corner of the pixel that
+holds the true junction, up to 0.71 px away (more after vertex merging), while
+the traced boundary of every edge (the crack midpoints between its two vertices)
+lies within half a pixel of its membrane. Extraction draws each edge as the chord
+(or arc) between its two vertices, so the vertices are moved to where those
+chords fit the traced points best: all at once, minimising
+
+    sum over edges, sum over their points  dist(point, chord(a, b))**2
+
+over the positions of the junctions (Gauss-Newton on the exact distances, sparse
+normal equations; each vertex is pulled by the lines of all its edges, and a
+short edge, whose own points say little, is held by its long neighbours). The
+points within ``RAMP`` px of either end count in proportion to their distance
+from it: there the digital corner (and, in segmented images, the blob of the
+junction) bends the boundary. Where
+the membranes are curved (arcs fitted through the pixel corners that pass
+``tfminfer._arc_fit``'s criterion), the points are first moved onto their chord by
+the arc's offset, so that curved membranes do not pull their junctions sideways.
+
+Only junctions move: degree-2 vertices added on outline stretches stay. A vertex
+on the border of an open image moves along its image side only; an image corner
+stays. A vertex keeps its corner where its edges' lines leave it ill-determined
+(their information matrix's eigenvalues further apart than ``1 / MIN_CONDITION``,
+normals within about 25 degrees of parallel, or less than ``MIN_INFORMATION``
+points' worth of pull), where it would move more than ``MAX_SHIFT``, or where a
+cell with it would not be a simple, positively oriented polygon; the fit is then
+redone without it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from tfminfer._arc_fit import accept_arcs
+from tfminfer._cell_polygons import _invalid_cells
+from tfminfer.arcs import fit_arcs
+
+#: Points nearer than this to an end of their edge count less, in proportion to their
+#: distance to it [px]: there the digital corner (and a segmentation's blob at the
+#: junction) bends the boundary.
+RAMP = 3.0
+#: Smallest ratio of the eigenvalues of a junction's 2 x 2 information matrix (two lines
+#: at angle phi give (1 - cos phi) / (1 + cos phi): 0.05 at 25 degrees).
+MIN_CONDITION = 0.05
+#: Least information (points at full leverage) a junction's lines must give it.
+MIN_INFORMATION = 2.0
+#: A junction moves at most this far from its pixel corner [px]; farther, it stays there.
+MAX_SHIFT = 2.5
+# Gauss-Newton steps per fit (the chords' directions are the nonlinearity: from the
+# pixel corners three steps converge to rounding on label images).
+_STEPS = 3
+# Refits after dropping vertices (too far, invalid cells) before every vertex is kept.
+_MAX_REFITS = 10
+
+
+def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, periodic):
+    """Sub-pixel positions of the junctions, the shifts applied and which moved.
+
+    Parameters
+    ----------
+    pos : (V, 2) ndarray
+        The vertices on their pixel corners ``(x, y)`` [px], wrapped into the
+        box if ``periodic``.
+    ends : (E, 2, 3) ndarray
+        Per edge, its first and last end along its traced points: (vertex id,
+        x, y) [px] in the frame of the points (unwrapped, continuous with them).
+    points : (P, 2) ndarray
+        The traced points of every edge [px]; ``owner (P,)`` their edge.
+    owner : (P,) ndarray of int
+    movable : (V,) ndarray of bool
+        The junctions (vertices that may move).
+    polygons : tuple of ndarray
+        The cells' CSR ``(offsets, corners)``, for the validation.
+    shape : (int, int)
+        ``(ny, nx)`` of the image.
+    periodic : bool
+
+    Returns
+    -------
+    new : (V, 2) ndarray
+        The vertices [px], wrapped into the box if ``periodic``.
+    shifts : (V, 2) ndarray
+        ``new - pos`` before wrapping [px]; zero where a vertex kept its corner.
+    moved : (V,) ndarray of bool
+    """
+    ny, nx = shape
+    box_px = np.array([nx, ny], dtype=float) if periodic else None
+    vid = ends[:, :, 0].astype(np.int64)
+    at = ends[:, :, 1:].copy()
+    pts, own = points, owner
+    directions = _directions(pos, movable, None if periodic else (nx, ny))
+    free = directions.any(axis=2).any(axis=1)
+    free &= _well_determined(at, vid, pts, own, free, directions, pos.shape[0])
+    offsets, corners = polygons
+    cell_of = np.repeat(np.arange(offsets.size - 1), np.diff(offsets))
+    # The arcs through the pixel corners (the criterion of tfminfer._arc_fit is made for
+    # them); chords fitted to curved membranes would pull their ends towards the bulge.
+    kappa, _ = accept_arcs(fit_arcs(at[:, 0], at[:, 1], pts, own))
+    if kappa.any():
+        pts = _onto_chords(pts, own, at, kappa)
+    for _ in range(_MAX_REFITS):
+        shifts = _fit(at, vid, pts, own, free, directions)
+        far = np.hypot(shifts[:, 0], shifts[:, 1]) > MAX_SHIFT
+        new = pos + shifts
+        if box_px is not None:
+            new = np.mod(new, box_px)
+        bad = _invalid_cells(new, offsets, corners, box_px)
+        drop = far.copy()
+        drop[corners[np.isin(cell_of, bad)]] = True
+        drop &= free
+        if not drop.any():
+            return new, shifts, free & (shifts != 0).any(axis=1)
+        free &= ~drop
+    zero = np.zeros(pos.shape)
+    return pos.copy(), zero, np.zeros(pos.shape[0], dtype=bool)
+
+
+def _directions(pos, movable, size):
+    """The directions each vertex may move in, ``(V, 2 slots, 2)``; zero rows: none.
+
+    Off the border both axes; on an image side (``size = (nx, ny)``) along it; an
+    image corner and the vertices not ``movable`` none.
+    """
+    out = np.zeros((pos.shape[0], 2, 2))
+    out[:, 0, 0] = out[:, 1, 1] = 1.0
+    if size is not None:
+        nx, ny = size
+        on_x = np.isin(pos[:, 0], (0.0, float(nx)))  # left or right side: along y
+        on_y = np.isin(pos[:, 1], (0.0, float(ny)))
+        out[on_x, 0] = (0.0, 1.0)
+        out[on_x | on_y, 1] = 0.0
+        out[on_x & on_y] = 0.0
+    out[~movable] = 0.0
+    return out
+
+
+def _gradients(at, vid, pts, own, shifts):
+    """Signed distances of the points to their chords and their gradients in both ends.
+
+    Returns ``r (P,)``, ``ga (P, 2)`` and ``gb (P, 2)`` (d r / d first end, last end).
+    """
+    a = at[own, 0] + shifts[vid[own, 0]]
+    b = at[own, 1] + shifts[vid[own, 1]]
+    d = b - a
+    q = pts - a
+    length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+    r = (d[:, 0] * q[:, 1] - d[:, 1] * q[:, 0]) / length
+    normal = np.column_stack([-d[:, 1], d[:, 0]]) / length[:, None]
+    gb = np.column_stack([q[:, 1], -q[:, 0]]) / length[:, None] - (r / length**2)[:, None] * d
+    ga = -gb - normal
+    return r, ga, gb
+
+
+def _well_determined(at, vid, pts, own, free, directions, n_v):
+    """Free vertices whose edges' lines pin them (``MIN_CONDITION``, ``MIN_INFORMATION``)."""
+    _, ga, gb = _gradients(at, vid, pts, own, np.zeros((n_v, 2)))
+    info = np.zeros((n_v, 2, 2))
+    for end, g in ((0, ga), (1, gb)):
+        np.add.at(info, vid[own, end], g[:, :, None] * g[:, None, :])
+    # Information along each vertex's own directions (one for a border vertex).
+    proj = np.einsum("vki,vij,vlj->vkl", directions, info, directions)
+    trace = np.trace(info, axis1=1, axis2=2)
+    ptrace = np.trace(proj, axis1=1, axis2=2)
+    det = proj[:, 0, 0] * proj[:, 1, 1] - proj[:, 0, 1] ** 2
+    root = np.sqrt(np.maximum(ptrace**2 - 4 * det, 0.0))
+    lam_min, lam_max = 0.5 * (ptrace - root), 0.5 * (ptrace + root)
+    two = directions[:, 1].any(axis=1)
+    ok = np.where(two, lam_min >= MIN_CONDITION * lam_max,
+                  ptrace >= MIN_CONDITION * trace)
+    return free & ok & (ptrace >= MIN_INFORMATION)
+
+
+def _fit(at, vid, pts, own, free, directions):
+    """Gauss-Newton shifts ``(V, 2)`` of the ``free`` vertices along their directions."""
+    n_v = free.size
+    rho = np.minimum(np.hypot(*(pts - at[own, 0]).T), np.hypot(*(pts - at[own, 1]).T))
+    root_w = np.sqrt(np.minimum(1.0, rho / RAMP))
+    dirs = directions * free[:, None, None]
+    col = np.full((n_v, 2), -1, dtype=np.int64)
+    has = dirs.any(axis=2)
+    col[has] = np.arange(int(has.sum()))
+    n_u = int(has.sum())
+    shifts = np.zeros((n_v, 2))
+    if n_u == 0:
+        return shifts
+    n_e = at.shape[0]
+    for _ in range(_STEPS):
+        r, ga, gb = _gradients(at, vid, pts, own, shifts)
+        r, ga, gb = r * root_w, ga * root_w[:, None], gb * root_w[:, None]
+        # Per point the Jacobian entries of the four unknown slots (two per end).
+        jac = np.stack([np.einsum("pi,pi->p", g, dirs[vid[own, end], k])
+                        for end, g in ((0, ga), (1, gb)) for k in (0, 1)], axis=1)
+        cols = np.stack([col[vid[:, end], k] for end in (0, 1) for k in (0, 1)], axis=1)
+        block = np.zeros((n_e, 4, 4))
+        for i in range(4):
+            for j in range(i, 4):
+                block[:, i, j] = block[:, j, i] = np.bincount(own, weights=jac[:, i] * jac[:, j],
+                                                              minlength=n_e)
+        grad = np.stack([np.bincount(own, weights=jac[:, i] * r, minlength=n_e)
+                         for i in range(4)], axis=1)
+        ii = np.repeat(cols, 4, axis=1).ravel()
+        jj = np.tile(cols, (1, 4)).ravel()
+        use = (ii >= 0) & (jj >= 0)
+        normal = sp.csc_matrix((block.ravel()[use], (ii[use], jj[use])), shape=(n_u, n_u))
+        rhs = np.zeros(n_u)
+        ok = cols >= 0
+        np.add.at(rhs, cols[ok], -grad[ok])
+        scale = max(float(normal.diagonal().max()), 1.0)
+        step = spsolve(normal + sp.identity(n_u, format="csc") * (1e-9 * scale), rhs)
+        step = np.atleast_1d(step)
+        for k in (0, 1):
+            sel = col[:, k] >= 0
+            shifts[sel] += step[col[sel, k], None] * dirs[sel, k]
+    return shifts
+
+
+def _onto_chords(pts, own, at, kappa):
+    """The points moved by their edge's arc offset onto its chord.
+
+    The arc of curvature ``kappa`` (> 0 bulges to the right of first -> last end) lies
+    ``sqrt(R**2 - u**2) - sqrt(R**2 - h**2)`` to the right of the chord (``R = 1 / |kappa|``,
+    ``u`` along the chord from its midpoint, ``h`` half the chord); straight edges stay.
+    """
+    a, b = at[own, 0], at[own, 1]
+    d = b - a
+    length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+    t = d / length[:, None]
+    u = np.einsum("pi,pi->p", pts - 0.5 * (a + b), t)
+    k = np.abs(kappa[own])
+    radius = 1.0 / np.where(k > 0, k, 1.0)
+    rim = np.sqrt(np.maximum(radius**2 - 0.25 * length**2, 0.0))
+    offset = np.where(k > 0, np.sign(kappa[own])
+                      * (np.sqrt(np.maximum(radius**2 - u * u, 0.0)) - rim), 0.0)
+    right = np.column_stack([t[:, 1], -t[:, 0]])
+    return pts - offset[:, None] * right
