@@ -73,8 +73,10 @@ def test_outline_cells_keep_their_pixel_areas(n_sectors):
     theta = 2 * math.pi / n_sectors
     segment = RADIUS**2 / 2 * (theta - math.sin(theta))
     lost = pixels - cell_areas(old)
-    # Within 5 %: the rim junctions and rim are digitised (about 1 px per junction).
-    assert np.allclose(lost, segment, rtol=0.05), (lost, segment)
+    # The rim junctions lie within about 1 px of their true places along the rim, and
+    # each such pixel changes the segment by R^2 / 2 (1 - cos theta) / R: 5.7 % of it at
+    # 72 degrees, 3 % at 120; two junctions per chord, so 12 %.
+    assert np.allclose(lost, segment, rtol=0.12), (lost, segment)
     assert (lost > 2 * bounds).all()
 
 
