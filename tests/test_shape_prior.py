@@ -138,7 +138,7 @@ def test_noisy_parameters_scatter_as_their_standard_errors(periodic):
         noise.append(fit.noise)
     z, zx = np.array(z), np.array(zx)
     # 20 realisations: the rms of 20 standard normals lies in [0.6, 1.4] with
-    # probability > 99 % (measured 0.8-1.2); no single error beyond 4 sigma.
+    # probability > 99 % (measured 0.90, 1.20, 1.25); no single error beyond 4 sigma.
     rms = np.sqrt(np.mean(z**2, axis=0))
     assert np.all((rms > 0.6) & (rms < 1.4)), rms
     assert np.abs(z).max() < 4.0
@@ -172,11 +172,11 @@ def test_deviations_carry_heterogeneous_moduli(noise):
     # The shape law with one ka misses the stiff cells' extra pressure...
     assert fit.explained < 0.99  # measured 0.981 (tension forces dominate the rows)
     assert fit.explained_full > fit.explained
-    assert 1.2 < fit.parameters["ka"] < 1.7  # between the two moduli (measured 1.42)
+    assert 1.2 < fit.parameters["ka"] < 1.7  # between the two moduli (measured 1.42, 1.41)
     # ...which the deviations carry: among the stiff cells their deviation is
     # the extra pressure less the fitted ka's share, a linear function of it.
     r = np.corrcoef(fit.deviations[:c][stiff], extra[stiff])[0, 1]
-    assert r > (0.999 if noise == 0 else 0.9)  # measured 1.000 and 0.957
+    assert r > (0.999 if noise == 0 else 0.9)  # measured 1.000 and 0.962
     # The full fit reproduces the true pressures far better than the shape law alone.
     err_full = np.abs(fit.x[:c] - p_true).max()
     err_shape = np.abs(fit.predicted[:c] - p_true).max()
@@ -188,7 +188,7 @@ def test_deviations_carry_heterogeneous_moduli(noise):
         # Tensions follow the shape law exactly here, and the fit keeps them.
         assert np.abs(fit.x[c:] - truth.tension).max() < 1e-4 * np.abs(truth.tension).max()
     else:
-        assert err_full < 0.5 * err_shape  # measured 0.29
+        assert err_full < 0.5 * err_shape  # measured 0.31
 
 
 def test_scores_and_errors_match_a_direct_computation(periodic):

@@ -84,7 +84,6 @@ DENSE_LIMIT = 1200
 #: then refined between the best point's neighbours.
 _LOG_WEIGHT2_RANGE = (-6.0, 6.0)
 _THETA_NAMES = ("a", "b", "c", "d")
-PARAMETER_NAMES = ("ka", "a0", "kp", "p0")
 _GAUGE = "zero mean pressure (uniform pressure exerts no force)"
 
 
@@ -97,7 +96,8 @@ class ShapeModelFit:
     x : (n,) ndarray
         Pressures [force / length] and tensions [force] in the system's column
         order, ``B theta + delta``; NaN for unknowns without equations.
-        Zero mean pressure when a uniform pressure exerts no force (``gauge``).
+        Zero mean pressure when a uniform pressure exerts no force
+        (``info["gauge"]`` says which).
     stderr : (n,) ndarray
         Posterior standard errors of ``x`` (NaN when not computed).
     predicted : (n,) ndarray
@@ -297,10 +297,10 @@ def _fit_at(problem, algebra, lam2):
     y = wb - wq @ phi
     residual = problem.cr @ phi + problem.f @ y - problem.rhs
     objective = float(residual @ residual + lam2 * (y @ y))
-    sign, logdet_s = np.linalg.slogdet(schur) if r else (1.0, 0.0)
+    logdet_s = np.linalg.slogdet(schur)[1] if r else 0.0
     return {"phi": phi, "y": y, "residual": residual, "objective": objective,
             "logdet": logdet_ny + float(logdet_s), "wq": wq, "schur": schur,
-            "solve": solve, "extra": extra, "lam2": lam2}
+            "solve": solve, "extra": extra}
 
 
 def _score(problem, algebra, lam2, rule):
@@ -395,7 +395,7 @@ def _reasons(determined, dead, theta):
         if missing:
             reasons[name] = (f"it depends on {', '.join(missing)}, whose forces on the substrate "
                              "vanish or are confounded with the other shape parameters (e.g. "
-                             "cells of equal perimeter)")
+                             "cells all of one area or one perimeter)")
         elif name in _RATIOS and theta[used[0]] == 0:
             reasons[name] = f"{_THETA_NAMES[used[0]]} = 0 makes it undefined"
     return reasons
