@@ -92,7 +92,7 @@ def from_dump(path, arcs):
     }
 
 
-def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER):
+def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER, subpixel=True):
     """Render the foam's pieces, segment, extract with arcs, infer; match to the truth."""
     pieces = read_surface_evolver(path, chords=False).network
     tissue = read_surface_evolver(path)
@@ -105,7 +105,8 @@ def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER):
     truth_labels = label_image(shifted, pixel_size=h, shape=shape)
     image = membrane_image(truth_labels, pixel_size=h, rng=rng)
     labels = segment(image, pixel_size=h, cell_diameter=diameter, detect_outside=True)
-    net, report = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium")
+    net, report = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium",
+                                  subpixel=subpixel)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = infer_from_shape(net)
@@ -145,6 +146,8 @@ def main():
     parser.add_argument("--labels", type=Path, action="append", default=[],
                         help="a real label image or skeleton to run as a sanity check")
     parser.add_argument("--quick", action="store_true", help="skip the images")
+    parser.add_argument("--subpixel", action="store_true",
+                        help="sub-pixel junctions in the image path (subpixel=True)")
     args = parser.parse_args()
     dumps = sorted(FOAMS.glob("*.dmp")) + args.evolver
     if not dumps:
@@ -154,23 +157,24 @@ def main():
     rows, scatter = [], []
     for path in dumps:
         arcs, chords = from_dump(path, True), from_dump(path, False)
-        image = None if args.quick else through_images(path, rng)
+        image = None if args.quick else through_images(path, rng, subpixel=args.subpixel)
         rows.append((path.name, arcs, chords, image))
         scatter.append((path.name, arcs["found"], arcs["truth"]))
         print(path.name, {k: v for k, v in arcs.items() if k not in ("found", "truth")},
               image, flush=True)
     resolution = [] if args.quick else [
-        (px, through_images(FOAMS / RESOLUTION_FOAM, rng, px)) for px in (20, 40, 80)]
-    real = [(path.name, real_labels(path)) for path in args.labels]
+        (px, through_images(FOAMS / RESOLUTION_FOAM, rng, px, args.subpixel))
+        for px in (20, 40, 80)]
+    real = [(path.name, real_labels(path, args.subpixel)) for path in args.labels]
     _figure(scatter)
-    _report(rows, args.quick, resolution, real)
+    _report(rows, args.quick, resolution, real, args.subpixel)
     return 0
 
 
-def real_labels(path):
+def real_labels(path, subpixel=True):
     """Shape-only inference on a real segmentation: interior tensions away from the border."""
     labels = read_segmentation(path).labels
-    net, _ = extract_network(labels, pixel_size=1.0, fit_arcs=True)
+    net, _ = extract_network(labels, pixel_size=1.0, fit_arcs=True, subpixel=subpixel)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = infer_from_shape(net)
@@ -198,7 +202,7 @@ def _figure(scatter):
     plt.close(fig)
 
 
-def _report(rows, quick, resolution, real):
+def _report(rows, quick, resolution, real, subpixel):
     def f(x, digits=3):
         return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
@@ -229,7 +233,7 @@ def _report(rows, quick, resolution, real):
                   f"Pieces rasterised at {PX_PER_DIAMETER:.0f} px per mean cell diameter, "
                   "membrane image with the default optical blur and camera noise, "
                   "`segment(detect_outside=True)`, `extract_network(fit_arcs=True, "
-                  "border=\"medium\")`, `infer_from_shape`.", "",
+                  f"border=\"medium\", subpixel={subpixel})`, `infer_from_shape`.", "",
                   "| foam | cells matched | edges matched | curved edges | tension r | error |",
                   "|---|---|---|---|---|---|"]
         for name, _, _, im in rows:
@@ -251,9 +255,16 @@ def _report(rows, quick, resolution, real):
                   "of these foams (sagittas well below a pixel) stay chords whose "
                   "directions are off by a few degrees at each end; junction balance "
                   "turns those angle errors into tension errors of 10-20 %. The dumps "
-                  "themselves, with exact junctions and fitted arcs, give 0.1 %. Sub-pixel "
-                  "junctions (intersections of the fitted membranes) are the next step.",
-                  ""]
+                  "themselves, with exact junctions and fitted arcs, give 0.1 %.", "",
+                  "Sub-pixel junctions (`--subpixel`, `extract_network(subpixel=True)`: "
+                  "junction RMS error 0.81 -> 0.36 px on segmented membrane images at 20 px "
+                  "per cell, `docs/extract.md`) do not lift it: measured with this script, "
+                  "median tension r through images 0.345 (range 0.22-0.67) against 0.387 "
+                  "(0.20-0.63) at the pixel corners, errors 6-18 % except square60_curved_h05 "
+                  "(42 %); the resolution foam 0.42 / 0.56 / 0.73 at 20 / 40 / 80 px. Why is "
+                  "not established yet: the remaining junction error (0.36 px, about 2 % "
+                  "of a cell, degrees of angle on 10 px edges) and the interfaces that "
+                  "stay chords are the candidates.", ""]
     if real:
         lines += ["## Real segmentations (sanity checks, no truth)", "",
                   "Interior edges away from cells on the field of view's edge; tensions "

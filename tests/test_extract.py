@@ -485,7 +485,7 @@ def test_four_fold_vertex_is_one_vertex():
     # 1 px edge between cells 2 and 3, merge into one vertex of degree 4 at their mean.
     r, c = np.mgrid[0:21, 0:21]
     labels = np.where(r < 10, np.where(c < 10, 1, 2), np.where(c < 11, 3, 4))
-    net, rep = extract_network(labels, pixel_size=0.1, subpixel=False)
+    net, rep = extract_network(labels, pixel_size=0.1)
     inner = ~on_outside(net)
     assert vertex_degrees(net)[inner].tolist() == [4]
     assert np.allclose(net.vertices[inner], [[1.05, 1.0]])
@@ -494,7 +494,7 @@ def test_four_fold_vertex_is_one_vertex():
     # Sub-pixel: the point nearest the four boundary lines (x = 10 and 11 px, y = 10 px,
     # two each) is again their mean, (10.5, 10) px; the pull of each line depends on how
     # far its points lie from the vertex, so within 0.1 px.
-    fitted, _ = extract_network(labels, pixel_size=0.1)
+    fitted, _ = extract_network(labels, pixel_size=0.1, subpixel=True)
     assert np.allclose(fitted.vertices[~on_outside(fitted)], [[1.05, 1.0]], atol=0.01)
     unmerged, _ = extract_network(labels, pixel_size=0.1, merge_distance=0)
     assert (~on_outside(unmerged)).sum() == 2

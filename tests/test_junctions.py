@@ -82,7 +82,7 @@ def test_lattice_junctions_stay_exact():
     """Boundaries along pixel sides meet at a pixel corner: the fit leaves it there (to
     rounding), and the report's shift is zero."""
     labels = np.kron([[1, 2], [3, 3]], np.ones((8, 8), dtype=int))
-    net, rep = extract_network(labels, pixel_size=0.5)
+    net, rep = extract_network(labels, subpixel=True, pixel_size=0.5)
     plain, _ = extract_network(labels, pixel_size=0.5, subpixel=False)
     assert np.allclose(net.vertices, plain.vertices, atol=1e-9)
     assert np.allclose(rep.vertex_shift, 0, atol=1e-9)
@@ -92,7 +92,7 @@ def test_shift_is_reported_in_length_units():
     rng = np.random.default_rng(3)
     point = 30 + rng.uniform(-0.5, 0.5, 2)
     labels = three_sectors(point, np.array([0.3, 2.4, 4.3]))
-    net, rep = extract_network(labels, pixel_size=0.25)
+    net, rep = extract_network(labels, subpixel=True, pixel_size=0.25)
     plain, plain_rep = extract_network(labels, pixel_size=0.25, subpixel=False)
     assert np.allclose(net.vertices - rep.vertex_shift, plain.vertices)
     assert np.allclose(plain_rep.vertex_shift, 0) and not plain_rep.repairs["subpixel"]
@@ -127,7 +127,7 @@ def test_border_vertices_move_along_the_border():
 
 def test_cropped_tissue_keeps_border_vertices_on_the_border(tissue):
     labels = label_image(tissue, pixel_size=H, shape=(150, 160), origin=(1.3, 2.1))
-    net, rep = extract_network(labels, pixel_size=H)
+    net, rep = extract_network(labels, subpixel=True, pixel_size=H)
     check_invariants(net, rep, labels, pixel_size=H)  # includes: border edges on one side
     v = net.vertices / H
     moved = (rep.vertex_shift != 0).any(axis=1)
@@ -144,7 +144,8 @@ def test_spv_junctions_to_a_fraction_of_a_pixel(tissue):
     """At ~22 px per cell diameter: RMS 0.23 px (0.35 allowed) against 0.47 at the pixel
     corners; all within 1.2 px."""
     labels = label_image(tissue, pixel_size=H)
-    net, rep = extract_network(labels, pixel_size=H, periodic=True, length_unit="sim")
+    net, rep = extract_network(labels, subpixel=True, pixel_size=H, periodic=True,
+                               length_unit="sim")
     plain, _ = extract_network(labels, pixel_size=H, periodic=True, length_unit="sim",
                                subpixel=False)
     check_invariants(net, rep, labels, pixel_size=H, periodic=True)
@@ -157,9 +158,9 @@ def test_spv_junctions_to_a_fraction_of_a_pixel(tissue):
 def test_periodic_image_shifted_across_its_seams(tissue):
     """Rolling a periodic image by whole pixels moves every refined vertex by as much."""
     labels = label_image(tissue, pixel_size=H)
-    net, _ = extract_network(labels, pixel_size=H, periodic=True, length_unit="sim")
+    net, _ = extract_network(labels, subpixel=True, pixel_size=H, periodic=True, length_unit="sim")
     roll = (37, 91)  # rows, cols
-    rolled, _ = extract_network(np.roll(labels, roll, axis=(0, 1)), pixel_size=H,
+    rolled, _ = extract_network(np.roll(labels, roll, axis=(0, 1)), subpixel=True, pixel_size=H,
                                 periodic=True, length_unit="sim")
     expected = np.mod(net.vertices + np.array(roll[::-1]) * H, tissue.box)
     d = minimum_image(expected[:, None, :] - rolled.vertices[None], tissue.box)
@@ -170,12 +171,12 @@ def test_periodic_image_shifted_across_its_seams(tissue):
 # ------------------------------------------------------------- degenerate cases
 def test_two_cells_and_a_lone_cell():
     two = np.kron([[1, 2]], np.ones((12, 10), dtype=int))
-    net, rep = extract_network(two, pixel_size=1.0)
+    net, rep = extract_network(two, subpixel=True, pixel_size=1.0)
     check_invariants(net, rep, two, pixel_size=1.0)
     assert np.allclose(cell_areas(net), 120)
     lone = np.zeros((20, 20), dtype=int)
     lone[5:15, 4:16] = 3
-    net, rep = extract_network(lone, pixel_size=1.0)
+    net, rep = extract_network(lone, subpixel=True, pixel_size=1.0)
     assert not rep.vertex_shift.any() and rep.repairs["junctions_refined"] == 0
 
 
@@ -187,7 +188,7 @@ def test_ill_conditioned_junction_keeps_its_corner():
     labels[:10] = 1
     labels[10:12, :15] = 2
     labels[10:12, 15:] = 3
-    net, rep = extract_network(labels, pixel_size=1.0, merge_distance=0)
+    net, rep = extract_network(labels, subpixel=True, pixel_size=1.0, merge_distance=0)
     check_invariants(net, rep, labels, pixel_size=1.0, outline=False)
     junctions = np.isclose(net.vertices[:, 0], 15) & np.isin(net.vertices[:, 1], (10, 12))
     assert junctions.sum() == 2
@@ -202,7 +203,7 @@ def test_very_short_edges_stay_valid():
 
     for seed in range(6):
         labels = voronoi_labels((50, 60), 60, seed)
-        net, rep = extract_network(labels, pixel_size=1.0, merge_distance=0,
+        net, rep = extract_network(labels, subpixel=True, pixel_size=1.0, merge_distance=0,
                                    min_piece_pixels=4)
         check_invariants(net, rep, labels, pixel_size=1.0, area_per_crack=np.inf)
         assert (np.hypot(*rep.vertex_shift.T) <= MAX_SHIFT + 1e-12).all()

@@ -10,8 +10,8 @@ with ``fit_arcs=True`` circular arcs fitted to their traced boundaries
 (``network.edge_curvatures``). Vertices are found on pixel corners:
 corner ``(r, c)`` is at ``(x, y) = (c, r) * pixel_size``, so pixel centres are
 at ``(col + 0.5, row + 0.5) * pixel_size`` (``docs/conventions``; y grows
-downward); with ``subpixel=True`` (the default) the junctions then move to where
-the traced boundaries of their edges meet, a fraction of a pixel from the truth.
+downward); with ``subpixel=True`` the junctions then move to where the traced
+boundaries of their edges meet, a fraction of a pixel from the truth.
 
 ``docs/extract.md`` describes the algorithm step by step (gap closing, tiny
 and split cells, tracing, holes, vertices, polygons, merging, validation and
@@ -151,7 +151,7 @@ def extract_network(
     close_gaps=True,
     outline_tolerance=None,
     fit_arcs=False,
-    subpixel=True,
+    subpixel=False,
     area_tolerance=DEFAULT_AREA_TOLERANCE,
 ) -> tuple[CellNetwork, ExtractionReport]:
     """The cell network of a 2-D label image, in physical units, and what was repaired.
@@ -209,17 +209,19 @@ def extract_network(
         the criterion and the accuracy are in ``docs/extract.md`` ("Curved
         membranes (fit_arcs)"). The arcs end at the refined junctions.
     subpixel : bool
-        True (default): every junction (a vertex where three or more cells,
-        the medium or the border meet) is moved from its pixel corner to the
-        least-squares meeting point of lines fitted to its edges' traced
-        boundaries near it (their end tangents where the membranes are
-        curved); vertices on the border of an open image move along it.
-        Ill-conditioned junctions, moves beyond 1.5 px and moves that would
-        make a cell invalid keep the corner. ``report.vertex_shift`` gives the
-        moves. About 0.1-0.2 px RMS from the true junctions in exact label
-        images (0.5 px at the corners) and 0.25 px in segmented membrane
-        images at 20 px per cell (``docs/extract.md``, "Sub-pixel
-        junctions"). False: every vertex on its pixel corner.
+        True: every junction (a vertex where three or more cells, the medium
+        or the border meet) is moved from its pixel corner to where the chords
+        of its edges best fit their traced boundaries (all junctions at once;
+        curved membranes straightened by their arcs first); vertices on the
+        border of an open image move along it, image corners and degree-2
+        outline vertices stay. Ill-conditioned junctions, moves beyond 2.5 px
+        and moves that would make a cell invalid keep the corner.
+        ``report.vertex_shift`` gives the moves. RMS distance to the true
+        junctions at 20 px per cell diameter: 0.47 -> 0.23 px on exact label
+        images, 0.81 -> 0.36 px on segmented membrane images
+        (``docs/extract.md``, "Sub-pixel junctions"). False (default): every
+        vertex on its pixel corner, as before; the downstream inferences have
+        not all been re-validated with refined junctions (same section).
     area_tolerance : float
         Cells whose area (with arcs) differs from their pixel count by more
         than this fraction of it are flagged in ``report.misshapen``
@@ -282,7 +284,7 @@ def extract_network(
     >>> net, report = extract_network(labels, pixel_size=1.0, fit_arcs=True)
     >>> kappa = net.edge_curvatures
     >>> np.round(1 / np.abs(kappa[kappa != 0]), 1).tolist()   # radii [px]
-    [19.6, 19.9, 20.2, 20.1]
+    [19.7, 18.9, 21.7, 20.2]
     >>> disk_left = net.edge_cells[kappa != 0, 0] == 4        # the disk is cell 4
     >>> bool((np.sign(kappa[kappa != 0]) == np.where(disk_left, 1, -1)).all())
     True
