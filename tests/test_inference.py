@@ -180,6 +180,59 @@ def test_regularisation_helps_a_coarse_grid():
     assert r2(results["lcurve"]) > r2(plain)
 
 
+def test_prior_pinned_cells_have_posterior_errors_and_are_flagged(monkeypatch):
+    # A grid of one element per cell leaves some pressures to the smoothness prior.
+    net, truth = tissue(n=100, seed=4)
+    field = ex.add_traction_noise(exact_field(net, truth, 1.0), snr=10,
+                                  rng=np.random.default_rng(1))
+    whole = inf.infer(net, field, regularization=0.05)
+    assert whole.stderr_method == "exact"
+    # The posterior includes the prior: no unknown reports a zero or missing error.
+    assert np.all(whole.pressure_stderr > 0) and np.all(whole.cell_tension_stderr > 0)
+    flagged = whole.prior_dominated
+    assert 0 < flagged.sum() < net.n_cells
+    res = whole.resolution
+    assert np.all((res >= 0) & (res <= 1))
+    # The effective number of unknowns the data fix is less than the unknowns.
+    assert res.sum() < res.size
+    # Above the dense limit the same posterior comes from blocks of cells with a
+    # margin of two rings; conditioning on the rest of the tissue makes it
+    # slightly low where the data leave long-range modes (a coarse grid, as
+    # above: median 0.8 at weight 0.01), close where they do not (this grid).
+    net, truth = tissue(n=144, seed=4)
+    side = net.box[0]
+    h = side / round(side / (0.5 * D))
+    blurred = tr.blurred_grid_tractions(net, truth.pressure, truth.edge_tension,
+                                        element_size=h, psf=0.25 * D)
+    field = ex.add_traction_noise(blurred, snr=10, rng=np.random.default_rng(1))
+    whole = inf.infer(net, field, regularization=0.2, psf=0.25 * D)
+    monkeypatch.setattr(inf, "DENSE_LIMIT", 10)
+    monkeypatch.setattr(inf, "POSTERIOR_BLOCK", 25)
+    local = inf.infer(net, field, regularization=0.2, psf=0.25 * D, method="direct")
+    assert local.stderr_method == "local posterior"
+    ratio = local.pressure_stderr / whole.pressure_stderr
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.05)
+    assert 0.9 < ratio.min() and ratio.max() < 1.1
+    assert np.abs(local.resolution - whole.resolution).max() < 0.05
+    assert whole.prior_dominated.sum() > 20
+    assert np.mean(local.prior_dominated == whole.prior_dominated) > 0.95
+
+
+def test_gcv_on_a_central_window_picks_the_whole_systems_weight(monkeypatch):
+    net, truth = tissue(n=144, seed=2)
+    field = ex.add_traction_noise(exact_field(net, truth, 0.5), snr=5,
+                                  rng=np.random.default_rng(2))
+    full = inf.infer(net, field, regularization="gcv", uncertainty="none")
+    assert "window_unknowns" not in full.regularization
+    monkeypatch.setattr(inf, "GCV_WINDOW", 150)
+    window = inf.infer(net, field, regularization="gcv", uncertainty="none")
+    assert window.regularization["window_unknowns"] <= 150
+    # The weights are on a grid of 5 per decade; the window's noise and data
+    # density are the tissue's, so its choice lands within a few grid steps.
+    ratio = window.regularization["weight"] / full.regularization["weight"]
+    assert 1 / 4 < ratio < 4
+
+
 def test_cropped_field_of_view_uses_only_known_elements():
     net, truth = tissue(n=144, seed=5)
     field = exact_field(net, truth, 0.5)

@@ -55,7 +55,7 @@ from tfminfer.forcebalance import (
     vertex_operator,
 )
 from tfminfer.grid import Grid
-from tfminfer.network import CellNetwork, Outside, cell_areas, cells_beside
+from tfminfer.network import CellNetwork, Outside, cell_areas, cell_centroids, cells_beside
 from tfminfer.raster import cells_on_grid
 from tfminfer.traction import TractionField
 from tfminfer.units import Units
@@ -78,6 +78,13 @@ WEIGHT_RULES = ("gcv", "lcurve", "auto")
 #: Largest number of unknowns for which exact standard errors, rank and
 #: condition number come from a dense eigen-decomposition by default.
 DENSE_LIMIT = 1200
+#: Largest number of unknowns for which GCV uses the whole system; larger
+#: systems choose the weight on a central window of about this size.
+GCV_WINDOW = 800
+#: Cells per block, and rings of neighbour cells around it, for the posterior
+#: standard errors of large regularised systems (see ``_posterior``).
+POSTERIOR_BLOCK = 100
+POSTERIOR_RINGS = 2
 
 
 class InferenceWarning(UserWarning):
@@ -513,6 +520,10 @@ class Inference:
         Cells next to an unknown outside.
     regularization : dict
         Weight, rule, prior; empty when unregularised.
+    resolution : (n,) ndarray
+        Share of each unknown's value that comes from the data rather than
+        the prior, in [0, 1] (``diag(N^-1 A'A)``; 1 when unregularised, 0
+        where undetermined); see :attr:`prior_dominated`.
     system : ForceBalanceSystem
     parameters : dict
     """
@@ -533,8 +544,22 @@ class Inference:
     determined: np.ndarray
     uncertain: np.ndarray
     regularization: dict
+    resolution: np.ndarray
     system: ForceBalanceSystem
     parameters: dict
+
+    @property
+    def prior_dominated(self) -> np.ndarray:
+        """Cells whose pressure or cortical tension comes mostly from the prior, ``(C,)``.
+
+        Resolution below 1/2: the data say less about the value than the
+        regularisation does (in the edge model, the pressure's resolution).
+        """
+        c = self.network.n_cells
+        low = self.resolution[:c] < 0.5
+        if self.cell_tension is not None:
+            low = low | (self.resolution[c:2 * c] < 0.5)
+        return low
 
     @property
     def network(self) -> CellNetwork:
@@ -648,6 +673,8 @@ def _lsmr(a, b, *, damp_rows=None, weight=0.0, cell_pairs=None):
     n = a.shape[1]
     # LSMR's work is sparse products and short vector operations; a multithreaded
     # BLAS only adds synchronisation to those (6x slower on a loaded 2-core machine).
+    # The dense decompositions (GCV, SVD, posterior) run single-threaded too: on a
+    # busy 2-core machine two BLAS threads made them 5-10x slower than one.
     with threadpool_limits(limits=1, user_api="blas"):
         y, istop, itn, normr, normar, norma, conda, normx = spla.lsmr(
             scaled, rhs, atol=1e-12, btol=1e-12, conlim=1e12, maxiter=max(20 * n, 1000))
@@ -688,11 +715,14 @@ def _dense_analysis(a, *, damp_rows=None, weight=0.0):
     u, s, vt : its thin SVD.
     good : (n,) bool, singular values above ``s_max * max(m', n) * eps``.
     """
-    _, _, scale = _column_scale(a)
+    damped = damp_rows is not None and weight > 0
+    # Scale by the regularised columns: an unknown only the prior ties down keeps its column.
+    _, _, scale = _column_scale(sp.vstack([a, weight * damp_rows]) if damped else a)
     op = (a @ sp.diags(scale)).toarray()
-    if damp_rows is not None and weight > 0:
+    if damped:
         op = np.vstack([op, weight * (damp_rows @ sp.diags(scale)).toarray()])
-    u, sv, vt = scipy.linalg.svd(op, full_matrices=False, lapack_driver="gesdd")
+    with threadpool_limits(limits=1, user_api="blas"):
+        u, sv, vt = scipy.linalg.svd(op, full_matrices=False, lapack_driver="gesdd")
     good = sv > sv.max(initial=0.0) * max(op.shape) * np.finfo(float).eps
     return scale, op, u, sv, vt, good
 
@@ -711,33 +741,21 @@ def _choose_weight(system, prior_rows, rule):
     """Regularisation weight by generalised cross-validation or the L-curve corner."""
     a, b = system.matrix, system.rhs
     n = a.shape[1]
-    weights = np.logspace(-6, 1, 36)
     if rule == "auto":
-        rule = "gcv" if n <= 4 * DENSE_LIMIT else "lcurve"
+        rule = "gcv"
     if rule == "gcv":
-        if n > 4 * DENSE_LIMIT:
-            raise InputError(f"GCV needs a dense decomposition; {n} unknowns is too many "
-                             f"(limit {4 * DENSE_LIMIT}); use regularization='lcurve'")
-        _, _, scale = _column_scale(a)
-        op = (a @ sp.diags(scale)).toarray()
-        reg = (prior_rows @ sp.diags(scale)).toarray()
-        m = op.shape[0]
-        # Generalised eigenproblem A'A v = mu (L'L + eps I) v diagonalises every weight.
-        ltl = reg.T @ reg
-        ltl += 1e-10 * np.trace(ltl) / n * np.eye(n)
-        mu, v = scipy.linalg.eigh(op.T @ op, ltl)
-        mu = np.clip(mu, 0, None)
-        atb = v.T @ (op.T @ b)
-        scores = []
-        for lam in weights:
-            filt = 1.0 / (mu + lam**2)
-            y = v @ (filt * atb)
-            r = op @ y - b
-            trace = np.sum(mu * filt)
-            scores.append(m * (r @ r) / max(m - trace, 1e-12) ** 2)
+        info = {"rule": "gcv"}
+        if n > GCV_WINDOW:
+            rows, cols = _central_window(system, prior_rows, GCV_WINDOW)
+            a, b = a[rows][:, cols], b[rows]
+            prior_rows = prior_rows[:, cols]
+            prior_rows = prior_rows[np.diff(prior_rows.indptr) > 0]
+            info.update({"window_unknowns": int(cols.size), "window_rows": int(rows.size)})
+        weights = np.logspace(-6, 1, 36)
+        scores = _gcv_scores(a, b, prior_rows, weights)
         best = int(np.argmin(scores))
-        return float(weights[best]), {"rule": "gcv", "scores": np.asarray(scores).tolist(),
-                                      "weights": weights.tolist()}
+        info.update({"scores": scores.tolist(), "weights": weights.tolist()})
+        return float(weights[best]), info
     if rule == "lcurve":
         # Each point is one LSMR solve: a coarser grid of weights than for GCV.
         weights = np.logspace(-6, 1, 15)
@@ -758,6 +776,58 @@ def _choose_weight(system, prior_rows, rule):
                      f"got {rule!r}")
 
 
+def _gcv_scores(a, b, prior_rows, weights):
+    """GCV score ``m |r|^2 / (m - trace H)^2`` of each weight, on the column-scaled system."""
+    n = a.shape[1]
+    _, _, scale = _column_scale(a)
+    op = (a @ sp.diags(scale)).toarray()
+    reg = (prior_rows @ sp.diags(scale)).toarray()
+    m = op.shape[0]
+    with threadpool_limits(limits=1, user_api="blas"):
+        # Generalised eigenproblem A'A v = mu (L'L + eps I) v diagonalises every weight.
+        ltl = reg.T @ reg
+        ltl += 1e-10 * max(np.trace(ltl), 1e-300) / n * np.eye(n)
+        mu, v = scipy.linalg.eigh(op.T @ op, ltl, driver="gvd")
+        mu = np.clip(mu, 0, None)
+        atb = v.T @ (op.T @ b)
+        av = op @ v
+        scores = []
+        for lam in weights:
+            filt = 1.0 / (mu + lam**2)
+            r = av @ (filt * atb) - b
+            scores.append(m * (r @ r) / max(m - np.sum(mu * filt), 1e-12) ** 2)
+    return np.asarray(scores)
+
+
+def _central_window(system, prior_rows, size):
+    """Rows and columns of a sub-system: the unknowns of the cells nearest the tissue's middle.
+
+    GCV needs a dense decomposition; the weight it picks depends on the noise
+    and on how well the data determine each cell, both alike across a tissue,
+    so it is chosen on a central window of about ``size`` unknowns and used for
+    all. Columns: the unknowns whose cells (both cells, for an edge tension)
+    are all in the window; rows: the equations that involve only those.
+    """
+    net = system.network
+    centres = cell_centroids(net)
+    middle = np.median(centres, axis=0)
+    order = np.argsort(np.hypot(*(centres - middle).T))
+    per_cell = 2 if system.tension_model == "cell" else 4  # edges per cell ~ 3, shared
+    inside = np.zeros(net.n_cells + 1, dtype=bool)  # last: the outside (-1) counts as inside
+    inside[-1] = True
+    inside[order[: max(size // per_cell, 1)]] = True
+    kind, index = system.column_kind, system.column_index
+    is_edge = (kind == "tension") & (system.tension_model == "edge")
+    keep = np.where(is_edge, inside[net.edge_cells[index.clip(0, net.n_edges - 1)]].all(axis=1),
+                    inside[index.clip(0, net.n_cells - 1)])
+    cols = np.flatnonzero(keep)
+    a = system.matrix.tocsr()
+    outside_nnz = np.diff((a @ sp.diags((~keep).astype(float))).tocsr().indptr)
+    # A row with no entry outside the window but none inside either carries no information.
+    rows = np.flatnonzero((outside_nnz == 0) & (np.diff(a.indptr) > 0))
+    return rows, cols
+
+
 def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, prior="smooth",
           uncertainty="auto"):
     """Least-squares solution of a force-balance system.
@@ -771,9 +841,10 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
         systems), or the dense Moore-Penrose pseudo-inverse (small systems).
     regularization : None, float, "gcv", "lcurve" or "auto"
         Tikhonov weight on ``|L x|`` relative to the column-scaled system, or
-        the rule that picks it: generalised cross-validation (dense, up to
-        ``4 * DENSE_LIMIT`` unknowns), the corner of the L-curve, or "auto"
-        (GCV up to that size, the L-curve above; the rule used is reported).
+        the rule that picks it: generalised cross-validation ("gcv", or
+        "auto"; dense, on the whole system up to :data:`GCV_WINDOW` unknowns
+        and on a central window of that size above, reported as
+        ``window_unknowns``), or the corner of the L-curve (15 solves).
     prior : {"smooth", "ridge"}
         ``L``: differences of pressure and tension between neighbouring cells
         (edge model: between consecutive edges of a cell), or the unknowns
@@ -844,9 +915,17 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
     residual = a @ np.nan_to_num(x) - b
     info.update({"residual": residual, "gauge": gauge, "determined": determined,
                  "regularization": reg_info})
-    dof = m - n
-    sigma2 = (residual @ residual) / dof if dof > 0 else np.nan
     expected_null = (gauge_u is not None) + int((~determined).sum())
+    resolution = determined.astype(float)
+    posterior = None
+    if weight > 0 and uncertainty != "none":
+        posterior = _posterior(system, a, prior_rows, weight, whole=n <= DENSE_LIMIT)
+        resolution = np.where(determined, posterior[1], 0.0)
+    # Degrees of freedom left for the noise: rows minus the effective number of
+    # unknowns (the trace of the resolution; the rank when unregularised).
+    dof = m - (resolution.sum() if weight > 0 else n)
+    sigma2 = (residual @ residual) / dof if dof > 0 else np.nan
+    info["resolution"] = resolution
     if dense is not None:
         scale, _, _, sv, vt, good = dense
         rank = int(good.sum())
@@ -878,11 +957,100 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
         if uncertainty == "none":
             info["stderr"] = np.full(n, np.nan)
             info["stderr_method"] = "none"
+        elif posterior is not None:
+            info["stderr"] = np.where(determined, np.sqrt(np.clip(sigma2 * posterior[0], 0, None)),
+                                      np.nan)
+            info["stderr_method"] = "local posterior"
         else:
             diag = np.where(determined, col_norm**2, np.inf)
-            info["stderr"] = np.sqrt(np.clip(sigma2 / diag, 0, None))
+            info["stderr"] = np.where(determined, np.sqrt(np.clip(sigma2 / diag, 0, None)),
+                                      np.nan)
             info["stderr_method"] = "diagonal"
     return x, info
+
+
+def _posterior(system, a, prior_rows, weight, *, whole):
+    """Posterior variances (per unit noise variance) and resolution of a regularised system.
+
+    With ``N = A'A + w^2 L'L`` the posterior covariance is ``sigma^2 N^-1``, which
+    includes the prior, so an unknown the prior alone pins has a finite error
+    of the prior's size, never 0; its resolution, ``diag(N^-1 A'A)`` in [0, 1],
+    is the share of its value that comes from the data (1: the data alone, 0:
+    the prior alone). ``whole``: from the dense inverse of ``N``; otherwise
+    from the tissue cut into blocks of about :data:`POSTERIOR_BLOCK` cells,
+    each inverted with a margin of :data:`POSTERIOR_RINGS` rings of neighbour
+    cells around it (the posterior of a block hardly depends on unknowns
+    farther away; conditioning on them makes the variances slightly low).
+
+    Returns
+    -------
+    variance : (n,) ndarray
+        ``diag(N^-1)`` in the unknowns' units (multiply by the noise variance).
+    resolution : (n,) ndarray
+    """
+    _, _, scale = _column_scale(sp.vstack([a, prior_rows]))
+    d = sp.diags(scale)
+    op, reg = (a @ d).tocsc(), (prior_rows @ d).tocsc()
+    data = (op.T @ op).tocsr()
+    normal = (data + weight**2 * (reg.T @ reg)).tocsr()
+    n = normal.shape[0]
+    live = scale > 0
+    variance, resolution = np.zeros(n), np.zeros(n)
+    for core, block in _posterior_blocks(system, live, whole):
+        nb = normal[block][:, block].toarray()
+        with threadpool_limits(limits=1, user_api="blas"):
+            val, vec = scipy.linalg.eigh(nb)
+            keep = val > val.max(initial=0.0) * nb.shape[0] * np.finfo(float).eps
+            inv = (vec[:, keep] / val[keep]) @ vec[:, keep].T
+        db = data[block][:, block].toarray()
+        variance[block[core]] = np.diag(inv)[core]
+        resolution[block[core]] = np.einsum("ij,ji->i", inv[core], db[:, core])
+    return variance * scale**2, np.clip(resolution, 0.0, 1.0)
+
+
+def _posterior_blocks(system, live, whole):
+    """Unknown blocks for :func:`_posterior`: ``(core mask within block, block columns)``."""
+    cols = np.flatnonzero(live)
+    if whole:
+        yield np.ones(cols.size, dtype=bool), cols
+        return
+    net = system.network
+    owner = _column_cells(system)  # (n, 2) cells of each unknown, -1 padded
+    centres = cell_centroids(net)
+    side = np.sqrt(POSTERIOR_BLOCK * cell_areas(net).mean())
+    key = np.floor((centres - centres.min(axis=0)) / side).astype(np.int64)
+    block_of_cell = key[:, 0] * (key[:, 1].max() + 1) + key[:, 1]
+    inner = (net.edge_cells >= 0).all(axis=1)
+    ec = net.edge_cells[inner]
+    adjacency = sp.csr_matrix((np.ones(2 * len(ec)), (np.r_[ec[:, 0], ec[:, 1]],
+                                                       np.r_[ec[:, 1], ec[:, 0]])),
+                              shape=(net.n_cells, net.n_cells))
+    first = owner[:, 0]
+    for b in np.unique(block_of_cell):
+        near = block_of_cell == b
+        for _ in range(POSTERIOR_RINGS):
+            near = near | (adjacency @ near.astype(float) > 0)
+        near_ext = np.append(near, False)
+        in_block = near_ext[owner].any(axis=1) & live
+        block = np.flatnonzero(in_block)
+        core = block_of_cell[first[block]] == b
+        if core.any():
+            yield core, block
+
+
+def _column_cells(system):
+    """The cells each unknown belongs to, ``(n, 2)``, ``-1`` padded (an edge tension has two)."""
+    net = system.network
+    n = system.column_kind.size
+    owner = np.full((n, 2), -1, dtype=np.int64)
+    is_edge = (system.column_kind == "tension") & (system.tension_model == "edge")
+    owner[~is_edge, 0] = system.column_index[~is_edge]
+    cells = net.edge_cells[system.column_index[is_edge]]
+    # The first cell of an edge is a real one: the outside (-1) sorts last.
+    owner[is_edge] = np.sort(np.where(cells >= 0, cells, np.iinfo(np.int64).max),
+                             axis=1)
+    owner[owner == np.iinfo(np.int64).max] = -1
+    return owner
 
 
 def _normalise_equilibrium(system):
@@ -933,7 +1101,7 @@ def _normalise_equilibrium(system):
 def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tractions=None,
           tension_model="cell", outside=None, psf=0.0, medium_reach=None, moment_weight=10.0,
           moment_area=None, method="lsmr", regularization=None, prior="smooth",
-          uncertainty="auto") -> Inference:
+          shape_prior=False, uncertainty="auto") -> Inference:
     """Infer pressures, tensions and stresses of a network from tractions.
 
     Parameters
@@ -949,6 +1117,13 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         See :func:`grid_system` and :func:`vertex_system`.
     method, regularization, prior, uncertainty
         See :func:`solve`.
+    shape_prior : bool, "evidence", "gcv" or float
+        Fit the paper's shape model (``Pi_i = -2 K_A (A_i - A_0)``,
+        ``T_i = 2 K_P (P_i - P_0)``) to the tractions with per-cell
+        deviations under a ridge prior (:func:`tfminfer.shape_prior.fit_shape_model`;
+        True: its weight by maximum evidence, a rule or a weight otherwise)
+        instead of :func:`solve`; the fit is in ``parameters["shape_model"]``.
+        Needs tractions and excludes ``regularization``.
 
     Returns
     -------
@@ -964,7 +1139,18 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         system = vertex_system(network, vertex_tractions, tension_model=tension_model,
                                outside=outside)
     equilibrium = field is None and vertex_tractions is None
-    if equilibrium:
+    shape_fit = None
+    if shape_prior is not False:
+        if equilibrium or regularization is not None:
+            raise InputError("shape_prior needs tractions (a field or vertex tractions) and "
+                             "replaces regularization; leave regularization=None")
+        # shape_prior builds on this module's systems, so it is imported here.
+        from tfminfer.shape_prior import fit_shape_model
+
+        shape_fit = fit_shape_model(system, weight="evidence" if shape_prior is True
+                                    else shape_prior, uncertainty=uncertainty)
+        x, info = shape_fit.x, shape_fit.info
+    elif equilibrium:
         x, info = _normalise_equilibrium(system)
     else:
         x, info = solve(system, method=method, regularization=regularization, prior=prior,
@@ -991,11 +1177,13 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         edge_tension_stderr=None if cell_model else stderr[c:],
         stderr_method=info["stderr_method"], rank=info["rank"],
         condition=info["condition"], gauge=info["gauge"], determined=info["determined"],
-        uncertain=system.uncertain, regularization=info["regularization"], system=system,
+        uncertain=system.uncertain, regularization=info["regularization"],
+        resolution=info.get("resolution", info["determined"].astype(float)), system=system,
         parameters={"tension_model": tension_model, "outside": (
             "network edge_outside" if outside is None else outside if isinstance(outside, str)
             else "per edge"), "psf": float(psf) if field is not None else None,
             "medium_reach": system.diagnostics.get(
             "medium_reach"), "method": info["method"], "equilibrium": equilibrium,
-            "uncertainty": uncertainty, "prior": prior if regularization is not None else None},
+            "uncertainty": uncertainty, "prior": prior if regularization is not None else None,
+            "shape_model": shape_fit},
     )

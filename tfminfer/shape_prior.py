@@ -535,6 +535,9 @@ def fit_shape_model(system: ForceBalanceSystem, *, weight="evidence",
         condition = float(np.sqrt(ev.max() / ev.min())) if ev.min() > 0 else np.inf
     info = {"residual": residual, "rank": rank, "condition": condition, "stderr": stderr,
             "stderr_method": method_used, "gauge": gauge, "determined": live,
+            # The fitted law carries every determined unknown from the data; how far the
+            # prior shrinks the deviations is in deviation_stderr, not here.
+            "resolution": live.astype(float),
             "regularization": reg, "method": algebra.method}
     return ShapeModelFit(
         x=x, stderr=stderr, predicted=predicted, deviations=deviations,
