@@ -306,7 +306,7 @@ def make_experiment(case: Case, *, progress=False) -> Experiment:
         membrane = images.membrane_image(
             labels, pixel_size=pixel_size, rng=rng, line_width=case.line_width * d,
             psf_sigma=case.psf_sigma * d, background=case.background, peak=case.peak,
-            read_noise=case.read_noise, periodic=True)
+            read_noise=case.read_noise, periodic=True, network=net)
         frames.append(Frame(
             step=state.step, network=net, truth=truth,
             tissue=st.tissue_stress(net, truth.stress),
