@@ -60,7 +60,7 @@ _STEPS = 3
 _MAX_REFITS = 10
 
 
-def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, periodic):
+def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, periodic, gap=0.0):
     """Sub-pixel positions of the junctions, the shifts applied and which moved.
 
     Parameters
@@ -81,6 +81,10 @@ def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, peri
     shape : (int, int)
         ``(ny, nx)`` of the image.
     periodic : bool
+    gap : float
+        Points nearer than this to an end of their edge are left out, and the
+        ``RAMP`` of the down-weighting starts there [px]: where the points lie on
+        image ridges, the ridges of the other edges bend them near a junction.
 
     Returns
     -------
@@ -106,7 +110,7 @@ def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, peri
     if kappa.any():
         pts = _onto_chords(pts, own, at, kappa)
     for _ in range(_MAX_REFITS):
-        shifts = _fit(at, vid, pts, own, free, directions)
+        shifts = _fit(at, vid, pts, own, free, directions, gap)
         far = np.hypot(shifts[:, 0], shifts[:, 1]) > MAX_SHIFT
         new = pos + shifts
         if box_px is not None:
@@ -177,11 +181,11 @@ def _well_determined(at, vid, pts, own, free, directions, n_v):
     return free & ok & (ptrace >= MIN_INFORMATION)
 
 
-def _fit(at, vid, pts, own, free, directions):
+def _fit(at, vid, pts, own, free, directions, gap):
     """Gauss-Newton shifts ``(V, 2)`` of the ``free`` vertices along their directions."""
     n_v = free.size
     rho = np.minimum(np.hypot(*(pts - at[own, 0]).T), np.hypot(*(pts - at[own, 1]).T))
-    root_w = np.sqrt(np.minimum(1.0, rho / RAMP))
+    root_w = np.sqrt(np.clip((rho - gap) / RAMP, 0.0, 1.0))
     dirs = directions * free[:, None, None]
     col = np.full((n_v, 2), -1, dtype=np.int64)
     has = dirs.any(axis=2)

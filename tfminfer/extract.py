@@ -55,6 +55,7 @@ from tfminfer._label_repairs import (
     merge_tiny_and_split,
 )
 from tfminfer._label_repairs import close_gaps as close_label_gaps
+from tfminfer._ridge import junction_gap, ridge_points
 from tfminfer.arcs import fit_arcs
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork, Outside, cell_areas, minimum_image
@@ -152,6 +153,7 @@ def extract_network(
     outline_tolerance=None,
     fit_arcs=False,
     subpixel=False,
+    image=None,
     area_tolerance=DEFAULT_AREA_TOLERANCE,
 ) -> tuple[CellNetwork, ExtractionReport]:
     """The cell network of a 2-D label image, in physical units, and what was repaired.
@@ -222,6 +224,16 @@ def extract_network(
         (``docs/extract.md``, "Sub-pixel junctions"). False (default): every
         vertex on its pixel corner, as before; the downstream inferences have
         not all been re-validated with refined junctions (same section).
+    image : (ny, nx) array_like of float, optional
+        With ``subpixel=True``: the membrane (boundary) image the labels were
+        segmented from, on the same pixel grid, membranes bright. Before the
+        junction fit, every traced point of an edge (except those along the
+        image border) is moved along the edge's normal onto the centre of
+        the image's intensity ridge (:mod:`tfminfer._ridge`); points without
+        a clear ridge within 1.5 px are left out of the fit. RMS distance to
+        the true junctions at 20 px per cell diameter on segmented synthetic
+        membrane images: see ``docs/extract.md``, "Junctions from the
+        membrane image". None (default): the traced label boundaries alone.
     area_tolerance : float
         Cells whose area (with arcs) differs from their pixel count by more
         than this fraction of it are flagged in ``report.misshapen``
@@ -295,6 +307,7 @@ def extract_network(
     close_gaps = _checks.flag(close_gaps, "close_gaps")
     fit_arcs = _checks.flag(fit_arcs, "fit_arcs")
     subpixel = _checks.flag(subpixel, "subpixel")
+    image = _check_image(image, arr.shape, subpixel)
     area_tol = _checks.nonnegative_float(area_tolerance, "area_tolerance",
                                          unit="fraction of the pixel area")
     border = _checks.choice(border, "border", _BORDERS)
@@ -308,7 +321,7 @@ def extract_network(
 
     repairs = _new_repairs(arr.shape, h, length_unit, periodic, border, merge_px, min_area,
                            close_gaps, outline_px, fit_arcs)
-    repairs.update(subpixel=subpixel, area_tolerance=area_tol)
+    repairs.update(subpixel=subpixel, image=image is not None, area_tolerance=area_tol)
     lab, ids = _compact(arr)
     repairs["n_labels"] = int(ids.size)
     if close_gaps:
@@ -341,7 +354,8 @@ def extract_network(
             "image has many degenerate cells: clean the segmentation (e.g. raise "
             "min_piece_pixels)"
         )
-    return _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repairs)
+    return _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repairs,
+                    image)
 
 
 def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, close_gaps,
@@ -376,11 +390,38 @@ def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, cl
         "curved_edges": 0,
         "junctions_refined": 0,
         "junctions_kept": 0,
+        "ridge_points": 0,
+        "ridge_rejected": 0,
         "misshapen_cells": 0,
     }
 
 
 # ------------------------------------------------------------------------- checks
+def _check_image(image, shape, subpixel):
+    if image is None:
+        return None
+    if not subpixel:
+        raise InputError(
+            "image is used only by the sub-pixel junctions; pass subpixel=True with it, or "
+            "leave image=None"
+        )
+    arr = np.asarray(image)
+    if arr.shape != tuple(shape) or not (np.issubdtype(arr.dtype, np.integer)
+                                         or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(
+            f"image must be the (ny, nx) = {tuple(shape)} membrane image the labels were "
+            f"segmented from (real numbers, same pixel grid); got shape {arr.shape} dtype "
+            f"{arr.dtype}: pass one frame of the boundary image"
+        )
+    arr = arr.astype(float)
+    if not np.isfinite(arr).all():
+        raise InputError(
+            f"image must be finite; got {int((~np.isfinite(arr)).sum())} NaN or infinite "
+            "pixels: fill them (e.g. with the background level) before extracting"
+        )
+    return arr
+
+
 def _check_labels(labels):
     arr = np.asarray(labels)
     if arr.ndim != 2 or arr.size == 0:
@@ -431,11 +472,12 @@ def _compact(arr):
 
 
 # ------------------------------------------------------------------ the network
-def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repairs):
+def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repairs, image):
     """The CellNetwork of the polygons (ordered by cell id) and the report beside it.
 
     The traced ``loops`` give every edge its boundary points: for the sub-pixel
-    junctions (``repairs["subpixel"]``) and the arcs (``repairs["fit_arcs"]``).
+    junctions (``repairs["subpixel"]``, moved onto the ridges of ``image`` if given)
+    and the arcs (``repairs["fit_arcs"]``).
     """
     ny, nx = lab.shape
     values = built.values
@@ -471,11 +513,17 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
     shift = np.zeros((net.n_vertices, 2))
     residuals = points = None
     if repairs["subpixel"] or repairs["fit_arcs"]:
-        ends, traced, owner, forward = _edge_traces(net, built.vertices, loops, sides, box_px)
+        ends, traced, owner, forward, origins = _edge_traces(net, built.vertices, loops, sides,
+                                                             box_px)
     if repairs["subpixel"]:
+        fit_points, fit_owner, gap = traced, owner, 0.0
+        if image is not None:
+            fit_points, fit_owner, fwhm = _onto_ridges(image, traced, owner, origins,
+                                                       border_edges, periodic, repairs)
+            gap = junction_gap(fwhm)
         vertices_px, shift, moved = refine_junctions(
-            built.vertices, ends, traced, owner, ~built.added, (offsets, corners),
-            shape=(ny, nx), periodic=periodic)
+            built.vertices, ends, fit_points, fit_owner, ~built.added, (offsets, corners),
+            shape=(ny, nx), periodic=periodic, gap=gap)
         net = dataclasses.replace(net, vertices=vertices_px * h)
         vid = ends[:, :, 0].astype(np.int64)
         ends[:, :, 1:] += shift[vid]
@@ -517,7 +565,8 @@ def _edge_traces(net, vertices_px, loops, sides, box_px):
     first side that lists it. Returns ``ends (E, 2, 3)``: per edge its first and last
     end along the trace as (vertex id, x, y), the ends placed by minimum image relative
     to the path so that the points (crack midpoints) run continuously between them; the
-    points ``(P, 2)``, their edge ``(P,)``, and whether the trace runs ``srce -> trgt``.
+    points ``(P, 2)``, their edge ``(P,)``, whether the trace runs ``srce -> trgt`` and
+    the origin ``(E, 2)`` of each edge's frame (its first traced corner, (x, y) [px]).
     """
     start, steps, loop = sides
     _, first = np.unique(net.cell_edges, return_index=True)  # one side per edge, by edge id
@@ -531,4 +580,24 @@ def _edge_traces(net, vertices_px, loops, sides, box_px):
     a = minimum_image(vertices_px[va] - origin, box_px)
     b = end + minimum_image(vertices_px[vb] - (origin + end), box_px)
     ends = np.stack([np.column_stack([va, a]), np.column_stack([vb, b])], axis=1)
-    return ends, np.column_stack([x, y]), owner, va == net.edges[:, 0]
+    return ends, np.column_stack([x, y]), owner, va == net.edges[:, 0], origin
+
+
+def _onto_ridges(image, traced, owner, origins, border_edges, periodic, repairs):
+    """The traced points moved onto the membrane ridges of ``image``, rejected ones left out.
+
+    ``traced (P, 2)``: the points relative to their edge's ``origins (E, 2)`` [px].
+    Points along the image border keep their place: the border is no membrane.
+    Returns the points (same frame), their edges and the ridges' width (FWHM) [px].
+    """
+    inner = ~border_edges[owner]
+    moved, found, fwhm = ridge_points(image, traced[inner] + origins[owner[inner]],
+                                      owner[inner], periodic=periodic)
+    keep = ~inner
+    keep[inner] = found
+    points = traced.copy()
+    points[inner] = moved - origins[owner[inner]]
+    repairs["ridge_points"] = int(found.sum())
+    repairs["ridge_rejected"] = int((~found).sum())
+    repairs["ridge_fwhm_px"] = None if np.isnan(fwhm) else float(fwhm)
+    return points[keep], owner[keep], 0.0 if np.isnan(fwhm) else fwhm
