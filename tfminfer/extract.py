@@ -392,6 +392,7 @@ def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, cl
         "junctions_kept": 0,
         "ridge_points": 0,
         "ridge_rejected": 0,
+        "ridge_fwhm_px": None,
         "misshapen_cells": 0,
     }
 
