@@ -232,8 +232,9 @@ def extract_network(
         the image's intensity ridge (:mod:`tfminfer._ridge`); points without
         a clear ridge within 1.5 px are left out of the fit. RMS distance to
         the true junctions at 20 px per cell diameter on segmented synthetic
-        membrane images: see ``docs/extract.md``, "Junctions from the
-        membrane image". None (default): the traced label boundaries alone.
+        membrane images drawn at the exact edges: 0.36 px from the labels,
+        0.18 px with the image (``docs/extract.md``, "Junctions from the
+        membrane image"). None (default): the traced label boundaries alone.
     area_tolerance : float
         Cells whose area (with arcs) differs from their pixel count by more
         than this fraction of it are flagged in ``report.misshapen``
