@@ -49,9 +49,9 @@ def test_demo_runs_and_tells_solid_from_fluid(tmp_path, capsys):
     for name in ("membrane.tif", "labels.tif", "traction_0000.csv", "truth_cells.csv"):
         assert (tmp_path / "synthetic" / name).exists()
     # The whole pipeline ran on the synthetic files and agrees with the truth
-    # (measured R^2 0.76 for sigma_n with GCV; docs/pipeline.md).
+    # (measured R^2 0.96 for sigma_n; docs/validation/pipeline.md).
     agreement = summary["pipeline_agreement"]
-    assert agreement["cells_matched"] > 100 and agreement["sigma_n_r2"] > 0.5
+    assert agreement["cells_matched"] > 100 and agreement["sigma_n_r2"] > 0.9
     for name in ("cells.csv", "sigma_n.tif", "stress_map_0000.png", "metadata.json"):
         assert (tmp_path / "pipeline" / name).exists()
     assert "pipeline" in text

@@ -249,6 +249,31 @@ def test_cropped_field_of_view_uses_only_known_elements():
     assert rel(p_inf[inner] - p_inf[inner].mean(), p_true[inner] - p_true[inner].mean()) < 1e-8
 
 
+def test_border_cells_without_redundancy_are_left_out(monkeypatch):
+    # Elements of 0.7 diameters leave some cells of the window's border ring with
+    # as many rows as unknowns: they would fit those rows exactly whatever the rest.
+    net, truth = tissue(n=144, seed=1)
+    field = ex.add_traction_noise(exact_field(net, truth, 0.7), snr=10,
+                                  rng=np.random.default_rng(3))
+    sub, _ = window_network(net, 1.0, net.box[0] - 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", inf.InferenceWarning)
+        kept = inf.infer(sub, field, outside="unknown", method="pinv")
+        monkeypatch.setattr(inf, "_drop_unchecked_cells", lambda op, keep, *a: keep)
+        every = inf.infer(sub, field, outside="unknown", method="pinv")
+    left_out = ~np.isfinite(kept.cell_tension)
+    assert kept.system.diagnostics["cells_without_redundancy"] == 3
+    # (The third has a pressure but no tension column either way.) Without the rule
+    # one of them reports a tension of 351 +- 1104 and a pressure of 569: noise fitted exactly.
+    assert (left_out & np.isfinite(every.cell_tension)).sum() == 2
+    assert kept.uncertain[left_out].all()
+    # Their rows are absorbed by their own two unknowns, so leaving them out changes
+    # no other cell's least-squares value (round-off of the pseudo-inverse).
+    both = np.isfinite(kept.cell_tension)
+    np.testing.assert_allclose(kept.cell_tension[both], every.cell_tension[both], rtol=1e-9,
+                               atol=1e-9 * np.abs(every.cell_tension[both]).max())
+
+
 def colony(n=144, seed=6):
     """A free colony: the cells of a window of an SPV tissue, surrounded by medium."""
     net, _ = tissue(n=n, seed=seed)

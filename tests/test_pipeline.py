@@ -15,6 +15,8 @@ import pytest
 import scipy.io
 import tifffile
 
+from tests.test_pytfm_mask import CENTRE, colony_mask
+from tests.test_pytfm_mask import write as write_mask
 from tests.test_traction import write_mat73
 from tfminfer import InputError, pipeline, rheology, timeseries
 from tfminfer.cli import main
@@ -105,10 +107,11 @@ def test_infer_from_labels_in_every_format(physical_inputs, tmp_path):
     assert {"track_id", "pressure_nN_per_um", "tension_nN", "sigma_n_nN_per_um",
             "area_um2", "shape_index", "uncertain"} <= set(base.columns)
     for name, table in results.items():
-        # TIFF maps store float32 (7 digits), amplified by the system's condition number.
+        # TIFF maps store float32 (7 digits), amplified by the system's condition number;
+        # relative to the largest tension, as a near-zero tension has no relative digits.
         rtol = 2e-5 if name == "tiff" else 1e-6
         np.testing.assert_allclose(table["tension_nN"], base["tension_nN"], rtol=rtol,
-                                   err_msg=name)
+                                   atol=rtol * np.abs(base["tension_nN"]).max(), err_msg=name)
     # Units: tension [nN] = sim tension x traction [Pa] x length^2 [um^2] x 1e-3.
     meta = json.loads((tmp_path / "csv" / "metadata.json").read_text())
     assert meta["units"]["tension"] == "nN" and len(meta["inputs"]) == 4  # labels + 3 CSV
@@ -148,7 +151,8 @@ def test_run_segments_tracks_and_is_reproducible(experiment, tmp_path):
     assert (counts == 3).mean() > 0.8
     score = agreement(exp, tmp_path / "a")
     assert score["cells_matched"] > 100
-    assert score["sigma_n_r2"] > 0.5  # measured 0.76 with GCV; see docs/validation
+    # Measured 0.96 with junctions on the membrane ridges (0.80 at pixel corners).
+    assert score["sigma_n_r2"] > 0.9
     assert score["tissue_sigma_n"] == pytest.approx(score["tissue_sigma_n_true"], rel=0.15)
     with tifffile.TiffFile(tmp_path / "a" / "sigma_n.tif") as tif:
         assert tif.asarray().dtype == np.float32 and tif.asarray().shape[0] == 3
@@ -320,3 +324,50 @@ def test_an_rgb_skeleton_tiff_is_one_image_not_a_stack(tmp_path, capsys):
     capsys.readouterr()
     cells = pd.read_csv(out / "cells.csv")
     assert set(cells["frame"]) == {0} and len(cells) == truth.max()
+
+
+def test_a_pytfm_mask_gives_the_colony_and_its_traction_area(tmp_path):
+    # Four quadrant cells inside pyTFM's traction-area ring (tests/test_pytfm_mask.py),
+    # at 0.5 um per pixel, with contractile tractions pointing at the colony centre.
+    mask, truth, area = colony_mask()
+    path = write_mask(tmp_path / "mask.npz", mask)
+    px, step = 0.5, 2.0
+    xs = np.arange(0.5 * step, mask.shape[1] * px, step)
+    ys = np.arange(0.5 * step, mask.shape[0] * px, step)
+    gx, gy = np.meshgrid(xs, ys)
+    dx, dy = gx - CENTRE[0] * px, gy - CENTRE[1] * px
+    r = np.hypot(dx, dy)
+    magnitude = np.where(r < 16.0, -50.0 * r / 16.0, 0.0)  # Pa, inward
+    field = TractionField(x=xs, y=ys, tx=magnitude * dx / np.maximum(r, 1e-9),
+                          ty=magnitude * dy / np.maximum(r, 1e-9), element_size=step,
+                          length_unit="um", traction_unit="Pa")
+    write_traction_csv(field, tmp_path / "t.csv")
+    options = Options(pixel_size=px, psf=0.0, regularization=None, figures=False)
+    experiment = pipeline.load_experiment(labels=path, traction=tmp_path / "t.csv",
+                                          options=options)
+    np.testing.assert_array_equal(experiment.area, area)  # detected as a pyTFM mask
+    results = pipeline.analyse(experiment, options=options)
+    inference = results.frames[0].inference
+    assert results.frames[0].network.n_cells == 4 and inference.medium.any()
+    # The first-moment rows take the measured moment over the elements whose centres
+    # fall on pixels of the drawn area, computed here from the known disk.
+    inside = area[(gy / px).astype(int), (gx / px).astype(int)]
+    forces = field.forces()
+    origin = np.array([gx[inside].mean(), gy[inside].mean()])
+    expected = [np.sum((gx - origin[0])[inside] * forces[..., 0][inside]),
+                np.sum((gy - origin[1])[inside] * forces[..., 1][inside])]
+    moments = inference.system.diagnostics["moment_rows"]
+    np.testing.assert_allclose(moments["first_moment_xx_yy_xy"][:2], expected, rtol=1e-12)
+    assert "misshapen" in results.cells and "prior_dominated" in results.cells
+
+
+def test_options_refuse_bad_point_spreads_and_shape_prior_with_regularisation():
+    with pytest.raises(InputError, match="psf"):
+        Options(pixel_size=1.0, psf=-1.0)
+    with pytest.raises(InputError, match="psf"):
+        Options(pixel_size=1.0, psf="wide")
+    with pytest.raises(InputError, match="shape_prior"):
+        Options(pixel_size=1.0, shape_prior=True)  # regularization "auto" by default
+    assert Options(pixel_size=1.0, shape_prior=True, regularization=None).shape_prior
+    with pytest.raises(InputError, match="label_kind"):
+        Options(pixel_size=1.0, label_kind="cellprofiler")

@@ -18,6 +18,8 @@ from tfminfer import stress as st
 from tfminfer.forcebalance import force_points, grid_for, grid_operator, spread_kernel
 from tfminfer.grid import Grid
 from tfminfer.metrics import r_squared
+from tfminfer.point_spread import estimate_psf
+from tfminfer.synthetic import experiment as ex
 from tfminfer.synthetic import tractions as tr
 from tfminfer.traction import TractionField
 
@@ -154,3 +156,32 @@ def test_bad_psf_is_refused():
             grid_operator(net, grid, psf=bad)
     with pytest.raises(InputError, match="psf"):
         spread_kernel(np.zeros((1, 2)), grid, 0.0)
+
+
+@pytest.mark.parametrize("blur", [0.0, 0.3])
+def test_the_point_spread_width_is_estimated_from_the_data(blur):
+    net, truth = tissue(n=100, seed=4)
+    grid = element_grid(net)
+    field = tr.blurred_grid_tractions(net, truth.pressure, truth.edge_tension,
+                                      element_size=grid.spacing, psf=blur * D)
+    field = ex.add_traction_noise(field, snr=10, rng=np.random.default_rng(5))
+    est = estimate_psf(net, field)
+    # GCV on 100 cells locates the width to a few percent of a cell diameter;
+    # exact-element data (blur 0) are best modelled without spread.
+    assert est.psf == pytest.approx(blur * D, abs=0.03 * D)
+    assert not est.at_bound
+    assert set(est.table.columns) >= {"psf", "psf_elements", "gcv", "weight", "rows"}
+    assert est.table["gcv"].min() == pytest.approx(
+        est.table.loc[est.table["psf"] == est.psf, "gcv"].iloc[0])
+
+
+def test_bad_candidates_are_refused():
+    net, truth = tissue(n=36)
+    field = tr.grid_tractions(net, truth.pressure, truth.edge_tension,
+                              element_size=element_grid(net).spacing)
+    with pytest.raises(InputError, match="candidates"):
+        estimate_psf(net, field, candidates=[0.5])
+    with pytest.raises(InputError, match="candidates"):
+        estimate_psf(net, field, candidates=[-1.0, 0.5])
+    with pytest.raises(InputError, match="TractionField"):
+        estimate_psf(net, "field.csv")

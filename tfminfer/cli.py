@@ -67,15 +67,25 @@ def _pipeline(args) -> int:
             raise InputError(f"--regularization must be auto, gcv, lcurve, none or a number; got "
                              f"{args.regularization!r}") from None
     sign = {} if args.traction_sign is None else {"traction_sign": args.traction_sign}
+    psf = args.psf
+    if psf != "auto":
+        try:
+            psf = float(psf)
+        except ValueError:
+            raise InputError(f"--psf must be auto or a width in µm; got {args.psf!r}") from None
+    if args.shape_prior:
+        regularization = None
     options = pipeline.Options(
         **sign, pixel_size=args.pixel_size, cell_diameter=getattr(args, "cell_diameter", None),
         traction_pixel_size=args.traction_pixel_size, traction_units=args.traction_units,
         traction_grid_step=args.traction_grid_step,
         offset=None if args.offset is None else tuple(args.offset), grid=args.grid,
         frame_interval=args.frame_interval, outside=args.outside,
-        medium_reach=args.medium_reach, tension_model=args.tension_model, method=args.method,
-        regularization=regularization, trust_pickle=args.trust_pickle,
-        figures=not args.no_figures)
+        medium_reach=args.medium_reach, psf=psf, subpixel=args.subpixel,
+        outline_tolerance=args.outline_tolerance, area_tolerance=args.area_tolerance,
+        label_kind=getattr(args, "label_kind", "auto"), tension_model=args.tension_model,
+        method=args.method, regularization=regularization, shape_prior=args.shape_prior,
+        trust_pickle=args.trust_pickle, figures=not args.no_figures)
     report = pipeline.run(
         images=getattr(args, "images", None), labels=getattr(args, "labels", None),
         traction=(None if args.traction is None
@@ -121,12 +131,28 @@ def _inference_options(p):
     p.add_argument("--medium-reach", type=float, default=default("medium_reach"),
                    help="medium tractions within this distance [µm] of the tissue count for "
                         "the nearest tissue element (default: 5 traction elements)")
+    p.add_argument("--psf", default=default("psf"),
+                   help="standard deviation [µm] of the TFM point spread the model applies "
+                        "(0: exact tractions); auto (default): estimated from the first frame")
+    p.add_argument("--subpixel", action=argparse.BooleanOptionalAction,
+                   default=default("subpixel"),
+                   help="fit junctions to the traced boundaries to a fraction of a pixel "
+                        "(--no-subpixel: pixel corners)")
+    p.add_argument("--outline-tolerance", type=float, default=default("outline_tolerance"),
+                   help="how closely [px] colony outlines at the medium follow the cells "
+                        "(default 1 px)")
+    p.add_argument("--area-tolerance", type=float, default=default("area_tolerance"),
+                   help="flag cells whose polygon area differs from their pixel area by more "
+                        "than this fraction (default %(default)s)")
+    p.add_argument("--shape-prior", action="store_true",
+                   help="fit the vertex model's shape law (K_A, A_0, K_P, P_0) with per-cell "
+                        "deviations instead of the smoothness prior")
     p.add_argument("--tension-model", choices=list(inference.TENSION_MODELS),
                    default=default("tension_model"))
     p.add_argument("--method", choices=list(inference.METHODS), default=default("method"))
     p.add_argument("--regularization", default=default("regularization"),
-                   help="auto (default: gcv for small systems, lcurve for large), gcv, lcurve, "
-                        "a weight, or none")
+                   help="auto (default: gcv, on a central window of a large tissue), gcv, "
+                        "lcurve, a weight, or none")
     p.add_argument("--trust-pickle", action="store_true",
                    help="allow loading Cellpose _seg.npy files (they can run code: only "
                         "for files you made)")
@@ -178,8 +204,14 @@ def _synthesize_options(p):
 
 
 def _infer_options(p):
+    from tfminfer.io.segmentations import KINDS
+
     p.add_argument("--labels", required=True,
-                   help="label image/stack (TIFF, PNG, Cellpose _seg.npy, skeleton)")
+                   help="label image/stack (TIFF, PNG, Cellpose _seg.npy, skeleton, pyTFM mask)")
+    p.add_argument("--label-kind", choices=list(KINDS), default="auto",
+                   help="what the labels file holds (default: detected); pytfm: a pyTFM mask "
+                        "(1 = traction-area outline, 2 = cell borders), whose area sets the "
+                        "colony's traction balance")
     _inference_options(p)
 
 

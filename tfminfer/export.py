@@ -32,7 +32,8 @@ def cell_table(result, *, frame=0, track_ids=None):
 
     Columns: frame, cell, cell_id (label), track_id, then :func:`cell_columns`
     (geometry, pressure and tension (cell model) with their standard errors,
-    stresses), boundary, uncertain.
+    stresses), boundary, uncertain, and for traction inference prior_dominated
+    (values decided more by the regularisation than by the data).
     """
     net = result.network
     data = {
@@ -47,6 +48,9 @@ def cell_table(result, *, frame=0, track_ids=None):
                              cell_tension_stderr=result.cell_tension_stderr,
                              units=result.units))
     data.update({"boundary": net.boundary, "uncertain": result.uncertain})
+    prior = getattr(result, "prior_dominated", None)  # traction inference only
+    if prior is not None:
+        data["prior_dominated"] = prior
     return pd.DataFrame(data)
 
 

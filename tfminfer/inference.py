@@ -330,6 +330,7 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
         moved = _reassign_medium(network, grid, forces, rhs, valid & ~has_tissue,
                                  has_tissue & valid & ~blocked, reach, diagnostics)
     keep = valid & has_tissue & ~blocked
+    keep = _drop_unchecked_cells(operator, keep, uncertain, tension_model, diagnostics)
     diagnostics["elements_without_tissue"] = int((valid & ~has_tissue).sum())
     diagnostics["elements_used"] = int(keep.sum())
     rows = np.repeat(np.flatnonzero(keep), 2) * 2 + np.tile([0, 1], keep.sum())
@@ -368,6 +369,43 @@ def _check_field(network, field):
         )
     if not field.mask.any():
         raise InputError("the traction field has no valid element (all masked or NaN)")
+
+
+def _drop_unchecked_cells(operator, keep, uncertain, tension_model, diagnostics):
+    """Leave out the elements of border cells that have no more equations than unknowns.
+
+    A cell beside an unknown outside (cut by the field of view) that enters
+    only as many rows as it has unknowns (its pressure, and its cortical
+    tension in the cell model) fits those rows exactly whatever its
+    neighbours do: without a prior the rows tell nothing about the
+    neighbours, and the cell's own values only echo the noise and the
+    geometric errors of those few rows, typically a sliver at the border with
+    values tens of times too large that spill into its neighbours' stresses.
+    Such cells are left undetermined with their elements, repeatedly, since
+    leaving elements out can expose another. (Interior cells keep theirs: on
+    a coarse grid the smoothness prior makes such rows useful.)
+
+    Returns the elements kept, ``(n_elements,)`` bool; ``diagnostics`` gets
+    ``cells_without_redundancy``.
+    """
+    n_cells = uncertain.size
+    per_cell = 2 if tension_model == "cell" else 1
+    n_el = keep.size
+    # Which cells each element's rows touch, through their pressure (and cell tension).
+    cols = operator[:, :n_cells] if per_cell == 1 else (
+        abs(operator[:, :n_cells]) + abs(operator[:, n_cells:2 * n_cells]))
+    touch = (abs(cols[0::2]) + abs(cols[1::2])).tocsr()
+    touch.data[:] = 1.0
+    dropped = np.zeros(n_cells, dtype=bool)
+    for _ in range(n_cells):
+        rows_per_cell = 2 * np.asarray(touch.T @ keep.astype(float)).ravel()
+        weak = (rows_per_cell > 0) & (rows_per_cell <= per_cell) & uncertain & ~dropped
+        if not weak.any():
+            break
+        dropped |= weak
+        keep = keep & ~(np.asarray(touch @ weak.astype(float)).ravel()[:n_el] > 0)
+    diagnostics["cells_without_redundancy"] = int(dropped.sum())
+    return keep
 
 
 def _operator_and_footprint(network, grid, psf):
@@ -779,7 +817,10 @@ def _choose_weight(system, prior_rows, rule):
 def _gcv_scores(a, b, prior_rows, weights):
     """GCV score ``m |r|^2 / (m - trace H)^2`` of each weight, on the column-scaled system."""
     n = a.shape[1]
-    _, _, scale = _column_scale(a)
+    # Scale by the columns of data and prior together: a column the data barely touch
+    # would otherwise be scaled up by orders of magnitude, and its prior rows with it,
+    # wrecking the decomposition (the weight's meaning does not depend on the scaling).
+    _, _, scale = _column_scale(sp.vstack([a, prior_rows]))
     op = (a @ sp.diags(scale)).toarray()
     reg = (prior_rows @ sp.diags(scale)).toarray()
     m = op.shape[0]

@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 
 from tfminfer import _checks, export, inference
 from tfminfer.errors import InputError
-from tfminfer.extract import ExtractionReport, extract_network
+from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
 from tfminfer.io import (
     read_segmentation,
     read_stack,
@@ -51,7 +51,9 @@ from tfminfer.io import (
     write_map_tiff,
     write_metadata,
 )
+from tfminfer.io.segmentations import KINDS as SEGMENTATION_KINDS
 from tfminfer.network import CellNetwork, Outside
+from tfminfer.point_spread import PsfEstimate, estimate_psf
 from tfminfer.segment import segment
 from tfminfer.shape_inference import ShapeInference, infer_from_shape
 from tfminfer.stress import stress_components
@@ -116,6 +118,31 @@ class Options:
         Medium tractions within this distance [µm] of the tissue count for the
         nearest tissue element (:func:`tfminfer.inference.grid_system`);
         default five traction elements.
+    psf : "auto" or float
+        Standard deviation of the TFM point spread [µm] that the forward
+        model applies (:mod:`tfminfer.forcebalance`); 0 for exact tractions.
+        "auto" (default) estimates it once, on the first frame, by
+        cross-validation (:func:`tfminfer.point_spread.estimate_psf`) and uses
+        it for every frame; the estimate is written to ``metadata.json``.
+    subpixel : bool
+        Locate junctions to a fraction of a pixel (default True): on the
+        membranes' intensity ridges when the labels were segmented from
+        boundary images, else on the traced label boundaries
+        (:func:`tfminfer.extract.extract_network`). False keeps pixel corners.
+    outline_tolerance : float, optional
+        How closely [px] colony outlines at the medium follow the cells
+        (default: the extraction's, 1 px).
+    area_tolerance : float
+        Cells whose polygon area differs from their pixel area by more than
+        this fraction are flagged ``misshapen`` in ``cells.csv``.
+    label_kind : str
+        What a ``labels`` file holds (:func:`tfminfer.io.read_segmentation`
+        kinds; "auto" detects it). A pyTFM mask ("pytfm") also gives the
+        traction integration area, which then sets the first-moment rows.
+    shape_prior : bool
+        Fit the paper's shape model with per-cell deviations instead of the
+        smoothness prior (:mod:`tfminfer.shape_prior`); excludes
+        ``regularization``.
     tension_model, method, prior
         Passed to :func:`tfminfer.inference.infer`.
     regularization : None, float, "gcv", "lcurve" or "auto"
@@ -141,10 +168,16 @@ class Options:
     frame_interval: float | None = None
     outside: str = "auto"
     medium_reach: float | None = None
+    psf: object = "auto"
+    subpixel: bool = True
+    outline_tolerance: float | None = None
+    area_tolerance: float = DEFAULT_AREA_TOLERANCE
+    label_kind: str = "auto"
     tension_model: str = "cell"
     method: str = "lsmr"
     regularization: object = "auto"
     prior: str = "smooth"
+    shape_prior: bool = False
     trust_pickle: bool = False
     figures: bool = True
 
@@ -179,6 +212,20 @@ class Options:
             put(self, "regularization", _checks.nonnegative_float(
                 self.regularization, "regularization", fix="give a weight >= 0, None, "
                 f"or one of {', '.join(inference.WEIGHT_RULES)}"))
+        if self.psf != "auto":
+            put(self, "psf", _checks.nonnegative_float(
+                self.psf, "psf", unit="µm", fix="give a width >= 0 in µm or 'auto'"))
+        if self.outline_tolerance is not None:
+            put(self, "outline_tolerance", _checks.nonnegative_float(
+                self.outline_tolerance, "outline_tolerance", unit="px"))
+        put(self, "area_tolerance", _checks.positive_float(self.area_tolerance,
+                                                           "area_tolerance", unit="fraction"))
+        _checks.choice(self.label_kind, "label_kind", SEGMENTATION_KINDS)
+        _checks.flag(self.subpixel, "subpixel")
+        _checks.flag(self.shape_prior, "shape_prior")
+        if self.shape_prior and self.regularization is not None:
+            raise InputError("shape_prior replaces the regularisation; set regularization=None "
+                             "(--regularization none) with it")
         _checks.flag(self.trust_pickle, "trust_pickle")
         _checks.flag(self.figures, "figures")
 
@@ -191,8 +238,12 @@ class Options:
             "offset_um": None if self.offset is None else list(self.offset),
             "grid_um": self.grid, "frame_interval_s": self.frame_interval,
             "outside": self.outside, "medium_reach_um": self.medium_reach,
+            "psf_um": self.psf, "subpixel": self.subpixel,
+            "outline_tolerance_px": self.outline_tolerance,
+            "area_tolerance": self.area_tolerance, "label_kind": self.label_kind,
             "tension_model": self.tension_model,
             "method": self.method, "regularization": self.regularization, "prior": self.prior,
+            "shape_prior": self.shape_prior,
         }
 
 
@@ -217,6 +268,11 @@ class Experiment:
     coarsening_factor : int, list of int or None
         Elements of the file per element of ``fields`` along each axis (one
         per frame when the frames' spacings differ).
+    area : (Y, X) ndarray of bool or None
+        The traction integration area drawn with the labels (pyTFM masks), on
+        the image's pixels; None when the labels gave none.
+    images : (T, Y, X) ndarray or None
+        The boundary images the labels were segmented from.
     """
 
     labels: np.ndarray
@@ -225,6 +281,8 @@ class Experiment:
     segmented: bool
     traction_pixel_size: float | None
     coarsening_factor: int | list | None
+    area: np.ndarray | None = None
+    images: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -242,12 +300,14 @@ class FrameResult:
 
 @dataclass(frozen=True, eq=False)
 class Results:
-    """What :func:`analyse` found: per-frame results and the tables of the whole stack."""
+    """What :func:`analyse` found: per-frame results, the tables of the whole stack, and
+    the point-spread estimate when ``Options.psf`` was "auto" (else None)."""
 
     frames: list
     cells: pd.DataFrame
     edges: pd.DataFrame
     tissue: pd.DataFrame
+    psf: PsfEstimate | None = None
 
 
 @dataclass
@@ -302,13 +362,16 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
                          f"{type(options).__name__}")
     if (images is None) == (labels is None):
         raise InputError("give either images (to segment) or labels, not both or neither")
-    stack = (_segment_stack(images, options, progress) if images is not None
-             else _label_stack(labels, options))
+    area = raw = None
+    if images is not None:
+        raw, stack = _segment_stack(images, options, progress)
+    else:
+        stack, area = _label_stack(labels, options)
     inputs = [Path(images or labels)]
     if traction is None:
         return Experiment(labels=stack, fields=[None] * len(stack), inputs=inputs,
                           segmented=images is not None, traction_pixel_size=None,
-                          coarsening_factor=None)
+                          coarsening_factor=None, area=area, images=raw)
     paths = [traction] if isinstance(traction, (str, Path)) else list(traction)
     source = traction if isinstance(traction, (str, Path)) else paths
     fields = read_traction_series(source, units=options.traction_units,
@@ -328,7 +391,7 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
     factor = factors[0] if len(set(factors)) == 1 else factors
     return Experiment(labels=stack, fields=aligned, inputs=inputs + [Path(p) for p in paths],
                       segmented=images is not None, traction_pixel_size=used,
-                      coarsening_factor=factor)
+                      coarsening_factor=factor, area=area, images=raw)
 
 
 def _segment_stack(images, options, progress):
@@ -336,9 +399,9 @@ def _segment_stack(images, options, progress):
         raise InputError("segmenting images needs the expected cell diameter in µm "
                          "(cell_diameter / --cell-diameter)")
     raw = read_stack(images, what="boundary images")
-    return np.stack([segment(frame, pixel_size=options.pixel_size,
-                             cell_diameter=options.cell_diameter)
-                     for frame in tqdm(raw, disable=not progress, desc="segment")])
+    return raw, np.stack([segment(frame, pixel_size=options.pixel_size,
+                                  cell_diameter=options.cell_diameter)
+                          for frame in tqdm(raw, disable=not progress, desc="segment")])
 
 
 def _label_stack(labels, options):
@@ -351,8 +414,9 @@ def _label_stack(labels, options):
             if not np.issubdtype(raw.dtype, np.integer) or raw.min() < 0:
                 raise InputError(f"{labels}: a label stack must hold non-negative integers; "
                                  f"got {raw.dtype}")
-            return raw
-    return read_segmentation(labels, trust=options.trust_pickle).labels[None]
+            return raw, None
+    seg = read_segmentation(labels, kind=options.label_kind, trust=options.trust_pickle)
+    return seg.labels[None], seg.area
 
 
 def _coarsening_factor(field, grid, *, source):
@@ -424,26 +488,74 @@ def analyse(experiment: Experiment, *, options: Options, progress=False) -> Resu
         ``tissue`` tables (units in the column names).
     """
     tracks = track_labels(experiment.labels)
+    estimate = None
+    if options.psf == "auto" and experiment.fields[0] is not None:
+        estimate = _estimate_psf(experiment, options, progress)
+        options = dataclasses.replace(options, psf=estimate.psf)
     frames, cells, edges, tissue = [], [], [], []
     for k in tqdm(range(len(experiment.labels)), disable=not progress, desc="infer"):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             res = analyse_frame(experiment.labels[k], experiment.fields[k], options=options,
-                                frame=k, tracks=tracks[k], source=f"frame {k}")
+                                frame=k, tracks=tracks[k], source=f"frame {k}",
+                                area=experiment.area,
+                                image=None if experiment.images is None
+                                else experiment.images[k])
         for w in caught:  # say which frame a warning is about
             warnings.warn(f"frame {k}: {w.message}", w.category, stacklevel=2)
         frames.append(res)
-        cells.append(export.cell_table(res.inference, frame=k, track_ids=res.track_ids))
+        table = export.cell_table(res.inference, frame=k, track_ids=res.track_ids)
+        table["misshapen"] = res.extraction.misshapen
+        cells.append(table)
         edges.append(export.edge_table(res.inference, frame=k))
         tissue.append(export.tissue_row(res.inference, frame=k, time=None
                                         if options.frame_interval is None
                                         else k * options.frame_interval))
     return Results(frames=frames, cells=pd.concat(cells), edges=pd.concat(edges),
-                   tissue=pd.DataFrame(tissue))
+                   tissue=pd.DataFrame(tissue), psf=estimate)
+
+
+def _estimate_psf(experiment, options, progress):
+    """The point-spread width of the first frame's tractions (the same TFM settings
+    blur every frame of a movie alike)."""
+    field = experiment.fields[0]
+    network, _ = _extract(experiment.labels[0], options, image=None if experiment.images
+                          is None else experiment.images[0],
+                          length_unit=units_of(field.length_unit).key)
+    _check_coverage(network, field, "frame 0")
+    return estimate_psf(network, field, tension_model=options.tension_model,
+                        outside=None if options.outside == "auto" else options.outside,
+                        medium_reach=options.medium_reach,
+                        moment_area=_moment_area(experiment.area, field, options.pixel_size),
+                        prior=options.prior, progress=progress)
+
+
+def _extract(labels, options, *, image, length_unit, fit_arcs=False):
+    # The boundary image, when the labels were segmented from one, places the junctions on
+    # the membranes' intensity ridges (finer than the labels' pixels).
+    return extract_network(labels, pixel_size=options.pixel_size,
+                           length_unit=length_unit, fit_arcs=fit_arcs,
+                           subpixel=options.subpixel, outline_tolerance=options.outline_tolerance,
+                           area_tolerance=options.area_tolerance,
+                           image=image if options.subpixel else None)
+
+
+def _moment_area(area, field, pixel_size):
+    """The traction elements whose centres fall in the integration area drawn on the image."""
+    if area is None:
+        return None
+    xs, ys = field.grid.centres()
+    col = np.floor(xs / pixel_size).astype(int)
+    row = np.floor(ys / pixel_size).astype(int)
+    ok_c = (col >= 0) & (col < area.shape[1])
+    ok_r = (row >= 0) & (row < area.shape[0])
+    inside = np.zeros(field.shape, dtype=bool)
+    inside[np.ix_(ok_r, ok_c)] = area[np.ix_(row[ok_r], col[ok_c])]
+    return inside
 
 
 def analyse_frame(labels, field: TractionField | None, *, options: Options, frame=0,
-                  tracks=None, source="frame") -> FrameResult:
+                  tracks=None, source="frame", area=None, image=None) -> FrameResult:
     """Extract the network of one label image and infer its mechanics.
 
     Parameters
@@ -466,6 +578,11 @@ def analyse_frame(labels, field: TractionField | None, *, options: Options, fram
         default: the labels themselves.
     source : str
         Named in error messages.
+    area : (Y, X) ndarray of bool, optional
+        Traction integration area on the image's pixels (pyTFM masks): the
+        elements inside it make the first-moment rows of a free colony.
+    image : (Y, X) ndarray, optional
+        The boundary image the labels were segmented from.
 
     Returns
     -------
@@ -474,8 +591,11 @@ def analyse_frame(labels, field: TractionField | None, *, options: Options, fram
     unit = PHYSICAL if field is None else units_of(field.length_unit)
     if unit.physical:
         _check_cell_size(labels, options.pixel_size, source)
-    network, report = extract_network(labels, pixel_size=options.pixel_size,
-                                      length_unit=unit.key, fit_arcs=field is None)
+    if options.psf == "auto" and field is not None:
+        raise InputError("analyse_frame needs a point-spread width: estimate it first "
+                         "(tfminfer.point_spread.estimate_psf, as analyse does) or give psf")
+    network, report = _extract(labels, options, image=image, length_unit=unit.key,
+                               fit_arcs=field is None)
     ids = (network.cell_ids if tracks is None
            else np.array([tracks.get(int(c), -1) for c in network.cell_ids]))
     if field is None:
@@ -491,7 +611,9 @@ def analyse_frame(labels, field: TractionField | None, *, options: Options, fram
                              outside=None if options.outside == "auto" else options.outside,
                              tension_model=options.tension_model, method=options.method,
                              regularization=options.regularization, prior=options.prior,
-                             medium_reach=options.medium_reach)
+                             psf=options.psf, medium_reach=options.medium_reach,
+                             moment_area=_moment_area(area, field, options.pixel_size),
+                             shape_prior=options.shape_prior)
     return FrameResult(frame, np.asarray(labels), network, report, field, result, ids)
 
 
@@ -582,6 +704,11 @@ def write_results(results: Results, out, *, experiment: Experiment,
     parameters = options.parameters() | {
         "traction_pixel_size": experiment.traction_pixel_size,
         "coarsening_factor": experiment.coarsening_factor, "segmented": experiment.segmented}
+    if results.psf is not None:
+        parameters["psf_estimate"] = {
+            "psf_um": results.psf.psf, "weight": results.psf.weight,
+            "at_bound": results.psf.at_bound,
+            "scan": results.psf.table.to_dict(orient="list")}
     report.files.append(write_metadata(out / "metadata.json", parameters=parameters,
                                        units=units.metadata(), inputs=experiment.inputs,
                                        extra={"frames": report.frames}))
