@@ -77,13 +77,13 @@ class _Corners:
 def build_polygons(lab, loops, cell_ids, periodic, merge_px, outline_px, repairs, pending):
     """Polygons of the traced cells, or None after recording repairs in ``pending``.
 
-    ``outline_px``: the outline tolerance [px] of the outside stretches, None for the
-    default (:func:`outline_tolerance`). ``repairs`` (the report's dict, holding the
-    options) gets the tolerance used, the vertex counts of this pass and every repair
-    decided; ``pending`` the repairs the next pass applies.
+    ``outline_px``: the outline tolerance [px] of the outside stretches
+    (:func:`outline_tolerance`), None for straight stretches between junctions.
+    ``repairs`` (the report's dict, holding the options) gets the tolerance used, the
+    vertex counts of this pass and every repair decided; ``pending`` the repairs the
+    next pass applies.
     """
     ny, nx = lab.shape
-    outline_px = outline_tolerance(outline_px, fit_arcs=repairs["fit_arcs"])
     repairs["outline_tolerance_px"] = outline_px
     repairs["vertices_added"] = []  # describes the last pass, like the vertex counts
     pixels = _PixelCounts(lab)

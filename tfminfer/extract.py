@@ -46,6 +46,7 @@ import numpy as np
 from tfminfer import _checks
 from tfminfer._arc_fit import accept_arcs, stretch_points
 from tfminfer._cell_polygons import PendingRepairs, build_polygons
+from tfminfer._cell_polygons import outline_tolerance as default_outline_tolerance
 from tfminfer._crack_trace import BORDER, trace_loops
 from tfminfer._junctions import refine_junctions
 from tfminfer._label_repairs import (
@@ -191,13 +192,15 @@ def extract_network(
     close_gaps : bool
         Close one- and two-pixel gaps between labels (``docs/extract.md``, step 1).
     outline_tolerance : float, optional
-        None (default): the outside of the tissue is drawn, like every other
-        boundary, with straight edges between junction vertices. A number
-        [px]: medium and border stretches get extra vertices (degree 2) so that
-        they follow the traced outline within this distance (Douglas-Peucker),
-        e.g. 1 for a curved colony edge. Interior edges stay straight. With
-        ``fit_arcs`` leave it None: the outside stretches become arcs, and
-        the extra vertices would cut them into pieces too flat to fit.
+        How closely [px] the stretches next to the medium follow the traced
+        outline, with extra vertices (degree 2, Douglas-Peucker), so that cells
+        on a curved colony edge keep their area. None (default):
+        ``DEFAULT_OUTLINE_TOLERANCE`` (1 px), or with ``fit_arcs`` none (the
+        arcs follow the outline; extra vertices would cut them into pieces too
+        flat to fit). Image-border stretches are straight and get none. For the
+        straight junction-to-junction chords of earlier versions pass a
+        tolerance larger than any stretch, e.g. ``1e9``. Cell-cell edges always
+        join their two junctions.
     fit_arcs : bool
         False (default): every edge is the straight chord between its
         vertices. True: every edge (interior, medium and border) gets the
@@ -317,6 +320,7 @@ def extract_network(
     outline_px = None
     if outline_tolerance is not None:
         outline_px = _checks.nonnegative_float(outline_tolerance, "outline_tolerance", unit="px")
+    outline_px = default_outline_tolerance(outline_px, fit_arcs=fit_arcs)
     if not isinstance(length_unit, str):
         raise InputError(f"length_unit must be a string such as 'um'; got {length_unit!r}")
 
