@@ -132,7 +132,6 @@ def test_inference_through_the_point_spread():
 def test_point_spread_near_an_unknown_outside_leaves_out_what_it_reaches():
     net, truth = tissue(n=144, seed=5)
     grid = element_grid(net)
-    # Narrow enough that the cells next to the border ring keep equations of their own.
     s = 0.2 * D
     forces = (grid_operator(net, grid, psf=s)[0] @ unknowns(truth)).reshape(*grid.shape, 2)
     field = TractionField.from_forces(forces[..., 0], forces[..., 1], element_size=grid.spacing,
@@ -142,10 +141,21 @@ def test_point_spread_near_an_unknown_outside_leaves_out_what_it_reaches():
     spread = inf.infer(sub, field, outside="unknown", psf=s, method="direct")
     dropped = spread.system.diagnostics["elements_dropped_unknown_outside"]
     assert dropped > sharp.diagnostics["elements_dropped_unknown_outside"]
-    # Every element the outside's spread reaches is left out, so the rest is exact.
+    # Elements receiving at least UNKNOWN_SHARE (1 %) of a force from beyond the field
+    # of view are left out; the rest of the tail leaks into the cells next to the
+    # border ring (up to 0.23 here, exact data), while the cells beyond them are
+    # exact to ~2 % of the largest tension (measured 2.3 %) and the median error is
+    # 1.2 % of it.
     inner = ~spread.uncertain & np.isfinite(spread.cell_tension)
-    assert inner.sum() > 20
-    assert np.abs(spread.cell_tension[inner] - truth.tension[keep][inner]).max() < 1e-8
+    cells = sub.edge_cells[(sub.edge_cells >= 0).all(axis=1)]
+    second = np.zeros(sub.n_cells, dtype=bool)
+    for a, b in ((cells[:, 0], cells[:, 1]), (cells[:, 1], cells[:, 0])):
+        second[b[spread.uncertain[a] & ~spread.uncertain[b]]] = True
+    err = np.abs(spread.cell_tension - truth.tension[keep])
+    scale = np.abs(truth.tension).max()
+    assert (inner & ~second).sum() > 10
+    assert err[inner & ~second].max() < 0.03 * scale
+    assert np.median(err[inner]) < 0.015 * scale
 
 
 def test_bad_psf_is_refused():

@@ -81,6 +81,9 @@ DENSE_LIMIT = 1200
 #: Largest number of unknowns for which GCV uses the whole system; larger
 #: systems choose the weight on a central window of about this size.
 GCV_WINDOW = 800
+#: Smallest share of a force acting beyond the field of view (an unknown outside)
+#: that leaves the element receiving it out of a point-spread system.
+UNKNOWN_SHARE = 0.01
 #: Cells per block, and rings of neighbour cells around it, for the posterior
 #: standard errors of large regularised systems (see ``_posterior``).
 POSTERIOR_BLOCK = 100
@@ -412,9 +415,9 @@ def _operator_and_footprint(network, grid, psf):
     """The grid operator, and which elements each force reaches.
 
     Returns the ``(2 n_elements, C + E)`` operator and the footprint
-    ``(edge, vertex, element)``: one entry per (force, element) pair with edge
-    ``-1`` for a vertex force and vertex ``-1`` for an edge's line load. With a
-    point spread, every element within its cut-off counts as reached.
+    ``(edge, vertex, element, share)``: one entry per (force, element) pair with
+    edge ``-1`` for a vertex force and vertex ``-1`` for an edge's line load,
+    and the share of the force the element receives (1 without point spread).
     """
     if psf == 0:
         pieces = edge_pieces(network, grid)
@@ -424,7 +427,7 @@ def _operator_and_footprint(network, grid, psf):
         n_v = network.n_vertices
         footprint = (np.concatenate([edge, np.full(n_v, -1)]),
                      np.concatenate([np.full(edge.size, -1), np.arange(n_v)]),
-                     np.concatenate([element, velem]))
+                     np.concatenate([element, velem]), np.ones(edge.size + n_v))
         return operator, footprint
     points = force_points(network, spacing=psf / 2)
     kernel = spread_kernel(points.positions, grid, psf)
@@ -432,7 +435,7 @@ def _operator_and_footprint(network, grid, psf):
     k = kernel.tocoo()
     point, element = k.col, k.row
     vertex = np.where(point < points.n_vertices, point, -1)
-    return operator, (points.edge[point], vertex, element)
+    return operator, (points.edge[point], vertex, element, k.data)
 
 
 def _moment_area(area, grid):
@@ -459,14 +462,21 @@ def _tissue_elements(network, field, grid, footprint):
 
 
 def _blocked_elements(network, grid, unknown, footprint):
-    """Elements reached by an edge or a vertex on an unknown outside, ``(n_elements,)``."""
+    """Elements reached by an edge or a vertex on an unknown outside, ``(n_elements,)``.
+
+    With a point spread, reached means receiving at least :data:`UNKNOWN_SHARE`
+    of such a force: the spread's far tail is far below the noise of any TFM
+    field, and counting it would let the band left out jump by a whole ring of
+    elements when three widths cross an element line (vertices on the image
+    border sit on one).
+    """
     blocked = np.zeros(grid.n_elements, dtype=bool)
     if unknown.any():
-        edge, vertex, element = footprint
+        edge, vertex, element, share = footprint
         bad_vertex = np.zeros(network.n_vertices + 1, dtype=bool)
         bad_vertex[network.edges[unknown].ravel()] = True
         bad = ((edge >= 0) & unknown[np.maximum(edge, 0)]) | bad_vertex[vertex]
-        bad &= element >= 0
+        bad &= (element >= 0) & (share >= UNKNOWN_SHARE)
         blocked[element[bad]] = True
     return blocked
 
