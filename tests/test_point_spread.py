@@ -41,6 +41,13 @@ def element_grid(net):
     return grid_for(net, element_size=side / round(side / (0.5 * D)))
 
 
+def model_field(net, truth, grid, psf):
+    """The tractions the point-spread model itself predicts (an inverse crime, on purpose)."""
+    forces = (grid_operator(net, grid, psf=psf)[0] @ unknowns(truth)).reshape(*grid.shape, 2)
+    return TractionField.from_forces(forces[..., 0], forces[..., 1], element_size=grid.spacing,
+                                     length_unit="sim", traction_unit="sim")
+
+
 @pytest.mark.parametrize("psf_in_elements", [0.7, 1.0, 2.0])
 def test_spread_of_a_point_force_has_the_gaussian_moments(psf_in_elements):
     h = 0.5
@@ -109,9 +116,7 @@ def test_inference_through_the_point_spread():
     grid = element_grid(net)
     s = 0.25 * D
     # With the model's own blur the inversion is exact (to the solver's tolerance)...
-    forces = (grid_operator(net, grid, psf=s)[0] @ unknowns(truth)).reshape(*grid.shape, 2)
-    own = TractionField.from_forces(forces[..., 0], forces[..., 1], element_size=grid.spacing,
-                                    length_unit="sim", traction_unit="sim")
+    own = model_field(net, truth, grid, s)
     r = inf.infer(net, own, psf=s, method="direct")
     assert np.abs(r.cell_tension - truth.tension).max() < 1e-8
     # ...and on an independently blurred field it recovers the cells, where the
@@ -133,9 +138,7 @@ def test_point_spread_near_an_unknown_outside_leaves_out_what_it_reaches():
     net, truth = tissue(n=144, seed=5)
     grid = element_grid(net)
     s = 0.2 * D
-    forces = (grid_operator(net, grid, psf=s)[0] @ unknowns(truth)).reshape(*grid.shape, 2)
-    field = TractionField.from_forces(forces[..., 0], forces[..., 1], element_size=grid.spacing,
-                                      length_unit="sim", traction_unit="sim")
+    field = model_field(net, truth, grid, s)
     sub, keep = window_network(net, 1.0, net.box[0] - 1.0)
     sharp = inf.grid_system(sub, field, outside="unknown")
     spread = inf.infer(sub, field, outside="unknown", psf=s, method="direct")

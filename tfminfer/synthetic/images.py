@@ -334,8 +334,16 @@ def _membrane_signal(labels, opts, segments=None):
     ).astype(float)
     dist += 0.5
     line = np.exp(dist * dist * (-0.5 / (s_line * s_line)))
+    return _blurred(line, (ny, nx), margin, opts)
+
+
+def _blurred(line, shape, margin, opts):
+    """The membrane ``line`` (padded by ``margin``) at its peak, blurred by the PSF,
+    cropped to ``shape`` and on the background [counts]."""
+    ny, nx = shape
     line *= opts["peak"]
-    if s_psf > 0:
+    if opts["psf_sigma_px"] > 0:
+        s_psf = opts["psf_sigma_px"]
         line = cv2.GaussianBlur(
             line, (0, 0), sigmaX=s_psf, sigmaY=s_psf, borderType=cv2.BORDER_REFLECT
         )
@@ -347,7 +355,7 @@ def _membrane_signal(labels, opts, segments=None):
 def _network_signal(segments, shape, margin, opts):
     """Noise-free image ``(ny, nx)`` [counts] of the straight edges ``segments (E, 4)`` [px]."""
     ny, nx = shape
-    s_line, s_psf = opts["line_sigma_px"], opts["psf_sigma_px"]
+    s_line = opts["line_sigma_px"]
     reach = _CUT_SIGMAS * s_line
     if opts["periodic"]:
         line = np.zeros((ny, nx))
@@ -358,14 +366,7 @@ def _network_signal(segments, shape, margin, opts):
         line = np.zeros((ny + 2 * margin, nx + 2 * margin))
         _render_lines(segments + float(margin), line, reach, 0.5 / (s_line * s_line),
                       SUBSAMPLES, False)
-    line *= opts["peak"]
-    if s_psf > 0:
-        line = cv2.GaussianBlur(
-            line, (0, 0), sigmaX=s_psf, sigmaY=s_psf, borderType=cv2.BORDER_REFLECT
-        )
-    clean = line[margin:margin + ny, margin:margin + nx]
-    clean += opts["background"]
-    return np.ascontiguousarray(clean)
+    return _blurred(line, shape, margin, opts)
 
 
 @njit(cache=True)
