@@ -228,9 +228,11 @@ def test_gcv_on_a_central_window_picks_the_whole_systems_weight(monkeypatch):
     window = inf.infer(net, field, regularization="gcv", uncertainty="none")
     assert window.regularization["window_unknowns"] <= 150
     # The weights are on a grid of 5 per decade; the window's noise and data
-    # density are the tissue's, so its choice lands within a few grid steps.
+    # density are the tissue's, so its choice lands on the same step (measured for
+    # windows of 150-250 unknowns; prior rows cut by the window's edge, kept as
+    # ridge rows, had moved it by two steps).
     ratio = window.regularization["weight"] / full.regularization["weight"]
-    assert 1 / 4 < ratio < 4
+    assert 10 ** -0.1 < ratio < 10 ** 0.1
 
 
 def test_cropped_field_of_view_uses_only_known_elements():

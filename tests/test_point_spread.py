@@ -144,11 +144,11 @@ def test_point_spread_near_an_unknown_outside_leaves_out_what_it_reaches():
     spread = inf.infer(sub, field, outside="unknown", psf=s, method="direct")
     dropped = spread.system.diagnostics["elements_dropped_unknown_outside"]
     assert dropped > sharp.diagnostics["elements_dropped_unknown_outside"]
-    # Elements receiving at least UNKNOWN_SHARE (1 %) of a force from beyond the field
-    # of view are left out; the rest of the tail leaks into the cells next to the
-    # border ring (up to 0.23 here, exact data), while the cells beyond them are
-    # exact to ~2 % of the largest tension (measured 2.3 %) and the median error is
-    # 1.2 % of it.
+    # Elements receiving at least UNKNOWN_SHARE (a tenth) of what the nearest element
+    # gets of a force from beyond the field of view are left out; the rest of the tail
+    # leaks into the cells next to the border ring (up to 0.26 here, exact data), while
+    # the cells beyond them are within 4.5 % of the largest tension (measured 3.7 %)
+    # and the median error is 1.5 % of it.
     inner = ~spread.uncertain & np.isfinite(spread.cell_tension)
     cells = sub.edge_cells[(sub.edge_cells >= 0).all(axis=1)]
     second = np.zeros(sub.n_cells, dtype=bool)
@@ -157,8 +157,22 @@ def test_point_spread_near_an_unknown_outside_leaves_out_what_it_reaches():
     err = np.abs(spread.cell_tension - truth.tension[keep])
     scale = np.abs(truth.tension).max()
     assert (inner & ~second).sum() > 10
-    assert err[inner & ~second].max() < 0.03 * scale
-    assert np.median(err[inner]) < 0.015 * scale
+    assert err[inner & ~second].max() < 0.045 * scale
+    assert np.median(err[inner]) < 0.02 * scale
+
+
+def test_a_wider_point_spread_leaves_out_a_wider_band():
+    # The share is relative to each force's nearest element, so the band keeps growing
+    # with the spread (an absolute share would fall below any threshold once the
+    # spread covers many elements, and leave out nothing).
+    net, truth = tissue(n=144, seed=5)
+    grid = element_grid(net)
+    field = tr.grid_tractions(net, truth.pressure, truth.edge_tension,
+                              element_size=grid.spacing)
+    sub, _ = window_network(net, 1.0, net.box[0] - 1.0)
+    dropped = [inf.grid_system(sub, field, outside="unknown", psf=m * grid.spacing)
+               .diagnostics["elements_dropped_unknown_outside"] for m in (0, 0.5, 1, 2, 4)]
+    assert np.all(np.diff(dropped) > 0)
 
 
 def test_bad_psf_is_refused():

@@ -59,7 +59,11 @@ def _synthesize(args) -> int:
 def _pipeline(args) -> int:
     from tfminfer import pipeline
 
-    regularization = None if args.regularization == "none" else args.regularization
+    if args.shape_prior and args.regularization is not None:
+        raise InputError("--shape-prior replaces the regularisation; leave out --regularization")
+    regularization = (pipeline.Options.__dataclass_fields__["regularization"].default
+                      if args.regularization is None else args.regularization)
+    regularization = None if regularization == "none" else regularization
     if regularization is not None and regularization not in ("gcv", "lcurve", "auto"):
         try:
             regularization = float(regularization)
@@ -150,9 +154,10 @@ def _inference_options(p):
     p.add_argument("--tension-model", choices=list(inference.TENSION_MODELS),
                    default=default("tension_model"))
     p.add_argument("--method", choices=list(inference.METHODS), default=default("method"))
-    p.add_argument("--regularization", default=default("regularization"),
-                   help="auto (default: gcv, on a central window of a large tissue), gcv, "
-                        "lcurve, a weight, or none")
+    # Default None (Options holds the default) so that --shape-prior can refuse an explicit one.
+    p.add_argument("--regularization", default=None,
+                   help=f"{default('regularization')} (default: gcv, on a central window of a "
+                        "large tissue), gcv, lcurve, a weight, or none")
     p.add_argument("--trust-pickle", action="store_true",
                    help="allow loading Cellpose _seg.npy files (they can run code: only "
                         "for files you made)")

@@ -78,12 +78,21 @@ WEIGHT_RULES = ("gcv", "lcurve", "auto")
 #: Largest number of unknowns for which exact standard errors, rank and
 #: condition number come from a dense eigen-decomposition by default.
 DENSE_LIMIT = 1200
+#: Weights GCV chooses from (five per decade). Below 0.01 the prior is negligible
+#: against the data, and there the score can have a second, spurious minimum: on
+#: exact synthetic tractions, whose residual is geometric error rather than white
+#: noise, it picked 0.001 and two cells cut by the field of view reached pressures
+#: of -15 and -48 (sigma_n R2 -0.2 instead of 0.94 at the other minimum, 0.16).
+GCV_WEIGHTS = np.logspace(-2, 1, 16)
 #: Largest number of unknowns for which GCV uses the whole system; larger
 #: systems choose the weight on a central window of about this size.
 GCV_WINDOW = 800
-#: Smallest share of a force acting beyond the field of view (an unknown outside)
-#: that leaves the element receiving it out of a point-spread system.
-UNKNOWN_SHARE = 0.01
+#: Point spreads narrower than this many traction elements are modelled as none.
+MIN_PSF = 0.05
+#: Smallest share of a force acting beyond the field of view (an unknown outside),
+#: relative to its largest share in one element, that leaves the element receiving
+#: it out of a point-spread system.
+UNKNOWN_SHARE = 0.1
 #: Cells per block, and rings of neighbour cells around it, for the posterior
 #: standard errors of large regularised systems (see ``_posterior``).
 POSTERIOR_BLOCK = 100
@@ -273,16 +282,16 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     tension_model : {"cell", "edge"}
     outside : {"medium", "unknown"} or (E,) bool array
         As in :func:`vertex_system`. Elements containing part of an edge or a
-        vertex on an unknown outside (with ``psf > 0``: receiving any of their
-        spread force) are left out.
+        vertex on an unknown outside (with ``psf > 0``: receiving more than a
+        tail of their spread force, :data:`UNKNOWN_SHARE`) are left out.
     psf : float
         Standard deviation of the Gaussian point spread of the measured
         tractions [length] (:mod:`tfminfer.forcebalance`): 0 models exact
         tractions; TFM blurs them over a few µm (PIV windows, FTTC
         regularisation), and a model that knows the blur recovers per-cell
         values the exact-element model loses (:func:`estimate_psf` chooses it
-        from the data). Elements the spread of the tissue reaches get rows,
-        medium ones included.
+        from the data); below :data:`MIN_PSF` elements it counts as 0. Elements
+        the spread of the tissue reaches get rows, medium ones included.
     medium_reach : float, optional
         For a tissue bordering the medium: traction measured in medium elements
         (no cell inside) within this distance [length] of the tissue is added
@@ -313,6 +322,9 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
     cmap, kind, index = _column_map(network, tension_model)
     grid = _grid_of(network, field)
     psf = _checks.nonnegative_float(psf, "psf", unit="length")
+    if psf < MIN_PSF * grid.spacing:
+        # The exact assignment in all but cost: the line loads would be sampled at psf / 2.
+        psf = 0.0
     operator, footprint = _operator_and_footprint(network, grid, psf)
     operator = (operator @ cmap).tocsr()
     forces = field.forces().reshape(grid.n_elements, 2)
@@ -333,7 +345,8 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
         moved = _reassign_medium(network, grid, forces, rhs, valid & ~has_tissue,
                                  has_tissue & valid & ~blocked, reach, diagnostics)
     keep = valid & has_tissue & ~blocked
-    keep = _drop_unchecked_cells(operator, keep, uncertain, tension_model, diagnostics)
+    if tension_model == "cell":
+        keep = _drop_unchecked_cells(operator, keep, uncertain, diagnostics)
     diagnostics["elements_without_tissue"] = int((valid & ~has_tissue).sum())
     diagnostics["elements_used"] = int(keep.sum())
     rows = np.repeat(np.flatnonzero(keep), 2) * 2 + np.tile([0, 1], keep.sum())
@@ -374,12 +387,13 @@ def _check_field(network, field):
         raise InputError("the traction field has no valid element (all masked or NaN)")
 
 
-def _drop_unchecked_cells(operator, keep, uncertain, tension_model, diagnostics):
+def _drop_unchecked_cells(operator, keep, uncertain, diagnostics):
     """Leave out the elements of border cells that have no more equations than unknowns.
 
     A cell beside an unknown outside (cut by the field of view) that enters
-    only as many rows as it has unknowns (its pressure, and its cortical
-    tension in the cell model) fits those rows exactly whatever its
+    only as many rows as it has unknowns (its pressure and cortical tension:
+    the cell model; in the edge model a cell's one pressure always has at
+    least an element's two rows) fits those rows exactly whatever its
     neighbours do: without a prior the rows tell nothing about the
     neighbours, and the cell's own values only echo the noise and the
     geometric errors of those few rows, typically a sliver at the border with
@@ -392,17 +406,15 @@ def _drop_unchecked_cells(operator, keep, uncertain, tension_model, diagnostics)
     ``cells_without_redundancy``.
     """
     n_cells = uncertain.size
-    per_cell = 2 if tension_model == "cell" else 1
     n_el = keep.size
-    # Which cells each element's rows touch, through their pressure (and cell tension).
-    cols = operator[:, :n_cells] if per_cell == 1 else (
-        abs(operator[:, :n_cells]) + abs(operator[:, n_cells:2 * n_cells]))
+    # Which cells each element's rows touch, through their pressure or cortical tension.
+    cols = abs(operator[:, :n_cells]) + abs(operator[:, n_cells:2 * n_cells])
     touch = (abs(cols[0::2]) + abs(cols[1::2])).tocsr()
     touch.data[:] = 1.0
     dropped = np.zeros(n_cells, dtype=bool)
     for _ in range(n_cells):
         rows_per_cell = 2 * np.asarray(touch.T @ keep.astype(float)).ravel()
-        weak = (rows_per_cell > 0) & (rows_per_cell <= per_cell) & uncertain & ~dropped
+        weak = (rows_per_cell > 0) & (rows_per_cell <= 2) & uncertain & ~dropped
         if not weak.any():
             break
         dropped |= weak
@@ -417,7 +429,9 @@ def _operator_and_footprint(network, grid, psf):
     Returns the ``(2 n_elements, C + E)`` operator and the footprint
     ``(edge, vertex, element, share)``: one entry per (force, element) pair with
     edge ``-1`` for a vertex force and vertex ``-1`` for an edge's line load,
-    and the share of the force the element receives (1 without point spread).
+    and the share of the force the element receives relative to the largest
+    share of that force in any element, or to a tenth if that is smaller
+    (1 without point spread).
     """
     if psf == 0:
         pieces = edge_pieces(network, grid)
@@ -435,7 +449,14 @@ def _operator_and_footprint(network, grid, psf):
     k = kernel.tocoo()
     point, element = k.col, k.row
     vertex = np.where(point < points.n_vertices, point, -1)
-    return operator, (points.edge[point], vertex, element, k.data)
+    # Relative to the point's own largest share, so the rule reads the same at any psf / h
+    # (an absolute share falls below any threshold once the spread covers many elements),
+    # but never to more than a tenth: a narrow spread puts nearly all of a force in one
+    # element, and a tenth of it in the next would be a tenth of an unknown force.
+    peak = np.zeros(kernel.shape[1])
+    np.maximum.at(peak, point, k.data)
+    return operator, (points.edge[point], vertex, element,
+                      k.data / np.minimum(peak[point], 0.1))
 
 
 def _moment_area(area, grid):
@@ -465,10 +486,12 @@ def _blocked_elements(network, grid, unknown, footprint):
     """Elements reached by an edge or a vertex on an unknown outside, ``(n_elements,)``.
 
     With a point spread, reached means receiving at least :data:`UNKNOWN_SHARE`
-    of such a force: the spread's far tail is far below the noise of any TFM
-    field, and counting it would let the band left out jump by a whole ring of
-    elements when three widths cross an element line (vertices on the image
-    border sit on one).
+    of what the element nearest such a force receives (about 2.1 widths away
+    for a spread wider than an element), and at least 1 % of the force for a
+    narrower one: the far tail is below the noise of
+    any TFM field, and leaving it in keeps more rows for the cells next to the
+    border (at psf 0.5 cell diameters and SNR 10, sigma_n R2 0.978 against
+    0.962 when every element within the 3-width cut is left out).
     """
     blocked = np.zeros(grid.n_elements, dtype=bool)
     if unknown.any():
@@ -571,7 +594,8 @@ class Inference:
     resolution : (n,) ndarray
         Share of each unknown's value that comes from the data rather than
         the prior, in [0, 1] (``diag(N^-1 A'A)``; 1 when unregularised, 0
-        where undetermined); see :attr:`prior_dominated`.
+        where undetermined, NaN when ``uncertainty`` skipped the posterior);
+        see :attr:`prior_dominated`.
     system : ForceBalanceSystem
     parameters : dict
     """
@@ -796,10 +820,15 @@ def _choose_weight(system, prior_rows, rule):
         if n > GCV_WINDOW:
             rows, cols = _central_window(system, prior_rows, GCV_WINDOW)
             a, b = a[rows][:, cols], b[rows]
-            prior_rows = prior_rows[:, cols]
+            # Only the prior rows wholly inside: a difference cut by the window's edge
+            # would pull its inside unknown towards zero (a ridge row).
+            outside = np.ones(prior_rows.shape[1], dtype=bool)
+            outside[cols] = False
+            inside = np.asarray(abs(prior_rows) @ outside.astype(float)).ravel() == 0
+            prior_rows = prior_rows[inside][:, cols]
             prior_rows = prior_rows[np.diff(prior_rows.indptr) > 0]
             info.update({"window_unknowns": int(cols.size), "window_rows": int(rows.size)})
-        weights = np.logspace(-6, 1, 36)
+        weights = GCV_WEIGHTS
         scores = _gcv_scores(a, b, prior_rows, weights)
         best = int(np.argmin(scores))
         info.update({"scores": scores.tolist(), "weights": weights.tolist()})
@@ -903,7 +932,12 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
         such as a uniform tension on a regular honeycomb).
     uncertainty : {"auto", "exact", "diagonal", "none"}
         Standard errors: exact from the dense covariance (default up to
-        :data:`DENSE_LIMIT` unknowns), the diagonal lower bound, or none.
+        :data:`DENSE_LIMIT` unknowns; with regularisation the posterior, which
+        includes the prior), above it the posterior of blocks of cells
+        ("local posterior", with regularisation) or the diagonal lower bound;
+        "diagonal" forces the bound (of the regularised normal matrix), "none"
+        skips them. The resolution (``info["resolution"]``) comes with the
+        posterior; it is NaN where not computed.
 
     Returns
     -------
@@ -969,12 +1003,16 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
     expected_null = (gauge_u is not None) + int((~determined).sum())
     resolution = determined.astype(float)
     posterior = None
-    if weight > 0 and uncertainty != "none":
-        posterior = _posterior(system, a, prior_rows, weight, whole=n <= DENSE_LIMIT)
+    whole = n <= DENSE_LIMIT
+    if weight > 0 and uncertainty in ("auto", "exact"):
+        posterior = _posterior(system, a, prior_rows, weight, whole=whole or dense is not None)
         resolution = np.where(determined, posterior[1], 0.0)
+    elif weight > 0:
+        # Not computed: the share from the data is unknown, not 1.
+        resolution = np.where(determined, np.nan, 0.0)
     # Degrees of freedom left for the noise: rows minus the effective number of
     # unknowns (the trace of the resolution; the rank when unregularised).
-    dof = m - (resolution.sum() if weight > 0 else n)
+    dof = m - (resolution.sum() if posterior is not None else n)
     sigma2 = (residual @ residual) / dof if dof > 0 else np.nan
     info["resolution"] = resolution
     if dense is not None:
@@ -1011,9 +1049,14 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
         elif posterior is not None:
             info["stderr"] = np.where(determined, np.sqrt(np.clip(sigma2 * posterior[0], 0, None)),
                                       np.nan)
-            info["stderr_method"] = "local posterior"
+            info["stderr_method"] = "posterior" if whole else "local posterior"
         else:
-            diag = np.where(determined, col_norm**2, np.inf)
+            # A lower bound: the diagonal of the (regularised) normal matrix.
+            diag = col_norm**2
+            if weight > 0:
+                diag = diag + weight**2 * np.asarray(
+                    prior_rows.multiply(prior_rows).sum(axis=0)).ravel()
+            diag = np.where(determined, diag, np.inf)
             info["stderr"] = np.where(determined, np.sqrt(np.clip(sigma2 / diag, 0, None)),
                                       np.nan)
             info["stderr_method"] = "diagonal"
@@ -1182,6 +1225,12 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
     """
     if field is not None and vertex_tractions is not None:
         raise InputError("give either a traction field or vertex tractions, not both")
+    if field is None and (psf != 0 or moment_area is not None):
+        raise InputError("psf and moment_area describe a traction field (field=); vertex "
+                         "tractions and the equilibrium problem have neither")
+    if shape_prior is None:
+        raise InputError("shape_prior must be False, True, 'evidence', 'gcv' or a weight > 0; "
+                         "got None")
     if field is not None:
         system = grid_system(network, field, tension_model=tension_model, outside=outside,
                              psf=psf, medium_reach=medium_reach, moment_weight=moment_weight,

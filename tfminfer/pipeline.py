@@ -131,7 +131,8 @@ class Options:
         (:func:`tfminfer.extract.extract_network`). False keeps pixel corners.
     outline_tolerance : float, optional
         How closely [px] colony outlines at the medium follow the cells
-        (default: the extraction's, 1 px).
+        (default: the extraction's, 1 px; in shape-only analyses the fitted
+        arcs follow them instead).
     area_tolerance : float
         Cells whose polygon area differs from their pixel area by more than
         this fraction are flagged ``misshapen`` in ``cells.csv``.

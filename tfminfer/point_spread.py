@@ -38,10 +38,9 @@ __all__ = ["PSF_SCAN", "PsfEstimate", "estimate_psf"]
 PSF_SCAN = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 #: Precision of the refined width, in traction elements.
 PSF_TOLERANCE = 0.02
-#: Narrower widths count as 0, in traction elements.
-MIN_PSF = 0.05
-#: The default scan widens up to this width while the score falls, in traction elements.
-PSF_MAX = 10.0
+#: The default scan widens up to this width while the score falls, in traction elements
+#: (each force spreads over (6 PSF_MAX + 1)^2 elements: memory grows with the width).
+PSF_MAX = 5.0
 
 
 @dataclass(frozen=True)
@@ -98,16 +97,17 @@ def estimate_psf(network: CellNetwork, field: TractionField, *, candidates=None,
     if candidates is None:
         widths = np.asarray(PSF_SCAN) * h
     else:
-        widths = np.unique(np.asarray(candidates, dtype=float).ravel())
+        try:
+            widths = np.unique(np.asarray(candidates, dtype=float).ravel())
+        except (TypeError, ValueError):
+            widths = np.array([np.nan])
         if widths.size < 2 or not np.all(np.isfinite(widths)) or widths.min() < 0:
             raise InputError(f"candidates must be at least two widths >= 0 [length]; got "
                              f"{candidates!r}")
     tried = {}
 
     def score(psf):
-        # Below a twentieth of an element the spread is the exact assignment in all but
-        # cost (its line loads are sampled at psf / 2).
-        psf = float(psf) if psf >= MIN_PSF * h else 0.0
+        psf = float(psf) if psf >= inference.MIN_PSF * h else 0.0  # as grid_system reads it
         if psf not in tried:
             system = inference.grid_system(
                 network, field, tension_model=tension_model, outside=outside, psf=psf,
@@ -137,8 +137,8 @@ def estimate_psf(network: CellNetwork, field: TractionField, *, candidates=None,
             f"{field.length_unit} leaves enough traction elements to compare (the field of "
             "view is too small for its tractions to be told apart); give psf explicitly")
     best = int(np.argmin(scan))
-    if 0 < best < widths.size - 1 or (best == 0 and widths[0] > 0):
-        lo, hi = widths[max(best - 1, 0)], widths[min(best + 1, widths.size - 1)]
+    if best < widths.size - 1:
+        lo, hi = widths[max(best - 1, 0)], widths[best + 1]
         scipy.optimize.minimize_scalar(score, bounds=(lo, hi), method="bounded",
                                        options={"xatol": PSF_TOLERANCE * h})
     psf = min(tried, key=lambda w: tried[w][0])

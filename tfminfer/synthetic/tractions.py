@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from tfminfer import _checks
 from tfminfer.errors import InputError
 from tfminfer.forcebalance import grid_for, grid_operator, vertex_operator
 from tfminfer.network import CellNetwork
@@ -173,14 +174,13 @@ def blurred_grid_tractions(network: CellNetwork, pressure, edge_tension, *, elem
     if network.box is None:
         raise InputError("blurred_grid_tractions needs a periodic network (the blur wraps "
                          "around its box)")
-    h = float(element_size)
+    h = _checks.positive_float(element_size, "element_size", unit="length")
     n = np.asarray(network.box, dtype=float) / h
     if not np.allclose(n, np.round(n), rtol=0, atol=1e-9):
         raise InputError(f"the box {tuple(network.box)} is not a whole number of elements of "
                          f"side {h:g}; choose element_size = box side / integer")
-    if not psf >= 0:
-        raise InputError(f"psf must be >= 0 [length]; got {psf!r}")
-    o = int(oversample)
+    psf = _checks.nonnegative_float(psf, "psf", unit="length")
+    o = _checks.positive_int(oversample, "oversample")
     fine, _, _, _ = grid_forces(network, pressure, edge_tension, element_size=h / o)
     sigma = psf / (h / o)
     blurred = np.stack([ndimage.gaussian_filter(fine[..., c], sigma, mode="wrap", truncate=6.0)
