@@ -435,7 +435,8 @@ def fit_shape_model(system: ForceBalanceSystem, *, weight="evidence",
     Examples
     --------
     >>> from tfminfer import inference, shape_prior  # doctest: +SKIP
-    >>> fit = shape_prior.fit_shape_model(inference.grid_system(network, field))  # +SKIP
+    >>> system = inference.grid_system(network, field)  # doctest: +SKIP
+    >>> fit = shape_prior.fit_shape_model(system)  # doctest: +SKIP
     >>> fit.parameters["kp"], fit.parameter_stderr["kp"], fit.explained  # doctest: +SKIP
     """
     _check_inputs(system, weight, uncertainty)
