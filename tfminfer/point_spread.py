@@ -10,11 +10,12 @@ each candidate's force-balance system is solved with a smoothness prior whose
 weight generalised cross-validation picks, and the width whose best GCV score
 (the predicted error of the fit on left-out rows) is lowest is the estimate.
 A coarse scan in units of the traction element finds the basin, a bounded
-scalar search refines it.
+scalar search refines it. For a network and a traction field::
 
->>> from tfminfer.point_spread import estimate_psf  # doctest: +SKIP
->>> est = estimate_psf(network, field)  # doctest: +SKIP
->>> est.psf, est.table  # doctest: +SKIP
+    from tfminfer.point_spread import estimate_psf
+
+    est = estimate_psf(network, field)
+    est.psf, est.table  # the width [length] and every width tried with its score
 """
 
 from __future__ import annotations

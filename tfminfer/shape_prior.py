@@ -434,10 +434,12 @@ def fit_shape_model(system: ForceBalanceSystem, *, weight="evidence",
 
     Examples
     --------
-    >>> from tfminfer import inference, shape_prior  # doctest: +SKIP
-    >>> system = inference.grid_system(network, field)  # doctest: +SKIP
-    >>> fit = shape_prior.fit_shape_model(system)  # doctest: +SKIP
-    >>> fit.parameters["kp"], fit.parameter_stderr["kp"], fit.explained  # doctest: +SKIP
+    For a network and a traction field::
+
+        from tfminfer import inference, shape_prior
+
+        fit = shape_prior.fit_shape_model(inference.grid_system(network, field))
+        fit.parameters["kp"], fit.parameter_stderr["kp"], fit.explained
     """
     _check_inputs(system, weight, uncertainty)
     a, rhs = system.matrix.tocsr(), np.asarray(system.rhs, dtype=float)
