@@ -11,9 +11,10 @@ import warnings
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from tests.networks import window_network
-from tfminfer import InputError, spv
+from tfminfer import InputError, raster, spv
 from tfminfer import inference as inf
 from tfminfer import stress as st
 from tfminfer import vertexmodel as vm
@@ -315,6 +316,34 @@ def test_blurred_colony_tractions_are_reassigned_from_the_medium(sigma):
     assert dropped.tissue_stress.normal < 0.7 * n_true
     moment = -0.5 * np.trace(blurred.first_moment(origin=(0.0, 0.0))) / kept.tissue_stress.area
     assert kept.tissue_stress.normal == pytest.approx(moment, rel=0.06)
+
+
+@pytest.mark.parametrize("psf", [0.0, 0.5])
+def test_tractions_missing_over_the_tissue_are_refused(psf):
+    # NaN over the colony and two elements around it, valid zeros beyond: before, the
+    # solve ran on the medium alone (every cell NaN and a tissue area of 1 invented,
+    # or, with a prior, every value 0).
+    sub, truth, field = colony()
+    g = field.grid
+    inside = raster.cells_on_grid(sub, spacing=g.spacing, shape=g.shape, origin=g.origin) >= 0
+    hidden = ndimage.binary_dilation(inside, iterations=2)
+    blank = TractionField(x=field.x, y=field.y, tx=np.where(hidden, np.nan, field.tx),
+                          ty=np.where(hidden, np.nan, field.ty),
+                          element_size=field.element_size, length_unit="sim",
+                          traction_unit="sim")
+    with pytest.raises(InputError, match="no traction element over the tissue"):
+        inf.infer(sub, blank, psf=psf, regularization="auto")
+
+
+def test_a_corrupt_traction_spike_is_refused():
+    sub, truth, field = colony()
+    tx = field.tx.copy()
+    tx[10, 10] = 1e300
+    spiked = TractionField(x=field.x, y=field.y, tx=tx, ty=field.ty,
+                           element_size=field.element_size, length_unit="sim",
+                           traction_unit="sim")
+    with pytest.raises(InputError, match="times the median"):
+        inf.infer(sub, spiked)
 
 
 def test_bad_inputs_are_clear():

@@ -371,3 +371,20 @@ def test_options_refuse_bad_point_spreads_and_shape_prior_with_regularisation():
     assert Options(pixel_size=1.0, shape_prior=True, regularization=None).shape_prior
     with pytest.raises(InputError, match="label_kind"):
         Options(pixel_size=1.0, label_kind="cellprofiler")
+
+
+@pytest.mark.parametrize("factor", [5.0, 60.0])
+def test_an_absurd_traction_grid_is_refused(physical_inputs, factor):
+    # Elements of five cell diameters, or the grid of a traction pixel size mistyped by
+    # a factor of 60 (elements and field scaled alike), give no per-cell answer; before,
+    # the run went through with sigma_n of -3.2e4 nN/um.
+    exp, src, fields, px = physical_inputs
+    d = exp.case.diameter * px / exp.pixel_size  # cell diameter [um]
+    step = 5.0 * d if factor == 5.0 else fields[0].element_size * factor
+    n = 4 if factor == 5.0 else fields[0].shape[1]
+    centres = (np.arange(n) + 0.5) * step
+    field = TractionField(x=centres, y=centres, tx=np.ones((n, n)), ty=np.zeros((n, n)),
+                          element_size=step, length_unit="um", traction_unit="Pa")
+    options = Options(pixel_size=px, psf=0.0, figures=False)
+    with pytest.raises(InputError, match="cell diameters"):
+        pipeline.analyse_frame(exp.frames[0].labels, field, options=options)

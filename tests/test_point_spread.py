@@ -165,7 +165,7 @@ def test_a_wider_point_spread_leaves_out_a_wider_band():
     # The share is relative to each force's nearest element, so the band keeps growing
     # with the spread (an absolute share would fall below any threshold once the
     # spread covers many elements, and leave out nothing).
-    net, truth = tissue(n=144, seed=5)
+    net, truth = tissue(n=400, seed=5)
     grid = element_grid(net)
     field = tr.grid_tractions(net, truth.pressure, truth.edge_tension,
                               element_size=grid.spacing)
@@ -173,6 +173,10 @@ def test_a_wider_point_spread_leaves_out_a_wider_band():
     dropped = [inf.grid_system(sub, field, outside="unknown", psf=m * grid.spacing)
                .diagnostics["elements_dropped_unknown_outside"] for m in (0, 0.5, 1, 2, 4)]
     assert np.all(np.diff(dropped) > 0)
+    # A spread that reaches past the whole window leaves nothing to use, and says so.
+    small, _ = window_network(net, 6.0, 12.0)
+    with pytest.raises(InputError, match="no traction element over the tissue"):
+        inf.grid_system(small, field, outside="unknown", psf=4 * grid.spacing)
 
 
 def test_bad_psf_is_refused():

@@ -87,6 +87,9 @@ GCV_WEIGHTS = np.logspace(-2, 1, 16)
 #: Largest number of unknowns for which GCV uses the whole system; larger
 #: systems choose the weight on a central window of about this size.
 GCV_WINDOW = 800
+#: A traction this many times the field's median magnitude is refused as corrupt (real
+#: fields span a few decades at most; one such value would dominate every cell).
+SPIKE_RATIO = 1e6
 #: Point spreads narrower than this many traction elements are modelled as none.
 MIN_PSF = 0.05
 #: Smallest share of a force acting beyond the field of view (an unknown outside),
@@ -349,6 +352,17 @@ def grid_system(network: CellNetwork, field: TractionField, *, tension_model="ce
         keep = _drop_unchecked_cells(operator, keep, uncertain, diagnostics)
     diagnostics["elements_without_tissue"] = int((valid & ~has_tissue).sum())
     diagnostics["elements_used"] = int(keep.sum())
+    # The tissue itself (not only a spread's tail) must be in some used element.
+    under = has_tissue if psf == 0 else _direct_elements(network, grid)
+    if not (keep & under).any():
+        under = under & ~blocked
+        raise InputError(
+            f"no traction element over the tissue can be used: {int((under & ~valid).sum())} of "
+            f"the {int(under.sum())} elements under the cells are masked or NaN"
+            + (f" and {int((has_tissue & blocked).sum())} lie next to the field of view's "
+               "border" if blocked.any() else "")
+            + "; check the traction file, its alignment with the image (pixel sizes, offset) "
+              "or its mask")
     rows = np.repeat(np.flatnonzero(keep), 2) * 2 + np.tile([0, 1], keep.sum())
     matrix, b = operator[rows], rhs.ravel()[rows]
     row_index, row_component = rows // 2, rows % 2
@@ -385,6 +399,15 @@ def _check_field(network, field):
         )
     if not field.mask.any():
         raise InputError("the traction field has no valid element (all masked or NaN)")
+    t = np.hypot(field.tx, field.ty)[field.mask]
+    typical = np.median(t[t > 0]) if (t > 0).any() else 0.0
+    if typical > 0 and t.max() > SPIKE_RATIO * typical:
+        iy, ix = np.unravel_index(np.argmax(np.where(field.mask, np.hypot(field.tx, field.ty),
+                                                     -np.inf)), field.shape)
+        raise InputError(
+            f"the traction at element (x {field.x[ix]:.4g}, y {field.y[iy]:.4g}) is "
+            f"{t.max():.3g} {field.traction_unit}, {t.max() / typical:.2g} times the median "
+            f"({typical:.3g}): a corrupt or mis-scaled value; mask it (NaN) or fix the file")
 
 
 def _drop_unchecked_cells(operator, keep, uncertain, diagnostics):
@@ -466,6 +489,16 @@ def _moment_area(area, grid):
                          f"{grid.shape}, True inside the traction integration area; got "
                          f"{a.dtype} of shape {a.shape}")
     return a.ravel()
+
+
+def _direct_elements(network, grid):
+    """Elements an edge piece or a vertex lies in, ``(n_elements,)`` bool."""
+    _, element, _ = edge_pieces(network, grid)
+    velem = vertex_element(network, grid)
+    inside = np.zeros(grid.n_elements, dtype=bool)
+    inside[element[element >= 0]] = True
+    inside[velem[velem >= 0]] = True
+    return inside
 
 
 def _tissue_elements(network, field, grid, footprint):
@@ -1264,10 +1297,16 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         edge_tension = tension.copy()
     cell_stress = st.cell_stress(network, np.nan_to_num(pressure), np.nan_to_num(edge_tension))
     known = np.isfinite(pressure)
+    if not known.any() and not equilibrium:
+        raise InputError(
+            f"the tractions determine no cell: every pressure is undetermined "
+            f"({system.diagnostics.get('elements_used', system.shape[0] // 2)} elements used, "
+            "none of them over a whole cell edge); check the traction file's coverage of the "
+            "tissue and its alignment, or use a finer traction grid")
     cell_stress[~known] = np.nan
     areas = cell_areas(network)
     tissue = st.tissue_stress(network, np.where(known[:, None, None], cell_stress, 0.0),
-                              total_area=float(areas[known].sum()) if known.any() else 1.0)
+                              total_area=float(areas[known].sum()) if known.any() else np.nan)
     cell_model = tension_model == "cell"
     return Inference(
         pressure=pressure, cell_tension=tension if cell_model else None,

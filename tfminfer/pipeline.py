@@ -52,7 +52,7 @@ from tfminfer.io import (
     write_metadata,
 )
 from tfminfer.io.segmentations import KINDS as SEGMENTATION_KINDS
-from tfminfer.network import CellNetwork, Outside
+from tfminfer.network import CellNetwork, Outside, cell_areas
 from tfminfer.point_spread import PsfEstimate, estimate_psf
 from tfminfer.segment import segment
 from tfminfer.shape_inference import ShapeInference, infer_from_shape
@@ -77,6 +77,9 @@ __all__ = [
 
 #: Plausible cell diameters [µm]; outside them the pixel size is almost surely wrong.
 CELL_DIAMETER_RANGE_UM = (1.0, 1000.0)
+#: A traction element wider than this many cell diameters cannot resolve cells (a
+#: mistyped traction pixel size scales the elements with the field).
+MAX_ELEMENT_PER_CELL = 4.0
 #: What ``Options.outside`` may say.
 OUTSIDE = ("auto", "medium", "unknown")
 _MAPS = ("pressure", "tension", "sigma_n", "sigma_s")
@@ -636,6 +639,15 @@ def _check_coverage(network, field, source):
     lo = network.vertices.min(axis=0)
     hi = network.vertices.max(axis=0)
     xmin, xmax, ymin, ymax = field.extent
+    diameter = float(np.sqrt(4.0 * np.mean(cell_areas(network)) / np.pi))
+    fix = ("check --traction-pixel-size (µm per pixel of the traction coordinates), "
+           "--traction-grid-step and --grid")
+    if field.element_size > MAX_ELEMENT_PER_CELL * diameter:
+        raise InputError(
+            f"{source}: one traction element ({field.element_size:.4g} {field.length_unit}) "
+            f"spans {field.element_size / diameter:.3g} cell diameters ({diameter:.4g} "
+            f"{field.length_unit}): no per-cell inference is possible; {fix}")
+
     miss = [("left", xmin - lo[0]), ("right", hi[0] - xmax), ("top", ymin - lo[1]),
             ("bottom", hi[1] - ymax)]
     worst = [(side, d) for side, d in miss if d > 2 * field.element_size]
