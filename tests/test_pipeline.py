@@ -388,3 +388,22 @@ def test_an_absurd_traction_grid_is_refused(physical_inputs, factor):
     options = Options(pixel_size=px, psf=0.0, figures=False)
     with pytest.raises(InputError, match="cell diameters"):
         pipeline.analyse_frame(exp.frames[0].labels, field, options=options)
+
+
+# A chessboard of squares balances its tensions in more than one way (the warning says so).
+@pytest.mark.filterwarnings("ignore::tfminfer.shape_inference.ShapeWarning")
+def test_cell_ids_are_the_input_labels(tmp_path):
+    # A single-frame label file with ids 100, 107, 114, ... (Cellpose and others number
+    # freely): cells.csv's cell_id must be those ids, as for label stacks; they were
+    # renumbered 1..n.
+    labels = np.zeros((60, 60), dtype=np.uint16)
+    ids = []
+    for k, (r, c) in enumerate([(r, c) for r in range(0, 60, 20) for c in range(0, 60, 20)]):
+        labels[r:r + 20, c:c + 20] = 100 + 7 * k
+        ids.append(100 + 7 * k)
+    tifffile.imwrite(tmp_path / "labels.tif", labels)
+    options = Options(pixel_size=1.0, figures=False)
+    experiment = pipeline.load_experiment(labels=tmp_path / "labels.tif", traction=None,
+                                          options=options)
+    results = pipeline.analyse(experiment, options=options)
+    assert sorted(results.cells["cell_id"]) == ids

@@ -420,7 +420,11 @@ def _label_stack(labels, options):
                                  f"got {raw.dtype}")
             return raw, None
     seg = read_segmentation(labels, kind=options.label_kind, trust=options.trust_pickle)
-    return seg.labels[None], seg.area
+    # The file's own ids (as a label stack keeps them): cells.csv's cell_id is the input label.
+    ids = np.concatenate([[0], seg.original_ids])
+    if ids.max() > np.iinfo(np.uint32).max or ids.min() < 0:
+        return seg.labels[None], seg.area
+    return ids[seg.labels].astype(np.uint32)[None], seg.area
 
 
 def _coarsening_factor(field, grid, *, source):
