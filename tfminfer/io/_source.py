@@ -6,6 +6,13 @@ units the file declares. :mod:`tfminfer.io.traction` then converts units,
 coordinates and sign once, for every format. The unit and column-name aliases
 and the guard that turns a third-party reader's errors into
 :class:`~tfminfer.errors.InputError` live here too.
+
+Every reader checks the sizes a file declares (shape x itemsize) before it
+allocates, so that a few bytes of header cannot claim gigabytes: at most
+:data:`MAX_ARRAY_BYTES` for one array (a MATLAB variable, a TIFF page, a PNG
+image) and :data:`MAX_FILE_BYTES` for all the arrays read from one file (the
+variables used from a MATLAB file, a TIFF stack). Both are module constants a
+caller may raise for a genuine, larger file.
 """
 
 from __future__ import annotations
@@ -99,6 +106,40 @@ _PARSE_ERRORS: tuple[type[BaseException], ...] = (
 )  # fmt: skip
 
 
+#: Largest single array [bytes] a reader allocates from one file's declared shape and dtype.
+MAX_ARRAY_BYTES = 2**31
+#: Largest total [bytes] a reader allocates for the arrays it uses from one file.
+MAX_FILE_BYTES = 2**33
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB"
+
+
+def _check_declared(p: Path, what: str, shape: tuple, itemsize: int, *, total: bool = False) -> int:
+    """Bytes ``shape`` x ``itemsize`` declare; InputError above the limit, before allocating.
+
+    ``total=True`` checks against :data:`MAX_FILE_BYTES` (everything read from ``p``) instead
+    of :data:`MAX_ARRAY_BYTES` (one array); a byte count is passed as ``shape=(n,)``,
+    ``itemsize=1``.
+    """
+    n = int(itemsize)
+    for d in shape:
+        n *= int(d)
+    limit, name = (MAX_FILE_BYTES, "MAX_FILE_BYTES") if total else (MAX_ARRAY_BYTES,
+                                                                     "MAX_ARRAY_BYTES")
+    if n > limit:
+        size = (f"declare {n} bytes" if len(shape) == 1 and itemsize == 1 else
+                f"declares shape {tuple(int(d) for d in shape)} x {int(itemsize)} bytes")
+        raise InputError(
+            f"{p}: {what} {size} = {_gib(n)}, above the limit of {_gib(limit)} "
+            f"({'for all arrays read from one file' if total else 'per array'}); the file is "
+            "corrupt or hostile, or too large to read in memory. If it is genuine, split it, "
+            f"or raise tfminfer.io._source.{name}."
+        )
+    return n
+
+
 def _guarded(p: Path, what: str, fn: Callable[[], Any]) -> Any:
     """Call a third-party reader, turning its errors into InputError naming the file."""
     errors = _PARSE_ERRORS + _optional_errors()
@@ -110,6 +151,11 @@ def _guarded(p: Path, what: str, fn: Callable[[], Any]) -> Any:
         raise InputError(
             f"{p}: could not {what} ({type(err).__name__}: {err}); the file is unreadable, "
             "corrupt or not in the expected format. Check the file, or pass format=."
+        ) from err
+    except MemoryError as err:
+        raise InputError(
+            f"{p}: could not {what}: the data it declares do not fit in memory (MemoryError); "
+            "the file is corrupt or too large."
         ) from err
 
 

@@ -12,13 +12,23 @@ order, one frame per pair (or per page of a stacked pair).
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tfminfer.errors import InputError
-from tfminfer.io._source import _ALIASES, _Frame, _guarded, _norm, _Options, _Source
+from tfminfer.io._source import (
+    _ALIASES,
+    _check_declared,
+    _Frame,
+    _guarded,
+    _norm,
+    _Options,
+    _Source,
+)
 from tfminfer.io.tiff import _calibrated_frame, _read_tiff
 from tfminfer.traction import _SPACING_RTOL
 
@@ -29,6 +39,27 @@ _ARRAY_ALIASES = {
     "y": {"y", "ytfm", "ygrid", "ypos", "ytraction"},
 }
 _PAIR_EXTENSIONS = {"npy": (".npy",), "tiff": (".tif", ".tiff")}
+
+
+@dataclass(frozen=True)
+class _LazyArray:
+    """A numeric array a file declares, read (``read()``) only when a frame uses it."""
+
+    shape: tuple
+    dtype: np.dtype
+    read: Callable[[], np.ndarray]
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+
+@dataclass(frozen=True)
+class _Opaque:
+    """A value a file holds that is never a traction (strings, sparse matrices, ...)."""
+
+    kind: str
+    shape: tuple | None
 
 
 def _load_npz(p: Path, opts: _Options) -> _Source:
@@ -53,7 +84,22 @@ def _flatten_tree(tree: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def _is_numeric(v: Any) -> bool:
-    return isinstance(v, np.ndarray) and v.dtype.kind in "biuf"
+    return isinstance(v, np.ndarray | _LazyArray) and v.dtype.kind in "biuf"
+
+
+def _declared_bytes(p: Path, name: str, v: Any) -> int:
+    """Bytes the arrays of ``v`` declare, each checked against the per-array limit."""
+    if isinstance(v, list):
+        return sum(_declared_bytes(p, f"{name}{{{k + 1}}}", e) for k, e in enumerate(v))
+    if isinstance(v, _LazyArray):
+        return _check_declared(p, f"variable {name!r}", v.shape, v.dtype.itemsize)
+    return 0
+
+
+def _materialise(v: Any) -> Any:
+    if isinstance(v, list):
+        return [_materialise(e) for e in v]
+    return v.read() if isinstance(v, _LazyArray) else v
 
 
 def _frames_from_tree(
@@ -95,6 +141,10 @@ def _frames_from_tree(
             f"{p}: found coordinates {names['x'] or names['y']!r} but not the other one; pass "
             "both with variables={'x': ..., 'y': ...}, or neither (bare grid + grid_step)."
         )
+    used = sorted({n for n in names.values() if n is not None})
+    declared = sum(_declared_bytes(p, n, leaves[n]) for n in used)
+    _check_declared(p, f"the variables {used}", (declared,), 1, total=True)
+    leaves = {**leaves, **{n: _materialise(leaves[n]) for n in used}}
     txs = _frame_arrays(p, names["tx"], leaves[names["tx"]], frames_last)
     tys = _frame_arrays(p, names["ty"], leaves[names["ty"]], frames_last)
     if len(txs) != len(tys):

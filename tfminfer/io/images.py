@@ -9,9 +9,9 @@ convention of :mod:`tfminfer.grid`: pixel ``[row, col]`` centred at
 from __future__ import annotations
 
 import numpy as np
-import tifffile
 
 from tfminfer.errors import InputError
+from tfminfer.io.tiff import _read_tiff_array
 
 __all__ = ["read_stack"]
 
@@ -35,12 +35,16 @@ def read_stack(path, *, what):
     Raises
     ------
     InputError
-        Missing or unreadable file, or an array that is not 2-D or 3-D.
+        Missing or unreadable file, an array that is not 2-D or 3-D, or a file
+        declaring more than :data:`~tfminfer.io._source.MAX_ARRAY_BYTES` per page or
+        :data:`~tfminfer.io._source.MAX_FILE_BYTES` in all (checked before reading).
     """
     try:
-        data = tifffile.imread(path)
+        data = _read_tiff_array(path)
     except FileNotFoundError:
         raise InputError(f"{path}: no such file ({what})") from None
+    except InputError as exc:
+        raise InputError(f"{exc} ({what})") from None
     except Exception as exc:  # tifffile raises many types for corrupt files
         raise InputError(f"{path}: not a readable TIFF ({what}): {exc}") from None
     data = np.asarray(data)

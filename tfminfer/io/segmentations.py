@@ -28,6 +28,7 @@ no cell, ``1..n`` are cells.
 from __future__ import annotations
 
 import os
+import struct
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,8 @@ import tifffile
 from scipy import ndimage
 
 from tfminfer.errors import InputError
+from tfminfer.io._source import _check_declared
+from tfminfer.io.tiff import _read_tiff_array
 from tfminfer.segment import (
     _SPECK_AREA_FRACTION,
     _closed,
@@ -299,15 +302,30 @@ def _read_file(p, kind, trust, key):
 
 def _read_tiff(p):
     try:
-        return tifffile.imread(p)
+        return _read_tiff_array(p)
+    except InputError:
+        raise
     except (tifffile.TiffFileError, ValueError, OSError, KeyError, IndexError) as exc:
         raise InputError(f"{p}: not a readable TIFF file ({exc}); check that the file is "
                          "complete and really a TIFF") from None
 
 
+# PNG colour type -> samples per pixel as cv2 decodes it (a palette becomes BGR)
+_PNG_SAMPLES = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
+
+
 def _read_png(p):
     raw = np.fromfile(p, dtype=np.uint8)
-    image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    header = raw[:26].tobytes()
+    if len(header) == 26 and header[:8] == b"\x89PNG\r\n\x1a\n" and header[12:16] == b"IHDR":
+        width, height, depth, colour = struct.unpack(">IIBB", header[16:26])
+        _check_declared(p, "the PNG image", (height, width, _PNG_SAMPLES.get(colour, 4)),
+                        2 if depth == 16 else 1)
+    try:
+        image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    except cv2.error as exc:
+        raise InputError(f"{p}: not a readable PNG file ({exc.err}); check that the file is "
+                         "complete and really a PNG") from None
     if image is None:
         raise InputError(f"{p}: not a readable PNG file; check that the file is complete and "
                          "really a PNG")

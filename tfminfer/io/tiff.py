@@ -12,7 +12,11 @@ restores the grid from).
 Reading: a two-channel TIFF (tx, ty; channel axis first or last; pages are
 frames) or one ``*_tx.tif``/``*_ty.tif`` pair (:mod:`tfminfer.io.arrays`); the
 calibration comes from tfminfer's own keys, else from ImageJ's ``unit``,
-resolution and ``xorigin``/``yorigin``, else the grid is bare.
+resolution and ``xorigin``/``yorigin``, else the grid is bare. Every TIFF read
+(traction maps, and the images and labels of :mod:`tfminfer.io.images` and
+:mod:`tfminfer.io.segmentations`) checks the shape and dtype its header declares
+against :data:`~tfminfer.io._source.MAX_ARRAY_BYTES` per page and
+:data:`~tfminfer.io._source.MAX_FILE_BYTES` per file before reading pixels.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from tfminfer.errors import InputError
 from tfminfer.io._source import (
     _LENGTH_ALIASES,
     _TRACTION_ALIASES,
+    _check_declared,
     _check_field,
     _Frame,
     _guarded,
@@ -185,10 +190,26 @@ def write_traction_tiff(
 # --------------------------------------------------------------------------------------
 
 
+def _checked_series(p: Path, tif: tifffile.TiffFile) -> tifffile.TiffPageSeries:
+    """The first series of ``tif``, once its declared size is known to be within the limits."""
+    series = tif.series[0]
+    if series.dtype is not None:
+        itemsize = np.dtype(series.dtype).itemsize
+        _check_declared(p, "a TIFF page", series.keyframe.shape, itemsize)
+        _check_declared(p, "the TIFF image series", series.shape, itemsize, total=True)
+    return series
+
+
+def _read_tiff_array(p) -> np.ndarray:
+    """What ``tifffile.imread(p)`` returns (the first series), with its size checked first."""
+    with tifffile.TiffFile(p) as tif:
+        return _checked_series(Path(p), tif).asarray()
+
+
 def _read_tiff(p: Path) -> tuple[np.ndarray, dict]:
     """Array, axes and calibration of the first series of a TIFF."""
     with tifffile.TiffFile(p) as tif:
-        series = tif.series[0]
+        series = _checked_series(p, tif)
         data = series.asarray()
         axes = series.axes
         ij = tif.imagej_metadata or {}
