@@ -407,3 +407,41 @@ def test_cell_ids_are_the_input_labels(tmp_path):
                                           options=options)
     results = pipeline.analyse(experiment, options=options)
     assert sorted(results.cells["cell_id"]) == ids
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
+def test_a_reused_output_folder_is_replaced_whole(physical_inputs, tmp_path, monkeypatch):
+    exp, src, fields, px = physical_inputs
+    out = tmp_path / "results"
+    options = Options(pixel_size=px, psf=0.0, regularization=None)
+    three = [src / f"t{k}.csv" for k in range(3)]
+    pipeline.run(labels=src / "labels.tif", traction=three, out=out, options=options)
+    assert (out / "stress_map_0002.png").exists()
+    # One frame into the same folder: nothing of the three-frame run may remain.
+    single = tmp_path / "one.tif"
+    tifffile.imwrite(single, tifffile.imread(src / "labels.tif")[0])
+    pipeline.run(labels=single, traction=three[0], out=out, options=options)
+    assert not (out / "stress_map_0002.png").exists()
+    assert set(pd.read_csv(out / "cells.csv")["frame"]) == {0}
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    # A run that fails while writing leaves the earlier output exactly as it was.
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pipeline, "write_metadata", broken)
+    with pytest.raises(OSError, match="disk full"):
+        pipeline.run(labels=src / "labels.tif", traction=three, out=out, options=options)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_folder_of_other_files_is_not_an_output(physical_inputs, tmp_path):
+    exp, src, fields, px = physical_inputs
+    notes = tmp_path / "mine" / "notes.txt"
+    notes.parent.mkdir()
+    notes.write_text("my own file")
+    with pytest.raises(InputError, match="not tfminfer results"):
+        pipeline.run(labels=src / "labels.tif", traction=[src / f"t{k}.csv" for k in range(3)],
+                     out=notes.parent, options=Options(pixel_size=px, psf=0.0))
+    assert notes.read_text() == "my own file"

@@ -109,3 +109,18 @@ def test_experiment_is_reproducible():
     a, b = ex.make_experiment(case), ex.make_experiment(case)
     np.testing.assert_array_equal(a.frames[0].membrane, b.frames[0].membrane)
     np.testing.assert_array_equal(a.frames[0].network.vertices, b.frames[0].network.vertices)
+
+
+def test_writing_replaces_an_experiment_but_not_other_folders(ci, tmp_path):
+    out = tmp_path / "exp"
+    ex.write_experiment(ci, out)
+    (out / "traction_0009.csv").write_text("left from a longer experiment")
+    ex.write_experiment(ci, out)  # replaced whole: the stray frame is gone
+    assert not (out / "traction_0009.csv").exists()
+    results = tmp_path / "results"
+    results.mkdir()
+    (results / "metadata.json").write_text(json.dumps({"format": "tfminfer-results/1"}))
+    (results / "cells.csv").write_text("frame,cell\n")
+    with pytest.raises(InputError, match="not tfminfer synthetic experiment"):
+        ex.write_experiment(ci, results)
+    assert (results / "cells.csv").read_text() == "frame,cell\n"

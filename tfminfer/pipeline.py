@@ -40,6 +40,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from tfminfer import _checks, export, inference
+from tfminfer._output_folder import replacing_folder
 from tfminfer.errors import InputError
 from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
 from tfminfer.io import (
@@ -80,6 +81,8 @@ CELL_DIAMETER_RANGE_UM = (1.0, 1000.0)
 #: A traction element wider than this many cell diameters cannot resolve cells (a
 #: mistyped traction pixel size scales the elements with the field).
 MAX_ELEMENT_PER_CELL = 4.0
+#: ``metadata.json``'s ``format`` of a results folder (an --out that may be replaced).
+RESULTS_FORMAT = "tfminfer-results/1"
 #: What ``Options.outside`` may say.
 OUTSIDE = ("auto", "medium", "unknown")
 _MAPS = ("pressure", "tension", "sigma_n", "sigma_s")
@@ -679,7 +682,11 @@ def write_results(results: Results, out, *, experiment: Experiment,
     results : Results
         From :func:`analyse`.
     out : path
-        Output folder (created if missing).
+        Output folder: new, empty, or an earlier tfminfer output, which is
+        replaced whole. Everything is written into a fresh hidden sibling
+        folder first and swapped in at the end (``metadata.json`` last), so a
+        reused folder never mixes two runs and a killed run leaves the earlier
+        output as it was. A folder with other files is refused.
     experiment : Experiment
         The experiment analysed: its inputs are hashed into ``metadata.json``.
     options : Options
@@ -690,7 +697,14 @@ def write_results(results: Results, out, *, experiment: Experiment,
     RunReport
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with replacing_folder(out, format=RESULTS_FORMAT, what="results") as folder:
+        report = _write_files(results, folder, experiment=experiment, options=options)
+    report.out = out
+    report.files = [out / Path(f).name for f in report.files]
+    return report
+
+
+def _write_files(results, out, *, experiment, options):
     units = results.frames[0].inference.units
     shape_only = experiment.fields[0] is None
     report = RunReport(out=out)
@@ -728,7 +742,8 @@ def write_results(results: Results, out, *, experiment: Experiment,
             "scan": results.psf.table.to_dict(orient="list")}
     report.files.append(write_metadata(out / "metadata.json", parameters=parameters,
                                        units=units.metadata(), inputs=experiment.inputs,
-                                       extra={"frames": report.frames}))
+                                       extra={"format": RESULTS_FORMAT,
+                                              "frames": report.frames}))
     return report
 
 

@@ -34,6 +34,7 @@ from scipy import ndimage
 from tfminfer import __version__, export, raster, spv
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_json, atomic_write_text
+from tfminfer._output_folder import replacing_folder
 from tfminfer.errors import InputError
 from tfminfer.io import write_calibrated_tiff, write_traction_csv, write_traction_tiff
 from tfminfer.network import CellNetwork
@@ -53,6 +54,10 @@ __all__ = [
     "truth_tables",
     "write_experiment",
 ]
+
+#: ``metadata.json``'s ``format`` of a synthetic experiment folder.
+FORMAT = "tfminfer-synthetic-experiment/1"
+
 
 @dataclass(frozen=True)
 class Case:
@@ -345,10 +350,15 @@ def write_experiment(exp: Experiment, out) -> dict:
     ``traction_FFFF_tx.tif`` / ``_ty.tif`` per frame (observed field; the exact
     one as ``traction_exact_FFFF.csv``), ``truth_cells.csv``,
     ``truth_edges.csv``, ``truth_vertices.csv``, ``truth_tissue.csv`` and
-    ``metadata.json``. Every file is written atomically.
+    ``metadata.json``. The folder is written whole into a fresh sibling and
+    swapped in (an earlier synthetic experiment there is replaced; a folder
+    of other files, results included, is refused).
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with replacing_folder(out, format=FORMAT, what="synthetic experiment") as folder:
+        return _write_files(exp, folder)
+
+
+def _write_files(exp, out):
     frames = exp.frames
     for name, stack, what in (("labels", [f.labels for f in frames], "labels (0 = none)"),
                               ("membrane", [f.membrane for f in frames], "membrane stain")):
@@ -371,7 +381,7 @@ def write_experiment(exp: Experiment, out) -> dict:
         atomic_write_text(out / f"truth_{key}.csv", pd.concat(parts).to_csv(index=False))
     atomic_write_text(out / "truth_tissue.csv", pd.DataFrame(tissue_rows).to_csv(index=False))
     meta = {
-        "format": "tfminfer-synthetic-experiment/1",
+        "format": FORMAT,
         "tfminfer_version": __version__,
         "case": exp.case.to_dict(),
         "units": SIMULATION.metadata(),

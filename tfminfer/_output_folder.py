@@ -1,0 +1,77 @@
+"""An output folder written whole or not at all.
+
+A run writes every file into a fresh hidden sibling folder and swaps it in at the
+end, so that reusing ``--out`` never mixes two runs (an older run's extra frames
+left behind, or a run killed half-way beside the previous one's files), and a
+folder that is not a tfminfer output (it has files but no ``metadata.json``) is
+never touched. A kill between the two renames of the swap leaves the previous
+output as ``.NAME.old-PID`` beside it, not lost.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+from tfminfer.errors import InputError
+
+__all__ = ["replacing_folder"]
+
+
+@contextmanager
+def replacing_folder(out, *, format, what):
+    """Yield a fresh folder that replaces ``out`` when the block finishes without error.
+
+    Parameters
+    ----------
+    out : path
+        The output folder: new, empty, or an earlier output of the same kind
+        (its ``metadata.json``, written last, says ``"format": format``).
+    format : str
+        The kind of output, e.g. ``"tfminfer-results/1"``; its part before the
+        ``/`` must match.
+    what : str
+        The kind in words, for the error message.
+
+    Raises
+    ------
+    InputError
+        If ``out`` is a file, or a folder with files that are not such an output.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out} is a file; --out must name a folder")
+    if out.is_dir() and any(out.iterdir()) and not _is_output(out, format):
+        raise InputError(f"{out} holds files that are not tfminfer {what}; choose a new or "
+                         "empty folder (an earlier output of the same kind is replaced)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fresh = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    # mkdtemp makes the folder private (0700); an output folder follows the umask.
+    fresh.chmod(0o777 & ~umask)
+    try:
+        yield fresh
+    except BaseException:
+        shutil.rmtree(fresh, ignore_errors=True)
+        raise
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.replace(out, old)
+        os.replace(fresh, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(fresh, out)
+
+
+def _is_output(folder, format):
+    try:
+        meta = json.loads((folder / "metadata.json").read_text())
+    except (OSError, ValueError):
+        return False
+    kind = str(meta.get("format", "")).split("/")[0] if isinstance(meta, dict) else ""
+    return kind == format.split("/")[0]
