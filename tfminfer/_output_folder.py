@@ -23,7 +23,7 @@ __all__ = ["replacing_folder"]
 
 
 @contextmanager
-def replacing_folder(out, *, format, what):
+def replacing_folder(out, *, format, what, legacy_keys=()):
     """Yield a fresh folder that replaces ``out`` when the block finishes without error.
 
     Parameters
@@ -36,6 +36,9 @@ def replacing_folder(out, *, format, what):
         ``/`` must match.
     what : str
         The kind in words, for the error message.
+    legacy_keys : tuple of str
+        Keys that identify an output of this kind written before ``format``
+        was recorded.
 
     Raises
     ------
@@ -45,7 +48,7 @@ def replacing_folder(out, *, format, what):
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out} is a file; --out must name a folder")
-    if out.is_dir() and any(out.iterdir()) and not _is_output(out, format):
+    if out.is_dir() and any(out.iterdir()) and not _is_output(out, format, legacy_keys):
         raise InputError(f"{out} holds files that are not tfminfer {what}; choose a new or "
                          "empty folder (an earlier output of the same kind is replaced)")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -68,10 +71,13 @@ def replacing_folder(out, *, format, what):
         os.replace(fresh, out)
 
 
-def _is_output(folder, format):
+def _is_output(folder, format, legacy_keys):
     try:
         meta = json.loads((folder / "metadata.json").read_text())
     except (OSError, ValueError):
         return False
-    kind = str(meta.get("format", "")).split("/")[0] if isinstance(meta, dict) else ""
-    return kind == format.split("/")[0]
+    if not isinstance(meta, dict):
+        return False
+    if "format" not in meta:
+        return bool(legacy_keys) and all(key in meta for key in legacy_keys)
+    return str(meta["format"]).split("/")[0] == format.split("/")[0]

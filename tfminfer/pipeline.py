@@ -697,7 +697,8 @@ def write_results(results: Results, out, *, experiment: Experiment,
     RunReport
     """
     out = Path(out)
-    with replacing_folder(out, format=RESULTS_FORMAT, what="results") as folder:
+    with replacing_folder(out, format=RESULTS_FORMAT, what="results",
+                          legacy_keys=("tfminfer_version", "parameters", "frames")) as folder:
         report = _write_files(results, folder, experiment=experiment, options=options)
     report.out = out
     report.files = [out / Path(f).name for f in report.files]
