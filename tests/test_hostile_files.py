@@ -7,8 +7,13 @@ variable-length strings. Memory is measured with :mod:`tracemalloc`, which sees
 NumPy's (and so h5py's and scipy's) array allocations.
 """
 
+import io
+import os
 import struct
+import subprocess
+import sys
 import tracemalloc
+import zipfile
 import zlib
 
 import cv2
@@ -353,3 +358,109 @@ def test_png_that_opencv_refuses_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match=r"large\.png: not a readable PNG file "
                                          r"\(pixels <= CV_IO_MAX_IMAGE_PIXELS\)"):
         read_segmentation(p)
+
+
+# --------------------------------------------------------------------------------------
+# 3. declared sizes: .npy and .npz
+# --------------------------------------------------------------------------------------
+
+
+def npy_header(shape, descr="<f8"):
+    """A .npy file declaring ``shape`` that holds 8 bytes of data."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": descr, "fortran_order": False, "shape": shape})
+    return buf.getvalue() + bytes(8)
+
+
+def test_npy_header_builder_is_a_valid_npy():
+    np.testing.assert_array_equal(np.load(io.BytesIO(npy_header((1,)))), [0.0])
+
+
+@pytest.mark.parametrize("reader", ["traction pair", "segmentation"])
+def test_npy_header_bomb_is_refused_before_allocating(tmp_path, reader):
+    p = tmp_path / "bomb_tx.npy"
+    p.write_bytes(npy_header((100_000, 100_000)))
+    (tmp_path / "bomb_ty.npy").write_bytes(npy_header((100_000, 100_000)))
+    fn = (lambda: read(p)) if reader == "traction pair" else (lambda: read_segmentation(p))
+    peak, err = peak_bytes(fn)
+    assert isinstance(err, InputError), err
+    assert "bomb_tx.npy: the .npy array declares shape (100000, 100000) x 8 bytes" in str(err)
+    assert peak < 16 * MIB
+
+
+def _npz(path, members):
+    with zipfile.ZipFile(path, "w") as z:
+        for name, raw in members.items():
+            z.writestr(f"{name}.npy", raw)
+
+
+def test_npz_unused_overdeclared_array_is_not_read(tmp_path):
+    p = tmp_path / "unused.npz"
+    _npz(p, {"big": npy_header((100_000, 100_000))})
+    with zipfile.ZipFile(p, "a") as z:
+        for name, a in (("tx", TX), ("ty", TY)):
+            buf = io.BytesIO()
+            np.save(buf, a)
+            z.writestr(f"{name}.npy", buf.getvalue())
+    peak, t = peak_bytes(lambda: read(p))
+    np.testing.assert_array_equal(t.tx, TX)
+    assert peak < 16 * MIB
+
+
+@pytest.mark.parametrize("reader", ["traction", "segmentation"])
+def test_npz_header_bomb_is_refused_before_allocating(tmp_path, reader):
+    p = tmp_path / "bomb.npz"
+    _npz(p, {"tx": npy_header((100_000, 100_000)), "ty": npy_header((2, 2))})
+    fn = (lambda: read(p)) if reader == "traction" else (lambda: read_segmentation(p, key="tx"))
+    peak, err = peak_bytes(fn)
+    assert isinstance(err, InputError), err
+    assert "declares shape (100000, 100000) x 8 bytes = 74.5 GiB" in str(err)
+    assert "bomb.npz: " in str(err) and "'tx'" in str(err)
+    assert peak < 16 * MIB
+
+
+# --------------------------------------------------------------------------------------
+# 1 and 2: a FIFO as external storage, and an exponential tree of references
+# --------------------------------------------------------------------------------------
+
+
+def _read_in_child(p):
+    """read_traction(p) in a child process, printing its InputError; TimeoutExpired if stuck."""
+    code = ("import sys; from tfminfer.io import read_traction; from tfminfer.errors import "
+            "InputError\ntry:\n    read_traction(sys.argv[1], pixel_size=1.0, grid_step=1)\n"
+            "except InputError as e:\n    print(e)")
+    return subprocess.run([sys.executable, "-c", code, str(p)], capture_output=True, text=True,
+                          timeout=60)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a POSIX FIFO")
+def test_mat73_external_storage_on_a_fifo_does_not_hang(tmp_path):
+    """Read in a child process: following the FIFO would block it until the timeout."""
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    p = tmp_path / "fifo.mat"
+    with mat73(p) as f:
+        f.create_dataset("Tx", shape=(4, 3), dtype="<f8", external=[(str(fifo), 0, 96)])
+        put(f, "Ty", TY)
+    out = _read_in_child(p)
+    assert "fifo.mat: variable 'Tx' is stored in the external file(s)" in out.stdout, out.stderr
+
+
+def test_mat73_exponential_reference_tree_is_bounded(tmp_path):
+    """Each cell holds the next one twice: 40 levels describe 2**40 leaves in a few kB.
+
+    Read in a child process: expanding the tree would run until the timeout.
+    """
+    p = tmp_path / "laughs.mat"
+    with mat73(p) as f:
+        put(f, "Tx", TX)
+        put(f, "Ty", TY)
+        refs = f.create_group("#refs#")
+        ref = put(refs, "leaf", TX).ref
+        for k in range(40):
+            ref = _cell(refs, f"c{k}", [ref, ref]).ref
+        f["C"] = f[ref]
+    out = _read_in_child(p)
+    assert "laughs.mat: variable 'C{" in out.stdout, out.stderr
+    assert "more than 1000000 objects" in out.stdout

@@ -9,9 +9,9 @@ and the guard that turns a third-party reader's errors into
 
 Every reader checks the sizes a file declares (shape x itemsize) before it
 allocates, so that a few bytes of header cannot claim gigabytes: at most
-:data:`MAX_ARRAY_BYTES` for one array (a MATLAB variable, a TIFF page, a PNG
-image) and :data:`MAX_FILE_BYTES` for all the arrays read from one file (the
-variables used from a MATLAB file, a TIFF stack). Both are module constants a
+:data:`MAX_ARRAY_BYTES` for one array (a MATLAB variable, a ``.npy`` array, a TIFF
+page, a PNG image) and :data:`MAX_FILE_BYTES` for all the arrays read from one file (the
+variables used from a MATLAB file or an ``.npz`` archive, a TIFF stack). Both are module constants a
 caller may raise for a genuine, larger file.
 """
 
@@ -138,6 +138,24 @@ def _check_declared(p: Path, what: str, shape: tuple, itemsize: int, *, total: b
             f"or raise tfminfer.io._source.{name}."
         )
     return n
+
+
+def _npy_header(fh: Any) -> tuple[tuple, np.dtype]:
+    """Shape and dtype the header of a .npy stream declares, without reading its data."""
+    fmt = np.lib.format
+    version = fmt.read_magic(fh)
+    # version 3 differs from 2 only in allowing UTF-8 field names
+    read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+    shape, _, dtype = read(fh)
+    return shape, dtype
+
+
+def _check_npy(p: Path, what: str, fh: Any) -> None:
+    """Check the size the .npy stream ``fh`` declares; ``fh`` is left at its start."""
+    start = fh.tell()
+    shape, dtype = _npy_header(fh)
+    fh.seek(start)
+    _check_declared(p, what, shape, dtype.itemsize)
 
 
 def _guarded(p: Path, what: str, fn: Callable[[], Any]) -> Any:

@@ -23,9 +23,11 @@ from tfminfer.errors import InputError
 from tfminfer.io._source import (
     _ALIASES,
     _check_declared,
+    _check_npy,
     _Frame,
     _guarded,
     _norm,
+    _npy_header,
     _Options,
     _Source,
 )
@@ -63,13 +65,23 @@ class _Opaque:
 
 
 def _load_npz(p: Path, opts: _Options) -> _Source:
-    def read() -> dict:
+    def read() -> tuple[list[_Frame], dict]:
         with open(p, "rb") as fh, np.load(fh, allow_pickle=False) as z:
-            return {k: np.asarray(z[k]) for k in z.files}
+            tree = {k: _npz_member(z, k) for k in z.files}
+            return _frames_from_tree(p, tree, opts.variables, frames_last=False)
 
-    tree = _guarded(p, "read the .npz archive", read)
-    frames, info = _frames_from_tree(p, tree, opts.variables, frames_last=False)
+    frames, info = _guarded(p, "read the .npz archive", read)
     return _Source(path=p, format="npz", frames=frames, files=[str(p)], info=info)
+
+
+def _npz_member(z: Any, key: str) -> Any:
+    """The array ``key`` of an open archive as declared by its header, read on use."""
+    member = f"{key}.npy"
+    if member not in z.zip.namelist():
+        return _Opaque("not a .npy member", None)
+    with z.zip.open(member) as fh:
+        shape, dtype = _npy_header(fh)
+    return _LazyArray(tuple(shape), dtype, lambda: np.asarray(z[key]))
 
 
 def _flatten_tree(tree: dict, prefix: str = "") -> dict[str, Any]:
@@ -378,6 +390,7 @@ def _load_pair(p: Path, fam: str, pair: tuple[Path, Path] | None = None) -> _Sou
 
 def _read_npy(p: Path) -> np.ndarray:
     with open(p, "rb") as fh:
+        _check_npy(p, "the .npy array", fh)
         return np.load(fh, allow_pickle=False)
 
 

@@ -103,6 +103,7 @@ class _Mat73:
 
     def __init__(self, p: Path, f: Any):
         self.p, self.f, self.nodes = p, f, 0
+        self.decoded: dict[Any, tuple[Any, int]] = {}
 
     def tree(self) -> dict:
         return self._group(self.f, "", ())
@@ -129,23 +130,36 @@ class _Mat73:
     def _node(self, obj: Any, name: str, ancestors: tuple) -> Any:
         import h5py
 
-        self.nodes += 1
-        if self.nodes > _MAX_NODES or len(ancestors) > _MAX_DEPTH:
-            raise InputError(
-                f"{self.p}: variable {name!r}: the file holds more than {_MAX_NODES} objects or "
-                f"nests them deeper than {_MAX_DEPTH} levels; it is corrupt or hostile."
-            )
         if obj.id in ancestors:
             raise InputError(
                 f"{self.p}: variable {name!r} leads back to {obj.name!r}, which contains it (a "
                 "cycle of soft links, hard links or object references); the file is corrupt "
                 "or hostile. Save the data again from MATLAB."
             )
+        # An object met again (a shared reference, no cycle) is decoded once but counts as
+        # often as it appears, so that a chain of doubly-referenced cells stays bounded.
+        if obj.id in self.decoded:
+            value, count = self.decoded[obj.id]
+            self._count(count, name, len(ancestors))
+            return value
+        start = self.nodes
+        self._count(1, name, len(ancestors))
         if isinstance(obj, h5py.Group):
-            return self._group(obj, f"{name}.", ancestors)
-        if isinstance(obj, h5py.Dataset):
-            return self._dataset(obj, name, ancestors)
-        return _Opaque(f"HDF5 {type(obj).__name__}", None)
+            value = self._group(obj, f"{name}.", ancestors)
+        elif isinstance(obj, h5py.Dataset):
+            value = self._dataset(obj, name, ancestors)
+        else:
+            value = _Opaque(f"HDF5 {type(obj).__name__}", None)
+        self.decoded[obj.id] = (value, self.nodes - start)
+        return value
+
+    def _count(self, n: int, name: str, depth: int) -> None:
+        self.nodes += n
+        if self.nodes > _MAX_NODES or depth > _MAX_DEPTH:
+            raise InputError(
+                f"{self.p}: variable {name!r}: the file holds more than {_MAX_NODES} objects or "
+                f"nests them deeper than {_MAX_DEPTH} levels; it is corrupt or hostile."
+            )
 
     def _dataset(self, ds: Any, name: str, ancestors: tuple) -> Any:
         import h5py

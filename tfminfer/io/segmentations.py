@@ -39,7 +39,7 @@ import tifffile
 from scipy import ndimage
 
 from tfminfer.errors import InputError
-from tfminfer.io._source import _check_declared
+from tfminfer.io._source import _check_declared, _check_npy
 from tfminfer.io.tiff import _read_tiff_array
 from tfminfer.segment import (
     _SPECK_AREA_FRACTION,
@@ -339,7 +339,11 @@ def _read_npy(p, *, trust):
         raise InputError(f"{p}: not a readable .npy file (no NumPy header); check that the "
                          "file is complete and was written by numpy.save")
     try:
-        return np.load(p, allow_pickle=False), False
+        with open(p, "rb") as fh:
+            _check_npy(p, "the .npy array", fh)
+            return np.load(fh, allow_pickle=False), False
+    except InputError:
+        raise
     except ValueError as exc:
         if "allow_pickle" not in str(exc):
             raise InputError(f"{p}: not a readable .npy file ({exc}); check that the file is "
@@ -378,7 +382,12 @@ def _read_npz(p, key):
                     raise InputError(f"{p}: holds arrays {names}; pass key= to choose one")
             if key not in names:
                 raise InputError(f"{p}: has no array {key!r}; it holds {names}")
+            if f"{key}.npy" in z.zip.namelist():
+                with z.zip.open(f"{key}.npy") as fh:
+                    _check_npy(p, f"array {key!r}", fh)
             return z[key]
+    except InputError:
+        raise
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
         raise InputError(f"{p}: not a readable .npz archive ({exc}); check that the file is "
                          "complete and was written by numpy.savez") from None
