@@ -29,15 +29,18 @@ def _simulate(args) -> int:
     from tfminfer import spv
 
     if args.resume:
-        state = spv.resume(args.out, progress=not args.quiet)
+        state = spv.resume(args.out, n_steps=args.steps, progress=not args.quiet)
+        done = ("resumed" if args.steps is None
+                else f"resumed, run extended to {args.steps} steps in total")
     else:
         params = spv.Params(p0=args.p0, v0=args.v0, dr=args.dr, dt=args.dt, a0=args.a0,
                             ka=args.ka, kp=args.kp, mu=args.mu)
         state = spv.init(args.n_cells, params, rng=args.seed)
-        state = spv.simulate(state, params, args.steps, out=args.out,
-                             save_every=args.save_every, progress=not args.quiet,
-                             overwrite=args.overwrite)
-    print(f"step {state.step}: shape index q = {spv.shape_index(state):.4f}; "
+        steps = args.new_run_steps if args.steps is None else args.steps
+        state = spv.simulate(state, params, steps, out=args.out, save_every=args.save_every,
+                             progress=not args.quiet, overwrite=args.overwrite)
+        done = "done"
+    print(f"step {state.step} ({done}): shape index q = {spv.shape_index(state):.4f}; "
           f"trajectory in {args.out}")
     return 0
 
@@ -152,8 +155,14 @@ def _inference_options(p):
                    help="fit the vertex model's shape law (K_A, A_0, K_P, P_0) with per-cell "
                         "deviations instead of the smoothness prior")
     p.add_argument("--tension-model", choices=list(inference.TENSION_MODELS),
-                   default=default("tension_model"))
-    p.add_argument("--method", choices=list(inference.METHODS), default=default("method"))
+                   default=default("tension_model"),
+                   help="cell: one cortical tension per cell, an edge's tension the sum of its "
+                        "two cells' (the paper's); edge: one tension per edge "
+                        "(default %(default)s)")
+    p.add_argument("--method", choices=list(inference.METHODS), default=default("method"),
+                   help="least-squares solver: lsmr (sparse iterative, any size), direct "
+                        "(sparse LU, faster up to ~10^4 cells) or pinv (dense, small "
+                        "systems) (default %(default)s)")
     # Default None (Options holds the default) so that --shape-prior can refuse an explicit one.
     p.add_argument("--regularization", default=None,
                    help=f"{default('regularization')} (default: gcv, on a central window of a "
@@ -274,15 +283,22 @@ def _simulate_options(p):
                        ("kp", "perimeter stiffness K_P"), ("mu", "mobility")):
         p.add_argument(f"--{name}", type=float, default=getattr(model, name),
                        help=f"{what} (default %(default)s)")
-    p.add_argument("--steps", type=int, default=10000, help="number of steps")
-    p.add_argument("--save-every", type=int, default=100, help="steps between saved frames")
+    # Default None: with --resume, no --steps means the run's own target.
+    steps = 10000
+    p.add_argument("--steps", type=int, default=None,
+                   help=f"number of steps (default {steps}); with --resume, extend the run to "
+                        f"this many steps in total")
+    p.add_argument("--save-every", type=int, default=100,
+                   help="steps between saved frames; the last step is saved too "
+                        "(default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--out", required=True, help="trajectory folder")
     p.add_argument("--resume", action="store_true",
-                   help="continue the trajectory in --out (other options are read from it)")
+                   help="continue the trajectory in --out (options other than --steps are "
+                        "read from it)")
     p.add_argument("--overwrite", action="store_true", help="replace a trajectory in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_simulate)
+    p.set_defaults(func=_simulate, new_run_steps=steps)
 
 
 #: Every command: its one-line help and the function that adds its options.

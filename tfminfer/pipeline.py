@@ -333,8 +333,11 @@ class RunReport:
             if "junctions_used" in row:
                 lines.append(head + f"shape only, {row['junctions_used']} junctions balanced")
             else:
-                lines.append(head + f"rank {row['rank']}, {row['elements_used']} traction "
-                                    "elements used")
+                rank = "rank not computed" if row["rank"] is None else f"rank {row['rank']}"
+                lines.append(head + f"{rank} of {row['unknowns']} unknowns, "
+                                    f"{row['elements_used']} traction elements used, "
+                                    f"{row['undetermined_cells']} cells undetermined, "
+                                    f"{row['prior_dominated']} decided by the prior")
         return "\n".join(lines)
 
 
@@ -755,7 +758,10 @@ def _frame_summary(res, units):
     if isinstance(inf, ShapeInference):
         return row | {"rank_deficiency": inf.rank_deficiency,
                       "junctions_used": int(inf.trusted_junctions.sum())}
-    return row | {"rank": inf.rank, "elements_used": inf.system.diagnostics.get("elements_used")}
+    return row | {"rank": inf.rank, "unknowns": int(inf.system.shape[1]),
+                  "elements_used": inf.system.diagnostics.get("elements_used"),
+                  "undetermined_cells": int((~np.isfinite(inf.pressure)).sum()),
+                  "prior_dominated": int(inf.prior_dominated.sum())}
 
 
 def _frame_maps(res, maps):
