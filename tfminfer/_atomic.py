@@ -1,8 +1,13 @@
 """Atomic file writes: a reader never sees half a file, a crash never leaves one.
 
-Each writer writes into a temporary file in the destination folder, flushes it
-to disk and renames it over the destination (``os.replace`` is atomic on POSIX
-and Windows within one file system).
+Each writer writes into a hidden temporary file ``.NAME.XXXXXXXX.tmp`` in the
+destination folder, flushes it to disk and renames it over the destination
+(``os.replace`` is atomic on POSIX and Windows within one file system). The
+temporary file is opened with mode ``0o666`` so the kernel applies the
+process umask (and any default ACL) exactly as for an ordinary ``open``;
+``tempfile.mkstemp`` would make every output ``0o600``. A process killed
+between the two steps leaves its temporary file behind:
+:func:`remove_temporaries` removes those of given destinations.
 """
 
 from __future__ import annotations
@@ -11,19 +16,41 @@ import contextlib
 import io
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_json", "atomic_write_text", "atomic_savez"]
+__all__ = [
+    "atomic_savez",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "remove_temporaries",
+]
+
+_TMP_SUFFIX = ".tmp"
+
+
+def _open_temporary(path: Path) -> tuple[int, str]:
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}{_TMP_SUFFIX}"
+        try:
+            return os.open(tmp, flags, 0o666), str(tmp)
+        except FileExistsError:  # a 32-bit name collision: draw again
+            continue
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; return the path."""
+    """Write ``data`` to ``path`` atomically; return the path.
+
+    The file gets the permissions of a newly created file (``0o666`` less the
+    umask).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _open_temporary(path)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -52,3 +79,33 @@ def atomic_savez(path, **arrays) -> Path:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def remove_temporaries(folder, is_destination) -> list[Path]:
+    """Remove the temporary files a killed atomic write left in ``folder``.
+
+    Parameters
+    ----------
+    folder : path
+        Folder to clean (a missing folder holds nothing).
+    is_destination : callable
+        ``is_destination(name) -> bool`` for a destination file name; only
+        temporaries of destinations it accepts are removed, so that other
+        programs' hidden files are left alone.
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    removed = []
+    for tmp in folder.glob(f".*.*{_TMP_SUFFIX}"):
+        name, dot, token = tmp.name[1:-len(_TMP_SUFFIX)].rpartition(".")
+        if dot and len(token) == 8 and is_destination(name):
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            removed.append(tmp)
+    return removed
