@@ -351,6 +351,19 @@ def test_png_header_bomb_is_refused(tmp_path):
         read_segmentation(p)
 
 
+def test_png_named_file_in_another_format_is_refused(tmp_path):
+    """cv2 decodes by content, not name: a TIFF named .png would escape the PNG header check.
+
+    (Any format cv2 reads, up to its own 2**30 pixels; this one is above that, so before the
+    check cv2 raised cv2.error.)
+    """
+    p = tmp_path / "tiff_inside.png"
+    p.write_bytes(tiff_header(40_000, 40_000, bits=16, sample_format=1))
+    with pytest.raises(InputError, match=r"tiff_inside\.png: not a readable PNG file \(no PNG "
+                                         r"signature"):
+        read_segmentation(p)
+
+
 def test_png_that_opencv_refuses_is_an_input_error(tmp_path):
     """40 000 x 40 000 grey (1.5 GiB, within our limit) is above OpenCV's 2**30 pixels."""
     p = tmp_path / "large.png"

@@ -186,9 +186,11 @@ def read_segmentation(
     ------
     InputError
         Missing or unreadable file, unknown format or kind, a pickled file
-        without ``trust=True``, an image that is not 2-D or a 3-D stack (or
-        their grey RGB), a float image with non-integer values or an integer
-        intensity image (use :func:`tfminfer.segment.segment`), a ``_seg.npy`` without
+        without ``trust=True``, a file declaring an image larger than
+        :data:`tfminfer.io._source.MAX_ARRAY_BYTES` (checked before reading), an
+        image that is not 2-D or a 3-D stack (or their grey RGB), a float image
+        with non-integer values or an integer intensity image (use
+        :func:`tfminfer.segment.segment`), a ``_seg.npy`` without
         ``"masks"``, or an ambiguous binary image. For pyTFM masks: a stack,
         values other than 0, the outline and the borders, no outline, an
         outline that encloses nothing, borders outside the area, or borders
@@ -317,12 +319,15 @@ _PNG_SAMPLES = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
 def _read_png(p):
     raw = np.fromfile(p, dtype=np.uint8)
     header = raw[:26].tobytes()
-    if len(header) == 26 and header[:8] == b"\x89PNG\r\n\x1a\n" and header[12:16] == b"IHDR":
-        width, height, depth, colour = struct.unpack(">IIBB", header[16:26])
-        _check_declared(p, "the PNG image", (height, width, _PNG_SAMPLES.get(colour, 4)),
-                        2 if depth == 16 else 1)
+    # cv2 decodes whatever format the bytes hold; only a PNG's size is checked here first
+    if len(header) < 26 or header[:8] != b"\x89PNG\r\n\x1a\n" or header[12:16] != b"IHDR":
+        raise InputError(f"{p}: not a readable PNG file (no PNG signature and header); check "
+                         "that the file is complete and really a PNG")
+    width, height, depth, colour = struct.unpack(">IIBB", header[16:26])
+    _check_declared(p, "the PNG image", (height, width, _PNG_SAMPLES.get(colour, 4)),
+                    2 if depth == 16 else 1)
     try:
-        image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+        image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED)
     except cv2.error as exc:
         raise InputError(f"{p}: not a readable PNG file ({exc.err}); check that the file is "
                          "complete and really a PNG") from None

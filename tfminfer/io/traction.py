@@ -225,7 +225,11 @@ def read_traction(
     InputError
         Missing, unreadable or unrecognised file; a table that is not a regular
         grid; tx/ty of different shapes; no valid traction; missing or
-        conflicting units; more than one frame and no ``frame``.
+        conflicting units; more than one frame and no ``frame``. A file whose
+        used arrays declare more than :data:`tfminfer.io._source.MAX_ARRAY_BYTES`
+        (2 GiB) each or :data:`~tfminfer.io._source.MAX_FILE_BYTES` (8 GiB) in all,
+        checked before reading them; a MATLAB v7.3 file with external links,
+        external storage, virtual datasets or link/reference cycles.
 
     Warns
     -----
