@@ -146,6 +146,23 @@ def test_stress_map_is_a_cell_map_with_tractions(net, truth, field):
         tp.stress_map(net, truth.stress, component="xx")
 
 
+def test_saved_stress_maps_are_reproducible_and_take_fixed_limits(net, truth, field, tmp_path):
+    flagged = np.arange(net.n_cells) % 5 == 0
+    a = tp.save_stress_map(tmp_path / "a.png", net, truth.stress, field=field, vmin=-2, vmax=2,
+                           flagged=flagged, title="frame 0")
+    b = tp.save_stress_map(tmp_path / "b.png", net, truth.stress, field=field, vmin=-2, vmax=2,
+                           flagged=flagged, title="frame 0")
+    assert a.read_bytes() == b.read_bytes()
+    c = tp.save_stress_map(tmp_path / "c.png", net, truth.stress, field=field)
+    assert c.read_bytes() != a.read_bytes()  # other limits, nothing hatched
+
+
+@pytest.mark.parametrize("value, rounded", [(0.37, 0.2), (1.0, 1.0), (7.9, 5.0), (230.0, 200.0),
+                                            (1.5e-3, 1e-3)])
+def test_scale_arrows_have_round_lengths(value, rounded):
+    assert tp._round_value(value) == pytest.approx(rounded)
+
+
 def test_comparison_scatter_and_r2(truth):
     t = truth.pressure
     ax = tp.comparison(t, t, label="exact")

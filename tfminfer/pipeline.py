@@ -713,16 +713,25 @@ def _write_files(results, out, *, experiment, options):
     shape_only = experiment.fields[0] is None
     report = RunReport(out=out)
     maps = {name: [] for name in _MAPS}
+    # One colour scale for every frame of a movie: the 98th percentile of |sigma_n|.
+    normal = np.concatenate([stress_components(r.inference.cell_stress)[0]
+                             for r in results.frames])
+    normal = np.abs(normal[np.isfinite(normal)])
+    limit = float(np.percentile(normal, 98)) if normal.size else 1.0
     for res in results.frames:
         _frame_maps(res, maps)
         if options.figures:
             from tfminfer.plot import save_stress_map  # matplotlib: imported only when drawing
 
-            what = "from shape alone" if shape_only else "tractions (arrows)"
+            what = "from shape alone" if shape_only else "arrows: tractions"
+            flagged = getattr(res.inference, "uncertain", np.zeros(res.network.n_cells, bool))
+            flagged = flagged | getattr(res.inference, "prior_dominated", False)
+            note = ("\nhatched: cut by the field of view or decided by the prior"
+                    if flagged.any() else "")
             report.files.append(save_stress_map(
                 out / f"stress_map_{res.frame:04d}.png", res.network, res.inference.cell_stress,
-                field=res.field, title=f"frame {res.frame}: inferred normal stress "
-                                       f"[{units.label('stress')}], {what}"))
+                field=res.field, units=units, vmin=-limit, vmax=limit, flagged=flagged,
+                title=f"frame {res.frame}: inferred normal stress; {what}{note}"))
         report.frames.append(_frame_summary(res, units))
     labels = np.stack([res.extraction.labels for res in results.frames])
     report.files.append(write_label_tiff(out / "labels.tif", labels, pixel_size=options.pixel_size,

@@ -359,8 +359,13 @@ def curve(x, ys, *, ax=None, xlabel=None, ylabel=None, logy=False, logx=False, e
 
 
 def save_stress_map(path, network: CellNetwork, stress, *, field=None, component="normal",
-                    title=None, dpi=110):
+                    title=None, units=None, vmin=None, vmax=None, flagged=None, dpi=110):
     """Write :func:`stress_map` as a PNG atomically, without timestamps (byte-reproducible).
+
+    A figure for a paper or a movie: axes in the network's length unit, the colour
+    bar named with its unit, a scale arrow for the tractions, the view cropped to
+    the tissue (a traction grid larger than a colony is not drawn as a carpet),
+    and the cells in ``flagged`` hatched.
 
     Parameters
     ----------
@@ -369,18 +374,55 @@ def save_stress_map(path, network: CellNetwork, stress, *, field=None, component
     network, stress, field, component
         As in :func:`stress_map`.
     title : str, optional
+    units : tfminfer.units.Units, optional
+        Labels of the axes, colour bar and arrow (default ``network.units``).
+    vmin, vmax : float, optional
+        Colour limits; pass the same ones for every frame of a movie.
+    flagged : (C,) array_like of bool, optional
+        Cells to hatch (e.g. uncertain or prior-dominated ones).
     dpi : int
     """
     from matplotlib.figure import Figure
+    from matplotlib.quiver import Quiver
 
-    fig = Figure(figsize=(6, 6))
+    u = units or network.units
+    fig = Figure(figsize=(6.4, 5.6), layout="constrained")
     ax = fig.add_subplot()
-    stress_map(network, stress, field=field, component=component, ax=ax)
+    symbol = _COMPONENTS.get(component, (None, component))[1]
+    stress_map(network, stress, field=field, component=component, ax=ax, vmin=vmin, vmax=vmax,
+               label=f"{symbol} [{u.label('stress')}]")
+    if flagged is not None:
+        flagged = np.asarray(flagged, dtype=bool)
+        polys, owner = _polygons(network, False)
+        ax.add_collection(PolyCollection([q for q, o in zip(polys, owner, strict=True)
+                                          if flagged[o]], facecolor="none", edgecolor="0.35",
+                                         hatch="///", linewidth=0.0))
+    lo = network.vertices.min(axis=0)
+    hi = network.vertices.max(axis=0)
+    margin = 0.05 * float(np.max(hi - lo))
+    ax.set_xlim(lo[0] - margin, hi[0] + margin)
+    ax.set_ylim(hi[1] + margin, lo[1] - margin)  # y downward, as in the image
+    length = u.label("length")
+    ax.set_xlabel(f"x [{length}]")
+    ax.set_ylabel(f"y [{length}]")
+    arrows = [c for c in ax.collections if isinstance(c, Quiver)]
+    if arrows and field is not None:
+        mag = np.hypot(field.tx, field.ty)[field.mask]
+        ref = _round_value(float(np.percentile(mag, 98))) if mag.size else 0.0
+        if ref > 0:
+            ax.quiverkey(arrows[-1], 0.86, -0.12, ref, f"{ref:g} {u.label('traction')}",
+                         labelpos="E", coordinates="axes")
     if title:
-        ax.set_title(title)
+        ax.set_title(title, loc="left", fontsize=9)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def _round_value(x):
+    """``x`` rounded down to 1, 2 or 5 times a power of ten (a scale-arrow length)."""
+    power = 10.0 ** np.floor(np.log10(x))
+    return float(max(m for m in (1.0, 2.0, 5.0) if m * power <= x) * power)
 
 
 # ---- sweep tables and correlation curves (rheology) -------------------------------------------
