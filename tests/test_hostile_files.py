@@ -177,6 +177,8 @@ def test_mat73_variable_length_string_is_read(tmp_path):
     np.testing.assert_array_equal(t.ty, TY)
     with pytest.raises(InputError, match=r"'note' must be a 2-D array.*_Opaque"):
         read(p, variables={"tx": "note", "ty": "Ty"})
+    with pytest.raises(InputError, match=r"'notes' holds string, not numeric coordinates"):
+        read(p, variables={"x": "notes", "y": "notes"})
 
 
 # --------------------------------------------------------------------------------------

@@ -222,6 +222,11 @@ def _coordinate_frames(p: Path, name: str, node: Any, n: int) -> list[np.ndarray
             if len(node) == n
             else [np.asarray(node[0], dtype=float)] * n
         )
+    if not _is_numeric(node):
+        raise InputError(
+            f"{p}: {name!r} holds {getattr(node, 'kind', type(node).__name__)}, not numeric "
+            "coordinates; name the coordinate variables with variables={'x': ..., 'y': ...}."
+        )
     return [np.asarray(node, dtype=float)] * n
 
 
