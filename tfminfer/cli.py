@@ -143,8 +143,9 @@ def _inference_options(p):
                         "(0: exact tractions); auto (default): estimated from the first frame")
     p.add_argument("--subpixel", action=argparse.BooleanOptionalAction,
                    default=default("subpixel"),
-                   help="fit junctions to the traced boundaries to a fraction of a pixel "
-                        "(--no-subpixel: pixel corners)")
+                   help="fit junctions to the membranes (or the traced boundaries) to a "
+                        "fraction of a pixel (--no-subpixel: pixel corners); default: on with "
+                        "tractions, off for shape-only inference")
     p.add_argument("--outline-tolerance", type=float, default=default("outline_tolerance"),
                    help="how closely [px] colony outlines at the medium follow the cells "
                         "(default 1 px)")

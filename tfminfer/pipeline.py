@@ -130,11 +130,14 @@ class Options:
         "auto" (default) estimates it once, on the first frame, by
         cross-validation (:func:`tfminfer.point_spread.estimate_psf`) and uses
         it for every frame; the estimate is written to ``metadata.json``.
-    subpixel : bool
-        Locate junctions to a fraction of a pixel (default True): on the
-        membranes' intensity ridges when the labels were segmented from
-        boundary images, else on the traced label boundaries
-        (:func:`tfminfer.extract.extract_network`). False keeps pixel corners.
+    subpixel : bool, optional
+        Locate junctions to a fraction of a pixel: on the membranes' intensity
+        ridges when the labels were segmented from boundary images, else on
+        the traced label boundaries (:func:`tfminfer.extract.extract_network`);
+        False keeps pixel corners. None (default): on for traction-based
+        inference (validated: ``docs/validation/pipeline.md``), off for
+        shape-only inference, where fitting the label boundaries measured
+        worse (``docs/validation/shape_inference.md``).
     outline_tolerance : float, optional
         How closely [px] colony outlines at the medium follow the cells
         (default: the extraction's, 1 px; in shape-only analyses the fitted
@@ -176,7 +179,7 @@ class Options:
     outside: str = "auto"
     medium_reach: float | None = None
     psf: object = "auto"
-    subpixel: bool = True
+    subpixel: bool | None = None
     outline_tolerance: float | None = None
     area_tolerance: float = DEFAULT_AREA_TOLERANCE
     label_kind: str = "auto"
@@ -228,7 +231,8 @@ class Options:
         put(self, "area_tolerance", _checks.positive_float(self.area_tolerance,
                                                            "area_tolerance", unit="fraction"))
         _checks.choice(self.label_kind, "label_kind", SEGMENTATION_KINDS)
-        _checks.flag(self.subpixel, "subpixel")
+        if self.subpixel is not None:
+            _checks.flag(self.subpixel, "subpixel")
         _checks.flag(self.shape_prior, "shape_prior")
         if self.shape_prior and self.regularization is not None:
             raise InputError("shape_prior replaces the regularisation; set regularization=None "
@@ -545,13 +549,15 @@ def _estimate_psf(experiment, options, progress):
 
 
 def _extract(labels, options, *, image, length_unit, fit_arcs=False):
+    # Shape-only inference (fit_arcs) keeps pixel corners unless asked: see Options.subpixel.
+    subpixel = not fit_arcs if options.subpixel is None else options.subpixel
     # The boundary image, when the labels were segmented from one, places the junctions on
     # the membranes' intensity ridges (finer than the labels' pixels).
     return extract_network(labels, pixel_size=options.pixel_size,
-                           length_unit=length_unit, fit_arcs=fit_arcs,
-                           subpixel=options.subpixel, outline_tolerance=options.outline_tolerance,
+                           length_unit=length_unit, fit_arcs=fit_arcs, subpixel=subpixel,
+                           outline_tolerance=options.outline_tolerance,
                            area_tolerance=options.area_tolerance,
-                           image=image if options.subpixel else None)
+                           image=image if subpixel else None)
 
 
 def _moment_area(area, field, pixel_size):
