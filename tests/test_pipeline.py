@@ -445,3 +445,11 @@ def test_a_folder_of_other_files_is_not_an_output(physical_inputs, tmp_path):
         pipeline.run(labels=src / "labels.tif", traction=[src / f"t{k}.csv" for k in range(3)],
                      out=notes.parent, options=Options(pixel_size=px, psf=0.0))
     assert notes.read_text() == "my own file"
+
+
+def test_a_cell_larger_than_the_image_is_refused_at_once(experiment, tmp_path):
+    # --cell-diameter 1e4 (a unit slip) on a 142 px image took 15.6 GB for 67 s.
+    exp, src = experiment
+    with pytest.raises(InputError, match="larger than the image"):
+        pipeline.load_experiment(images=src / "membrane.tif", traction=None,
+                                 options=Options(pixel_size=exp.pixel_size, cell_diameter=1e4))

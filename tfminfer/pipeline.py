@@ -413,6 +413,14 @@ def _segment_stack(images, options, progress):
         raise InputError("segmenting images needs the expected cell diameter in µm "
                          "(cell_diameter / --cell-diameter)")
     raw = read_stack(images, what="boundary images")
+    # Segmentation's work arrays scale with the cell size in pixels: a cell larger than
+    # the image is a wrong unit, not a tissue (1e4 µm on a 142 px image took 15.6 GB).
+    diameter_px = options.cell_diameter / options.pixel_size
+    if diameter_px > max(raw.shape[-2:]):
+        raise InputError(
+            f"{images}: --cell-diameter {options.cell_diameter:g} µm is {diameter_px:.3g} px "
+            f"at {options.pixel_size:g} µm per pixel, larger than the image "
+            f"({raw.shape[-1]} x {raw.shape[-2]} px); give the diameter in µm")
     return raw, np.stack([segment(frame, pixel_size=options.pixel_size,
                                   cell_diameter=options.cell_diameter)
                           for frame in tqdm(raw, disable=not progress, desc="segment")])
