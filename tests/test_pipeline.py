@@ -21,7 +21,13 @@ from tests.test_traction import write_mat73
 from tfminfer import InputError, pipeline, rheology, timeseries
 from tfminfer.cli import main
 from tfminfer.demo import agreement
-from tfminfer.io import write_traction_csv, write_traction_tiff
+from tfminfer.io import (
+    read_traction,
+    write_calibrated_tiff,
+    write_traction_csv,
+    write_traction_tiff,
+)
+from tfminfer.io.tiff import tiff_pixel_size
 from tfminfer.pipeline import Options, coarsen
 from tfminfer.synthetic import experiment as ex
 from tfminfer.traction import TractionField
@@ -453,3 +459,29 @@ def test_a_cell_larger_than_the_image_is_refused_at_once(experiment, tmp_path):
     with pytest.raises(InputError, match="larger than the image"):
         pipeline.load_experiment(images=src / "membrane.tif", traction=None,
                                  options=Options(pixel_size=exp.pixel_size, cell_diameter=1e4))
+
+
+def test_a_pixel_size_contradicting_the_tiff_calibration_is_refused(physical_inputs, tmp_path):
+    # A label TIFF calibrated at 0.65 um per pixel read with --pixel-size 0.3 changed
+    # sigma_n 2.5x without a word; an ImageJ resolution of 0 raised ZeroDivisionError.
+    exp, src, fields, px = physical_inputs
+    labels = tifffile.imread(src / "labels.tif")
+    calibrated = tmp_path / "calibrated.tif"
+    write_calibrated_tiff(calibrated, labels.astype(np.uint16), pixel_size=0.65, unit="um")
+    with pytest.raises(InputError, match="calibrated at 0.65"):
+        pipeline.load_experiment(labels=calibrated, traction=None,
+                                 options=Options(pixel_size=0.3))
+    experiment = pipeline.load_experiment(labels=calibrated, traction=None,
+                                          options=Options(pixel_size=0.65))
+    assert experiment.labels.shape == labels.shape
+    zero = tmp_path / "zero.tif"
+    tifffile.imwrite(zero, labels[0].astype(np.uint16), imagej=True, resolution=(0, 0),
+                     metadata={"unit": "um"})
+    assert tiff_pixel_size(zero) is None
+    pipeline.load_experiment(labels=zero, traction=None, options=Options(pixel_size=0.3))
+    # A traction TIFF pair with that resolution is uncalibrated: it asks for its grid.
+    for part in ("tx", "ty"):
+        tifffile.imwrite(tmp_path / f"t_{part}.tif", np.ones((4, 4), np.float32), imagej=True,
+                         resolution=(0, 0), metadata={"unit": "um"})
+    with pytest.raises(InputError, match="no coordinates"):
+        read_traction(tmp_path / "t_tx.tif", pixel_size=1.0)

@@ -53,6 +53,7 @@ from tfminfer.io import (
     write_metadata,
 )
 from tfminfer.io.segmentations import KINDS as SEGMENTATION_KINDS
+from tfminfer.io.tiff import tiff_pixel_size
 from tfminfer.network import CellNetwork, Outside, cell_areas
 from tfminfer.point_spread import PsfEstimate, estimate_psf
 from tfminfer.segment import segment
@@ -83,6 +84,8 @@ CELL_DIAMETER_RANGE_UM = (1.0, 1000.0)
 MAX_ELEMENT_PER_CELL = 4.0
 #: ``metadata.json``'s ``format`` of a results folder (an --out that may be replaced).
 RESULTS_FORMAT = "tfminfer-results/1"
+#: Largest relative difference between --pixel-size and a TIFF's own calibration.
+CALIBRATION_RTOL = 0.01
 #: What ``Options.outside`` may say.
 OUTSIDE = ("auto", "medium", "unknown")
 _MAPS = ("pressure", "tension", "sigma_n", "sigma_s")
@@ -377,6 +380,7 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
     if (images is None) == (labels is None):
         raise InputError("give either images (to segment) or labels, not both or neither")
     area = raw = None
+    _check_calibration(images if images is not None else labels, options.pixel_size)
     if images is not None:
         raw, stack = _segment_stack(images, options, progress)
     else:
@@ -406,6 +410,20 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
     return Experiment(labels=stack, fields=aligned, inputs=inputs + [Path(p) for p in paths],
                       segmented=images is not None, traction_pixel_size=used,
                       coarsening_factor=factor, area=area, images=raw)
+
+
+def _check_calibration(path, pixel_size):
+    """Refuse a --pixel-size that contradicts the µm calibration stored in a TIFF."""
+    if Path(path).suffix.lower() not in (".tif", ".tiff"):
+        return
+    stated = tiff_pixel_size(path)
+    if stated is None or stated[1] != PHYSICAL.key:
+        return
+    if abs(stated[0] - pixel_size) > CALIBRATION_RTOL * stated[0]:
+        raise InputError(
+            f"{path} is calibrated at {stated[0]:.6g} µm per pixel, but the pixel size given "
+            f"is {pixel_size:.6g} µm: pass --pixel-size {stated[0]:.6g}, or recalibrate the "
+            "file (Fiji: Image > Properties) if its calibration is wrong")
 
 
 def _segment_stack(images, options, progress):

@@ -41,7 +41,8 @@ from tfminfer.io._source import (
 )
 from tfminfer.traction import _SPACING_RTOL, TractionField
 
-__all__ = ["write_calibrated_tiff", "write_label_tiff", "write_map_tiff", "write_traction_tiff"]
+__all__ = ["tiff_pixel_size", "write_calibrated_tiff", "write_label_tiff", "write_map_tiff",
+           "write_traction_tiff"]
 
 
 def write_calibrated_tiff(path, data, *, pixel_size, unit, metadata=None, imagej=True,
@@ -239,6 +240,8 @@ def _tiff_calibration(p: Path, ij: dict, res: tuple) -> dict:
     unit = _LENGTH_ALIASES.get(str(ij.get("unit", "")).lower())
     if unit not in ("um", "sim") or res[0] is None or res[1] is None:
         return {}
+    if any(float(r[0]) <= 0 or float(r[1]) <= 0 for r in res):
+        return {}  # a resolution of 0 (or 0/0) is ImageJ's "uncalibrated", not a pixel size
     hx, hy = (float(r[1]) / float(r[0]) for r in res)
     if abs(hx - hy) > _SPACING_RTOL * max(hx, hy):
         raise InputError(
@@ -289,3 +292,27 @@ def _load_tiff_channels(p: Path) -> _Source:
         path=p, format="tiff", frames=frames, length_unit=cal.get("length_unit"),
         traction_unit=cal.get("traction_unit"), files=[str(p)],
     )  # fmt: skip
+
+
+def tiff_pixel_size(path):
+    """The pixel size a TIFF's ImageJ calibration states, or None.
+
+    Returns
+    -------
+    (float, str) or None
+        ``(pixel size, length unit key)`` (``"um"`` or ``"sim"``) from the first
+        page's resolution and the ImageJ unit; None when the file states none
+        (no ImageJ unit, no resolution, or a resolution of 0).
+    """
+    p = Path(path)
+    try:
+        with tifffile.TiffFile(p) as tif:
+            ij = tif.imagej_metadata or {}
+            page = tif.pages.first
+            res = tuple(page.tags[k].value if k in page.tags else None
+                        for k in ("XResolution", "YResolution"))
+    except (OSError, ValueError, tifffile.TiffFileError):
+        return None
+    cal = _tiff_calibration(p, {k: v for k, v in ij.items() if not k.startswith("tfminfer_")},
+                            res)
+    return (cal["element_size"], cal["length_unit"]) if cal else None
