@@ -124,3 +124,11 @@ def test_writing_replaces_an_experiment_but_not_other_folders(ci, tmp_path):
     with pytest.raises(InputError, match="not tfminfer synthetic experiment"):
         ex.write_experiment(ci, results)
     assert (results / "cells.csv").read_text() == "frame,cell\n"
+
+
+def test_a_case_file_that_is_not_an_object_is_refused(tmp_path):
+    # A JSON list used to end in AttributeError: 'list' object has no attribute 'update'.
+    path = tmp_path / "case.json"
+    path.write_text("[1, 2]")
+    with pytest.raises(InputError, match="JSON object"):
+        ex.load_case(path)

@@ -194,6 +194,10 @@ def load_case(name_or_path, **overrides) -> Case:
         raw = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{source}: not valid JSON ({exc})") from None
+    if not isinstance(raw, dict):
+        raise InputError(f"{source}: a case is a JSON object of its fields "
+                         f"({sorted(f.name for f in fields(Case))}); got a "
+                         f"{type(raw).__name__}")
     raw.update(overrides)
     known = {f.name for f in fields(Case)}
     unknown = set(raw) - known
