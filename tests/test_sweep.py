@@ -115,7 +115,8 @@ def test_bad_sweeps(tmp_path):
         with pytest.raises(InputError, match="seed"):
             sw.SweepSpec(**{**SPEC, "seed": seed})
     sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv", workers=1)
-    with pytest.raises(InputError, match="different sweep"):
+    # ...and says what differs (it said only "s.json differs").
+    with pytest.raises(InputError, match=r"different sweep.*p0: \[3\.8\] there, \[3\.9\] now"):
         sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.9,)}), out=tmp_path / "s.csv")
     # a table from a tfminfer that computed the observables differently is not resumed
     import json
@@ -126,6 +127,19 @@ def test_bad_sweeps(tmp_path):
     with pytest.raises(InputError, match="other definitions of the observables"):
         sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv")
     assert np.isfinite(pd.read_csv(tmp_path / "s.csv")["q"]).all()
+    # A sibling record that is not an object (it ended in AttributeError) is no sweep of ours.
+    (tmp_path / "t.json").write_text("[1, 2]")
+    with pytest.raises(InputError, match="not a JSON object"):
+        sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "t.csv")
+
+
+def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
+    # (distributed is in the test extras.) Nothing listens on port 1: the client gives up after SCHEDULER_TIMEOUT (30 s before,
+    # then an OSError traceback).
+    monkeypatch.setattr(sw, "SCHEDULER_TIMEOUT", "1s")
+    with pytest.raises(InputError, match="cannot reach the dask scheduler"):
+        sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv",
+                     scheduler="tcp://127.0.0.1:1")
 
 
 def test_spec_defaults_and_checks_are_those_of_params():

@@ -58,6 +58,8 @@ _KEY = ("v0", "p0", "dr", "a0", "seed")
 #: under other definitions must not be mixed into it on resume. 2: correlation times
 #: within half the record, the paper's C_tt, block errors, fixed mean area.
 OBSERVABLES = 2
+#: How long to wait for a dask scheduler before saying it cannot be reached.
+SCHEDULER_TIMEOUT = "10s"
 # The model defaults of a sweep are those of a single run.
 _DEFAULT = Params()
 
@@ -343,14 +345,23 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
     spec_file = out.with_suffix(".json")
     description = {**asdict(spec), "observables": OBSERVABLES}
     if spec_file.exists():
-        old = json.loads(spec_file.read_text())
+        try:
+            old = json.loads(spec_file.read_text())
+        except ValueError:
+            old = None
+        if not isinstance(old, dict):
+            raise InputError(f"{spec_file} (the record of the sweep in {out}) is not a JSON "
+                             "object: it is not a tfminfer sweep; choose another output file")
         if old.get("observables") != OBSERVABLES:
             raise InputError(f"{out} was computed with other definitions of the observables "
                              f"(version {old.get('observables', 1)}, this tfminfer computes "
                              f"version {OBSERVABLES}); its rows cannot be resumed: choose "
                              "another output file")
-        if old != json.loads(json.dumps(description)):
-            raise InputError(f"{out} belongs to a different sweep ({spec_file} differs); "
+        now = json.loads(json.dumps(description))
+        if old != now:
+            differ = ", ".join(f"{k}: {old.get(k)!r} there, {now.get(k)!r} now"
+                               for k in sorted(set(old) | set(now)) if old.get(k) != now.get(k))
+            raise InputError(f"{out} belongs to a different sweep ({spec_file}: {differ}); "
                              "choose another output file to run a new sweep")
     atomic_write_json(spec_file, description)
     done = _read_done(out)
@@ -365,7 +376,15 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
         except ImportError:
             raise InputError("a dask scheduler needs the optional extra: "
                              "pip install 'tfminfer[dask]'") from None
-        client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+        if isinstance(scheduler, Client):
+            client = scheduler
+        else:
+            try:
+                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+            except (OSError, TimeoutError) as err:
+                raise InputError(f"cannot reach the dask scheduler at {scheduler!r} within "
+                                 f"{SCHEDULER_TIMEOUT} ({type(err).__name__}); check the "
+                                 "address and that the scheduler is running") from None
         futures = [client.submit(run_point, p, spec, pure=False) for p in todo]
         for fut in distributed_as_completed(futures):
             rows.append(fut.result())
