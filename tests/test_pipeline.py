@@ -485,3 +485,18 @@ def test_a_pixel_size_contradicting_the_tiff_calibration_is_refused(physical_inp
                          resolution=(0, 0), metadata={"unit": "um"})
     with pytest.raises(InputError, match="no coordinates"):
         read_traction(tmp_path / "t_tx.tif", pixel_size=1.0)
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
+def test_output_stacks_are_frames_with_their_interval(physical_inputs, tmp_path):
+    # Fiji read labels.tif as 3 channels (CYX) and knew no frame interval.
+    exp, src, fields, px = physical_inputs
+    pipeline.run(labels=src / "labels.tif", traction=[src / f"t{k}.csv" for k in range(3)],
+                 out=tmp_path, options=Options(pixel_size=px, psf=0.0, regularization=None,
+                                               frame_interval=30.0, figures=False))
+    for name in ("labels.tif", "sigma_n.tif"):
+        with tifffile.TiffFile(tmp_path / name) as tif:
+            meta = tif.imagej_metadata
+            assert tif.series[0].axes == "TYX", name
+            assert meta["frames"] == 3 and meta.get("channels", 1) == 1, name
+            assert meta["finterval"] == 30.0, name

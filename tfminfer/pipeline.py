@@ -767,7 +767,7 @@ def _write_files(results, out, *, experiment, options):
         report.frames.append(_frame_summary(res, units))
     labels = np.stack([res.extraction.labels for res in results.frames])
     report.files.append(write_label_tiff(out / "labels.tif", labels, pixel_size=options.pixel_size,
-                                         unit=units.key))
+                                         unit=units.key, interval=options.frame_interval))
     for name, table in (("cells", results.cells), ("edges", results.edges),
                         ("tissue", results.tissue)):
         report.files.append(write_csv(out / f"{name}.csv", table))
@@ -776,7 +776,8 @@ def _write_files(results, out, *, experiment, options):
     for name, frames in maps.items():
         report.files.append(write_map_tiff(
             out / f"{name}.tif", np.stack(frames).squeeze(), pixel_size=options.pixel_size,
-            unit=units.key, quantity=f"{name} [{units.label(quantity[name])}]"))
+            unit=units.key, quantity=f"{name} [{units.label(quantity[name])}]",
+            interval=options.frame_interval))
     parameters = options.parameters() | {
         "traction_pixel_size": experiment.traction_pixel_size,
         "coarsening_factor": experiment.coarsening_factor, "segmented": experiment.segmented}

@@ -80,7 +80,15 @@ def write_calibrated_tiff(path, data, *, pixel_size, unit, metadata=None, imagej
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def write_map_tiff(path, stack, *, pixel_size, unit, quantity) -> Path:
+def _stack_metadata(ndim, info, interval):
+    """ImageJ metadata of a (T, Y, X) stack or a (Y, X) image: frames, not channels."""
+    meta = {"axes": "TYX" if ndim == 3 else "YX", "Info": info}
+    if interval is not None and ndim == 3:
+        meta["finterval"] = float(interval)
+    return meta
+
+
+def write_map_tiff(path, stack, *, pixel_size, unit, quantity, interval=None) -> Path:
     """Write a per-cell map (one page per frame) as a float32 calibrated TIFF.
 
     Parameters
@@ -93,17 +101,20 @@ def write_map_tiff(path, stack, *, pixel_size, unit, quantity) -> Path:
     unit : {"um", "sim"}
     quantity : str
         What the map holds, with its unit (``"pressure [nN/µm]"``), written to ``Info``.
+    interval : float, optional
+        Time between frames [s], stored as ImageJ's ``finterval``.
 
     Returns
     -------
     pathlib.Path
     """
     stack = np.asarray(stack, dtype=np.float32)
-    return write_calibrated_tiff(path, stack, pixel_size=pixel_size, unit=unit, metadata={
-        "axes": "TYX" if stack.ndim == 3 else "YX", "Info": f"tfminfer per-cell map: {quantity}"})
+    return write_calibrated_tiff(path, stack, pixel_size=pixel_size, unit=unit,
+                                 metadata=_stack_metadata(
+                                     stack.ndim, f"tfminfer per-cell map: {quantity}", interval))
 
 
-def write_label_tiff(path, labels, *, pixel_size, unit) -> Path:
+def write_label_tiff(path, labels, *, pixel_size, unit, interval=None) -> Path:
     """Write label images (label = cell index + 1, 0 = no cell) as a calibrated TIFF.
 
     Parameters
@@ -115,16 +126,20 @@ def write_label_tiff(path, labels, *, pixel_size, unit) -> Path:
     pixel_size : float
         [``unit``] per pixel.
     unit : {"um", "sim"}
+    interval : float, optional
+        Time between frames [s], stored as ImageJ's ``finterval``.
 
     Returns
     -------
     pathlib.Path
+        A stack is written as frames (Fiji's T axis), not channels.
     """
-    labels = np.asarray(labels)
+    labels = np.asarray(labels).squeeze()
     dtype = np.uint16 if labels.max(initial=0) <= np.iinfo(np.uint16).max else np.uint32
     return write_calibrated_tiff(
-        path, labels.astype(dtype).squeeze(), pixel_size=pixel_size, unit=unit,
-        metadata={"Info": "tfminfer labels: label = cell + 1, 0 = no cell"},
+        path, labels.astype(dtype), pixel_size=pixel_size, unit=unit,
+        metadata=_stack_metadata(labels.ndim, "tfminfer labels: label = cell + 1, 0 = no cell",
+                                 interval),
         imagej=dtype == np.uint16, photometric="minisblack")
 
 
