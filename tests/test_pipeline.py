@@ -500,3 +500,17 @@ def test_output_stacks_are_frames_with_their_interval(physical_inputs, tmp_path)
             assert tif.series[0].axes == "TYX", name
             assert meta["frames"] == 3 and meta.get("channels", 1) == 1, name
             assert meta["finterval"] == 30.0, name
+
+
+def test_a_stack_of_boundary_masks_is_read_frame_by_frame(tmp_path):
+    # A 2-frame stack of 1-px boundary lines was taken for a label stack (cells 0 and 1,
+    # then a LinAlgError); each frame is a 3 x 3 grid of cells.
+    lines = np.zeros((2, 61, 61), dtype=np.uint8)
+    lines[:, ::20, :] = 1
+    lines[:, :, ::20] = 1
+    tifffile.imwrite(tmp_path / "boundaries.tif", lines)
+    experiment = pipeline.load_experiment(labels=tmp_path / "boundaries.tif", traction=None,
+                                          options=Options(pixel_size=1.0))
+    assert experiment.labels.shape == (2, 61, 61)
+    for frame in experiment.labels:
+        assert np.unique(frame[frame > 0]).size == 9

@@ -445,22 +445,17 @@ def _segment_stack(images, options, progress):
 
 
 def _label_stack(labels, options):
-    if Path(labels).suffix.lower() in (".tif", ".tiff"):
-        raw = read_stack(labels, what="labels")
-        # (Y, X, 3 or 4) is one colour image (an RGB skeleton), not a stack of frames.
-        colour = raw.ndim == 3 and raw.shape[-1] in (3, 4) and raw.shape[0] > 4
-        if raw.shape[0] > 1 and not colour:
-            # A label stack keeps its ids (tracking matches cells by overlap anyway).
-            if not np.issubdtype(raw.dtype, np.integer) or raw.min() < 0:
-                raise InputError(f"{labels}: a label stack must hold non-negative integers; "
-                                 f"got {raw.dtype}")
-            return raw, None
+    """The labels as a (T, Y, X) stack and the traction area (pyTFM masks), from any file
+    :func:`tfminfer.io.read_segmentation` reads: a label image or stack, an RGB or binary
+    skeleton or boundary mask (a stack of them frame by frame), a pyTFM mask."""
     seg = read_segmentation(labels, kind=options.label_kind, trust=options.trust_pickle)
-    # The file's own ids (as a label stack keeps them): cells.csv's cell_id is the input label.
+    # The file's own ids (a stack's are the same in every frame): cells.csv's cell_id is
+    # the input label.
     ids = np.concatenate([[0], seg.original_ids])
+    stack = seg.labels if seg.labels.ndim == 3 else seg.labels[None]
     if ids.max() > np.iinfo(np.uint32).max or ids.min() < 0:
-        return seg.labels[None], seg.area
-    return ids[seg.labels].astype(np.uint32)[None], seg.area
+        return stack, seg.area
+    return ids[stack].astype(np.uint32), seg.area
 
 
 def _coarsening_factor(field, grid, *, source):
