@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import tifffile
 
 from tfminfer import spv
 from tfminfer.cli import main
@@ -79,3 +80,18 @@ def test_sweep_writes_a_table_and_refuses_bad_grids(tmp_path, capsys):
     assert sorted(table.p0) == [3.7, 3.9] and (table.area == 72).all()
     assert main([*args[:4], "-3.7", *args[6:]]) == 2
     assert "p0" in capsys.readouterr().err
+
+
+def test_messages_name_the_flags_not_the_python_arguments(tmp_path, capsys):
+    # A bare traction grid without coordinates: the reader asks for grid_step=..., which
+    # the command line calls --traction-grid-step.
+    labels = np.zeros((40, 40), dtype=np.uint16)
+    labels[:, :20], labels[:, 20:] = 1, 2
+    tifffile.imwrite(tmp_path / "labels.tif", labels)
+    np.save(tmp_path / "05tx.npy", np.ones((8, 8)))
+    np.save(tmp_path / "05ty.npy", np.zeros((8, 8)))
+    code = main(["infer", "--labels", str(tmp_path / "labels.tif"), "--traction",
+                 str(tmp_path / "05tx.npy"), "--pixel-size", "1", "--out",
+                 str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--traction-grid-step" in err and "grid_step=" not in err

@@ -17,7 +17,9 @@ should not wait for it.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import warnings
 
 from tfminfer import __version__
 from tfminfer.errors import InputError
@@ -330,15 +332,37 @@ def _parser(commands=None) -> argparse.ArgumentParser:
     return parser
 
 
+#: The library's argument names in its messages, and the flags that set them.
+_FLAGS = (("grid_step=", "--traction-grid-step "), ("units=", "--traction-units "),
+          ("kind=", "--label-kind "), ("overwrite=True", "--overwrite"),
+          ("trust=True", "--trust-pickle"), ("pixel_size=", "--traction-pixel-size "))
+
+
+def _for_the_command_line(message: str) -> str:
+    """A library message with its keyword arguments named as this CLI's flags."""
+    for name, flag in _FLAGS:
+        message = re.sub(rf"(?<![\w-]){re.escape(name)}", flag, message)
+    return message
+
+
 def main(argv=None) -> int:
     """Run the command line; return the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser([a for a in argv if a in COMMANDS][:1]).parse_args(argv)
-    try:
-        return args.func(args)
-    except InputError as exc:
-        print(f"tfminfer {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+
+    def show(message, category, *_args, **_kwargs):
+        # One line per warning, without the Python source line it was raised from.
+        print(f"tfminfer {args.command}: warning: {_for_the_command_line(str(message))}",
+              file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        try:
+            return args.func(args)
+        except InputError as exc:
+            print(f"tfminfer {args.command}: error: {_for_the_command_line(str(exc))}",
+                  file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":  # pragma: no cover
