@@ -95,3 +95,15 @@ def test_messages_name_the_flags_not_the_python_arguments(tmp_path, capsys):
                  str(tmp_path / "out"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and "--traction-grid-step" in err and "grid_step=" not in err
+
+
+def test_progress_names_the_stage_of_a_single_frame(tmp_path, capsys):
+    # A one-frame run showed "infer 0/1" for the whole frame.
+    labels = np.zeros((60, 60), dtype=np.uint16)
+    labels[:, :20], labels[:, 20:40], labels[:, 40:] = 1, 2, 3
+    labels[30:, 20:40] = 4
+    tifffile.imwrite(tmp_path / "labels.tif", labels)
+    assert main(["infer", "--labels", str(tmp_path / "labels.tif"), "--pixel-size", "1",
+                 "--out", str(tmp_path / "out"), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    assert "frame 1/1: extract" in err and "frame 1/1: infer" in err

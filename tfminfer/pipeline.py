@@ -527,19 +527,32 @@ def analyse(experiment: Experiment, *, options: Options, progress=False) -> Resu
         ``tissue`` tables (units in the column names).
     """
     tracks = track_labels(experiment.labels)
+    n = len(experiment.labels)
+    estimate_psf_first = options.psf == "auto" and experiment.fields[0] is not None
+    # Stages of every frame (and the point-spread scan), so a single long frame shows progress.
+    bar = tqdm(total=2 * n + estimate_psf_first, disable=not progress, unit="step")
     estimate = None
-    if options.psf == "auto" and experiment.fields[0] is not None:
-        estimate = _estimate_psf(experiment, options, progress)
-        options = dataclasses.replace(options, psf=estimate.psf)
     frames, cells, edges, tissue = [], [], [], []
-    for k in tqdm(range(len(experiment.labels)), disable=not progress, desc="infer"):
+    for k in range(n):
+        field = experiment.fields[k]
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            res = analyse_frame(experiment.labels[k], experiment.fields[k], options=options,
-                                frame=k, tracks=tracks[k], source=f"frame {k}",
-                                area=experiment.area,
-                                image=None if experiment.images is None
-                                else experiment.images[k])
+            bar.set_description(f"frame {k + 1}/{n}: extract")
+            network, report = _extract_frame(
+                experiment.labels[k], field, options, source=f"frame {k}",
+                image=None if experiment.images is None else experiment.images[k])
+            bar.update(1)
+            if k == 0 and estimate_psf_first:
+                bar.set_description("point-spread width")
+                _check_coverage(network, field, "frame 0")
+                estimate = _estimate_psf(network, field, experiment.area, options)
+                options = dataclasses.replace(options, psf=estimate.psf)
+                bar.update(1)
+            bar.set_description(f"frame {k + 1}/{n}: infer")
+            res = _infer_frame(network, report, experiment.labels[k], field, options=options,
+                               frame=k, tracks=tracks[k], source=f"frame {k}",
+                               area=experiment.area)
+            bar.update(1)
         for w in caught:  # say which frame a warning is about
             warnings.warn(f"frame {k}: {w.message}", w.category, stacklevel=2)
         frames.append(res)
@@ -550,23 +563,19 @@ def analyse(experiment: Experiment, *, options: Options, progress=False) -> Resu
         tissue.append(export.tissue_row(res.inference, frame=k, time=None
                                         if options.frame_interval is None
                                         else k * options.frame_interval))
+    bar.close()
     return Results(frames=frames, cells=pd.concat(cells), edges=pd.concat(edges),
                    tissue=pd.DataFrame(tissue), psf=estimate)
 
 
-def _estimate_psf(experiment, options, progress):
+def _estimate_psf(network, field, area, options):
     """The point-spread width of the first frame's tractions (the same TFM settings
     blur every frame of a movie alike)."""
-    field = experiment.fields[0]
-    network, _ = _extract(experiment.labels[0], options, image=None if experiment.images
-                          is None else experiment.images[0],
-                          length_unit=units_of(field.length_unit).key)
-    _check_coverage(network, field, "frame 0")
     return estimate_psf(network, field, tension_model=options.tension_model,
                         outside=None if options.outside == "auto" else options.outside,
                         medium_reach=options.medium_reach,
-                        moment_area=_moment_area(experiment.area, field, options.pixel_size),
-                        prior=options.prior, progress=progress)
+                        moment_area=_moment_area(area, field, options.pixel_size),
+                        prior=options.prior)
 
 
 def _extract(labels, options, *, image, length_unit, fit_arcs=False):
@@ -629,14 +638,25 @@ def analyse_frame(labels, field: TractionField | None, *, options: Options, fram
     -------
     FrameResult
     """
-    unit = PHYSICAL if field is None else units_of(field.length_unit)
-    if unit.physical:
-        _check_cell_size(labels, options.pixel_size, source)
     if options.psf == "auto" and field is not None:
         raise InputError("analyse_frame needs a point-spread width: estimate it first "
                          "(tfminfer.point_spread.estimate_psf, as analyse does) or give psf")
-    network, report = _extract(labels, options, image=image, length_unit=unit.key,
-                               fit_arcs=field is None)
+    network, report = _extract_frame(labels, field, options, image=image, source=source)
+    return _infer_frame(network, report, labels, field, options=options, frame=frame,
+                        tracks=tracks, source=source, area=area)
+
+
+def _extract_frame(labels, field, options, *, image, source):
+    """The network of one frame, in the field's length unit (µm for shape-only)."""
+    unit = PHYSICAL if field is None else units_of(field.length_unit)
+    if unit.physical:
+        _check_cell_size(labels, options.pixel_size, source)
+    return _extract(labels, options, image=image, length_unit=unit.key,
+                    fit_arcs=field is None)
+
+
+def _infer_frame(network, report, labels, field, *, options, frame, tracks, source, area):
+    """Inference (traction-based, or shape-only without a field) on an extracted frame."""
     ids = (network.cell_ids if tracks is None
            else np.array([tracks.get(int(c), -1) for c in network.cell_ids]))
     if field is None:
