@@ -308,3 +308,18 @@ def test_a_save_writes_a_bounded_amount_whatever_the_run_length(tmp_path, monkey
     # One chunk (256 KiB) plus a frame and the checkpoint's state (58 kB).
     assert max(sizes) <= 2**18 + 400 * 56 + 60_000
     np.testing.assert_array_equal(spv.read_trajectory(tmp_path).steps, np.arange(61))
+
+
+def test_damaged_or_foreign_folders_are_clear_errors(tmp_path, three_per_chunk):
+    s0 = spv.init(30, P, rng=1)
+    spv.simulate(s0, P, 40, out=tmp_path, save_every=10)  # chunk [0, 10, 20], tail [30, 40]
+    tail = dict(np.load(tmp_path / "frames_tail.npz"))
+    np.savez(tmp_path / "frames_tail.npz", **{k: v[:1] for k, v in tail.items()})
+    with pytest.raises(InputError, match="frames_tail.npz lacks frames its checkpoint names"):
+        spv.read_trajectory(tmp_path)
+    np.savez(tmp_path / "checkpoint.npz", positions=s0.positions)  # an older format's
+    with pytest.raises(InputError, match="lacks 'manifest': not a checkpoint of this"):
+        spv.resume(tmp_path)
+    (tmp_path / "checkpoint.npz").unlink()
+    with pytest.raises(InputError, match="before its first save.*overwrite=True"):
+        spv.read_trajectory(tmp_path)
