@@ -107,3 +107,10 @@ def test_progress_names_the_stage_of_a_single_frame(tmp_path, capsys):
                  "--out", str(tmp_path / "out"), "--no-figures"]) == 0
     err = capsys.readouterr().err
     assert "frame 1/1: extract" in err and "frame 1/1: infer" in err
+
+
+def test_a_negative_seed_is_a_clear_error(tmp_path, capsys):
+    # It ended in a traceback from the random generator.
+    code = main(["simulate", "--seed", "-1", "--n-cells", "20", "--steps", "10", "--out",
+                 str(tmp_path / "run")])
+    assert code == 2 and "--seed must be an integer" in capsys.readouterr().err

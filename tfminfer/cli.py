@@ -37,7 +37,7 @@ def _simulate(args) -> int:
     else:
         params = spv.Params(p0=args.p0, v0=args.v0, dr=args.dr, dt=args.dt, a0=args.a0,
                             ka=args.ka, kp=args.kp, mu=args.mu)
-        state = spv.init(args.n_cells, params, rng=args.seed)
+        state = spv.init(args.n_cells, params, rng=spv.check_seed(args.seed, "--seed"))
         steps = args.new_run_steps if args.steps is None else args.steps
         state = spv.simulate(state, params, steps, out=args.out, save_every=args.save_every,
                              progress=not args.quiet, overwrite=args.overwrite)
