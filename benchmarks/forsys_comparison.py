@@ -134,10 +134,10 @@ def _best_of(repeats, fn):
 # --------------------------------------------------------------------------------------
 
 
-def _edge_records(path):
-    """The fields of every record of the dump's edges section, in order."""
+def _edge_lines(lines):
+    """``(line number, fields)`` of every record of a dump's edges section, in order."""
     inside = False
-    for line in Path(path).read_text().splitlines():
+    for k, line in enumerate(lines):
         line = line.split("//")[0]
         if re.match(r"\s*edges\b", line, re.I):
             inside = True
@@ -146,7 +146,13 @@ def _edge_records(path):
             return
         fields = line.split()
         if inside and fields and fields[0].isdigit():
-            yield fields
+            yield k, fields
+
+
+def _edge_records(path):
+    """The fields of every record of the dump's edges section, in order."""
+    for _, fields in _edge_lines(Path(path).read_text().splitlines()):
+        yield fields
 
 
 def _evolver_edges(path):
@@ -282,15 +288,9 @@ def run_forsys(path, repeats, stress_options=None, patch=None):
 def with_default_density(path, folder):
     """A copy of the dump with ``density 1`` (Surface Evolver's default) on every edge
     that has none, and how many; (None, 0) when every edge has one."""
-    lines, inside, patched = Path(path).read_text().splitlines(), False, 0
-    for k, line in enumerate(lines):
-        if re.match(r"\s*edges\b", line, re.I):
-            inside = True
-            continue
-        if inside and re.match(r"\s*(faces|facets)\b", line, re.I):
-            break
-        fields = line.split()
-        if inside and len(fields) >= 3 and fields[0].isdigit() and "density" not in fields:
+    lines, patched = Path(path).read_text().splitlines(), 0
+    for k, fields in list(_edge_lines(lines)):
+        if len(fields) >= 3 and "density" not in fields:
             lines[k] = " ".join(fields[:3] + ["density", "1"] + fields[3:])
             patched += 1
     if not patched:

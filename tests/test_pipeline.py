@@ -7,6 +7,7 @@ each supported file format. Every format must give the same answer as the CSV.
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -514,3 +515,16 @@ def test_a_stack_of_boundary_masks_is_read_frame_by_frame(tmp_path):
     assert experiment.labels.shape == (2, 61, 61)
     for frame in experiment.labels:
         assert np.unique(frame[frame > 0]).size == 9
+
+
+def test_an_output_folder_follows_the_umask(tmp_path):
+    from tfminfer._output_folder import replacing_folder
+
+    old = os.umask(0o027)
+    try:
+        with replacing_folder(tmp_path / "out", format="tfminfer-results/1",
+                              what="results") as folder:
+            (folder / "metadata.json").write_text('{"format": "tfminfer-results/1"}')
+    finally:
+        os.umask(old)
+    assert (tmp_path / "out").stat().st_mode & 0o777 == 0o750

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
-import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -52,11 +52,10 @@ def replacing_folder(out, *, format, what, legacy_keys=()):
         raise InputError(f"{out} holds files that are not tfminfer {what}; choose a new or "
                          "empty folder (an earlier output of the same kind is replaced)")
     out.parent.mkdir(parents=True, exist_ok=True)
-    fresh = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    # mkdtemp makes the folder private (0700); an output folder follows the umask.
-    fresh.chmod(0o777 & ~umask)
+    # Made with mode 0777 so that the umask applies, as for any folder (mkdtemp's are 0700),
+    # without touching the process-wide umask.
+    fresh = out.parent / f".{out.name}.{os.getpid()}.{secrets.token_hex(4)}.partial"
+    fresh.mkdir(mode=0o777)
     try:
         yield fresh
     except BaseException:

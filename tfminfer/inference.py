@@ -399,14 +399,14 @@ def _check_field(network, field):
         )
     if not field.mask.any():
         raise InputError("the traction field has no valid element (all masked or NaN)")
-    t = np.hypot(field.tx, field.ty)[field.mask]
-    typical = np.median(t[t > 0]) if (t > 0).any() else 0.0
-    if typical > 0 and t.max() > SPIKE_RATIO * typical:
-        iy, ix = np.unravel_index(np.argmax(np.where(field.mask, np.hypot(field.tx, field.ty),
-                                                     -np.inf)), field.shape)
+    magnitude = np.where(field.mask, np.hypot(field.tx, field.ty), 0.0)
+    top = magnitude.max()
+    typical = np.median(magnitude[magnitude > 0]) if top > 0 else 0.0
+    if typical > 0 and top > SPIKE_RATIO * typical:
+        iy, ix = np.unravel_index(np.argmax(magnitude), field.shape)
         raise InputError(
             f"the traction at element (x {field.x[ix]:.4g}, y {field.y[iy]:.4g}) is "
-            f"{t.max():.3g} {field.traction_unit}, {t.max() / typical:.2g} times the median "
+            f"{top:.3g} {field.traction_unit}, {top / typical:.2g} times the median "
             f"({typical:.3g}): a corrupt or mis-scaled value; mask it (NaN) or fix the file")
 
 
@@ -1036,9 +1036,10 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
     expected_null = (gauge_u is not None) + int((~determined).sum())
     resolution = determined.astype(float)
     posterior = None
-    whole = n <= DENSE_LIMIT
     if weight > 0 and uncertainty in ("auto", "exact"):
-        posterior = _posterior(system, a, prior_rows, weight, whole=whole or dense is not None)
+        # The dense decomposition already holds the posterior; large systems take blocks.
+        posterior = (_dense_posterior(dense, m) if dense is not None
+                     else _local_posterior(system, a, prior_rows, weight))
         resolution = np.where(determined, posterior[1], 0.0)
     elif weight > 0:
         # Not computed: the share from the data is unknown, not 1.
@@ -1082,7 +1083,7 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
         elif posterior is not None:
             info["stderr"] = np.where(determined, np.sqrt(np.clip(sigma2 * posterior[0], 0, None)),
                                       np.nan)
-            info["stderr_method"] = "posterior" if whole else "local posterior"
+            info["stderr_method"] = "local posterior"
         else:
             # A lower bound: the diagonal of the (regularised) normal matrix.
             diag = col_norm**2
@@ -1096,18 +1097,30 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
     return x, info
 
 
-def _posterior(system, a, prior_rows, weight, *, whole):
-    """Posterior variances (per unit noise variance) and resolution of a regularised system.
+def _dense_posterior(dense, m):
+    """Posterior variances (per unit noise variance) and resolution from the SVD of the
+    regularised system ``[A; w L]`` (:func:`_dense_analysis`; ``m`` rows of ``A``).
 
     With ``N = A'A + w^2 L'L`` the posterior covariance is ``sigma^2 N^-1``, which
-    includes the prior, so an unknown the prior alone pins has a finite error
-    of the prior's size, never 0; its resolution, ``diag(N^-1 A'A)`` in [0, 1],
-    is the share of its value that comes from the data (1: the data alone, 0:
-    the prior alone). ``whole``: from the dense inverse of ``N``; otherwise
-    from the tissue cut into blocks of about :data:`POSTERIOR_BLOCK` cells,
-    each inverted with a margin of :data:`POSTERIOR_RINGS` rings of neighbour
-    cells around it (the posterior of a block hardly depends on unknowns
-    farther away; conditioning on them makes the variances slightly low).
+    includes the prior, so an unknown the prior alone pins has a finite error of the
+    prior's size, never 0; its resolution, ``diag(N^-1 A'A)`` in [0, 1], is the share of
+    its value that comes from the data (1: the data alone, 0: the prior alone).
+    """
+    scale, op, _, sv, vt, good = dense
+    with threadpool_limits(limits=1, user_api="blas"):
+        inv = (vt[good].T / sv[good] ** 2) @ vt[good]
+        data = op[:m].T @ op[:m]
+        resolution = np.einsum("ij,ji->i", inv, data)
+    return np.diag(inv) * scale**2, np.clip(resolution, 0.0, 1.0)
+
+
+def _local_posterior(system, a, prior_rows, weight):
+    """:func:`_dense_posterior` for systems too large to decompose whole.
+
+    The tissue is cut into blocks of about :data:`POSTERIOR_BLOCK` cells, each
+    inverted with a margin of :data:`POSTERIOR_RINGS` rings of neighbour cells
+    around it: the posterior of a block hardly depends on unknowns farther away
+    (conditioning on them makes the variances slightly low).
 
     Returns
     -------
@@ -1121,9 +1134,8 @@ def _posterior(system, a, prior_rows, weight, *, whole):
     data = (op.T @ op).tocsr()
     normal = (data + weight**2 * (reg.T @ reg)).tocsr()
     n = normal.shape[0]
-    live = scale > 0
     variance, resolution = np.zeros(n), np.zeros(n)
-    for core, block in _posterior_blocks(system, live, whole):
+    for core, block in _posterior_blocks(system, scale > 0):
         nb = normal[block][:, block].toarray()
         with threadpool_limits(limits=1, user_api="blas"):
             val, vec = scipy.linalg.eigh(nb)
@@ -1135,12 +1147,8 @@ def _posterior(system, a, prior_rows, weight, *, whole):
     return variance * scale**2, np.clip(resolution, 0.0, 1.0)
 
 
-def _posterior_blocks(system, live, whole):
-    """Unknown blocks for :func:`_posterior`: ``(core mask within block, block columns)``."""
-    cols = np.flatnonzero(live)
-    if whole:
-        yield np.ones(cols.size, dtype=bool), cols
-        return
+def _posterior_blocks(system, live):
+    """Unknown blocks for :func:`_local_posterior`: ``(core mask within block, columns)``."""
     net = system.network
     owner = _column_cells(system)  # (n, 2) cells of each unknown, -1 padded
     centres = cell_centroids(net)
