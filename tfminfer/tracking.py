@@ -4,19 +4,26 @@ Consecutive label images are matched by their pixel overlap: the
 intersection-over-union (IoU) of every pair of overlapping labels is computed
 in one pass (``np.unique`` on label pairs), and the Hungarian algorithm
 (``scipy.optimize.linear_sum_assignment``) picks the one-to-one matching of
-largest total IoU. A pair below ``min_iou`` is not a match: the cell of the
-later frame starts a new track (a division, a cell entering the field of
-view, or a segmentation change) and the earlier one's track ends.
+largest total IoU among the pairs of at least ``min_iou``. A cell with no such
+partner starts a new track (a division, a cell entering the field of view, or
+a segmentation change) and the earlier one's track ends.
+
+The candidate pairs are few per cell (the IoUs of one cell's partners above
+``min_iou`` sum to at most ``1 / min_iou``), so the matching is solved on each
+connected group of candidates separately: the cost is linear in the number of
+cells, not quadratic (a dense 5 000 x 5 000 matrix would take 200 MB).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse.csgraph import connected_components
 
 from tfminfer.errors import InputError
 
-__all__ = ["match_labels", "track_labels"]
+__all__ = ["iter_tracks", "match_labels", "track_labels"]
 
 
 def _check_labels(labels, name):
@@ -65,11 +72,34 @@ def match_labels(previous, current, *, min_iou=0.3):
     row = np.searchsorted(la, pa)
     col = np.searchsorted(lb, pb)
     iou = inter / (ia[row] + ib[col] - inter)
-    cost = np.zeros((la.size, lb.size))
-    cost[row, col] = -iou
-    r, c = linear_sum_assignment(cost)
-    keep = -cost[r, c] >= min_iou
-    return np.column_stack([la[r[keep]], lb[c[keep]]]), -cost[r[keep], c[keep]]
+    keep = iou >= min_iou
+    row, col, iou = row[keep], col[keep], iou[keep]
+    # Groups of previous and current labels linked by candidate pairs (previous k is node
+    # k, current k is node la.size + k), each matched on its own.
+    n = la.size + lb.size
+    graph = sparse.coo_matrix((np.ones(row.size), (row, la.size + col)), shape=(n, n))
+    _, group = connected_components(graph, directed=False)
+    pair_group = group[row]
+    order = np.argsort(pair_group, kind="stable")
+    starts = np.flatnonzero(np.diff(pair_group[order], prepend=-1))
+    matched_r, matched_c, matched_iou = [], [], []
+    for chunk in np.split(order, starts[1:]):
+        if chunk.size == 0:
+            continue
+        rows, r_idx = np.unique(row[chunk], return_inverse=True)
+        cols, c_idx = np.unique(col[chunk], return_inverse=True)
+        cost = np.zeros((rows.size, cols.size))
+        cost[r_idx, c_idx] = -iou[chunk]
+        r, c = linear_sum_assignment(cost)
+        good = cost[r, c] < 0
+        matched_r.append(rows[r[good]])
+        matched_c.append(cols[c[good]])
+        matched_iou.append(-cost[r[good], c[good]])
+    if not matched_r:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+    r, c, v = (np.concatenate(x) for x in (matched_r, matched_c, matched_iou))
+    first = np.argsort(la[r], kind="stable")
+    return np.column_stack([la[r[first]], lb[c[first]]]), v[first]
 
 
 def track_labels(stack, *, min_iou=0.3):
@@ -92,19 +122,25 @@ def track_labels(stack, *, min_iou=0.3):
     stack = np.asarray(stack)
     if stack.ndim != 3:
         raise InputError(f"stack must be (T, Y, X) label images; got shape {stack.shape}")
-    tracks = []
+    return list(iter_tracks(stack, min_iou=min_iou))
+
+
+def iter_tracks(frames, *, min_iou=0.3):
+    """:func:`track_labels` for label images given one at a time (a movie that is not
+    held in memory): yields ``tracks[t]`` as frame ``t`` arrives, keeping only the
+    previous frame."""
+    previous = ids = None
     next_id = 0
-    for t in range(stack.shape[0]):
-        frame = _check_labels(stack[t], f"stack[{t}]")
-        labels = np.unique(frame[frame > 0])
+    for t, frame in enumerate(frames):
+        frame = _check_labels(frame, f"stack[{t}]")
         current = {}
-        if t:
-            pairs, _ = match_labels(stack[t - 1], frame, min_iou=min_iou)
+        if previous is not None:
+            pairs, _ = match_labels(previous, frame, min_iou=min_iou)
             for old, new in pairs:
-                current[int(new)] = tracks[-1][int(old)]
-        for label in labels:
+                current[int(new)] = ids[int(old)]
+        for label in np.unique(frame[frame > 0]):
             if int(label) not in current:
                 current[int(label)] = next_id
                 next_id += 1
-        tracks.append(current)
-    return tracks
+        yield current
+        previous, ids = frame, current
