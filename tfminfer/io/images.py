@@ -1,28 +1,30 @@
-"""Image and label stacks: one TIFF, one frame or a time-lapse, as a ``(T, Y, X)`` array.
+"""Image and label stacks as ``(T, Y, X)`` frames: lazily (:func:`open_stack`) or whole.
 
-The pipeline reads its boundary images and label stacks through
-:func:`read_stack`; images stay in their file's dtype and pixel grid (the
-convention of :mod:`tfminfer.grid`: pixel ``[row, col]`` centred at
-``((col + 0.5) p, (row + 0.5) p)`` for pixel size ``p``).
+:func:`open_stack` (:mod:`tfminfer.io.stacks`) opens a TIFF, OME-TIFF, folder or glob of
+single-frame files, or a microscope file as an :class:`~tfminfer.io.stacks.ImageStack` that
+reads one frame when it is indexed; :func:`read_stack` reads every frame into one array.
+Images stay in their file's dtype and pixel grid (the convention of :mod:`tfminfer.grid`:
+pixel ``[row, col]`` centred at ``((col + 0.5) p, (row + 0.5) p)`` for pixel size ``p``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from tfminfer.errors import InputError
-from tfminfer.io.tiff import _read_tiff_array
+from tfminfer.io._source import _check_declared
+from tfminfer.io.stacks import ImageStack, open_stack, resolve_calibration
 
-__all__ = ["read_stack"]
+__all__ = ["ImageStack", "open_stack", "read_stack", "resolve_calibration"]
 
 
 def read_stack(path, *, what):
-    """Read a TIFF image or stack as frames.
+    """Read every frame of an image stack into one array.
 
     Parameters
     ----------
     path : str or path-like
-        A TIFF file holding one ``(Y, X)`` image or a ``(T, Y, X)`` stack.
+        Anything :func:`open_stack` opens: a TIFF holding one ``(Y, X)`` image or a
+        ``(T, Y, X)`` stack, a folder or glob of single-frame TIFF or PNG files, ...
     what : str
         What the file is for (``"labels"``, ``"boundary images"``), named in
         error messages.
@@ -35,22 +37,16 @@ def read_stack(path, *, what):
     Raises
     ------
     InputError
-        Missing or unreadable file, an array that is not 2-D or 3-D, or a file
-        declaring more than :data:`~tfminfer.io._source.MAX_ARRAY_BYTES` per page or
+        What :func:`open_stack` refuses (a missing or unreadable file, frames that are not
+        2-D or differ in shape, a page declaring more than
+        :data:`~tfminfer.io._source.MAX_ARRAY_BYTES`), and a stack declaring more than
         :data:`~tfminfer.io._source.MAX_FILE_BYTES` in all (checked before reading).
     """
-    try:
-        data = _read_tiff_array(path)
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file ({what})") from None
-    except InputError as exc:
-        raise InputError(f"{exc} ({what})") from None
-    except Exception as exc:  # tifffile raises many types for corrupt files
-        raise InputError(f"{path}: not a readable TIFF ({what}): {exc}") from None
-    data = np.asarray(data)
-    if data.ndim == 2:
-        data = data[None]
-    if data.ndim != 3:
-        raise InputError(f"{path}: expected a 2-D image or a (T, Y, X) stack for {what}; got "
-                         f"shape {data.shape}")
-    return data
+    stack = open_stack(path, what=what)
+    whole = "the TIFF image series" if stack.source != "files" else "the image stack"
+    _check_declared(stack.path, whole, stack.shape, stack.dtype.itemsize, total=True)
+    out = np.empty(stack.shape, stack.dtype)
+    with stack:
+        for k in range(len(stack)):
+            out[k] = stack[k]
+    return out
