@@ -7,6 +7,10 @@ Readers
   tfminfer CSV), ``.npy`` pairs and pyTFM folders, ``.npz``, MATLAB v5 and v7.3,
   and TIFF maps (:mod:`tfminfer.io.traction` with :mod:`~tfminfer.io.tables`,
   :mod:`~tfminfer.io.arrays`, :mod:`~tfminfer.io.matlab`, :mod:`~tfminfer.io.tiff`);
+- :func:`read_displacements`, :func:`read_displacement_series`: substrate
+  displacement fields (:class:`~tfminfer.displacement.DisplacementField`) for
+  FTTC, from the same formats (PIVlab ``.mat``, ImageJ PIV tables, pyTFM
+  ``.npy`` pairs, TIFF) (:mod:`tfminfer.io.displacements`);
 - :func:`read_stack`: a TIFF image or time-lapse as ``(T, Y, X)`` frames
   (:mod:`tfminfer.io.images`);
 - :func:`read_segmentation`: other tools' segmentations (label images,
@@ -27,6 +31,7 @@ Writers (all atomic, no timestamps: the same inputs give the same bytes)
   parameters, units and input hashes (:mod:`tfminfer.io.metadata`).
 """
 
+from tfminfer.io.displacements import read_displacement_series, read_displacements
 from tfminfer.io.evolver import EvolverTissue, read_surface_evolver
 from tfminfer.io.images import read_stack
 from tfminfer.io.metadata import file_sha256, write_metadata
@@ -44,6 +49,8 @@ __all__ = [
     "EvolverTissue",
     "Segmentation",
     "file_sha256",
+    "read_displacement_series",
+    "read_displacements",
     "read_segmentation",
     "read_stack",
     "read_surface_evolver",

@@ -2,8 +2,12 @@
 
 A loader turns one path into a :class:`_Source`: the frames as the file has
 them (:class:`_Frame`, NaN = invalid, coordinates in the file's units) and the
-units the file declares. :mod:`tfminfer.io.traction` then converts units,
-coordinates and sign once, for every format. The unit and column-name aliases
+units the file declares. :mod:`tfminfer.io.traction` (tractions) and
+:mod:`tfminfer.io.displacements` (substrate displacements) then convert units,
+coordinates and sign once, for every format. The loaders read either vector
+quantity: a :class:`_Quantity` (:data:`TRACTION` or :data:`DISPLACEMENT`) names
+its components, their aliases in files, their units and the markers of
+component files. The unit and column-name aliases
 and the guard that turns a third-party reader's errors into
 :class:`~tfminfer.errors.InputError` live here too.
 
@@ -35,7 +39,11 @@ from tfminfer.traction import TractionField
 
 @dataclass
 class _Frame:
-    """One frame as the file has it: NaN = invalid, coordinates in file units."""
+    """One frame as the file has it: NaN = invalid, coordinates in file units.
+
+    ``tx`` and ``ty`` are the first and second component of the quantity read
+    (a traction, or a displacement ``ux``, ``uy``).
+    """
 
     tx: np.ndarray
     ty: np.ndarray
@@ -53,23 +61,10 @@ class _Source:
     format: str
     frames: list[_Frame]
     length_unit: str | None = None  # declared by the file
-    traction_unit: str | None = None
+    traction_unit: str | None = None  # the unit of the components (a length for displacements)
     files: list[str] = field(default_factory=list)
     info: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)  # become TractionWarnings
-
-
-@dataclass(frozen=True)
-class _Options:
-    format: str
-    units: str | None
-    pixel_size: float | None
-    coordinates: str | None
-    sign: float
-    variables: dict | None
-    grid_step: float | None
-    image_shape: tuple[int, int] | None
-    image_pixel_size: float | None = None
 
 
 _LENGTH_ALIASES = {
@@ -94,6 +89,71 @@ _ALIASES = {
     "ty": {"ty", "tractiony", "tfmy", "tfmty"},
     "magnitude": {"|t|", "t", "magnitude", "mag", "tmag", "|traction|", "traction", "abst"},
 }
+
+_DISPLACEMENT_ALIASES = {
+    "x": _ALIASES["x"],
+    "y": _ALIASES["y"],
+    "tx": {"ux", "u", "dx", "uoriginal", "ufiltered", "usmoothed", "displacementx", "dispx"},
+    "ty": {"uy", "v", "dy", "voriginal", "vfiltered", "vsmoothed", "displacementy", "dispy"},
+    "magnitude": {"|u|", "magnitude", "mag", "umag", "|d|", "|displacement|", "absu"},
+}
+
+
+@dataclass(frozen=True)
+class _Quantity:
+    """A vector quantity the loaders read: names, aliases, units and file-name markers."""
+
+    name: str  # "traction" or "displacement"
+    roles: tuple[str, str]  # public names of the two components (variables= keys)
+    aliases: dict  # internal role ("tx", "ty", "x", "y", "magnitude") -> normalised names
+    array_aliases: dict  # the same for named arrays (.npz, MATLAB)
+    unit_aliases: dict  # unit names of the components -> canonical unit
+    # (first, second) component markers in the names of component files; a traction
+    # marker may sit anywhere in the name (last one wins), a displacement marker ends it.
+    markers: tuple[tuple[str, str], ...]
+    markers_anywhere: bool
+
+    @property
+    def layout(self) -> str:
+        a, b = self.roles
+        return f"x y {a} {b}"
+
+_ARRAY_COORDINATES = {
+    "x": {"x", "xtfm", "xgrid", "xpos", "xtraction"},
+    "y": {"y", "ytfm", "ygrid", "ypos", "ytraction"},
+}
+
+TRACTION = _Quantity(
+    name="traction", roles=("tx", "ty"), aliases=_ALIASES,
+    array_aliases={"tx": _ALIASES["tx"], "ty": _ALIASES["ty"], **_ARRAY_COORDINATES},
+    unit_aliases=_TRACTION_ALIASES, markers=(("tx", "ty"),), markers_anywhere=True,
+)  # fmt: skip
+DISPLACEMENT = _Quantity(
+    name="displacement", roles=("ux", "uy"), aliases=_DISPLACEMENT_ALIASES,
+    array_aliases={"tx": _DISPLACEMENT_ALIASES["tx"], "ty": _DISPLACEMENT_ALIASES["ty"],
+                   "x": _ARRAY_COORDINATES["x"] | {"xpiv", "xdisplacement"},
+                   "y": _ARRAY_COORDINATES["y"] | {"ypiv", "ydisplacement"}},
+    unit_aliases=_LENGTH_ALIASES, markers=(("ux", "uy"), ("dx", "dy"), ("u", "v")),
+    markers_anywhere=False,
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Options:
+    format: str
+    units: str | None
+    pixel_size: float | None
+    coordinates: str | None
+    sign: float
+    variables: dict | None  # keys are internal roles: tx, ty (the two components), x, y
+    grid_step: float | None
+    image_shape: tuple[int, int] | None
+    image_pixel_size: float | None = None
+    quantity: _Quantity = TRACTION
+    # which of several candidate arrays (PIVlab's u_original / u_filtered) to read:
+    # a name fragment, None = prefer "filtered" when there is a choice
+    variant: str | None = None
+
 
 
 def _norm(name: str) -> str:

@@ -3,10 +3,12 @@ pairs of component files (``*tx.npy``/``*ty.npy`` as pyTFM writes them,
 ``*_tx.tif``/``*_ty.tif``).
 
 Named arrays are found by their names (``tx``, ``Tx``, ``traction_x``,
-``TFM_x``...; ``x``/``y`` as vectors or meshgrids) or by ``variables=``; a 3-D
-array holds frames along its first axis (NumPy) or last axis (MATLAB). A pair
-is found from either file's name, a folder of pairs is read in natural name
-order, one frame per pair (or per page of a stacked pair).
+``TFM_x``...; displacements ``u``/``v``, ``ux``/``uy``, PIVlab's ``u_original``
+and ``u_filtered``...; ``x``/``y`` as vectors or meshgrids) or by ``variables=``;
+a 3-D array holds frames along its first axis (NumPy) or last axis (MATLAB). A
+pair is found from either file's name (``05tx.npy``/``05ty.npy``; displacements
+``05u.npy``/``05v.npy``, ``*_ux``/``*_uy``, ``*_dx``/``*_dy``), a folder of pairs
+is read in natural name order, one frame per pair (or per page of a stacked pair).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 from tfminfer.errors import InputError
 from tfminfer.io._source import (
-    _ALIASES,
+    TRACTION,
     _check_declared,
     _check_npy,
     _Frame,
@@ -29,17 +31,12 @@ from tfminfer.io._source import (
     _norm,
     _npy_header,
     _Options,
+    _Quantity,
     _Source,
 )
 from tfminfer.io.tiff import _calibrated_frame, _read_tiff
 from tfminfer.traction import _SPACING_RTOL
 
-_ARRAY_ALIASES = {
-    "tx": _ALIASES["tx"],
-    "ty": _ALIASES["ty"],
-    "x": {"x", "xtfm", "xgrid", "xpos", "xtraction"},
-    "y": {"y", "ytfm", "ygrid", "ypos", "ytraction"},
-}
 _PAIR_EXTENSIONS = {"npy": (".npy",), "tiff": (".tif", ".tiff")}
 
 
@@ -68,7 +65,8 @@ def _load_npz(p: Path, opts: _Options) -> _Source:
     def read() -> tuple[list[_Frame], dict]:
         with open(p, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             tree = {k: _npz_member(z, k) for k in z.files}
-            return _frames_from_tree(p, tree, opts.variables, frames_last=False)
+            return _frames_from_tree(p, tree, opts.variables, frames_last=False,
+                                     quantity=opts.quantity, variant=opts.variant)
 
     frames, info = _guarded(p, "read the .npz archive", read)
     return _Source(path=p, format="npz", frames=frames, files=[str(p)], info=info)
@@ -115,8 +113,11 @@ def _materialise(v: Any) -> Any:
 
 
 def _frames_from_tree(
-    p: Path, tree: dict, variables: dict | None, *, frames_last: bool
+    p: Path, tree: dict, variables: dict | None, *, frames_last: bool,
+    quantity: _Quantity = TRACTION, variant: str | None = None,
 ) -> tuple[list[_Frame], dict]:
+    q = quantity
+    user = {"tx": q.roles[0], "ty": q.roles[1], "x": "x", "y": "y"}
     leaves = _flatten_tree(tree)
     usable = {k: v for k, v in leaves.items() if _is_numeric(v) or isinstance(v, list)}
     if variables and "magnitude" in variables:
@@ -127,26 +128,34 @@ def _frames_from_tree(
         if ref is not None:
             if not isinstance(ref, str) or ref not in leaves:
                 raise InputError(
-                    f"{p}: variables[{role!r}]={ref!r} is not a variable of the file; it holds "
-                    f"{sorted(usable)}."
+                    f"{p}: variables[{user[role]!r}]={ref!r} is not a variable of the file; it "
+                    f"holds {sorted(usable)}."
                 )
             names[role] = ref
             continue
-        hits = [k for k in usable if _norm(k.rsplit(".", 1)[-1]) in _ARRAY_ALIASES[role]]
+        hits = [k for k in usable if _norm(k.rsplit(".", 1)[-1]) in q.array_aliases[role]]
+        if len(hits) > 1 or (variant is not None and role in ("tx", "ty") and hits):
+            hits = _pick_variant(p, hits, variant, user[role])
         if len(hits) > 1:
             raise InputError(
-                f"{p}: several variables could be {role}: {hits}; name the right one with "
-                f"variables={{{role!r}: ...}}."
+                f"{p}: several variables could be {user[role]}: {hits}; name the right one "
+                f"with variables={{{user[role]!r}: ...}}."
             )
         names[role] = hits[0] if hits else None
     if names["tx"] is None or names["ty"] is None:
-        hint = ""
-        if any(k.startswith(("u_original", "u_filtered")) for k in leaves):
-            hint = " (this looks like PIVlab output, which holds displacements, not tractions)"
+        if q.name == "traction":
+            hint = ""
+            if any(k.startswith(("u_original", "u_filtered")) for k in leaves):
+                hint = (" (this looks like PIVlab output, which holds displacements, not "
+                        "tractions: read it with read_displacements)")
+            looked = "tx/ty, Tx/Ty, t_x/t_y, traction_x/_y, TFM_x/_y"
+        else:
+            hint = ""
+            looked = "u/v, ux/uy, dx/dy, u_original/v_original, u_filtered/v_filtered"
+        a, b = q.roles
         raise InputError(
-            f"{p}: found no traction variables{hint}; looked for tx/ty, Tx/Ty, t_x/t_y, "
-            f"traction_x/_y, TFM_x/_y among {sorted(usable)}. Name them with "
-            "variables={'tx': ..., 'ty': ...}."
+            f"{p}: found no {q.name} variables{hint}; looked for {looked} among "
+            f"{sorted(usable)}. Name them with variables={{'{a}': ..., '{b}': ...}}."
         )
     if (names["x"] is None) != (names["y"] is None):
         raise InputError(
@@ -182,6 +191,24 @@ def _frames_from_tree(
         else:
             frames.append(_frame_with_axes(p, tx, ty, xs[k], ys[k], names))
     return frames, {"variables": {k: v for k, v in names.items() if v is not None}}
+
+
+def _pick_variant(p: Path, hits: list[str], variant: str | None, role: str) -> list[str]:
+    """The candidates whose name holds ``variant`` (default: "filtered" if any does)."""
+    def holds(name: str, fragment: str) -> bool:
+        return fragment in _norm(name.rsplit(".", 1)[-1])
+
+    if variant is None:
+        chosen = [h for h in hits if holds(h, "filtered")]
+        return chosen or hits
+    chosen = [h for h in hits if holds(h, _norm(variant))]
+    if not chosen:
+        raise InputError(
+            f"{p}: variant={variant!r} matches none of the variables that could be {role}: "
+            f"{hits}; pass one of their suffixes (e.g. 'filtered', 'original'), or name the "
+            f"variable with variables={{{role!r}: ...}}."
+        )
+    return chosen
 
 
 def _frame_arrays(p: Path, name: str, node: Any, frames_last: bool) -> list[np.ndarray]:
@@ -295,22 +322,45 @@ def _frame_with_axes(
 # Pairs of component files: *tx.npy/*ty.npy (pyTFM) and *_tx.tif/*_ty.tif
 # --------------------------------------------------------------------------------------
 
-_COMPONENT = re.compile(r"t([xy])", re.IGNORECASE)
+def _marker(stem: str, q: _Quantity) -> tuple[int, int, int, str] | None:
+    """(start, end, component 0/1, partner marker) of the component marker in ``stem``.
+
+    A traction marker (``tx``/``ty``) is the last one anywhere in the name; a
+    displacement marker (``ux``/``uy``, ``dx``/``dy``, ``u``/``v``) ends the name.
+    The partner keeps the marker's case.
+    """
+    low = stem.lower()
+    best = None
+    for pair in q.markers:
+        for comp, mark in enumerate(pair):
+            if q.markers_anywhere:
+                start = low.rfind(mark)
+            else:
+                start = len(low) - len(mark) if low.endswith(mark) else -1
+            if start >= 0 and (best is None or start > best[0]):
+                best = (start, start + len(mark), comp, pair[1 - comp])
+    if best is None:
+        return None
+    start, end, comp, other = best
+    if stem[start:end].isupper():
+        other = other.upper()
+    elif stem[start:end][:1].isupper():
+        other = other[:1].upper() + other[1:]
+    return start, end, comp, other
 
 
-def _pair_partner(p: Path) -> tuple[Path, Path] | None:
-    """(tx file, ty file) if the name has a tx/ty marker and the partner exists."""
+def _pair_partner(p: Path, q: _Quantity = TRACTION) -> tuple[Path, Path] | None:
+    """(first, second component file) if the name has a component marker and the partner
+    exists."""
     stem = p.name[: len(p.name) - len(p.suffix)]
-    hits = list(_COMPONENT.finditer(stem))
-    if not hits:
+    m = _marker(stem, q)
+    if m is None:
         return None
-    m = hits[-1]
-    comp = m.group(1)
-    other = {"x": "y", "y": "x", "X": "Y", "Y": "X"}[comp]
-    partner = p.with_name(stem[: m.start(1)] + other + stem[m.end(1) :] + p.suffix)
-    if not partner.is_file():
+    start, end, comp, other = m
+    partner = p.with_name(stem[:start] + other + stem[end:] + p.suffix)
+    if not partner.is_file() or partner == p:
         return None
-    return (p, partner) if comp in "xX" else (partner, p)
+    return (p, partner) if comp == 0 else (partner, p)
 
 
 def _natural_key(s: str) -> list:
@@ -318,32 +368,37 @@ def _natural_key(s: str) -> list:
 
 
 def _load_pair_folder(d: Path, fmt: str, opts: _Options) -> _Source:
+    q = opts.quantity
     families = ("npy", "tiff") if fmt == "auto" else (fmt,)
     found: dict[str, list[tuple[Path, Path]]] = {}
     for fam in families:
         pairs = []
         for f in sorted(d.iterdir(), key=lambda q: _natural_key(q.name)):
             stem = f.name[: len(f.name) - len(f.suffix)]
-            if f.suffix.lower() in _PAIR_EXTENSIONS[fam] and stem.lower().endswith("tx"):
-                pair = _pair_partner(f)
+            m = _marker(stem, q)
+            first = m is not None and m[2] == 0 and (not q.markers_anywhere or m[1] == len(stem))
+            if f.suffix.lower() in _PAIR_EXTENSIONS[fam] and first:
+                pair = _pair_partner(f, q)
                 if pair is not None:
                     pairs.append(pair)
         if pairs:
             found[fam] = pairs
     if not found:
+        a, b = q.markers[0]
+        pyt = "" if q.name == "traction" else ", *u.npy/*v.npy"
         raise InputError(
-            f"{d}: the folder holds no *tx.npy/*ty.npy (pyTFM) or *_tx.tif/*_ty.tif pairs; "
-            "pass a file instead, or check the folder."
+            f"{d}: the folder holds no *{a}.npy/*{b}.npy (pyTFM{pyt}) or *_{a}.tif/*_{b}.tif "
+            "pairs; pass a file instead, or check the folder."
         )
     if len(found) > 1:
         raise InputError(
             f"{d}: the folder holds both .npy and .tif component pairs; pass format='npy' or "
-            "format='tiff', or the tx file itself."
+            f"format='tiff', or the {q.roles[0]} file itself."
         )
     if opts.variables is not None:
         raise InputError(f"{d}: variables= does not apply to component pairs; drop it.")
     fam, pairs = next(iter(found.items()))
-    sources = [_load_pair(tx, fam, pair=(tx, ty)) for tx, ty in pairs]
+    sources = [_load_pair(tx, fam, pair=(tx, ty), q=q) for tx, ty in pairs]
     frames = [fr for s in sources for fr in s.frames]
     units = {(s.length_unit, s.traction_unit) for s in sources}
     if len(units) > 1:
@@ -356,18 +411,26 @@ def _load_pair_folder(d: Path, fmt: str, opts: _Options) -> _Source:
     return _Source(path=d, format=fam, frames=frames, length_unit=lu, traction_unit=tu, files=files)
 
 
-def _load_pair(p: Path, fam: str, pair: tuple[Path, Path] | None = None) -> _Source:
-    pair = pair or _pair_partner(p)
+def _load_pair(
+    p: Path, fam: str, pair: tuple[Path, Path] | None = None, q: _Quantity = TRACTION
+) -> _Source:
+    pair = pair or _pair_partner(p, q)
     if pair is None:
+        if q.name == "traction":
+            names = "05tx.npy + 05ty.npy or map_tx.tif + map_ty.tif"
+            rule = "the name must contain tx or ty"
+        else:
+            names = "05u.npy + 05v.npy or map_ux.tif + map_uy.tif"
+            rule = "the name must end with u/v, ux/uy or dx/dy"
         raise InputError(
-            f"{p}: a single component file; expected a pair such as 05tx.npy + 05ty.npy or "
-            "map_tx.tif + map_ty.tif next to each other (the name must contain tx or ty)"
+            f"{p}: a single component file; expected a pair such as {names} next to each "
+            f"other ({rule})"
             + (", or one two-channel TIFF" if fam == "tiff" else "")
             + "."
         )
     txp, typ = pair
     stem = txp.name[: len(txp.name) - len(txp.suffix)]
-    label = stem[: [m.start() for m in _COMPONENT.finditer(stem)][-1]].rstrip("_-. ")
+    label = stem[: _marker(stem, q)[0]].rstrip("_-. ")
     if fam == "npy":
         tx = _guarded(txp, "read the .npy file", lambda: _read_npy(txp))
         ty = _guarded(typ, "read the .npy file", lambda: _read_npy(typ))

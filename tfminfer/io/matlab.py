@@ -4,7 +4,8 @@ Both decode to one tree of numeric arrays, lists (cell arrays, in MATLAB's
 linear order) and dicts (structs, fields as ``"S.Tx"``), in MATLAB's own
 index order (v7.3 arrays are transposed back); the traction frames are then
 found in the tree as for ``.npz`` archives (:func:`tfminfer.io.arrays._frames_from_tree`),
-3-D arrays holding frames along their last axis.
+3-D arrays holding frames along their last axis. The same tree gives
+displacements (PIVlab's ``x``, ``y``, ``u_original``/``u_filtered`` cell arrays).
 
 Numeric variables are only declared in the tree (:class:`~tfminfer.io.arrays._LazyArray`)
 and read once chosen, after their declared sizes are checked against
@@ -49,14 +50,16 @@ def _load_mat(p: Path, opts: _Options) -> _Source:
             tree = _guarded(p, "read the MATLAB v7.3 (HDF5) file", lambda: _Mat73(p, f).tree())
             frames, info = _guarded(
                 p, "read the MATLAB v7.3 (HDF5) file",
-                lambda: _frames_from_tree(p, tree, opts.variables, frames_last=True),
+                lambda: _frames_from_tree(p, tree, opts.variables, frames_last=True,
+                                         quantity=opts.quantity, variant=opts.variant),
             )  # fmt: skip
         fmt = "mat-v7.3"
     else:
         tree = _guarded(p, "read the MATLAB file", lambda: _read_mat5(p))
         frames, info = _guarded(
             p, "read the MATLAB file",
-            lambda: _frames_from_tree(p, tree, opts.variables, frames_last=True),
+            lambda: _frames_from_tree(p, tree, opts.variables, frames_last=True,
+                                         quantity=opts.quantity, variant=opts.variant),
         )  # fmt: skip
         fmt = "mat-v5"
     return _Source(path=p, format=fmt, frames=frames, files=[str(p)], info=info)

@@ -1,7 +1,8 @@
 """Text tables: traction tables in, traction and result tables out.
 
 A traction table has one row per grid element, ``x y tx ty [|t|]`` (PIVlab and
-ImageJ exports, tfminfer's own CSV): comma-, semicolon-, tab- or
+ImageJ exports, tfminfer's own CSV), a displacement table ``x y ux uy [|u|]``
+(ImageJ PIV, the ImageJ FTTC plugin's input): comma-, semicolon-, tab- or
 whitespace-separated, with or without a header, with or without units in the
 column names (``tx_kPa``, ``x [px]``), decimal commas allowed, rows in any
 order and missing elements as ``nan`` or absent rows. :func:`_load_table`
@@ -26,7 +27,6 @@ import numpy as np
 from tfminfer._atomic import atomic_write_text
 from tfminfer.errors import InputError
 from tfminfer.io._source import (
-    _ALIASES,
     _LENGTH_ALIASES,
     _TRACTION_ALIASES,
     _check_field,
@@ -34,6 +34,7 @@ from tfminfer.io._source import (
     _guarded,
     _norm,
     _Options,
+    _Quantity,
     _Source,
 )
 from tfminfer.traction import _SPACING_RTOL, TractionField
@@ -78,16 +79,17 @@ def _is_number(tok: str, decimal_comma: bool) -> bool:
 
 def _load_table(p: Path, opts: _Options) -> _Source:
     raw = _guarded(p, "read", p.read_bytes)
+    q = opts.quantity
     if b"\x00" in raw[:4096]:
         raise InputError(
-            f"{p}: is a binary file, not a text table of x y tx ty; pass the right format= "
+            f"{p}: is a binary file, not a text table of {q.layout}; pass the right format= "
             "or the right file."
         )
     text = raw.decode("utf-8-sig", errors="replace")
     lines = [ln.strip() for ln in text.splitlines()]
     lines = [ln for ln in lines if ln and not ln.startswith(("#", "%", "//"))]
     if not lines:
-        raise InputError(f"{p}: the table is empty; expected rows of x y tx ty [|t|].")
+        raise InputError(f"{p}: the table is empty; expected rows of {q.layout} [magnitude].")
     sample = lines[-1]
     delim = next((d for d in (";", "\t", ",") if d in sample), None)
     decimal_comma = delim != "," and "," in sample
@@ -117,14 +119,14 @@ def _load_table(p: Path, opts: _Options) -> _Source:
         except ValueError as err:
             raise InputError(
                 f"{p}: data row {i + 1} ({line[:60]!r}) holds a value that is not a number; "
-                "expected numeric columns x y tx ty [|t|]."
+                f"expected numeric columns {q.layout} [magnitude]."
             ) from err
     if header is not None and len(header) != ncol:
         raise InputError(
             f"{p}: the header has {len(header)} names ({header}) but the rows have {ncol} "
             "columns; fix the header."
         )
-    cols, length_unit, traction_unit = _table_columns(p, header, ncol, opts.variables)
+    cols, length_unit, traction_unit = _table_columns(p, header, ncol, opts.variables, q)
     xs, ys = data[:, cols["x"]], data[:, cols["y"]]
     txs, tys = data[:, cols["tx"]], data[:, cols["ty"]]
     notes = []
@@ -136,9 +138,9 @@ def _load_table(p: Path, opts: _Options) -> _Source:
         if ok.any() and not np.allclose(mag[ok], hyp[ok], rtol=1e-3, atol=1e-6 * scale):
             notes.append(
                 f"{p}: the magnitude column (column {cols['magnitude']}) differs from "
-                "hypot(tx, ty) by up to "
-                f"{np.max(np.abs(mag[ok] - hyp[ok])):.3g}; the columns may not be x y tx ty "
-                "|t| - check them, or name them with variables=."
+                f"hypot({', '.join(q.roles)}) by up to "
+                f"{np.max(np.abs(mag[ok] - hyp[ok])):.3g}; the columns may not be {q.layout} "
+                "magnitude - check them, or name them with variables=."
             )
     frame = _grid_from_points(p, xs, ys, txs, tys)
     info = {"columns": {k: (header[v] if header else v) for k, v in cols.items()}}
@@ -160,15 +162,17 @@ def _merge_bracket_tokens(tokens: list[str]) -> list[str]:
 
 
 def _table_columns(
-    p: Path, header: list[str] | None, ncol: int, variables: dict | None
+    p: Path, header: list[str] | None, ncol: int, variables: dict | None, q: _Quantity
 ) -> tuple[dict[str, int], str | None, str | None]:
+    names = {"tx": q.roles[0], "ty": q.roles[1]}  # internal role -> the user's name
     cols: dict[str, int] = {}
     units: dict[str, str | None] = {}
     for role, ref in (variables or {}).items():
         if isinstance(ref, (int, np.integer)) and not isinstance(ref, bool):
             if not 0 <= ref < ncol:
                 raise InputError(
-                    f"{p}: variables[{role!r}]={ref} is not a column number; the table has "
+                    f"{p}: variables[{names.get(role, role)!r}]={ref} is not a column number; "
+                    "the table has "
                     f"{ncol} columns (0..{ncol - 1})."
                 )
             cols[role] = int(ref)
@@ -178,14 +182,16 @@ def _table_columns(
             hits = hits or [i for i, h in enumerate(header) if h.lower() == ref.lower()]
             if len(hits) != 1:
                 raise InputError(
-                    f"{p}: variables[{role!r}]={ref!r} does not name one column of the header "
+                    f"{p}: variables[{names.get(role, role)!r}]={ref!r} does not name one "
+                    "column of the header "
                     f"{header}; use a header name or a 0-based column number."
                 )
             cols[role] = hits[0]
             units[role] = _split_unit(header[hits[0]])[1]
         else:
             raise InputError(
-                f"{p}: variables[{role!r}]={ref!r}: expected a 0-based column number"
+                f"{p}: variables[{names.get(role, role)!r}]={ref!r}: expected a 0-based column "
+                "number"
                 + (" or a header name" if header is not None else " (the table has no header)")
                 + "."
             )
@@ -194,39 +200,48 @@ def _table_columns(
             if i in cols.values():
                 continue
             base, unit = _split_unit(name)
-            role = next((r for r, al in _ALIASES.items() if _norm(base) in al), None)
+            role = next((r for r, al in q.aliases.items() if _norm(base) in al), None)
             if role is None or role in cols:
                 if role is not None and role != "magnitude":
+                    user = names.get(role, role)
                     raise InputError(
                         f"{p}: columns {header[cols[role]]!r} and {name!r} both look like "
-                        f"{role}; name the right one with variables={{{role!r}: ...}}."
+                        f"{user}; name the right one with variables={{{user!r}: ...}}."
                     )
                 continue
             cols[role] = i
             units[role] = unit
     elif not variables:
         if ncol not in (4, 5):
+            a, b = q.roles
             raise InputError(
-                f"{p}: a table without header must have 4 or 5 columns (x y tx ty [|t|]), got "
-                f"{ncol}; add a header or pass variables={{'x': 0, 'y': 1, 'tx': 2, 'ty': 3}}."
+                f"{p}: a table without header must have 4 or 5 columns ({q.layout} "
+                f"[magnitude]), got {ncol}; add a header or pass "
+                f"variables={{'x': 0, 'y': 1, '{a}': 2, '{b}': 3}}."
             )
         cols = {"x": 0, "y": 1, "tx": 2, "ty": 3}
         if ncol == 5:
             cols["magnitude"] = 4
-    missing = [r for r in ("x", "y", "tx", "ty") if r not in cols]
+    missing = [names.get(r, r) for r in ("x", "y", "tx", "ty") if r not in cols]
     if missing:
+        a, b = q.roles
         raise InputError(
             f"{p}: found no column for {missing} in the header {header}; expected names like "
-            "x, y, tx, ty (optionally with units, e.g. x_um, tx [Pa]) or pass variables= "
-            "with the column names or numbers."
+            f"x, y, {a}, {b} (optionally with units, e.g. x_um, {a} [{_example_unit(q)}]) or "
+            "pass variables= with the column names or numbers."
         )
-    length_unit = _agreed_unit(p, units, ("x", "y"), _LENGTH_ALIASES, "coordinate")
-    traction_unit = _agreed_unit(p, units, ("tx", "ty"), _TRACTION_ALIASES, "traction")
+    length_unit = _agreed_unit(p, units, ("x", "y"), _LENGTH_ALIASES, "coordinate", names)
+    traction_unit = _agreed_unit(p, units, ("tx", "ty"), q.unit_aliases, q.name, names)
     return cols, length_unit, traction_unit
 
 
+def _example_unit(q: _Quantity) -> str:
+    return "Pa" if q.name == "traction" else "px"
+
+
 def _agreed_unit(
-    p: Path, units: dict[str, str | None], roles: tuple[str, str], aliases: dict, what: str
+    p: Path, units: dict[str, str | None], roles: tuple[str, str], aliases: dict, what: str,
+    names: dict,
 ) -> str | None:
     found = {}
     for role in roles:
@@ -236,15 +251,17 @@ def _agreed_unit(
         canon = aliases.get(u.lower())
         if canon is None:
             raise InputError(
-                f"{p}: the {role} column declares unit {u!r}, which is not a known {what} unit "
+                f"{p}: the {names.get(role, role)} column declares unit {u!r}, which is not a "
+                f"known {what} unit "
                 f"({', '.join(sorted(set(aliases.values())))}); fix the header or pass variables= "
                 "with column numbers and units= / coordinates= explicitly."
             )
         found[role] = canon
     if len(set(found.values())) > 1:
+        named = {names.get(r, r): u for r, u in found.items()}
         raise InputError(
-            f"{p}: the {roles[0]} and {roles[1]} columns declare different units {found}; "
-            "fix the header."
+            f"{p}: the {names.get(roles[0], roles[0])} and {names.get(roles[1], roles[1])} "
+            f"columns declare different units {named}; fix the header."
         )
     return next(iter(found.values()), None)
 

@@ -33,10 +33,12 @@ from tfminfer.errors import InputError
 from tfminfer.io._source import (
     _LENGTH_ALIASES,
     _TRACTION_ALIASES,
+    TRACTION,
     _check_declared,
     _check_field,
     _Frame,
     _guarded,
+    _Quantity,
     _Source,
 )
 from tfminfer.traction import _SPACING_RTOL, TractionField
@@ -279,7 +281,7 @@ def _calibrated_frame(tx: np.ndarray, ty: np.ndarray, cal: dict, label: str | No
     return _Frame(tx, ty, cal["x0"] + h * np.arange(nx), cal["y0"] + h * np.arange(ny), h, label)
 
 
-def _load_tiff_channels(p: Path) -> _Source:
+def _load_tiff_channels(p: Path, q: _Quantity = TRACTION) -> _Source:
     data, cal = _guarded(p, "read the TIFF file", lambda: _read_tiff(p))
     a = np.asarray(data)
     axes = cal.pop("axes")
@@ -291,10 +293,11 @@ def _load_tiff_channels(p: Path) -> _Source:
     if ch is None and a.ndim == 4:
         ch = 1 if a.shape[1] == 2 else 3 if a.shape[3] == 2 else None
     if ch is None:
+        c1, c2 = q.roles
         raise InputError(
-            f"{p}: expected a two-channel TIFF (tx, ty) with the channel axis first or last, "
-            f"got shape {a.shape} (axes {axes!r}); for one map per component name the files "
-            "*_tx.tif and *_ty.tif."
+            f"{p}: expected a two-channel TIFF ({c1}, {c2}) with the channel axis first or "
+            f"last, got shape {a.shape} (axes {axes!r}); for one map per component name the "
+            f"files *_{c1}.tif and *_{c2}.tif."
         )
     a = np.moveaxis(a.astype(float), ch, 0)
     ny, nx = a.shape[-2:]

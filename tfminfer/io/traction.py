@@ -445,7 +445,6 @@ def _build(src: _Source, k: int, opts: _Options) -> TractionField:
             f"{where}: frame {k} has no valid traction (every value is NaN or missing); "
             "check the variables/columns read, or pick another frame."
         )
-    ny, nx = tx.shape
     meta: dict[str, Any] = {
         "source": str(where),
         "format": src.format,
@@ -463,33 +462,7 @@ def _build(src: _Source, k: int, opts: _Options) -> TractionField:
     if src.files:
         meta["files"] = list(src.files)
     meta.update(src.info)
-    if fr.x is None:
-        step = opts.grid_step
-        if opts.image_shape is not None:
-            step = float(np.mean(np.array(opts.image_shape) / np.array([ny, nx])))
-        if step is None:
-            raise InputError(
-                f"{where}: the grid has no coordinates; pass grid_step=<{c_unit} between grid "
-                "points> (1 if each array element is one pixel of size pixel_size), or "
-                "image_shape=(H, W) of the source image for pyTFM-style grids."
-            )
-        x, y = Grid((0.0, 0.0), step, (ny, nx)).centres()
-        h = step
-        meta["grid_step"] = step
-        meta["grid_rule"] = "element (iy, ix) centred at ((ix+0.5)*grid_step, (iy+0.5)*grid_step)"
-    else:
-        if opts.grid_step is not None or opts.image_shape is not None:
-            raise InputError(
-                f"{where}: the file carries its own coordinates; drop grid_step/image_shape "
-                "(they apply only to bare grids without coordinates)."
-            )
-        x, y = fr.x, fr.y
-        h = fr.element_size
-        if h is None:
-            raise InputError(
-                f"{where}: the grid has a single element, so its size cannot be inferred "
-                "from the coordinates; such a field cannot be read."
-            )
+    x, y, h = _frame_grid(src, fr, opts, c_unit, meta)
     scale = pixel_size if c_unit == "px" else 1.0
     length_unit = "sim" if c_unit == "sim" else "um"
     try:
@@ -506,6 +479,38 @@ def _build(src: _Source, k: int, opts: _Options) -> TractionField:
         )
     except InputError as err:
         raise InputError(f"{where}: {err}") from err
+
+
+def _frame_grid(src: _Source, fr, opts: _Options, c_unit: str, meta: dict):
+    """(x, y, h) of a frame's grid in the file's coordinate unit; bare grids get theirs
+    from ``grid_step`` or ``image_shape`` (recorded in ``meta``)."""
+    where = src.path
+    ny, nx = np.shape(fr.tx)
+    if fr.x is None:
+        step = opts.grid_step
+        if opts.image_shape is not None:
+            step = float(np.mean(np.array(opts.image_shape) / np.array([ny, nx])))
+        if step is None:
+            raise InputError(
+                f"{where}: the grid has no coordinates; pass grid_step=<{c_unit} between grid "
+                "points> (1 if each array element is one pixel of size pixel_size), or "
+                "image_shape=(H, W) of the source image for pyTFM-style grids."
+            )
+        x, y = Grid((0.0, 0.0), step, (ny, nx)).centres()
+        meta["grid_step"] = step
+        meta["grid_rule"] = "element (iy, ix) centred at ((ix+0.5)*grid_step, (iy+0.5)*grid_step)"
+        return x, y, step
+    if opts.grid_step is not None or opts.image_shape is not None:
+        raise InputError(
+            f"{where}: the file carries its own coordinates; drop grid_step/image_shape "
+            "(they apply only to bare grids without coordinates)."
+        )
+    if fr.element_size is None:
+        raise InputError(
+            f"{where}: the grid has a single element, so its size cannot be inferred "
+            "from the coordinates; such a field cannot be read."
+        )
+    return fr.x, fr.y, fr.element_size
 
 
 # --------------------------------------------------------------------------------------
@@ -529,11 +534,12 @@ def _load(path: str | os.PathLike, opts: _Options) -> _Source:
         if fmt not in ("auto", "npy", "tiff"):
             raise InputError(
                 f"{p}: is a folder; format={fmt!r} needs a file. Folders are read as "
-                "*tx.npy/*ty.npy (pyTFM) or *_tx.tif/*_ty.tif pairs."
+                "pairs of component files (pyTFM's *tx.npy/*ty.npy, *u.npy/*v.npy; "
+                "*_tx.tif/*_ty.tif)."
             )
         return _load_pair_folder(p, fmt, opts)
     if fmt == "auto":
-        fmt = _EXTENSIONS.get(p.suffix.lower()) or _sniff(p)
+        fmt = _EXTENSIONS.get(p.suffix.lower()) or _sniff(p, opts)
     if opts.variables is not None and fmt in ("npy", "tiff"):
         raise InputError(
             f"{p}: variables= does not apply to {fmt} files (they hold unnamed arrays); drop it."
@@ -544,15 +550,17 @@ def _load(path: str | os.PathLike, opts: _Options) -> _Source:
         return _load_npz(p, opts)
     if fmt == "mat":
         return _load_mat(p, opts)
+    q = opts.quantity
     if fmt == "npy":
-        return _load_pair(p, "npy")
-    if _pair_partner(p) is not None:
-        return _load_pair(p, "tiff")
-    return _load_tiff_channels(p)
+        return _load_pair(p, "npy", q=q)
+    if _pair_partner(p, q) is not None:
+        return _load_pair(p, "tiff", q=q)
+    return _load_tiff_channels(p, q)
 
 
-def _sniff(p: Path) -> str:
+def _sniff(p: Path, opts: _Options) -> str:
     head = _guarded(p, "read", lambda: _read_head(p))
+    what = opts.quantity.name
     if head.startswith(b"\x93NUMPY"):
         return "npy"
     if head.startswith(b"PK"):
@@ -564,7 +572,7 @@ def _sniff(p: Path) -> str:
     if b"\x00" not in head[:512]:
         return "table"
     raise InputError(
-        f"{p}: unknown traction file format (extension {p.suffix!r}); supported: text "
+        f"{p}: unknown {what} file format (extension {p.suffix!r}); supported: text "
         "tables (.csv/.txt/.tsv/.dat), .npy pairs and pyTFM folders, .npz, MATLAB .mat "
         "(v5, v7.3), TIFF (.tif/.tiff). Pass format= one of "
         f"{', '.join(map(repr, FORMATS))} if the extension is misleading."

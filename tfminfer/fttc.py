@@ -1,0 +1,510 @@
+"""Fourier-transform traction cytometry (FTTC): substrate displacements to tractions.
+
+A cell layer on an elastic gel displaces the gel's surface by
+``u = G * t``, the convolution of the traction ``t`` it exerts ON the substrate
+with the gel's surface Green's function ``G``. In Fourier space the convolution
+is a 2 x 2 matrix per wave vector ``k`` and is inverted mode by mode with
+zeroth-order Tikhonov regularisation (Sabass et al., Biophys J 2008)::
+
+    t(k) = (G(k)^T G(k) + lambda^2 I)^-1 G(k)^T u(k)
+
+For a gel of Young's modulus E and Poisson ratio nu, with ``P_par = k k^T / k^2``
+and ``P_perp = I - P_par``, ``G = g_par P_par + g_perp P_perp`` with
+
+* infinite half-space (Boussinesq; Butler et al., Am J Physiol 2002):
+  ``g_perp = 2 (1 + nu) / (E k)``, ``g_par = (1 - nu) g_perp``, i.e.
+  ``G = 2 (1 + nu) / (E k^3) [[k^2 - nu kx^2, -nu kx ky], [-nu kx ky, k^2 - nu ky^2]]``;
+* a gel of thickness H bonded to a rigid base (del Álamo et al., PNAS 2007;
+  Trepat et al., Nat Phys 2009, as pyTFM's ``finite_thickness`` mode):
+  ``g_perp = 2 (1 + nu) tanh(kH) / (E k)``, ``g_par = 2 (1 + nu)(1 - nu) / (E k gamma)``,
+  ``gamma = [(3 - 4 nu) + ((1 - 2 nu)^2 + (kH)^2) / cosh^2(kH)] /
+  [(3 - 4 nu) tanh(kH) + kH / cosh^2(kH)]``, which tends to the half-space for
+  ``kH -> inf`` and to ``G = H / mu`` (a sheared thin layer, ``mu = E / 2(1 + nu)``)
+  for ``kH -> 0``.
+
+At the Nyquist wave numbers of an even-sized grid the off-diagonal element is
+set to zero (Butler et al. 2002): there ``kx`` and ``-kx`` are the same mode,
+so ``kx ky`` has no defined sign. The ``k = 0`` mode (a uniform traction, which
+an infinite gel cannot resist and a finite grid cannot see) is set to zero.
+
+:func:`traction_from_displacements` is the inversion, with the weight given or
+chosen by generalised cross-validation (GCV) or by the Bayesian evidence
+(Huang et al., Sci Rep 2019); :func:`displacements_from_traction` is the forward
+model on the same grid. The module works in µm and Pa (``G`` in µm/Pa); the
+weight ``lambda`` is given and reported in m/Pa, the unit of the ImageJ FTTC
+plugin's "regularization factor" (λ [m/Pa] = 1e-6 λ [µm/Pa]). See ``docs/fttc.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+from scipy import ndimage, optimize
+
+from tfminfer import _checks
+from tfminfer.displacement import DisplacementField
+from tfminfer.errors import InputError
+from tfminfer.traction import TractionField
+
+__all__ = ["WEIGHT_CHOICES", "displacements_from_traction", "traction_from_displacements"]
+
+#: Ways of choosing the Tikhonov weight: generalised cross-validation, Bayesian evidence.
+WEIGHT_CHOICES: tuple[str, ...] = ("gcv", "bayes")
+
+_M_PER_UM = 1e-6
+_MARGIN_FRACTION = 0.1  # drift="margin": the outer 10 % of each side
+_N_BINS = 4096  # log-spaced compliance bins for the weight search
+_SEARCH_DECADES = 3.0  # the search spans [g_min / 10^3, g_max * 10^3]
+
+
+@dataclass(frozen=True)
+class _Gel:
+    young: float  # [Pa]
+    poisson: float
+    thickness: float  # [um], math.inf for a half-space
+
+
+def _check_gel(young, poisson, thickness) -> _Gel:
+    e = _checks.positive_float(young, "young", unit="Pa",
+                               fix="pass the gel's Young's modulus in Pa, e.g. young=15000")
+    nu = _checks.real(poisson)
+    if not (math.isfinite(nu) and 0 < nu <= 0.5):
+        raise InputError(
+            f"poisson must be a Poisson ratio in (0, 0.5]; got {poisson!r}; polyacrylamide and "
+            "PDMS gels are 0.45-0.5 (pass poisson=0.49, say)."
+        )
+    if thickness is None or (_checks.real(thickness) == math.inf):
+        h = math.inf
+    else:
+        h = _checks.positive_float(thickness, "thickness", unit="µm",
+                                   fix="pass the gel thickness in µm, or thickness=None for "
+                                       "an infinitely thick gel (half-space)")
+    return _Gel(e, nu, h)
+
+
+def _wave_vectors(shape: tuple[int, int], h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(ky (My, 1), kx (1, Mx // 2 + 1)) [1/µm] of the real FFT of an (My, Mx) grid of step h."""
+    my, mx = shape
+    ky = 2 * np.pi * scipy.fft.fftfreq(my, d=h)[:, None]
+    kx = 2 * np.pi * scipy.fft.rfftfreq(mx, d=h)[None, :]
+    return ky, kx
+
+
+def _eigen_compliances(k: np.ndarray, gel: _Gel) -> tuple[np.ndarray, np.ndarray]:
+    """(g_par, g_perp) [µm/Pa] for wave numbers k > 0 [1/µm]."""
+    e, nu, thick = gel.young, gel.poisson, gel.thickness
+    base = 2 * (1 + nu) / (e * k)
+    if math.isinf(thick):
+        return (1 - nu) * base, base
+    r = k * thick
+    t = np.tanh(r)
+    # sech computed from exp(-r): cosh overflows above r ~ 710, which thick gels reach
+    er = np.exp(-r)
+    sech2 = (2 * er / (1 + er * er)) ** 2
+    gamma = ((3 - 4 * nu) + ((1 - 2 * nu) ** 2 + r * r) * sech2) / ((3 - 4 * nu) * t + r * sech2)
+    return (1 - nu) * base / gamma, base * t
+
+
+def _green(shape: tuple[int, int], h: float, gel: _Gel):
+    """Entries (a, b, c) of the symmetric G = [[a, b], [b, c]] [µm/Pa] on the rfft grid.
+
+    Also returns the eigenvalues (g1, g2) with the eigen-projections needed for
+    the weight search, and the mask of the k = 0 mode (a = b = c = 0 there).
+    """
+    ky, kx = _wave_vectors(shape, h)
+    kx2, ky2 = kx * kx, ky * ky
+    k2 = kx2 + ky2
+    zero = k2 == 0
+    k2[zero] = 1.0
+    k = np.sqrt(k2)
+    g_par, g_perp = _eigen_compliances(k, gel)
+    a = (g_par * kx2 + g_perp * ky2) / k2
+    c = (g_par * ky2 + g_perp * kx2) / k2
+    b = (g_par - g_perp) * (kx * ky) / k2
+    nyquist = np.zeros(k2.shape, dtype=bool)
+    my, mx = shape
+    if mx % 2 == 0:
+        nyquist[:, -1] = True
+    if my % 2 == 0:
+        nyquist[my // 2, :] = True
+    b[nyquist] = 0.0
+    for arr in (a, b, c, g_par, g_perp):
+        arr[zero] = 0.0
+    return a, b, c, g_par, g_perp, nyquist, zero, kx, ky, k
+
+
+def _phi(a, b, c, lam2):
+    """Entries of (G^2 + lambda^2)^-1 G, the regularised inverse of G = [[a, b], [b, c]]."""
+    det = a * c - b * b
+    d = det * det + lam2 * (a * a + c * c + 2 * b * b) + lam2 * lam2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 0.0)
+    return (c * det + a * lam2) * inv, b * (lam2 - det) * inv, (a * det + c * lam2) * inv
+
+
+def _check_pad(pad, shape: tuple[int, int]) -> tuple[int, int]:
+    ny, nx = shape
+    if isinstance(pad, (bool, np.bool_)):
+        if not pad:
+            return shape
+        return (scipy.fft.next_fast_len(2 * ny, real=True),
+                scipy.fft.next_fast_len(2 * nx, real=True))
+    ok = (isinstance(pad, Sequence) and len(pad) == 2
+          and all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) for n in pad))
+    if not ok or pad[0] < ny or pad[1] < nx:
+        raise InputError(
+            f"pad: expected True (zero-pad to about twice the grid), False (none) or the FFT "
+            f"shape (My, Mx) with My >= {ny} and Mx >= {nx}; got {pad!r}."
+        )
+    return (int(pad[0]), int(pad[1]))
+
+
+def _drift(drift, ux, uy, mask) -> tuple[str | None, float, float]:
+    """(mode, dx, dy): the displacement to subtract [µm]."""
+    if drift is None:
+        return None, 0.0, 0.0
+    if isinstance(drift, str):
+        if drift == "mean":
+            region = mask
+        elif drift == "margin":
+            ny, nx = mask.shape
+            w = max(1, int(round(_MARGIN_FRACTION * min(ny, nx))))
+            region = np.zeros_like(mask)
+            region[:w, :] = region[-w:, :] = region[:, :w] = region[:, -w:] = True
+            region &= mask
+        else:
+            raise InputError(
+                f"drift: expected None, 'mean', 'margin' or a boolean (ny, nx) mask of the "
+                f"background, got {drift!r}."
+            )
+        mode = drift
+    else:
+        region = np.asarray(drift)
+        if region.dtype != bool or region.shape != mask.shape:
+            raise InputError(
+                f"drift: a mask must be a boolean array of the grid's shape {mask.shape} "
+                f"(True where the substrate is unloaded), got dtype {region.dtype} and shape "
+                f"{region.shape}."
+            )
+        region = region & mask
+        mode = "mask"
+    if not region.any():
+        raise InputError(
+            f"drift={mode!r}: the region used to measure the drift holds no valid "
+            "displacement; pass another drift mask, or drift=None."
+        )
+    return mode, float(ux[region].mean()), float(uy[region].mean())
+
+
+def _check_weight(weight):
+    if isinstance(weight, str):
+        if weight not in WEIGHT_CHOICES:
+            raise InputError(
+                f"weight: expected a number >= 0 (lambda [m/Pa], the ImageJ FTTC plugin's "
+                f"regularization factor) or one of {', '.join(map(repr, WEIGHT_CHOICES))}, "
+                f"got {weight!r}."
+            )
+        return weight
+    return _checks.nonnegative_float(
+        weight, "weight", unit="m/Pa",
+        fix="pass the Tikhonov weight lambda in m/Pa (0 for none), or weight='gcv'")
+
+
+def _rfft_weights(shape: tuple[int, int]) -> np.ndarray:
+    """(1, Mx//2 + 1): how many full-spectrum modes each rfft column stands for."""
+    mx = shape[1]
+    w = np.full(mx // 2 + 1, 2.0)
+    w[0] = 1.0
+    if mx % 2 == 0:
+        w[-1] = 1.0
+    return w[None, :]
+
+
+def _choose_weight(kind, uxf, uyf, green, shape) -> tuple[float, dict]:
+    """lambda^2 [(µm/Pa)^2] minimising GCV or -log evidence, and what the search found."""
+    a, b, c, g_par, g_perp, nyquist, zero, kx, ky, k = green
+    # eigen-projections of u: P_par/P_perp off the Nyquist lines, the axes on them (b = 0)
+    kk = np.where(zero, 1.0, k)
+    p_par = np.abs((kx * uxf + ky * uyf) / kk) ** 2
+    p_perp = np.abs((kx * uyf - ky * uxf) / kk) ** 2
+    g1 = np.where(nyquist, a, g_par)
+    g2 = np.where(nyquist, c, g_perp)
+    p1 = np.where(nyquist, np.abs(uxf) ** 2, p_par)
+    p2 = np.where(nyquist, np.abs(uyf) ** 2, p_perp)
+    w = np.broadcast_to(_rfft_weights(shape), a.shape)
+    keep = ~zero
+    g = np.concatenate([g1[keep], g2[keep]])
+    p = np.concatenate([p1[keep], p2[keep]])
+    ww = np.concatenate([w[keep], w[keep]])
+    # Bin the modes by compliance: both criteria depend on a mode only through g, so the
+    # search then costs O(bins) per trial weight (relative bin width ~0.3 %).
+    lg = np.log(g[g > 0])
+    lo, hi = float(lg.min()), float(lg.max())
+    edges = np.linspace(lo, hi + 1e-12, _N_BINS + 1)
+    idx = np.clip(np.searchsorted(edges, np.log(np.where(g > 0, g, math.exp(lo)))) - 1,
+                  0, _N_BINS - 1)
+    count = np.bincount(idx, weights=ww, minlength=_N_BINS)
+    power = np.bincount(idx, weights=ww * p, minlength=_N_BINS)
+    sumg = np.bincount(idx, weights=ww * g, minlength=_N_BINS)
+    used = count > 0
+    count, power, gb = count[used], power[used], sumg[used] / count[used]
+    n = count.sum()
+    gb2 = gb * gb
+
+    def criterion(log_lam: float) -> float:
+        lam2 = math.exp(2 * log_lam)
+        f = lam2 / (gb2 + lam2)  # 1 - filter factor: the residual fraction of each mode
+        if kind == "gcv":
+            return float(n * np.sum(power * f * f) / np.sum(count * f) ** 2)
+        sigma2 = np.sum(power * f) / n
+        return float(n * math.log(sigma2) - np.sum(count * np.log(f)))
+
+    lo_lam = lo - _SEARCH_DECADES * math.log(10)
+    hi_lam = hi + _SEARCH_DECADES * math.log(10)
+    grid = np.linspace(lo_lam, hi_lam, 61)
+    values = np.array([criterion(x) for x in grid])
+    i = int(np.argmin(values))
+    if 0 < i < grid.size - 1:
+        res = optimize.minimize_scalar(criterion, bounds=(grid[i - 1], grid[i + 1]),
+                                       method="bounded", options={"xatol": 1e-4})
+        best = float(res.x)
+    else:
+        best = float(grid[i])
+    info = {
+        "weight_search_m_per_Pa": [math.exp(lo_lam) * _M_PER_UM, math.exp(hi_lam) * _M_PER_UM],
+        "weight_at_search_bound": bool(i in (0, grid.size - 1)),
+        "weight_criterion": "generalised cross-validation" if kind == "gcv" else
+        "Bayesian evidence, Gaussian prior on the tractions (Huang et al. 2019)",
+    }
+    return math.exp(2 * best), info
+
+
+def traction_from_displacements(
+    field: DisplacementField,
+    *,
+    young: float,
+    poisson: float,
+    thickness: float | None = None,
+    weight: float | str = "gcv",
+    filter_sigma: float | None = None,
+    pad: bool | tuple[int, int] = True,
+    drift: str | np.ndarray | None = None,
+) -> TractionField:
+    """Tractions from substrate displacements by regularised FTTC.
+
+    Parameters
+    ----------
+    field : DisplacementField
+        Substrate displacement in µm (``length_unit="um"``) on a regular grid.
+    young : float
+        Young's modulus E of the gel [Pa].
+    poisson : float
+        Poisson ratio ν of the gel, in (0, 0.5].
+    thickness : float, optional
+        Gel thickness H [µm] for a gel bonded to a rigid base; None (default) or
+        ``math.inf`` for an infinitely thick gel (Boussinesq half-space).
+    weight : float or {"gcv", "bayes"}, optional
+        Tikhonov weight λ [m/Pa] in ``(G^T G + λ² I)^-1 G^T u`` with G in m/Pa
+        (the ImageJ FTTC plugin's "regularization factor"; 0: none, as pyTFM),
+        or how to choose it: ``"gcv"`` (default) minimises generalised
+        cross-validation, ``"bayes"`` maximises the evidence of a Gaussian prior
+        on the tractions with white noise (Huang et al. 2019), both over the
+        padded Fourier modes.
+    filter_sigma : float, optional
+        Standard deviation [µm] of a Gaussian filter applied to the tractions
+        after the inversion, as pyTFM does (its ``filter_size``, 3 µm by
+        default there); ``filter_sigma / element_size`` grid elements,
+        boundaries reflected. Elements next to holes are averaged over valid
+        elements only. Default: no filter.
+    pad : bool or (int, int), optional
+        True (default): zero-pad each axis to a fast FFT length of at least
+        twice the grid, which keeps the periodic images of the field apart;
+        False: no padding (the ImageJ FTTC plugin); ``(My, Mx)``: that FFT shape
+        (pyTFM: ``(m, m)`` with m the larger side rounded up to even).
+    drift : None, "mean", "margin" or (ny, nx) bool array, optional
+        Displacement subtracted before the inversion: none (default; the
+        ``k = 0`` mode of the padded field is dropped in any case), the mean
+        over the valid grid (pyTFM), the mean over the outer 10 % of each side
+        ("margin", at least one element), or the mean over a mask of the
+        unloaded substrate (True = background).
+
+    Returns
+    -------
+    TractionField
+        Traction exerted BY the tissue ON the substrate, in Pa on the grid of
+        ``field`` (µm), ``mask`` the displacement mask. ``metadata`` records the
+        method, the gel (``young_Pa``, ``poisson``, ``thickness_um``: a number
+        or ``"inf"``), the regularisation and weight (``weight_m_per_Pa``,
+        ``weight_choice``), the filter, padding and drift; see ``docs/fttc.md``.
+
+    Raises
+    ------
+    InputError
+        A field not in µm or with no valid displacement; E ≤ 0; ν outside
+        (0, 0.5]; H ≤ 0; a bad weight, filter, padding or drift.
+
+    Notes
+    -----
+    Sign: the gel moves the way it is pushed, so the tractions point along the
+    displacement they cause; no sign flip is applied. Holes (``mask=False``)
+    are filled with zero displacement after the drift is subtracted (the
+    unloaded substrate, as the zero padding) and stay masked in the result.
+    Cost: two real FFTs and two inverse FFTs of the padded grid, plus O(M) to
+    choose the weight.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tfminfer.traction import TractionField
+    >>> t = TractionField.from_grid(np.zeros((32, 32)), np.zeros((32, 32)),
+    ...                             element_size=1.0, length_unit="um", traction_unit="Pa")
+    >>> u = displacements_from_traction(t, young=1e4, poisson=0.5)
+    >>> float(np.abs(traction_from_displacements(u, young=1e4, poisson=0.5, weight=0).tx).max())
+    0.0
+    """
+    if not isinstance(field, DisplacementField):
+        raise InputError(
+            f"field: expected a DisplacementField, got {type(field).__name__}; read one with "
+            "tfminfer.io.read_displacements()."
+        )
+    if field.length_unit != "um":
+        raise InputError(
+            f"field: displacements in {field.length_unit!r} units; FTTC needs µm (with E in "
+            "Pa): read the file with units='px' and pixel_size=..., or units='um'."
+        )
+    gel = _check_gel(young, poisson, thickness)
+    weight = _check_weight(weight)
+    if filter_sigma is not None:
+        filter_sigma = _checks.positive_float(filter_sigma, "filter_sigma", unit="µm",
+                                              fix="or filter_sigma=None for no filter")
+    mask = field.mask
+    if not mask.any():
+        raise InputError(
+            "field: no valid displacement (every value is NaN or masked); check the file and "
+            "the variables read."
+        )
+    shape = field.shape
+    fft_shape = _check_pad(pad, shape)
+    h = field.element_size
+    mode, dx, dy = _drift(drift, field.ux, field.uy, mask)
+    ux = np.zeros(fft_shape)
+    uy = np.zeros(fft_shape)
+    ny, nx = shape
+    ux[:ny, :nx] = np.where(mask, field.ux - dx, 0.0)
+    uy[:ny, :nx] = np.where(mask, field.uy - dy, 0.0)
+    uxf = scipy.fft.rfft2(ux)
+    uyf = scipy.fft.rfft2(uy)
+    del ux, uy
+    green = _green(fft_shape, h, gel)
+    meta_weight: dict = {}
+    if isinstance(weight, str):
+        lam2, meta_weight = _choose_weight(weight, uxf, uyf, green, fft_shape)
+        lam = math.sqrt(lam2) * _M_PER_UM
+        choice = weight
+    else:
+        lam = weight
+        lam2 = (weight / _M_PER_UM) ** 2
+        choice = "given"
+    a, b, c = green[:3]
+    p11, p12, p22 = _phi(a, b, c, lam2)
+    txf = p11 * uxf + p12 * uyf
+    tyf = p12 * uxf + p22 * uyf
+    del uxf, uyf
+    tx = scipy.fft.irfft2(txf, s=fft_shape)[:ny, :nx]
+    ty = scipy.fft.irfft2(tyf, s=fft_shape)[:ny, :nx]
+    if filter_sigma is not None:
+        tx, ty = _gaussian(tx, ty, mask, filter_sigma / h)
+    meta = {
+        "method": "FTTC, " + ("Boussinesq half-space (Butler et al. 2002)"
+                              if math.isinf(gel.thickness) else
+                              "finite-thickness gel on a rigid base (del Álamo et al. 2007, "
+                              "Trepat et al. 2009)"),
+        "convention": "traction exerted by the tissue on the substrate",
+        "young_Pa": gel.young,
+        "poisson": gel.poisson,
+        "thickness_um": "inf" if math.isinf(gel.thickness) else gel.thickness,
+        "regularisation": "Tikhonov, zeroth order (Sabass et al. 2008)",
+        "weight_m_per_Pa": lam,
+        "weight_choice": choice,
+        # lambda relative to the half-space compliance at the grid scale, 2(1+nu) h / E
+        "weight_relative": lam / (2 * (1 + gel.poisson) * h * _M_PER_UM / gel.young),
+        **meta_weight,
+        "filter": None if filter_sigma is None else "gaussian",
+        "filter_sigma_um": filter_sigma,
+        "fft_shape": list(fft_shape),
+        "drift": mode,
+        "drift_um": [dx, dy],
+        "holes": int(np.count_nonzero(~mask)),
+        "displacement_source": field.metadata.get("source"),
+        "displacement_frame": field.metadata.get("frame"),
+    }
+    return TractionField(x=field.x, y=field.y, tx=tx, ty=ty, element_size=h,
+                         length_unit="um", traction_unit="Pa", mask=mask, metadata=meta)
+
+
+def _gaussian(tx, ty, mask, sigma):
+    if mask.all():
+        return (ndimage.gaussian_filter(tx, sigma, mode="reflect"),
+                ndimage.gaussian_filter(ty, sigma, mode="reflect"))
+    m = mask.astype(float)
+    norm = ndimage.gaussian_filter(m, sigma, mode="reflect")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = [np.where(mask, ndimage.gaussian_filter(t * m, sigma, mode="reflect") / norm, 0.0)
+               for t in (tx, ty)]
+    return out[0], out[1]
+
+
+def displacements_from_traction(
+    traction: TractionField,
+    *,
+    young: float,
+    poisson: float,
+    thickness: float | None = None,
+    pad: bool | tuple[int, int] = True,
+) -> DisplacementField:
+    """The forward model: substrate displacement caused by a traction field.
+
+    The same Green's function as :func:`traction_from_displacements`, applied in
+    Fourier space on the (padded) grid, i.e. the periodic convolution of the
+    zero-padded tractions; the ``k = 0`` mode is dropped (zero mean displacement
+    over the padded grid). For checks and synthetic data, not for validation of
+    the inversion (which needs an independent forward model: ``docs/validation/fttc.md``).
+
+    Parameters
+    ----------
+    traction : TractionField
+        In Pa on a µm grid; masked elements count as zero traction.
+    young, poisson, thickness, pad
+        As in :func:`traction_from_displacements`.
+
+    Returns
+    -------
+    DisplacementField
+        In µm on the traction grid, all elements valid.
+    """
+    if not isinstance(traction, TractionField) or traction.length_unit != "um":
+        raise InputError(
+            "traction: expected a TractionField in µm and Pa, got "
+            f"{type(traction).__name__}"
+            + (f" in {traction.length_unit!r}" if isinstance(traction, TractionField) else "")
+            + "."
+        )
+    gel = _check_gel(young, poisson, thickness)
+    shape = traction.shape
+    fft_shape = _check_pad(pad, shape)
+    a, b, c = _green(fft_shape, traction.element_size, gel)[:3]
+    ny, nx = shape
+    txf = scipy.fft.rfft2(traction.tx, s=fft_shape)
+    tyf = scipy.fft.rfft2(traction.ty, s=fft_shape)
+    ux = scipy.fft.irfft2(a * txf + b * tyf, s=fft_shape)[:ny, :nx]
+    uy = scipy.fft.irfft2(b * txf + c * tyf, s=fft_shape)[:ny, :nx]
+    meta = {"method": "FTTC forward model", "young_Pa": gel.young, "poisson": gel.poisson,
+            "thickness_um": "inf" if math.isinf(gel.thickness) else gel.thickness,
+            "fft_shape": list(fft_shape)}
+    return DisplacementField(x=traction.x, y=traction.y, ux=ux, uy=uy,
+                             element_size=traction.element_size, length_unit="um",
+                             metadata=meta)
