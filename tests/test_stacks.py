@@ -7,12 +7,15 @@ compared exactly (integer pixels: no tolerance) and a calibration against the va
 
 from __future__ import annotations
 
+import multiprocessing
+import operator
 import pickle
 import struct
 import sys
 import tracemalloc
 import types
 import zlib
+from concurrent.futures import ProcessPoolExecutor
 from datetime import timedelta
 
 import cv2
@@ -343,6 +346,19 @@ def test_pickled_stack_reopens_its_file(tmp_path, compression):
     assert (copy.shape, copy.dtype, copy.memory_mapped) == (stack.shape, stack.dtype,
                                                             compression is None)
     assert_frames(copy, truth)
+
+
+def test_a_spawned_worker_reads_its_own_frames(tmp_path):
+    """A fresh interpreter (spawn: nothing inherited) receives the stacks and reads frames
+    the parent never read, from a memory map and from zlib pages."""
+    truth = movie(9, 16, 16)
+    tifffile.imwrite(tmp_path / "raw.tif", truth, photometric="minisblack")
+    tifffile.imwrite(tmp_path / "zip.tif", truth, compression="zlib", photometric="minisblack")
+    stacks = [open_stack(tmp_path / name, what="images") for name in ("raw.tif", "zip.tif")]
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        frames = [pool.submit(operator.getitem, stack, 7) for stack in stacks]
+        for frame in frames:
+            np.testing.assert_array_equal(frame.result(), truth[7])
 
 
 def test_pickled_folder_stack(tmp_path):

@@ -176,10 +176,8 @@ class _Reader:
         return state
 
     def close(self):
+        # dropping the last reference closes a memory map or a bioio reader
         for name in self._handle_names:
-            handle = getattr(self, name)
-            if handle is not None and hasattr(handle, "close"):
-                handle.close()
             setattr(self, name, None)
 
     def name(self, k):
@@ -202,10 +200,6 @@ class _MemmapFrames(_Reader):
             self._map = np.memmap(self.path, dtype=self.dtype, mode="r", offset=self.offset,
                                   shape=self.shape)
         return np.array(self._map[self.index(k)], dtype=self.dtype.newbyteorder("="))
-
-    def close(self):
-        # np.memmap closes its map when the last view of it goes
-        self._map = None
 
 
 class _TiffFrames(_Reader):
@@ -268,9 +262,6 @@ class _BioioFrames(_Reader):
         except Exception as exc:  # each bioio plugin raises its own types
             raise InputError(f"{self.path}: frame {k} is not readable through bioio "
                              f"({type(exc).__name__}: {exc})") from None
-
-    def close(self):
-        self._image = None
 
 
 # ------------------------------------------------------------------------------ opening
@@ -390,7 +381,7 @@ def _tiff_stack(p, tif, what, series, channel):
     axis = free[0] if free else None
     n_frames = lead_shape[axis] if free else 1
     index_of = _LeadIndex(lead_shape, fixed, axis)
-    cal = _tiff_calibration(p, tif, index)
+    cal = _tiff_calibration(p, tif, index, channel or 0)
     dtype = np.dtype(s.dtype)
     source = "ome-tiff" if tif.is_ome else "imagej" if tif.is_imagej else "tiff"
     common = dict(path=p, files=[p], source=source, shape=(n_frames, *page.shape),
@@ -449,9 +440,9 @@ def _refuse_mismatched_pages(p, tif, what):
 # ------------------------------------------------------------------------ TIFF calibration
 
 
-def _tiff_calibration(p, tif, series):
+def _tiff_calibration(p, tif, series, channel):
     if tif.is_ome:
-        return _ome_calibration(p, tif.ome_metadata, series)
+        return _ome_calibration(p, tif.ome_metadata, series, channel)
     page = tif.pages.first
     res = [page.tags[k].value if k in page.tags else None
            for k in ("XResolution", "YResolution")]
@@ -509,7 +500,7 @@ def _positive(value):
     return v if math.isfinite(v) and v > 0 else None
 
 
-def _ome_calibration(p, xml, series):
+def _ome_calibration(p, xml, series, channel):
     """Pixel size [µm] and frame interval [s] of OME image ``series`` from its OME-XML."""
     try:
         root = ET.fromstring(xml)
@@ -539,8 +530,8 @@ def _ome_calibration(p, xml, series):
     for plane in pixels:
         if plane.tag.rsplit("}", 1)[-1] != "Plane" or plane.get("DeltaT") is None:
             continue
-        if int(plane.get("TheZ", 0)) or int(plane.get("TheC", 0)):
-            continue  # one plane per time point
+        if int(plane.get("TheZ", 0)) or int(plane.get("TheC", 0)) != channel:
+            continue  # one plane per time point: those of the channel read
         unit = _S_PER.get(plane.get("DeltaTUnit", "s").lower())
         if unit is not None:
             times[int(plane.get("TheT", 0))] = float(plane.get("DeltaT")) * unit
