@@ -27,6 +27,7 @@ from tfminfer.errors import InputError
 from tfminfer.io import _source
 from tfminfer.io.images import read_stack
 from tfminfer.io.stacks import MICROSCOPE_EXTRA, ImageStack, open_stack, resolve_calibration
+from tfminfer.io.tiff import write_calibrated_tiff
 
 MIB = 2**20
 
@@ -160,10 +161,28 @@ def test_imagej_hyperstack_channel_and_calibration(tmp_path):
         open_stack(tmp_path / "h.tif", what="images", channel=2)
 
 
+def test_imagej_grey_channels_are_frames_composite_channels_are_not(tmp_path):
+    """tifffile writes a 3-D ImageJ stack without axes as grey "channels" (as this project's
+    label and map files were before they said TYX); Fiji keeps real channels composite."""
+    truth = movie(5)
+    write_calibrated_tiff(tmp_path / "grey.tif", truth, pixel_size=0.25, unit="um")
+    stack = open_stack(tmp_path / "grey.tif", what="labels")
+    assert stack.frame_axis == "C" and stack.pixel_size == 0.25
+    assert_frames(stack, truth)
+    tifffile.imwrite(tmp_path / "two.tif", truth[:2], imagej=True,
+                     metadata={"axes": "CYX", "mode": "composite"})
+    with pytest.raises(InputError, match=r"got shape \(2, 6, 7\) \(axes 'CYX'\); pass "
+                                         "channel= to choose one channel"):
+        open_stack(tmp_path / "two.tif", what="images")
+    assert_frames(open_stack(tmp_path / "two.tif", what="images", channel=1), truth[1:2])
+
+
 def test_imagej_z_slices_are_frames_but_not_beside_time(tmp_path):
     truth = movie(4)
     tifffile.imwrite(tmp_path / "z.tif", truth, imagej=True, metadata={"axes": "ZYX"})
-    assert_frames(open_stack(tmp_path / "z.tif", what="images"), truth)
+    stack = open_stack(tmp_path / "z.tif", what="images")
+    assert stack.frame_axis == "Z"
+    assert_frames(stack, truth)
     tifffile.imwrite(tmp_path / "tz.tif", movie(6).reshape(3, 2, 6, 7), imagej=True,
                      metadata={"axes": "TZYX"})
     with pytest.raises(InputError, match=r"got shape \(3, 2, 6, 7\) \(axes 'TZYX'\); give one "
@@ -379,7 +398,7 @@ def test_png_folder_in_natural_order(tmp_path):
     (tmp_path / "notes.txt").write_text("ignored")
     (tmp_path / ".frame_0.png").write_bytes(b"a hidden file is not a frame")
     stack = open_stack(tmp_path, what="boundary images")
-    assert stack.source == "files"
+    assert (stack.source, stack.frame_axis) == ("files", "file")
     assert [f.name for f in stack.files[:3]] == ["frame_1.png", "frame_2.png", "frame_3.png"]
     assert stack.files[-1].name == "frame_11.png"
     assert_frames(stack, truth)
@@ -522,7 +541,8 @@ def test_vendor_file_through_bioio(tmp_path, fake_bioio):
                                          r"\(images\); pass channel=0 to 1"):
         open_stack(p, what="images")
     stack = open_stack(p, what="images", channel=1)
-    assert (stack.source, stack.pixel_size, stack.interval) == ("bioio", 0.65, 1.5)
+    assert (stack.source, stack.frame_axis) == ("bioio", "T")
+    assert (stack.pixel_size, stack.interval) == (0.65, 1.5)
     assert stack.interval_source == "bioio time_interval"
     np.testing.assert_array_equal(stack[2], truth[2, 1, 0])
     assert fake_bioio.reads == [(0, 2, 1, 0)]  # one plane, of frame 2 and channel 1

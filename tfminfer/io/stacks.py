@@ -96,6 +96,10 @@ class ImageStack:
         ``(T, Y, X)``: frames, rows, columns.
     dtype : numpy.dtype
         Of every frame, in native byte order.
+    frame_axis : str or None
+        The file's axis the frames run along (``"T"``, ``"Z"``, ``"C"`` for a grey ImageJ
+        stack stored as channels, tifffile's ``"Q"`` or ``"I"`` for plain pages, ``"file"``
+        for a folder or glob); None for a single image.
     pixel_size : float or None
         Side of one pixel [µm] the file states; None when it states none.
     interval : float or None
@@ -106,9 +110,10 @@ class ImageStack:
         Frames are slices of a memory map of the file (uncompressed contiguous TIFF).
     """
 
-    def __init__(self, *, path, files, source, shape, dtype, reader, pixel_size=None,
-                 pixel_size_source=None, interval=None, interval_source=None):
+    def __init__(self, *, path, files, source, shape, dtype, reader, frame_axis=None,
+                 pixel_size=None, pixel_size_source=None, interval=None, interval_source=None):
         self.path = Path(path)
+        self.frame_axis = frame_axis
         self.files = tuple(Path(f) for f in files)
         self.source = source
         self.shape = tuple(int(n) for n in shape)
@@ -367,7 +372,13 @@ def _tiff_stack(p, tif, what, series, channel):
         fixed[c] = channel
     free = [i for i, n in enumerate(lead_shape) if n > 1 and i not in fixed]
     two_d = len(page.shape) == 2
-    if len(free) > 1 or (free and (lead_axes[free[0]] == "C" or not two_d)):
+    channels = bool(free) and lead_axes[free[0]] == "C"
+    if channels and tif.is_imagej and (tif.imagej_metadata or {}).get("mode") == "grayscale":
+        # tifffile (this project's files before frames were labelled TYX) writes a 3-D
+        # ImageJ stack without axes as grey "channels"; Fiji keeps real channels in
+        # composite or colour mode
+        channels = False
+    if len(free) > 1 or (free and (channels or not two_d)):
         hint = (" convert the frames to grey (Fiji: Image > Type)" if not two_d else
                 " pass channel= to choose one channel" if "C" in lead_axes and channel is None
                 else " give one plane per time point (Fiji: Image > Stacks > Z Project)")
@@ -385,7 +396,8 @@ def _tiff_stack(p, tif, what, series, channel):
     dtype = np.dtype(s.dtype)
     source = "ome-tiff" if tif.is_ome else "imagej" if tif.is_imagej else "tiff"
     common = dict(path=p, files=[p], source=source, shape=(n_frames, *page.shape),
-                  dtype=dtype.newbyteorder("="), **cal)
+                  dtype=dtype.newbyteorder("="), frame_axis=lead_axes[axis] if free else None,
+                  **cal)
     offset = s.dataoffset
     if offset is not None and dtype.kind in "uif" and page.bitspersample == 8 * itemsize:
         nbytes = math.prod(s.shape) * itemsize
@@ -576,8 +588,8 @@ def _open_files(p, what, files=None):
                 f"({what}); every frame of a stack must have one shape and dtype: crop, pad "
                 "or convert the files to one size and type")
     return ImageStack(path=p, files=files, source="files", shape=(len(files), *shape),
-                      dtype=dtype, reader=_FileFrames(files, shape=shape, dtype=dtype),
-                      **heads[0][2])
+                      dtype=dtype, frame_axis="file",
+                      reader=_FileFrames(files, shape=shape, dtype=dtype), **heads[0][2])
 
 
 def _frame_header(f, k, what):
@@ -719,7 +731,7 @@ def _open_bioio(p, what, series, channel):
         cal["pixel_size_source"] = source
     if isinstance(ti, timedelta) and ti.total_seconds() > 0:
         cal["interval"], cal["interval_source"] = ti.total_seconds(), "bioio time_interval"
-    return ImageStack(path=p, files=[p], source="bioio", shape=shape, dtype=dtype,
+    return ImageStack(path=p, files=[p], source="bioio", shape=shape, dtype=dtype, frame_axis=axis,
                       reader=_BioioFrames(p, scene=series, axis=axis, channel=channel), **cal)
 
 
