@@ -30,7 +30,10 @@ an infinite gel cannot resist and a finite grid cannot see) is set to zero.
 :func:`traction_from_displacements` is the inversion, with the weight given or
 chosen by generalised cross-validation (GCV) or by the Bayesian evidence
 (Huang et al., Sci Rep 2019); :func:`displacements_from_traction` is the forward
-model on the same grid. The module works in µm and Pa (``G`` in µm/Pa); the
+model on the same grid, and :func:`halfspace_displacements` the exact
+displacement of a piecewise-constant traction on a half-space, computed in real
+space (Love's closed-form integral of the Boussinesq-Cerruti solution over each
+element), independent of the Fourier kernel. The module works in µm and Pa (``G`` in µm/Pa); the
 weight ``lambda`` is given and reported in m/Pa, the unit of the ImageJ FTTC
 plugin's "regularization factor" (λ [m/Pa] = 1e-6 λ [µm/Pa]). See ``docs/fttc.md``.
 """
@@ -38,11 +41,13 @@ plugin's "regularization factor" (λ [m/Pa] = 1e-6 λ [µm/Pa]). See ``docs/fttc
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft
+import scipy.signal
 from scipy import ndimage, optimize
 
 from tfminfer import _checks
@@ -50,15 +55,27 @@ from tfminfer.displacement import DisplacementField
 from tfminfer.errors import InputError
 from tfminfer.traction import TractionField
 
-__all__ = ["WEIGHT_CHOICES", "displacements_from_traction", "traction_from_displacements"]
+__all__ = [
+    "WEIGHT_CHOICES",
+    "WeightWarning",
+    "displacements_from_traction",
+    "halfspace_displacements",
+    "traction_from_displacements",
+]
 
-#: Ways of choosing the Tikhonov weight: generalised cross-validation, Bayesian evidence.
-WEIGHT_CHOICES: tuple[str, ...] = ("gcv", "bayes")
+#: Ways of choosing the Tikhonov weight: generalised cross-validation, Bayesian evidence,
+#: the corner of the L-curve.
+WEIGHT_CHOICES: tuple[str, ...] = ("gcv", "bayes", "lcurve")
 
 _M_PER_UM = 1e-6
 _MARGIN_FRACTION = 0.1  # drift="margin": the outer 10 % of each side
 _N_BINS = 4096  # log-spaced compliance bins for the weight search
 _SEARCH_DECADES = 3.0  # the search spans [g_min / 10^3, g_max * 10^3]
+
+
+class WeightWarning(UserWarning):
+    """The criterion that chooses the Tikhonov weight has its minimum at the end of the
+    searched range: the data do not determine the weight; pass one."""
 
 
 @dataclass(frozen=True)
@@ -265,20 +282,53 @@ def _choose_weight(kind, uxf, uyf, green, shape) -> tuple[float, dict]:
 
     lo_lam = lo - _SEARCH_DECADES * math.log(10)
     hi_lam = hi + _SEARCH_DECADES * math.log(10)
-    grid = np.linspace(lo_lam, hi_lam, 61)
-    values = np.array([criterion(x) for x in grid])
+    if kind == "lcurve":
+        # within the range of the compliances: beyond it the curve is straight but for a
+        # spurious bend where the tractions vanish (lambda >> g_max)
+        lo_lam, hi_lam = lo, hi
+        grid = np.linspace(lo_lam, hi_lam, 481)
+        lam2 = np.exp(2 * grid)[:, None]
+        f = lam2 / (gb2 + lam2)
+        rho = 0.5 * np.log(np.sum(power * f * f, axis=1))  # log residual norm
+        eta = 0.5 * np.log(np.sum(power * gb2 / (gb2 + lam2) ** 2, axis=1))  # log |t|
+        d_rho, d_eta = np.gradient(rho, grid), np.gradient(eta, grid)
+        dd_rho, dd_eta = np.gradient(d_rho, grid), np.gradient(d_eta, grid)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            curvature = (d_rho * dd_eta - dd_rho * d_eta) / (d_rho**2 + d_eta**2) ** 1.5
+        # rho grows and eta falls with lambda: the corner turns clockwise, so its
+        # curvature is the most negative
+        values = np.nan_to_num(curvature[1:-1], nan=np.inf)
+        grid = grid[1:-1]
+    else:
+        grid = np.linspace(lo_lam, hi_lam, 61)
+        values = np.array([criterion(x) for x in grid])
     i = int(np.argmin(values))
-    if 0 < i < grid.size - 1:
+    if kind == "lcurve":
+        best = float(grid[i])
+    elif 0 < i < grid.size - 1:
         res = optimize.minimize_scalar(criterion, bounds=(grid[i - 1], grid[i + 1]),
                                        method="bounded", options={"xatol": 1e-4})
         best = float(res.x)
     else:
         best = float(grid[i])
+    if i in (0, grid.size - 1):
+        warnings.warn(
+            f"weight={kind!r}: the criterion is smallest at the "
+            f"{'lower' if i == 0 else 'upper'} end of the searched weights "
+            f"({math.exp(grid[i]) * _M_PER_UM:.3g} m/Pa), so the data do not determine the "
+            "weight (smooth, nearly noise-free displacements favour no regularisation); pass "
+            "weight=<lambda in m/Pa> instead.",
+            WeightWarning,
+            stacklevel=3,
+        )
     info = {
         "weight_search_m_per_Pa": [math.exp(lo_lam) * _M_PER_UM, math.exp(hi_lam) * _M_PER_UM],
         "weight_at_search_bound": bool(i in (0, grid.size - 1)),
-        "weight_criterion": "generalised cross-validation" if kind == "gcv" else
-        "Bayesian evidence, Gaussian prior on the tractions (Huang et al. 2019)",
+        "weight_criterion": {
+            "gcv": "generalised cross-validation",
+            "bayes": "Bayesian evidence, Gaussian prior on the tractions (Huang et al. 2019)",
+            "lcurve": "largest curvature of the L-curve (log residual vs log traction norm)",
+        }[kind],
     }
     return math.exp(2 * best), info
 
@@ -307,13 +357,18 @@ def traction_from_displacements(
     thickness : float, optional
         Gel thickness H [µm] for a gel bonded to a rigid base; None (default) or
         ``math.inf`` for an infinitely thick gel (Boussinesq half-space).
-    weight : float or {"gcv", "bayes"}, optional
+    weight : float or {"gcv", "bayes", "lcurve"}, optional
         Tikhonov weight λ [m/Pa] in ``(G^T G + λ² I)^-1 G^T u`` with G in m/Pa
         (the ImageJ FTTC plugin's "regularization factor"; 0: none, as pyTFM),
         or how to choose it: ``"gcv"`` (default) minimises generalised
-        cross-validation, ``"bayes"`` maximises the evidence of a Gaussian prior
-        on the tractions with white noise (Huang et al. 2019), both over the
-        padded Fourier modes.
+        cross-validation, ``"bayes"`` maximises the evidence of a white Gaussian
+        prior on the tractions with white noise (Huang et al. 2019),
+        ``"lcurve"`` takes the corner (largest curvature) of the L-curve, all
+        over the padded Fourier modes. A criterion whose optimum lies at the end
+        of the searched range warns (:class:`WeightWarning`): the data do not
+        determine the weight. All three assume white noise; PIV noise is
+        smoothed by the interrogation windows, and GCV and the evidence then
+        often pick too small a weight (``docs/validation/fttc.md``).
     filter_sigma : float, optional
         Standard deviation [µm] of a Gaussian filter applied to the tractions
         after the inversion, as pyTFM does (its ``filter_size``, 3 µm by
@@ -508,3 +563,88 @@ def displacements_from_traction(
     return DisplacementField(x=traction.x, y=traction.y, ux=ux, uy=uy,
                              element_size=traction.element_size, length_unit="um",
                              metadata=meta)
+
+
+def _rectangle_integrals(x0, x1, y0, y1):
+    """Closed-form integrals over the rectangle [x0, x1] x [y0, y1] (the load) seen from
+    the origin: (∫∫ x²/r³, ∫∫ x y/r³, ∫∫ y²/r³) dA [length]."""
+
+    def log_sum(a, b, r):
+        # ln(a + r) with r = hypot(a, b), without the cancellation of a + r for a < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(a >= 0, np.log(a + r), np.log(b * b) - np.log(r - a))
+
+    def corner(x, y):
+        r = np.hypot(x, y)
+        # antiderivatives F with d²F/dx dy = integrand; y ln(x + r) -> 0 as y -> 0
+        with np.errstate(invalid="ignore"):
+            fxx = np.where(y != 0, y * log_sum(x, y, r), 0.0)
+            fyy = np.where(x != 0, x * log_sum(y, x, r), 0.0)
+        return fxx, -r, fyy
+
+    out = [0.0, 0.0, 0.0]
+    for x, y, s in ((x1, y1, 1.0), (x0, y1, -1.0), (x1, y0, -1.0), (x0, y0, 1.0)):
+        for i, f in enumerate(corner(x, y)):
+            out[i] = out[i] + s * f
+    return out
+
+
+def halfspace_displacements(
+    traction: TractionField, *, young: float, poisson: float
+) -> DisplacementField:
+    """Exact surface displacement of an elastic half-space under a piecewise-constant traction.
+
+    Each element carries a uniform tangential traction over its square; the
+    Boussinesq-Cerruti point-load solution ``u_i(r) = (1 + ν) / (π E r³)
+    [(1 - ν) r² δ_ij + ν r_i r_j] F_j`` is integrated over the square in closed
+    form (``∫∫ x²/r³ = [y ln(x + r)]``, ``∫∫ x y/r³ = [-r]``, corners summed) and the
+    elements are summed by a linear (not periodic) convolution, so the result is
+    the displacement of the loaded grid alone on an infinite gel, at the element
+    centres. Independent of the Fourier kernel of :func:`traction_from_displacements`;
+    used to validate it.
+
+    Parameters
+    ----------
+    traction : TractionField
+        In Pa on a µm grid; masked elements carry no load.
+    young : float
+        Young's modulus [Pa].
+    poisson : float
+        Poisson ratio in (0, 0.5].
+
+    Returns
+    -------
+    DisplacementField
+        [µm] on the traction grid.
+
+    Notes
+    -----
+    Cost: one FFT convolution of the (2ny, 2nx) kernel table.
+    """
+    if not isinstance(traction, TractionField) or traction.length_unit != "um":
+        raise InputError("traction: expected a TractionField in µm and Pa.")
+    gel = _check_gel(young, poisson, None)
+    e, nu = gel.young, gel.poisson
+    h = traction.element_size
+    ny, nx = traction.shape
+    dy = h * np.arange(-(ny - 1), ny)[:, None]
+    dx = h * np.arange(-(nx - 1), nx)[None, :]
+    # load square centred at (dx, dy) from the evaluation point: [dx - h/2, dx + h/2]
+    ixx, ixy, iyy = _rectangle_integrals(dx - h / 2, dx + h / 2, dy - h / 2, dy + h / 2)
+    inv_r = ixx + iyy  # ∫∫ 1/r dA
+    pre = (1 + nu) / (np.pi * e)
+    kxx = pre * ((1 - nu) * inv_r + nu * ixx)
+    kyy = pre * ((1 - nu) * inv_r + nu * iyy)
+    kxy = pre * nu * ixy
+    tx, ty = traction.tx, traction.ty
+
+    def conv(kern, t):
+        return scipy.signal.fftconvolve(t, kern, mode="full")[ny - 1:2 * ny - 1, nx - 1:2 * nx - 1]
+
+    ux = conv(kxx, tx) + conv(kxy, ty)
+    uy = conv(kxy, tx) + conv(kyy, ty)
+    meta = {"method": "half-space, closed-form integral of the Boussinesq-Cerruti solution "
+                      "over each element (real space)",
+            "young_Pa": e, "poisson": nu, "thickness_um": "inf"}
+    return DisplacementField(x=traction.x, y=traction.y, ux=ux, uy=uy, element_size=h,
+                             length_unit="um", metadata=meta)
