@@ -223,6 +223,22 @@ def test_tiff_pages_that_differ_in_shape_are_refused(tmp_path):
         open_stack(p, what="labels")
 
 
+def test_tiff_written_one_page_at_a_time(tmp_path):
+    """Each write of tifffile.TiffWriter is its own series; a file written frame by frame
+    (here zlib pages, with one uncompressed among them) is the stack of its pages."""
+    truth = movie(6)
+    with tifffile.TiffWriter(tmp_path / "pages.tif") as w:
+        for k, frame in enumerate(truth):
+            w.write(frame, compression=None if k == 4 else "zlib", photometric="minisblack",
+                    resolution=(1e4 / 0.5, 1e4 / 0.5), resolutionunit="CENTIMETER")
+    with tifffile.TiffFile(tmp_path / "pages.tif") as tif:
+        assert len(tif.series) == 6
+    stack = open_stack(tmp_path / "pages.tif", what="images")
+    assert (stack.frame_axis, stack.pixel_size) == ("page", 0.5)
+    assert_frames(stack, truth)
+    assert_frames(pickle.loads(pickle.dumps(stack)), truth)
+
+
 def test_missing_and_unreadable_files(tmp_path):
     with pytest.raises(InputError, match=r"absent\.tif: no such file \(boundary images\)"):
         open_stack(tmp_path / "absent.tif", what="boundary images")
