@@ -1,0 +1,275 @@
+"""BISM continuum stress maps: analytic fields, the first-moment identity, probed posterior
+standard deviations against the dense answer, evidence, per-cell averages, bad input."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy import stats
+
+from tfminfer import continuum as cm
+from tfminfer.errors import InputError
+from tfminfer.traction import TractionField
+
+SIDE = 10.0  # [um]
+
+
+def analytic_stress(x, y, lx, ly):
+    """``σ = sym ∇w`` of ``w = (sin²(πx/lx) cos(πy/ly), cos(πx/lx) sin²(πy/ly))``.
+
+    Free on the edges of ``[0, lx] x [0, ly]`` (``σxx = σxy = 0`` at x = 0, lx and
+    ``σyy = σxy = 0`` at y = 0, ly), and a symmetric gradient, which is the form
+    of the minimum-norm stress of the ridge prior: BISM should return it.
+    """
+    kx, ky = np.pi / lx, np.pi / ly
+    sxx = kx * np.sin(2 * kx * x) * np.cos(ky * y)
+    syy = ky * np.cos(kx * x) * np.sin(2 * ky * y)
+    sxy = -0.5 * (ky * np.sin(kx * x) ** 2 * np.sin(ky * y)
+                  + kx * np.sin(kx * x) * np.sin(ky * y) ** 2)
+    return sxx, syy, sxy
+
+
+def analytic_field(ny, nx, h, *, unit="Pa"):
+    """Element-mean tractions ``div σ`` of :func:`analytic_stress`: face fluxes / h².
+
+    Each face integral by 6-point Gauss-Legendre (exact to round-off for these
+    smooth fields); the stress is in nN/um, so Pa tractions are 1e3 times it.
+    """
+    lx, ly = nx * h, ny * h
+    g, w = np.polynomial.legendre.leggauss(6)
+    xe, ye = np.arange(nx + 1) * h, np.arange(ny + 1) * h
+    along_y = ye[:-1, None] + h * (g[None] + 1) / 2  # (ny, 6)
+    along_x = xe[:-1, None] + h * (g[None] + 1) / 2  # (nx, 6)
+    vertical = [np.sum(c * w, -1) * h / 2 for c in
+                analytic_stress(xe[None, :, None], along_y[:, None, :], lx, ly)]
+    horizontal = [np.sum(c * w, -1) * h / 2 for c in
+                  analytic_stress(along_x[None, :, :], ye[:, None, None], lx, ly)]
+    fxx, _, fxy = vertical
+    _, gyy, gxy = horizontal
+    fx = np.diff(fxx, axis=1) + np.diff(gxy, axis=0)
+    fy = np.diff(fxy, axis=1) + np.diff(gyy, axis=0)
+    factor = 1e3 if unit == "Pa" else 1.0
+    length = "um" if unit == "Pa" else "sim"
+    return TractionField.from_grid(factor * fx / h**2, factor * fy / h**2, element_size=h,
+                                   length_unit=length, traction_unit=unit)
+
+
+def max_error(stress_map, field):
+    x, y = np.meshgrid(field.x, field.y)
+    exact = analytic_stress(x, y, field.x.size * field.element_size,
+                            field.y.size * field.element_size)
+    scale = max(np.abs(e).max() for e in exact)
+    return max(np.abs(m - e).max() for m, e in
+               zip((stress_map.sxx, stress_map.syy, stress_map.sxy), exact, strict=True)) / scale
+
+
+def test_an_analytic_free_stress_field_is_recovered_to_second_order():
+    errors = []
+    for n in (16, 32):
+        field = analytic_field(n, n + 4, SIDE / n)
+        m = cm.bism(field, boundary="free", weight=1e-6, posterior_std=False)
+        errors.append(max_error(m, field))
+    # Measured 2.0 % and 0.52 % of the peak stress everywhere, boundary included (the
+    # trapezoid-weighted prior keeps the edge nodes consistent): 1 % at 32 elements, and
+    # second order (ratio ~4) so that a first-order slip (ratio ~2) fails.
+    assert errors[1] < 0.01
+    assert errors[0] / errors[1] > 3.5
+    assert m.unit == "nN/µm"
+
+
+def test_units_and_the_unknown_boundary():
+    pa = analytic_field(24, 24, SIDE / 24)
+    sim = analytic_field(24, 24, SIDE / 24, unit="sim")
+    a = cm.bism(pa, weight=1e-6, posterior_std=False)
+    b = cm.bism(sim, weight=1e-6, posterior_std=False)
+    # Pa -> nN/um^2 is 1e-3 and the analytic field was scaled by 1e3: the same numbers.
+    np.testing.assert_allclose(a.sxx, b.sxx, rtol=1e-9, atol=1e-12)
+    assert b.unit == "sim"
+    # Without the boundary condition the data are explained as well, by another stress: the
+    # free field plus a divergence-free one that the prior prefers once the edge nodes are
+    # unknowns (a uniform stress, an Airy field with values on the edge). The boundary
+    # condition is information: without it the analytic field is missed by ~40 % (measured
+    # 41 % of the peak); with it, by 0.5 %.
+    u = cm.bism(pa, boundary="unknown", weight=1e-6, posterior_std=False)
+    rms = np.sqrt(np.mean(pa.tx**2 + pa.ty**2))
+    assert u.metadata["mean_residual"] < 1e-3 * rms
+    assert max_error(u, pa) > 0.2
+    assert u.metadata["n_unknowns"] > a.metadata["n_unknowns"]
+
+
+def test_the_free_map_mean_is_minus_the_first_moment_over_the_area():
+    rng = np.random.default_rng(3)
+    ny, nx, h = 12, 15, 0.8
+    yy, xx = np.mgrid[0:ny, 0:nx]
+    # Inward (contractile) tractions plus noise: the mean stress must come out tensile.
+    tx = -(xx - (nx - 1) / 2) + rng.normal(scale=0.5, size=(ny, nx))
+    ty = -(yy - (ny - 1) / 2) + rng.normal(scale=0.5, size=(ny, nx))
+    field = TractionField.from_grid(tx, ty, element_size=h, length_unit="um",
+                                    traction_unit="Pa")
+    for weight in (1e-4, 0.3):
+        m = cm.bism(field, weight=weight, posterior_std=False)
+        fitted = TractionField.from_grid(m.fitted_tx, m.fitted_ty, element_size=h,
+                                         length_unit="um", traction_unit="Pa")
+        area = ny * nx * h * h
+        moment = fitted.first_moment()
+        # Exact discrete identity of the free finite-volume scheme: round-off only.
+        np.testing.assert_allclose(m.mean(), -0.5 * (moment + moment.T) / area,
+                                   rtol=1e-9, atol=1e-12)
+        assert np.trace(m.mean()) > 0
+    # With a small weight the fit is close to the data's own first moment: what it cannot
+    # fit is the noise's net force and torque, which no free stress carries (measured
+    # 1.0e-3 of the largest component).
+    m = cm.bism(field, weight=1e-6, posterior_std=False)
+    moment = field.first_moment()
+    want = -0.5 * (moment + moment.T) / area
+    assert np.abs(m.mean() - want).max() < 2e-3 * np.abs(want).max()
+
+
+def dense_std(field, boundary, weight):
+    """Posterior standard deviations of the centre values from dense matrices."""
+    shape = field.shape
+    free = cm._free_unknowns(shape, boundary, None)
+    prior = cm._FROBENIUS[:, None] * cm._node_areas(shape).ravel()[None]
+    a = cm.divergence_operator(shape).toarray()[:, free]
+    d = 1e-3 * field.element_size * np.concatenate([field.tx.ravel(), field.ty.ravel()])
+    precision_prior = np.diag(prior.ravel()[free])
+    # Noise variance at its maximum-likelihood value, as bism does.
+    cov_d = a @ np.linalg.solve(precision_prior, a.T) + weight * np.eye(a.shape[0])
+    v = weight * d @ np.linalg.solve(cov_d, d) / d.size
+    cov = v * np.linalg.inv(a.T @ a + weight * precision_prior)
+    centre = cm.centre_operator(shape).toarray()
+    n = centre.shape[1]
+    select = np.zeros((3 * n, free.sum()))
+    select[np.flatnonzero(free), np.arange(free.sum())] = 1.0
+    q = [centre @ select[c * n:(c + 1) * n] for c in range(3)]
+    return [np.sqrt(np.diag(qc @ cov @ qc.T)).reshape(shape) for qc in q]
+
+
+@pytest.mark.parametrize("boundary", ["free", "unknown"])
+@pytest.mark.parametrize("weight", [1e-3, 0.1])
+def test_probed_standard_deviations_match_the_dense_posterior(boundary, weight):
+    rng = np.random.default_rng(0)
+    shape = (14, 17)
+    field = TractionField.from_grid(rng.normal(size=shape), rng.normal(size=shape),
+                                    element_size=0.7, length_unit="um", traction_unit="Pa")
+    exact = dense_std(field, boundary, weight)
+    m = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=8)
+    # Probing misses the covariances between elements of one colour, 8 elements apart:
+    # measured at most 5.3 % of the largest std and 3.2 % median per element (free, w = 1e-3).
+    for got, want in zip((m.sxx_std, m.syy_std, m.sxy_std), exact, strict=True):
+        assert np.abs(got - want).max() < 0.06 * want.max()
+        assert np.median(np.abs(got - want) / want) < 0.05
+    # sn = (sxx + syy)/2 takes the probed covariance of the two: between their bounds.
+    assert np.all(m.sn_std <= 0.5 * (m.sxx_std + m.syy_std) + 1e-15)
+    # Coarser probing is visibly worse, so the check above can fail.
+    coarse = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=2)
+    assert np.abs(coarse.sxx_std - exact[0]).max() > 0.1 * exact[0].max()
+
+
+def test_log_evidence_is_the_gaussian_marginal_likelihood():
+    rng = np.random.default_rng(1)
+    a = sp.random(30, 45, density=0.2, random_state=2, format="csr")
+    d = rng.normal(size=30)
+    weight = 0.05
+    cov = (a @ a.T).toarray() + weight * np.eye(30)
+    v = weight * d @ np.linalg.solve(cov, d) / 30
+    want = stats.multivariate_normal(mean=np.zeros(30), cov=v / weight * cov).logpdf(d)
+    assert cm.log_evidence(a, d, weight) == pytest.approx(want, rel=1e-10)
+
+
+def test_evidence_rule_picks_the_maximum_of_the_scan():
+    field = analytic_field(10, 12, 1.0)
+    rng = np.random.default_rng(4)
+    noisy = TractionField.from_grid(field.tx + rng.normal(scale=50.0, size=field.shape),
+                                    field.ty + rng.normal(scale=50.0, size=field.shape),
+                                    element_size=1.0, length_unit="um", traction_unit="Pa")
+    m = cm.bism(noisy, weight="evidence", posterior_std=False)
+    assert m.metadata["weight_rule"] == "evidence"
+    best = m.metadata["log_evidence"]
+    for other in (m.metadata["weight"] * 3, m.metadata["weight"] / 3):
+        o = cm.bism(noisy, weight=other, posterior_std=False)
+        assert o.metadata["log_evidence"] is None
+    lo, hi = cm.WEIGHT_RANGE
+    assert lo <= m.metadata["weight"] <= hi
+    assert np.isfinite(best)
+    lc = cm.bism(noisy, weight="lcurve", posterior_std=False)
+    assert lc.metadata["weight_rule"] == "lcurve" and lo <= lc.metadata["weight"] <= hi
+
+
+def test_a_tissue_mask_sets_the_outside_to_nan_and_carries_no_stress_there():
+    field = analytic_field(16, 16, SIDE / 16)
+    tissue = np.zeros((16, 16), dtype=bool)
+    tissue[3:13, 2:14] = True
+    m = cm.bism(field, tissue=tissue, weight=1e-3)
+    assert np.isnan(m.sxx[~tissue]).all() and np.isfinite(m.sxx[tissue]).all()
+    assert np.isnan(m.sn_std[~tissue]).all() and np.isfinite(m.sn_std[tissue]).all()
+    # Elements two away from the tissue touch no tissue node: nothing to explain them with.
+    far = np.ones((16, 16), dtype=bool)
+    far[2:14, 1:15] = False
+    assert np.abs(m.fitted_tx[far]).max() == 0.0
+
+
+def test_cell_averages_of_a_linear_map():
+    h = 1.0
+    shape = (10, 12)
+    field = TractionField.from_grid(np.zeros(shape), np.zeros(shape), element_size=h,
+                                    length_unit="um", traction_unit="Pa")
+    base = cm.bism(field, weight=1.0, posterior_std=True)
+    x, y = np.meshgrid(field.x, field.y)
+    linear = 2.0 * x + 0.5 * y
+    stress_map = cm.StressMap(
+        sxx=linear, syy=np.ones(shape), sxy=-linear, sn=0.5 * (linear + 1), ss=base.ss,
+        sxx_std=np.ones(shape), syy_std=base.syy_std, sxy_std=base.sxy_std,
+        sn_std=base.sn_std, ss_std=base.ss_std, fitted_tx=base.fitted_tx,
+        fitted_ty=base.fitted_ty, grid=base.grid, length_unit="um", tissue=base.tissue,
+        metadata={})
+    pixel = 0.25
+    labels = np.zeros((48, 60), dtype=np.int32)
+    labels[4:20, 8:24] = 3    # x in [2, 6), y in [1, 5): inside the map
+    labels[24:40, 40:60] = 7  # x in [10, 15): the last 3 um are off the 12 um map
+    got = cm.cell_averages(stress_map, labels, pixel_size=pixel)
+    np.testing.assert_array_equal(got.labels, [3, 7])
+    # Bilinear interpolation is exact for a linear field between element centres; the
+    # first cell lies between centres 0.5 .. 11.5 (x) and 0.5 .. 9.5 (y).
+    assert got.sxx[0] == pytest.approx(2.0 * 4.0 + 0.5 * 3.0, rel=1e-12)
+    assert got.sxy[0] == pytest.approx(-(2.0 * 4.0 + 0.5 * 3.0), rel=1e-12)
+    assert got.syy[0] == pytest.approx(1.0) and got.sxx_std[0] == pytest.approx(1.0)
+    assert got.coverage[0] == 1.0 and got.n_pixels[0] == 256
+    assert got.coverage[1] == pytest.approx(8 / 20)
+    # Pixels in the last half element before an edge take the edge value (x = 11.5, y = 9.5).
+    xs = (np.arange(40, 48) + 0.5) * pixel
+    ys = (np.arange(24, 40) + 0.5) * pixel
+    want = 2.0 * np.minimum(xs, 11.5).mean() + 0.5 * np.minimum(ys, 9.5).mean()
+    assert got.sxx[1] == pytest.approx(want, rel=1e-12)
+
+
+def test_zero_tractions_give_zero_stress_and_bad_input_is_refused():
+    field = TractionField.from_grid(np.zeros((6, 6)), np.zeros((6, 6)), element_size=1.0,
+                                    length_unit="um", traction_unit="Pa")
+    m = cm.bism(field, weight=1.0, posterior_std=False)
+    assert np.abs(m.sxx).max() == 0.0 and m.sxx_std is None
+    with pytest.raises(InputError, match="TractionField"):
+        cm.bism(np.zeros((3, 3)))
+    with pytest.raises(InputError, match="boundary"):
+        cm.bism(field, boundary="periodic")
+    with pytest.raises(InputError, match="weight"):
+        cm.bism(field, weight="gcv")
+    with pytest.raises(InputError, match="weight"):
+        cm.bism(field, weight=-1.0)
+    with pytest.raises(InputError, match="tissue"):
+        cm.bism(field, tissue=np.ones((5, 6), dtype=bool))
+    with pytest.raises(InputError, match="probe_spacing"):
+        cm.bism(field, probe_spacing=1)
+    masked = TractionField.from_grid(np.full((6, 6), np.nan), np.zeros((6, 6)),
+                                     element_size=1.0, length_unit="um", traction_unit="Pa")
+    with pytest.raises(InputError, match="no element has valid traction"):
+        cm.bism(masked)
+    with pytest.raises(InputError, match="labels"):
+        cm.cell_averages(m, np.zeros((4, 4)), pixel_size=1.0)
+    with pytest.raises(InputError, match="pixel_size"):
+        cm.cell_averages(m, np.zeros((4, 4), dtype=int), pixel_size=0.0)
+
+
+def test_nested_dissection_is_a_permutation():
+    for shape in [(1, 1), (3, 1), (5, 7), (40, 33)]:
+        order = cm._nested_dissection(shape)
+        np.testing.assert_array_equal(np.sort(order), np.arange(shape[0] * shape[1]))

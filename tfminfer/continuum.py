@@ -1,0 +1,692 @@
+"""Continuum stress maps from tractions: Bayesian inversion stress microscopy (BISM).
+
+A tissue in force balance on its substrate carries a 2-D stress field ``σ``
+whose divergence is the traction it exerts on the substrate,
+
+    ∂_j σ_ij = t_i    (tfminfer's signs: ``t`` the force per area ON the substrate,
+                       ``σ`` positive when tensile),
+
+because the substrate pushes back on the tissue with ``-t``. For a free colony
+this gives the project's first-moment identity ``∫ σ dA = -∫ x ⊗ t dA``
+(:meth:`tfminfer.traction.TractionField.first_moment`). Two equations per
+point for three unknowns (``σxx, σyy, σxy``): the stress is determined only up
+to a divergence-free field, and BISM (Nier et al., Biophys. J. 110, 1625,
+2016) chooses among the stresses that explain the data by a Gaussian prior.
+
+Discretisation (finite volumes, exact on the grid). The stress lives on the
+corners ("nodes") of the traction elements, ``(ny + 1, nx + 1)`` of them; the
+force on element ``e`` is the flux of ``σ·n`` through its four faces, each face
+integrated by the trapezoid rule between its two nodes::
+
+    h² t_x = (h/2) (σxx_NE + σxx_SE - σxx_NW - σxx_SW + σxy_SW + σxy_SE - σxy_NW - σxy_NE)
+    h² t_y = (h/2) (σxy_NE + σxy_SE - σxy_NW - σxy_SW + σyy_SW + σyy_SE - σyy_NW - σyy_NE)
+
+(N = smaller y, the top of the image). The maps are reported at the element
+centres, each the mean of its four nodes, so they sit on the traction grid.
+With the free boundary condition (``σ·n = 0`` on the edge of the field of
+view: ``σxx = σxy = 0`` on the left and right edges, ``σyy = σxy = 0`` on the
+top and bottom) the mean of the reported map over the field of view equals
+``-M / A`` exactly, ``M`` the first moment of the modelled tractions and ``A``
+the area of the field of view. With ``boundary="unknown"`` the edge nodes are
+unknowns like the others.
+
+Prior and hyperparameters. The prior is BISM's: independent zero-mean
+Gaussians on the nodal stresses, of precision proportional to the node's
+trapezoid area (so that ``Σ a_k |σ_k|²`` is the trapezoid rule for
+``∫ |σ|² dA / h²``) and on the Frobenius norm ``σxx² + σyy² + 2 σxy²`` (no
+dependence on the orientation of the axes). With data ``d = h t`` (grid
+units) and Gaussian noise of variance ``v`` the posterior mean minimises
+``|h D σ - d|² + w Σ a_k |σ_k|²_F``, i.e. it is the minimum-norm stress that
+explains the data when ``w`` is small. ``w`` (dimensionless) is given, or
+chosen by the L-curve corner or by maximum evidence, ``v`` then taking its
+maximum-likelihood value (:func:`log_evidence`). Both rules pick large
+weights on tissue tractions (``docs/validation/continuum.md``: the white prior
+on the stress expects rough tractions, so smooth ones look like noise to
+the evidence), which shrink the maps; the default is a small fixed weight,
+``1e-3``, in the range (1e-7 .. 1e-3) where the maps no longer change.
+
+Linear algebra is sparse throughout: the dual system ``M = A Aᵀ + w I`` over
+the measured elements (``A`` the divergence with prior-scaled columns) is
+factorised by SuperLU without pivoting in a nested-dissection order of the
+elements; ``σ = Aᵀ M⁻¹ d`` and the evidence's log-determinant is read off the
+factor's diagonal. No dense matrix of the grid's size is formed.
+
+Posterior standard deviations are the diagonal of ``v (Aᵀ A + w I)⁻¹`` pushed
+to the element centres, computed by probing: the elements are coloured so that
+two elements of one colour are ``probe_spacing`` apart in x or y, and one
+solve per colour and component gives every element's variance up to the
+covariances between elements of the same colour, which the posterior makes
+small at that distance (``tests/test_continuum.py`` compares with the dense
+answer).
+
+Per-cell averages of a map over a segmentation (:func:`cell_averages`) put
+the continuum stress beside the cell-resolved inference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+from scipy import ndimage, optimize
+
+from tfminfer import _checks
+from tfminfer.errors import InputError
+from tfminfer.grid import Grid
+from tfminfer.traction import TractionField
+from tfminfer.units import units_of
+
+__all__ = ["CellStress", "StressMap", "bism", "cell_averages", "log_evidence"]
+
+_NN_PER_PA_UM2 = 1e-3  # 1 Pa = 1e-3 nN/um^2: tractions to stress per length
+#: Bounds of the weight search (dimensionless; the data operator has norm ~1).
+WEIGHT_RANGE = (1e-7, 1e2)
+_FROBENIUS = np.array([1.0, 1.0, 2.0])  # prior weight of sxx, syy, sxy nodes
+_XX, _YY, _XY = 0, 1, 2
+
+
+@dataclass(frozen=True, eq=False)
+class StressMap:
+    """A continuum stress map on the element centres of a traction grid.
+
+    Attributes
+    ----------
+    sxx, syy, sxy : (ny, nx) ndarray
+        Posterior mean of the stress components [stress unit: nN/µm for
+        physical data], positive tensile, in the (x, y) image frame (y down);
+        NaN outside ``tissue``.
+    sn : (ny, nx) ndarray
+        Normal stress ``(sxx + syy) / 2``.
+    ss : (ny, nx) ndarray
+        Maximum shear stress ``sqrt(((sxx - syy) / 2)² + sxy²)`` (>= 0). The
+        project's ``sigma_s`` columns are the shear component ``sxy``.
+    sxx_std, syy_std, sxy_std, sn_std, ss_std : (ny, nx) ndarray or None
+        Posterior standard deviations (``ss_std`` linearised, unreliable
+        where ``ss`` is near 0); None when not computed.
+    fitted_tx, fitted_ty : (ny, nx) ndarray
+        Divergence of the posterior-mean stress: the tractions the map
+        explains [traction unit]; ``field - fitted`` is the residual.
+    grid : Grid
+        The traction element grid (lengths in ``length_unit``).
+    length_unit : str
+        ``"um"`` or ``"sim"``; stresses are in ``units_of(length_unit)``'s
+        ``"stress"`` unit.
+    tissue : (ny, nx) ndarray of bool
+        Elements inside the tissue (all True without a tissue mask).
+    metadata : dict
+        ``method``, ``boundary``, ``prior``, ``weight``, ``weight_rule``,
+        ``log_evidence``, ``noise_std`` (traction unit), ``std_method``,
+        ``n_data``, ``n_unknowns``, ``mean_residual`` (traction unit).
+    """
+
+    sxx: np.ndarray
+    syy: np.ndarray
+    sxy: np.ndarray
+    sn: np.ndarray
+    ss: np.ndarray
+    sxx_std: np.ndarray | None
+    syy_std: np.ndarray | None
+    sxy_std: np.ndarray | None
+    sn_std: np.ndarray | None
+    ss_std: np.ndarray | None
+    fitted_tx: np.ndarray
+    fitted_ty: np.ndarray
+    grid: Grid
+    length_unit: str
+    tissue: np.ndarray
+    metadata: dict
+
+    @property
+    def unit(self) -> str:
+        """Unit of the stresses, e.g. ``"nN/µm"``."""
+        return units_of(self.length_unit).label("stress")
+
+    def tensor(self) -> np.ndarray:
+        """The stress tensors ``(ny, nx, 2, 2)``."""
+        return np.stack([np.stack([self.sxx, self.sxy], -1),
+                         np.stack([self.sxy, self.syy], -1)], -2)
+
+    def mean(self) -> np.ndarray:
+        """Area mean of the tensor over the tissue elements, ``(2, 2)``.
+
+        Over the whole field of view with the free boundary this is ``-M / A``
+        of the modelled tractions exactly (module docstring).
+        """
+        return np.nanmean(self.tensor()[self.tissue], axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class CellStress:
+    """Per-cell area averages of a :class:`StressMap` over a label image.
+
+    Attributes
+    ----------
+    labels : (K,) ndarray of int
+        The cell labels (label image values > 0), increasing.
+    sxx, syy, sxy, sn : (K,) ndarray
+        Area mean of each component over the cell's pixels [stress unit].
+        ``ss`` is the maximum shear of the mean tensor (not the mean of the
+        map's ``ss``). NaN for a cell with no pixel on the map.
+    ss : (K,) ndarray
+    sxx_std, syy_std, sxy_std, sn_std : (K,) ndarray or None
+        Mean of the map's standard deviation over the cell: an upper bound on
+        the standard deviation of the average (reached if the posterior
+        errors are fully correlated across the cell).
+    n_pixels : (K,) ndarray of int
+        Pixels of the cell on the map (inside the field of view and tissue).
+    coverage : (K,) ndarray
+        Share of the cell's pixels on the map.
+    """
+
+    labels: np.ndarray
+    sxx: np.ndarray
+    syy: np.ndarray
+    sxy: np.ndarray
+    sn: np.ndarray
+    ss: np.ndarray
+    sxx_std: np.ndarray | None
+    syy_std: np.ndarray | None
+    sxy_std: np.ndarray | None
+    sn_std: np.ndarray | None
+    n_pixels: np.ndarray
+    coverage: np.ndarray
+
+
+# --------------------------------------------------------------------------------------
+# The discrete divergence
+# --------------------------------------------------------------------------------------
+
+
+def divergence_operator(shape) -> sp.csr_matrix:
+    """``h`` times the finite-volume divergence, nodes -> elements, ``(2 E, 3 N)``.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        ``(ny, nx)`` elements; the nodes are ``(ny + 1, nx + 1)``.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix
+        Rows: ``t_x`` of the elements in C order, then ``t_y``; columns: the
+        nodal ``sxx``, then ``syy``, then ``sxy``, each in C order over
+        ``(ny + 1, nx + 1)``. Multiplying by the stress [stress unit] gives
+        ``h t`` [stress unit] (module docstring).
+    """
+    ny, nx = shape
+    n_el, n_nodes = ny * nx, (ny + 1) * (nx + 1)
+    iy, ix = np.divmod(np.arange(n_el), nx)
+    nw = iy * (nx + 1) + ix
+    ne, sw, se = nw + 1, nw + nx + 1, nw + nx + 2
+
+    def difference(plus, minus):
+        rows = np.tile(np.arange(n_el), 4)
+        cols = np.concatenate(plus + minus)
+        vals = np.repeat([0.5, 0.5, -0.5, -0.5], n_el)
+        return sp.csr_matrix((vals, (rows, cols)), shape=(n_el, n_nodes))
+
+    gx = difference([ne, se], [nw, sw])
+    gy = difference([sw, se], [nw, ne])
+    return sp.bmat([[gx, None, gy], [None, gy, gx]], format="csr")
+
+
+def centre_operator(shape) -> sp.csr_matrix:
+    """Mean of the four nodes of each element, ``(E, N)`` (one component)."""
+    ny, nx = shape
+    n_el = ny * nx
+    iy, ix = np.divmod(np.arange(n_el), nx)
+    nw = iy * (nx + 1) + ix
+    cols = np.concatenate([nw, nw + 1, nw + nx + 1, nw + nx + 2])
+    return sp.csr_matrix((np.full(4 * n_el, 0.25), (np.tile(np.arange(n_el), 4), cols)),
+                         shape=(n_el, (ny + 1) * (nx + 1)))
+
+
+def _node_areas(shape):
+    """Trapezoid weights of the nodes ``(ny + 1, nx + 1)`` [element areas].
+
+    1 inside, ½ on the edges, ¼ at the corners: the prior ``Σ a_k |σ_k|²`` is then the
+    trapezoid rule for ``∫ |σ|² dA / h²``, whose minimiser is consistent at the edge
+    (equal weights put 20 % errors in the edge elements of the analytic test).
+    """
+    ny, nx = shape
+    wy = np.ones(ny + 1)
+    wx = np.ones(nx + 1)
+    wy[[0, -1]] = wx[[0, -1]] = 0.5
+    return wy[:, None] * wx[None, :]
+
+
+def _free_unknowns(shape, boundary, tissue):
+    """Which nodal unknowns ``(3 N,)`` are free (not fixed to zero)."""
+    ny, nx = shape
+    free = np.ones((3, ny + 1, nx + 1), dtype=bool)
+    if boundary == "free":
+        # sigma . n = 0: n = x on the left/right edges, n = y on the top/bottom.
+        for c in (_XX, _XY):
+            free[c][:, [0, -1]] = False
+        for c in (_YY, _XY):
+            free[c][[0, -1], :] = False
+    if tissue is not None:
+        # A node is in the tissue if any of its (up to four) elements is.
+        padded = np.pad(tissue, 1)
+        touched = padded[:-1, :-1] | padded[:-1, 1:] | padded[1:, :-1] | padded[1:, 1:]
+        free &= touched[None]
+    return free.ravel()
+
+
+# --------------------------------------------------------------------------------------
+# The inversion
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Problem:
+    a: sp.csc_matrix        # data rows x free unknowns, prior-scaled columns
+    scale: np.ndarray       # column scale (1/sqrt(prior weight)) of the free unknowns
+    free: np.ndarray        # (3 N,) bool
+
+
+def _nested_dissection(shape, leaf=4):
+    """Elements of an ``(ny, nx)`` grid in nested-dissection order (C-order indices).
+
+    The dual matrix couples elements that share a node, so one column (or row)
+    of elements separates the two halves; SuperLU's minimum-degree orderings
+    fill about twice as much on these grids (48e6 against 21e6 nonzeros on
+    256 x 256 elements, 8.5 s against 1.3 s).
+    """
+    ny, nx = shape
+    out = []
+    stack = [(0, ny, 0, nx)]
+    # Depth first, separators after both halves: an explicit stack of (rows, cols) blocks
+    # and separator markers.
+    while stack:
+        item = stack.pop()
+        if item[0] == "sep":
+            out.append(item[1])
+            continue
+        r0, r1, c0, c1 = item
+        h, w = r1 - r0, c1 - c0
+        if h <= 0 or w <= 0:
+            continue
+        if h * w <= leaf * leaf:
+            out.append(np.add.outer(np.arange(r0, r1) * nx, np.arange(c0, c1)).ravel())
+        elif w >= h:
+            m = c0 + w // 2
+            stack += [("sep", np.arange(r0, r1) * nx + m), (r0, r1, m + 1, c1), (r0, r1, c0, m)]
+        else:
+            m = r0 + h // 2
+            stack += [("sep", m * nx + np.arange(c0, c1)), (m + 1, r1, c0, c1), (r0, m, c0, c1)]
+    return np.concatenate(out)
+
+
+class _Dual:
+    """A factorisation of the SPD dual matrix ``M = a aᵀ + w I`` in nested-dissection order."""
+
+    def __init__(self, a, weight, perm):
+        m = (a @ a.T + weight * sp.identity(a.shape[0], format="csr")).tocsr()
+        self.perm = perm
+        # No pivoting (M is SPD): the factors are those of a Cholesky decomposition.
+        self.lu = spl.splu(m[perm][:, perm].tocsc(), permc_spec="NATURAL",
+                           diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+    def solve(self, b):
+        out = np.empty_like(b)
+        out[self.perm] = self.lu.solve(b[self.perm])
+        return out
+
+    def logdet(self):
+        return float(np.sum(np.log(np.abs(self.lu.U.diagonal()))))
+
+
+def _row_order(shape, rows):
+    """Nested-dissection order of the data rows (``t_x``, ``t_y`` of each element together)."""
+    n_el = shape[0] * shape[1]
+    order = _nested_dissection(shape)
+    both = np.stack([order, order + n_el], axis=1).ravel()
+    position = np.cumsum(rows) - 1
+    return position[both[rows[both]]]
+
+
+def _factor(a, weight, perm=None):
+    return _Dual(sp.csr_matrix(a), weight, np.arange(a.shape[0]) if perm is None else perm)
+
+
+def _evidence_terms(lu, d):
+    """``dᵀ M⁻¹ d`` and ``log det M`` from a factorisation of the SPD matrix ``M``."""
+    return float(d @ lu.solve(d)), lu.logdet()
+
+
+def _profile_log_evidence(quad, logdet, n):
+    return -0.5 * (n * np.log(2 * np.pi * quad / n) + logdet + n)
+
+
+def log_evidence(a, d, weight) -> float:
+    """Log marginal likelihood of data ``d`` under ``d = a s + noise``, noise variance profiled.
+
+    The prior is ``s ~ N(0, (v / weight) I)`` and the noise ``N(0, v I)``;
+    ``v`` takes its maximum-likelihood value ``weight dᵀ M⁻¹ d / n`` with
+    ``M = a aᵀ + weight I``, leaving
+    ``-½ [n log(2π dᵀM⁻¹d / n) + log det M + n]``.
+
+    Parameters
+    ----------
+    a : (n, p) sparse matrix
+    d : (n,) ndarray
+    weight : float
+        > 0.
+    """
+    lu = _factor(sp.csc_matrix(a), weight)
+    return _profile_log_evidence(*_evidence_terms(lu, d), d.size)
+
+
+def _choose_weight(a, d, perm):
+    """Maximum evidence over ``log10 weight``: a coarse scan, then a bounded refinement."""
+    n = d.size
+    cache = {}
+
+    def negative(logw):
+        if logw not in cache:
+            lu = _factor(a, 10.0**logw, perm)
+            cache[logw] = (-_profile_log_evidence(*_evidence_terms(lu, d), n), lu)
+        return cache[logw][0]
+
+    lo, hi = np.log10(WEIGHT_RANGE)
+    scan = np.linspace(lo, hi, 7)
+    values = [negative(x) for x in scan]
+    k = int(np.argmin(values))
+    left, right = scan[max(k - 1, 0)], scan[min(k + 1, scan.size - 1)]
+    best = optimize.minimize_scalar(negative, bounds=(left, right), method="bounded",
+                                    options={"xatol": 0.05})
+    logw = float(best.x) if best.fun <= values[k] else float(scan[k])
+    negative(logw)
+    return 10.0**logw, -cache[logw][0], cache[logw][1]
+
+
+def _lcurve_point(a, d, logw, perm):
+    lu = _factor(a, 10.0**logw, perm)
+    dual = lu.solve(d)
+    s = a.T @ dual
+    # The residual is w M^-1 d (normal equations of the dual form).
+    return np.log(10.0**logw * np.linalg.norm(dual)), np.log(np.linalg.norm(s)), lu
+
+
+def _corner(logw, rho, eta):
+    """Index of the point of largest curvature of ``(log rho, log eta)`` over ``log w``."""
+    x1, y1 = np.gradient(rho, logw), np.gradient(eta, logw)
+    x2, y2 = np.gradient(x1, logw), np.gradient(y1, logw)
+    # Walked with growing w the curve goes right (residual up), then down (norm down): the
+    # corner is its sharpest clockwise turn, the most negative signed curvature.
+    kappa = (x2 * y1 - x1 * y2) / np.maximum((x1**2 + y1**2) ** 1.5, 1e-300)
+    return 1 + int(np.argmax(kappa[1:-1]))
+
+
+def _lcurve_weight(a, d, perm):
+    """The L-curve corner: a scan by decades over ``WEIGHT_RANGE``, then half decades around it."""
+    lo, hi = np.log10(WEIGHT_RANGE)
+    points = {float(x): _lcurve_point(a, d, float(x), perm) for x in np.arange(lo, hi + 0.5)}
+    for _ in range(2):
+        logw = np.array(sorted(points))
+        k = _corner(logw, np.array([points[x][0] for x in logw]),
+                    np.array([points[x][1] for x in logw]))
+        step = np.min(np.diff(logw)) / 2
+        for x in (logw[k] - step, logw[k] + step):
+            points.setdefault(float(x), _lcurve_point(a, d, float(x), perm))
+    logw = np.array(sorted(points))
+    k = _corner(logw, np.array([points[x][0] for x in logw]),
+                np.array([points[x][1] for x in logw]))
+    return 10.0 ** logw[k], points[float(logw[k])][2]
+
+
+def _posterior_variances(problem, lu, weight, variance, shape, spacing):
+    """Probed ``(3 + 3, E)`` variances and covariances of the centre values (module docstring)."""
+    ny, nx = shape
+    centre = centre_operator(shape)
+    n_nodes = centre.shape[1]
+    free = problem.free.reshape(3, n_nodes)
+    # Q_c: element-centre value of component c from the free (scaled) unknowns.
+    offsets = np.concatenate([[0], np.cumsum(free.sum(axis=1))])
+    q = []
+    for c in range(3):
+        block = centre[:, free[c]] @ sp.diags(problem.scale[offsets[c]:offsets[c + 1]])
+        q.append(sp.hstack([sp.csr_matrix((ny * nx, offsets[c])), block,
+                            sp.csr_matrix((ny * nx, offsets[-1] - offsets[c + 1]))],
+                           format="csr"))
+    # Prior part, exact: Q_c Q_c^T is diagonal-dominant; its diagonal is what we need.
+    prior = [np.asarray(qc.multiply(qc).sum(axis=1)).ravel() for qc in q]
+    a = problem.a
+    iy, ix = np.divmod(np.arange(ny * nx), nx)
+    colour = (iy % spacing) * spacing + ix % spacing
+    data_part = np.zeros((3, 3, ny * nx))
+    for k in range(spacing * spacing):
+        z = (colour == k).astype(float)
+        if not z.any():
+            continue
+        rhs = np.column_stack([a @ (qc.T @ z) for qc in q])
+        y = a.T @ lu.solve(rhs)
+        on = colour == k
+        for c in range(3):
+            for c2 in range(3):
+                data_part[c2, c, on] = (q[c2] @ y[:, c])[on]
+    cov = -data_part
+    for c in range(3):
+        cov[c, c] += prior[c]
+    return cov * (variance / weight)
+
+
+def bism(field: TractionField, *, boundary="free", weight=1e-3, tissue=None,
+         posterior_std=True, probe_spacing=8) -> StressMap:
+    """Continuum stress map of a traction field by Bayesian inversion stress microscopy.
+
+    Parameters
+    ----------
+    field : TractionField
+        Tractions the tissue exerts on the substrate. Elements with
+        ``field.mask`` False carry no data (their stress comes from the
+        neighbours and the prior).
+    boundary : {"free", "unknown"}
+        ``"free"``: ``σ·n = 0`` on the edge of the field of view (a colony
+        inside the field of view, medium at the edge); ``"unknown"``: no
+        condition (a tissue cut by the field of view).
+    weight : "evidence" or float
+        The prior weight ``w`` of the module docstring (dimensionless, > 0):
+        chosen by maximum evidence over ``WEIGHT_RANGE``, or given.
+    tissue : (ny, nx) array_like of bool, optional
+        Elements inside the tissue. Nodes whose elements are all outside
+        carry no stress; the maps are NaN outside. Default: all inside.
+    posterior_std : bool
+        Compute the posterior standard deviations (``(3 probe_spacing²)``
+        extra solves).
+    probe_spacing : int
+        Spacing in elements of the probing colours (>= 2; larger is more
+        accurate and slower).
+
+    Returns
+    -------
+    StressMap
+        Stresses in ``units_of(field.length_unit)``'s stress unit (nN/µm for
+        tractions in Pa and lengths in µm).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tfminfer.traction import TractionField
+    >>> t = TractionField.from_grid(np.zeros((8, 8)), np.zeros((8, 8)), element_size=1.0,
+    ...                             length_unit="um", traction_unit="Pa")
+    >>> float(np.abs(bism(t, weight=1.0, posterior_std=False).sn).max())
+    0.0
+    """
+    if not isinstance(field, TractionField):
+        raise InputError(f"bism field: expected a tfminfer.traction.TractionField, got "
+                         f"{type(field).__name__}; read one with tfminfer.io.read_traction.")
+    boundary = _checks.choice(boundary, "bism boundary", ("free", "unknown"))
+    if isinstance(weight, str):
+        if weight not in ("evidence", "lcurve"):
+            raise InputError(f"bism weight: expected 'lcurve', 'evidence' or a number > 0, got "
+                             f"{weight!r}.")
+    else:
+        weight = _checks.positive_float(weight, "bism weight",
+                                        fix="pass weight='evidence' to choose it")
+    posterior_std = _checks.flag(posterior_std, "bism posterior_std")
+    spacing = _checks.positive_int(probe_spacing, "bism probe_spacing", minimum=2)
+    shape = field.shape
+    if tissue is not None:
+        tissue_mask = np.asarray(tissue)
+        if tissue_mask.dtype != bool or tissue_mask.shape != shape:
+            raise InputError(f"bism tissue: expected a boolean array of the traction grid's "
+                             f"shape {shape} (ny, nx), got dtype {tissue_mask.dtype} and shape "
+                             f"{tissue_mask.shape}; pass np.asarray(m, dtype=bool).")
+    else:
+        tissue_mask = None
+    rows = np.concatenate([field.mask.ravel(), field.mask.ravel()])
+    if not rows.any():
+        raise InputError("bism field: no element has valid traction (field.mask is all "
+                         "False); check the traction file.")
+    free = _free_unknowns(shape, boundary, tissue_mask)
+    if not free.any():
+        raise InputError(f"bism: a {shape} grid with the free boundary has no interior node; "
+                         "use a grid of at least 2 x 2 elements or boundary='unknown'.")
+    factor = _NN_PER_PA_UM2 if field.traction_unit == "Pa" else 1.0
+    h = field.element_size
+    data = h * factor * np.concatenate([field.tx.ravel(), field.ty.ravel()])[rows]
+    n_nodes = (shape[0] + 1) * (shape[1] + 1)
+    scale = (1.0 / np.sqrt(_FROBENIUS[:, None] * _node_areas(shape).ravel()[None])).ravel()[free]
+    div = divergence_operator(shape)
+    a = (div[rows][:, free] @ sp.diags(scale)).tocsc()
+    problem = _Problem(a, scale, free)
+    perm = _row_order(shape, rows)
+
+    if weight == "evidence":
+        weight, evidence, lu = _choose_weight(a, data, perm)
+        rule = "evidence"
+    elif weight == "lcurve":
+        weight, lu = _lcurve_weight(a, data, perm)
+        evidence = None
+        rule = "lcurve"
+    else:
+        lu = _factor(a, weight, perm)
+        evidence = None
+        rule = "given"
+    dual = lu.solve(data)
+    scaled = a.T @ dual
+    variance = weight * float(data @ dual) / data.size
+    nodal = np.zeros(3 * n_nodes)
+    nodal[free] = scale * scaled
+    centre = centre_operator(shape)
+    sxx, syy, sxy = (centre @ nodal.reshape(3, n_nodes)[c] for c in range(3))
+    residual = (data - a @ scaled) / (h * factor)
+    fitted = (div @ nodal).reshape(2, *shape) / (h * factor)
+
+    std = None
+    if posterior_std:
+        cov = _posterior_variances(problem, lu, weight, variance, shape, spacing)
+        std = _std_maps(cov, sxx, syy, sxy)
+    inside = np.ones(shape, dtype=bool) if tissue_mask is None else tissue_mask
+
+    def grid_map(values):
+        return np.where(inside, values.reshape(shape), np.nan)
+
+    sn = 0.5 * (sxx + syy)
+    ss = np.hypot(0.5 * (sxx - syy), sxy)
+    std_maps = [None] * 5 if std is None else [grid_map(s) for s in std]
+    return StressMap(
+        grid_map(sxx), grid_map(syy), grid_map(sxy), grid_map(sn), grid_map(ss), *std_maps,
+        fitted_tx=fitted[0], fitted_ty=fitted[1],
+        grid=field.grid, length_unit=field.length_unit, tissue=inside,
+        metadata={
+            "method": "BISM (Nier et al. 2016), finite volumes on the element corners",
+            "boundary": boundary, "prior": "ridge on the nodal stress (Frobenius norm)",
+            "weight": float(weight), "weight_rule": rule,
+            "log_evidence": None if evidence is None else float(evidence),
+            "noise_std": float(np.sqrt(variance) / (h * factor)),
+            "std_method": (f"probing, colours {spacing} elements apart" if posterior_std
+                           else "none"),
+            "n_data": int(data.size), "n_unknowns": int(free.sum()),
+            "mean_residual": float(np.sqrt(np.mean(residual**2))),
+        })
+
+
+def _std_maps(cov, sxx, syy, sxy):
+    """Standard deviations of sxx, syy, sxy, sn and (linearised) ss from the 3x3 covariances."""
+    var = np.clip(np.stack([cov[c, c] for c in range(3)]), 0.0, None)
+    sym = 0.5 * (cov + cov.transpose(1, 0, 2))
+    var_sn = 0.25 * (sym[0, 0] + sym[1, 1] + 2 * sym[0, 1])
+    diff = 0.5 * (sxx - syy)
+    ss = np.hypot(diff, sxy)
+    safe = np.where(ss > 0, ss, 1.0)
+    g = np.stack([0.5 * diff / safe, -0.5 * diff / safe, sxy / safe])
+    var_ss = np.einsum("ie,ije,je->e", g, sym, g)
+    return (*np.sqrt(var), np.sqrt(np.clip(var_sn, 0.0, None)),
+            np.sqrt(np.clip(var_ss, 0.0, None)))
+
+
+# --------------------------------------------------------------------------------------
+# Per-cell averages
+# --------------------------------------------------------------------------------------
+
+
+def cell_averages(stress_map: StressMap, labels, *, pixel_size,
+                  origin=(0.0, 0.0)) -> CellStress:
+    """Area averages of a stress map over the cells of a label image.
+
+    Each pixel takes the map's value at its centre by bilinear interpolation
+    between element centres (nearest element within half an element of the
+    edge of the map); pixels off the map or outside its tissue are left out.
+
+    Parameters
+    ----------
+    stress_map : StressMap
+    labels : (H, W) array_like of int
+        Cell labels, 0 for no cell (a label image as ``read_segmentation``
+        returns it).
+    pixel_size : float
+        Pixel side in the map's length unit (µm for physical data).
+    origin : (float, float), optional
+        Corner of pixel ``[0, 0]`` in the map's coordinates (0, 0 when the
+        labels and the tractions share one frame, as in the pipeline).
+
+    Returns
+    -------
+    CellStress
+    """
+    if not isinstance(stress_map, StressMap):
+        raise InputError(f"cell_averages stress_map: expected a StressMap from bism, got "
+                         f"{type(stress_map).__name__}.")
+    labels = np.asarray(labels)
+    if labels.ndim != 2 or not np.issubdtype(labels.dtype, np.integer):
+        raise InputError(f"cell_averages labels: expected a 2-D integer label image (H, W), "
+                         f"got dtype {labels.dtype} and shape {labels.shape}; pass one frame.")
+    p = _checks.positive_float(pixel_size, "cell_averages pixel_size", unit="length")
+    origin = _checks.finite_pair(origin, "cell_averages origin", unit="length")
+    pixels = Grid(origin, p, labels.shape)
+    rows, cols = np.meshgrid(np.arange(labels.shape[0]), np.arange(labels.shape[1]),
+                             indexing="ij")
+    x, y = pixels.to_physical(rows, cols)
+    fr, fc = stress_map.grid.to_index(x, y)
+    ny, nx = stress_map.grid.shape
+    on = (fr >= -0.5) & (fr < ny - 0.5) & (fc >= -0.5) & (fc < nx - 0.5)
+    coords = np.stack([np.clip(fr, 0, ny - 1), np.clip(fc, 0, nx - 1)])
+
+    def sample(values):
+        filled = np.where(np.isnan(values), 0.0, values)
+        return ndimage.map_coordinates(filled, coords, order=1, mode="nearest")
+
+    inside = sample(stress_map.tissue.astype(float)) > 0.5
+    used = on & inside & (labels > 0)
+    ids, all_counts = np.unique(labels[labels > 0], return_counts=True)
+    index = np.searchsorted(ids, labels[used])
+    counts = np.bincount(index, minlength=ids.size)
+
+    def mean(values):
+        if values is None:
+            return None
+        total = np.bincount(index, weights=sample(values)[used], minlength=ids.size)
+        return np.where(counts > 0, total / np.maximum(counts, 1), np.nan)
+
+    sxx, syy, sxy = mean(stress_map.sxx), mean(stress_map.syy), mean(stress_map.sxy)
+    return CellStress(
+        labels=ids, sxx=sxx, syy=syy, sxy=sxy, sn=0.5 * (sxx + syy),
+        ss=np.hypot(0.5 * (sxx - syy), sxy), sxx_std=mean(stress_map.sxx_std),
+        syy_std=mean(stress_map.syy_std), sxy_std=mean(stress_map.sxy_std),
+        sn_std=mean(stress_map.sn_std), n_pixels=counts,
+        coverage=counts / np.maximum(all_counts, 1))
