@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import itertools
 import json
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -50,6 +49,7 @@ from tfminfer.spv.params import Params, check_n_cells, check_seed
 from tfminfer.synthetic.tractions import vertex_tractions
 from tfminfer.timeseries import block_mean
 from tfminfer.traction_patches import patch_means, patch_members, traction_autocorrelation
+from tfminfer.workers import connect, run_tasks
 
 __all__ = ["SweepSpec", "observe", "point_seed", "run_point", "run_sweep", "sample_run"]
 
@@ -58,8 +58,6 @@ _KEY = ("v0", "p0", "dr", "a0", "seed")
 #: under other definitions must not be mixed into it on resume. 2: correlation times
 #: within half the record, the paper's C_tt, block errors, fixed mean area.
 OBSERVABLES = 2
-#: How long to wait for a dask scheduler before saying it cannot be reached.
-SCHEDULER_TIMEOUT = "10s"
 # The model defaults of a sweep are those of a single run.
 _DEFAULT = Params()
 
@@ -146,6 +144,10 @@ class SweepSpec:
         """The SPV parameters of one grid point (a dict from :meth:`points`)."""
         return Params(v0=point["v0"], p0=point["p0"], dr=point["dr"], a0=point["a0"],
                       dt=self.dt)
+
+
+def _run_point_task(task):
+    return run_point(*task)
 
 
 def point_seed(point):
@@ -369,41 +371,16 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
     finished = {tuple(r[k] for k in _KEY) for r in rows}
     todo = [p for p in spec.points() if tuple(p[k] for k in _KEY) not in finished]
     bar = tqdm(total=len(todo), disable=not progress, unit="point")
-    if scheduler is not None:
-        try:
-            from distributed import Client
-            from distributed import as_completed as distributed_as_completed
-        except ImportError:
-            raise InputError("a dask scheduler needs the optional extra: "
-                             "pip install 'tfminfer[dask]'") from None
-        if isinstance(scheduler, Client):
-            client = scheduler
-        else:
-            try:
-                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
-            except (OSError, TimeoutError) as err:
-                raise InputError(f"cannot reach the dask scheduler at {scheduler!r} within "
-                                 f"{SCHEDULER_TIMEOUT} ({type(err).__name__}); check the "
-                                 "address and that the scheduler is running") from None
-        futures = [client.submit(run_point, p, spec, pure=False) for p in todo]
-        for fut in distributed_as_completed(futures):
-            rows.append(fut.result())
+    client, owned = connect(scheduler) if scheduler is not None else (None, False)
+    try:
+        for _, row in run_tasks(_run_point_task, [(p, spec) for p in todo],
+                                workers=workers, client=client):
+            rows.append(row)
             _write(out, rows)
             bar.update(1)
-        if not isinstance(scheduler, Client):
+    finally:
+        if owned:
             client.close()
-    elif workers <= 1:
-        for p in todo:
-            rows.append(run_point(p, spec))
-            _write(out, rows)
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(run_point, p, spec) for p in todo]
-            for fut in as_completed(futures):
-                rows.append(fut.result())
-                _write(out, rows)
-                bar.update(1)
     bar.close()
     if not done.empty and not todo:
         return done

@@ -1,0 +1,166 @@
+"""Independent tasks on local worker processes or a Dask cluster: one layer for every job.
+
+Frames of a movie (:mod:`tfminfer.movie`), points of a parameter sweep
+(:mod:`tfminfer.sweep`) and anything else made of independent, deterministic tasks run
+through :func:`run_tasks`: serially in this process, on local processes
+(:class:`concurrent.futures.ProcessPoolExecutor`), or on a ``dask.distributed``
+cluster. Results come back as they finish, with the index of their task, so the
+caller can record each at once (a killed job loses only the tasks in flight) and
+put them in order itself: which worker ran a task, and when, never changes its result.
+
+Each worker process limits the BLAS and OpenMP libraries to one thread, so that two
+workers on two cores do not each start a pool of threads that fight over them, and
+ends when its parent is killed (Linux), so that no worker outlives an interrupted job.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any
+
+from tfminfer.errors import InputError
+
+__all__ = ["SCHEDULER_TIMEOUT", "connect", "default_workers", "run_tasks"]
+
+#: How long to wait for a dask scheduler before saying it cannot be reached.
+SCHEDULER_TIMEOUT = "10s"
+
+
+def default_workers() -> int:
+    """The cores this process may use (its CPU affinity where the system tells it)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _start_worker(parent: int) -> None:
+    """Initialise a local worker: one BLAS/OpenMP thread, and stop when the parent dies.
+
+    A worker of a parent killed with SIGKILL would otherwise finish its task and wait,
+    reparented, for work that never comes; on Linux the kernel sends it SIGKILL when the
+    parent goes (``PR_SET_PDEATHSIG``).
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # no prctl: the worker ends when its pipe breaks
+            pass
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(1)
+
+
+def connect(scheduler: Any):
+    """A ``distributed.Client`` for ``scheduler`` (an address or a client), checked now.
+
+    Returns ``(client, owned)``: ``owned`` is True when this call made the client (the
+    caller closes it).
+
+    Raises
+    ------
+    InputError
+        Without the ``dask`` extra, or when the scheduler cannot be reached within
+        :data:`SCHEDULER_TIMEOUT`.
+    """
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError("a dask scheduler needs the optional extra: "
+                         "pip install 'tfminfer[dask]'") from None
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    if not isinstance(scheduler, str):
+        raise InputError(f"scheduler: expected an address such as 'tcp://host:8786' or a "
+                         f"distributed.Client, got {type(scheduler).__name__}")
+    try:
+        return Client(scheduler, timeout=SCHEDULER_TIMEOUT), True
+    except (OSError, TimeoutError, ValueError) as err:
+        raise InputError(f"cannot reach the dask scheduler at {scheduler!r} within "
+                         f"{SCHEDULER_TIMEOUT} ({type(err).__name__}); check the address and "
+                         "that the scheduler is running") from None
+
+
+def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
+              in_flight: int | None = None) -> Iterator[tuple[int, Any]]:
+    """Run ``fn(task)`` for every task; yield ``(index, result)`` as each finishes.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (it is pickled to the workers).
+    tasks : sequence
+        Its arguments, one per call; each is pickled to a worker.
+    workers : int
+        Local processes; 1 runs the tasks here, in order (ignored with ``client``).
+    client : distributed.Client, optional
+        Run on this Dask cluster instead (see :func:`connect`).
+    in_flight : int, optional
+        Most tasks submitted and not yet collected (default twice the workers), so
+        that a long job holds a bounded number of inputs and results in memory.
+
+    Yields
+    ------
+    (int, object)
+        The task's index in ``tasks`` and ``fn``'s result. An exception in a task is
+        raised here, and the tasks not yet started are cancelled.
+    """
+    n = len(tasks)
+    if client is None and workers <= 1:
+        for k in range(n):
+            yield k, fn(tasks[k])
+        return
+    if client is not None:
+        from distributed import wait as dask_wait
+
+        limit = in_flight or 2 * max(1, len(client.scheduler_info().get("workers", {})))
+
+        def submit(k):
+            return client.submit(fn, tasks[k], pure=False)
+
+        def wait_some(pending):
+            return dask_wait(pending, return_when="FIRST_COMPLETED").done
+
+        yield from _bounded(n, submit, wait_some, limit)
+        return
+    with ProcessPoolExecutor(max_workers=workers, initializer=_start_worker,
+                             initargs=(os.getpid(),)) as pool:
+        def submit(k):
+            return pool.submit(fn, tasks[k])
+
+        def wait_some(pending):
+            return wait(pending, return_when=FIRST_COMPLETED).done
+
+        try:
+            yield from _bounded(n, submit, wait_some, in_flight or 2 * workers)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def _bounded(n, submit, wait_some, limit):
+    """Keep at most ``limit`` futures pending; yield ``(index, result)`` as they finish."""
+    index = {}
+    following = 0
+    while following < n or index:
+        while following < n and len(index) < limit:
+            index[submit(following)] = following
+            following += 1
+        for fut in wait_some(list(index)):
+            k = index.pop(fut)
+            try:
+                result = fut.result()
+            except BaseException:
+                for other in index:
+                    other.cancel()
+                raise
+            yield k, result
