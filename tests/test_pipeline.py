@@ -204,19 +204,22 @@ def test_cli_infer_and_run(physical_inputs, experiment, tmp_path, capsys):
 def test_real_world_mistakes(physical_inputs, tmp_path):
     exp, src, fields, px = physical_inputs
     traction = [src / f"t{k}.csv" for k in range(3)]
+    out = tmp_path / "out"
     with pytest.raises(InputError, match="pixel size"):
-        run(labels=src / "labels.tif", traction=traction, out=tmp_path, pixel_size=px * 500)
+        run(labels=src / "labels.tif", traction=traction, out=out, pixel_size=px * 500)
     with pytest.raises(InputError, match="does not cover"):
-        run(labels=src / "labels.tif", traction=traction, out=tmp_path, pixel_size=px,
+        run(labels=src / "labels.tif", traction=traction, out=out, pixel_size=px,
             offset=(200.0, 0.0))
     with pytest.raises(InputError, match="traction input has 2"):
-        run(labels=src / "labels.tif", traction=traction[:2], out=tmp_path, pixel_size=px)
+        run(labels=src / "labels.tif", traction=traction[:2], out=out, pixel_size=px)
     bad = tmp_path / "bad.tif"
     bad.write_bytes(b"not a tiff")
     with pytest.raises(InputError, match="bad.tif"):
-        run(labels=bad, traction=traction, out=tmp_path, pixel_size=px)
+        run(labels=bad, traction=traction, out=out, pixel_size=px)
     with pytest.raises(InputError, match="either images"):
-        run(traction=traction, out=tmp_path, pixel_size=px)
+        run(traction=traction, out=out, pixel_size=px)
+    # Runs that failed before any frame was finished leave nothing behind.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.tif"]
 
 
 def test_coarsen_sums_forces(physical_inputs):
@@ -440,7 +443,14 @@ def test_a_reused_output_folder_is_replaced_whole(physical_inputs, tmp_path, mon
     with pytest.raises(OSError, match="disk full"):
         pipeline.run(labels=src / "labels.tif", traction=three, out=out, options=options)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # The analysed frames wait in the run's work folder; the same run again only writes.
+    work = tmp_path / ".results.run"
+    assert sorted(p.name for p in work.glob("frame_*.npz")) == [
+        f"frame_{k:05d}.npz" for k in range(3)]
+    monkeypatch.undo()
+    pipeline.run(labels=src / "labels.tif", traction=three, out=out, options=options)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+    assert set(pd.read_csv(out / "cells.csv")["frame"]) == {0, 1, 2}
 
 
 def test_a_folder_of_other_files_is_not_an_output(physical_inputs, tmp_path):

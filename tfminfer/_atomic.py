@@ -74,10 +74,10 @@ def atomic_write_json(path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def atomic_savez(path, **arrays) -> Path:
-    """``np.savez`` (uncompressed) to ``path`` atomically."""
+def atomic_savez(path, *, compressed=False, **arrays) -> Path:
+    """``np.savez`` (``np.savez_compressed`` with ``compressed``) to ``path`` atomically."""
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    (np.savez_compressed if compressed else np.savez)(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())
 
 

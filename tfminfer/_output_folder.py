@@ -19,7 +19,7 @@ from pathlib import Path
 
 from tfminfer.errors import InputError
 
-__all__ = ["replacing_folder"]
+__all__ = ["check_replaceable", "replacing_folder"]
 
 
 @contextmanager
@@ -45,12 +45,7 @@ def replacing_folder(out, *, format, what, legacy_keys=()):
     InputError
         If ``out`` is a file, or a folder with files that are not such an output.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out} is a file; --out must name a folder")
-    if out.is_dir() and any(out.iterdir()) and not _is_output(out, format, legacy_keys):
-        raise InputError(f"{out} holds files that are not tfminfer {what}; choose a new or "
-                         "empty folder (an earlier output of the same kind is replaced)")
+    out = check_replaceable(out, format=format, what=what, legacy_keys=legacy_keys)
     out.parent.mkdir(parents=True, exist_ok=True)
     # Made with mode 0777 so that the umask applies, as for any folder (mkdtemp's are 0700),
     # without touching the process-wide umask.
@@ -68,6 +63,18 @@ def replacing_folder(out, *, format, what, legacy_keys=()):
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(fresh, out)
+
+
+def check_replaceable(out, *, format, what, legacy_keys=()) -> Path:
+    """``out`` as a Path if :func:`replacing_folder` may replace it, else InputError: checked
+    before a long job, so that it does not fail at the end."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out} is a file; --out must name a folder")
+    if out.is_dir() and any(out.iterdir()) and not _is_output(out, format, legacy_keys):
+        raise InputError(f"{out} holds files that are not tfminfer {what}; choose a new or "
+                         "empty folder (an earlier output of the same kind is replaced)")
+    return out
 
 
 def _is_output(folder, format, legacy_keys):

@@ -99,7 +99,8 @@ def _pipeline(args) -> int:
         images=getattr(args, "images", None), labels=getattr(args, "labels", None),
         traction=(None if args.traction is None
                   else args.traction if len(args.traction) > 1 else args.traction[0]),
-        out=args.out, options=options, progress=not args.quiet)
+        out=args.out, options=options, workers=args.workers, scheduler=args.scheduler,
+        restart=args.restart, skip_missing=args.skip_missing_frames, progress=not args.quiet)
     print(report.summary())
     return 0
 
@@ -174,9 +175,28 @@ def _inference_options(p):
                    help="allow loading Cellpose _seg.npy files (they can run code: only "
                         "for files you made)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG stress maps")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--skip-missing-frames", action="store_true",
+                   help="analyse the frames that have a traction file when numbered files "
+                        "leave gaps (the gaps are recorded in metadata.json)")
+    _worker_options(p, what="frames")
+    p.add_argument("--restart", action="store_true",
+                   help="discard the finished frames of an interrupted run of --out instead of "
+                        "resuming it")
+    p.add_argument("--out", required=True,
+                   help="output folder; an interrupted run of the same command resumes")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_pipeline)
+
+
+def _worker_options(p, *, what):
+    from tfminfer.workers import default_workers
+
+    p.add_argument("--workers", type=int, default=default_workers(),
+                   help=f"local processes running the {what} (default: the cores, "
+                        "%(default)s)")
+    p.add_argument("--scheduler", default=None,
+                   help=f"dask.distributed scheduler address (tcp://host:8786) to run the {what} "
+                        "on instead (needs tfminfer[dask]; its workers must see the same files)")
 
 
 def _sweep(args) -> int:
@@ -264,9 +284,7 @@ def _sweep_options(p):
                    help="integration time step (default %(default)s)")
     p.add_argument("--seed", type=int, default=spec.seed,
                    help="sweep seed (default %(default)s)")
-    p.add_argument("--workers", type=int, default=2, help="local processes")
-    p.add_argument("--scheduler", default=None,
-                   help="dask.distributed scheduler address (needs tfminfer[dask])")
+    _worker_options(p, what="points")
     p.add_argument("--out", required=True, help="results table (CSV); resumes if it exists")
     p.add_argument("--figure", default=None,
                    help="also write heat maps of q, D_eff, stresses, tau_m, eta_eff (PNG)")

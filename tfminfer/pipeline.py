@@ -31,6 +31,7 @@ not cover the tissue is an error that says by how much.
 from __future__ import annotations
 
 import dataclasses
+import json
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,28 +41,30 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from tfminfer import _checks, export, inference
-from tfminfer._output_folder import replacing_folder
+from tfminfer._output_folder import check_replaceable, replacing_folder
 from tfminfer.errors import InputError
 from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
-from tfminfer.io import (
-    read_segmentation,
-    read_stack,
-    read_traction_series,
-    write_csv,
-    write_label_tiff,
-    write_map_tiff,
-    write_metadata,
-)
+from tfminfer.frames import LabelFrames, SegmentedFrames, TractionFrames, coarsen
+from tfminfer.io import write_csv, write_label_tiff, write_map_tiff, write_metadata
+from tfminfer.io.images import open_stack
 from tfminfer.io.segmentations import KINDS as SEGMENTATION_KINDS
 from tfminfer.io.tiff import tiff_pixel_size
+from tfminfer.movie import (
+    frame_record,
+    open_record,
+    record_field,
+    record_network,
+    record_table,
+    record_units,
+    run_movie,
+)
 from tfminfer.network import CellNetwork, Outside, cell_areas
 from tfminfer.point_spread import PsfEstimate, estimate_psf
-from tfminfer.segment import segment
 from tfminfer.shape_inference import ShapeInference, infer_from_shape
-from tfminfer.stress import stress_components
-from tfminfer.tracking import track_labels
+from tfminfer.tracking import iter_tracks
 from tfminfer.traction import TractionField
 from tfminfer.units import PHYSICAL, units_of
+from tfminfer.workers import run_tasks
 
 __all__ = [
     "Experiment",
@@ -84,6 +87,9 @@ CELL_DIAMETER_RANGE_UM = (1.0, 1000.0)
 MAX_ELEMENT_PER_CELL = 4.0
 #: ``metadata.json``'s ``format`` of a results folder (an --out that may be replaced).
 RESULTS_FORMAT = "tfminfer-results/1"
+# What replaces an output folder, and what an earlier one looks like.
+RESULTS_FOLDER = {"format": RESULTS_FORMAT, "what": "results",
+                  "legacy_keys": ("tfminfer_version", "parameters", "frames")}
 #: Largest relative difference between --pixel-size and a TIFF's own calibration.
 CALIBRATION_RTOL = 0.01
 #: What ``Options.outside`` may say.
@@ -263,40 +269,47 @@ class Options:
 
 @dataclass(frozen=True, eq=False)
 class Experiment:
-    """The inputs of an analysis, read and aligned.
+    """The inputs of an analysis, opened: each frame is read when it is indexed.
 
     Attributes
     ----------
-    labels : (T, Y, X) ndarray of int
-        One label image per frame (0 = no cell), segmented or read.
-    fields : list of TractionField or None
+    labels : sequence of (Y, X) ndarray of int
+        One label image per frame (0 = no cell), read
+        (:class:`tfminfer.frames.LabelFrames`) or segmented
+        (:class:`tfminfer.frames.SegmentedFrames`) when indexed; ``labels.shape`` is
+        ``(T, Y, X)``. ``numpy.stack(list(labels))`` reads them all.
+    fields : sequence of TractionField or None
         One per frame, aligned with the image (``offset``) and coarsened
-        (``grid``), in µm and Pa; None for every frame of a shape-only analysis.
+        (``grid``), in µm and Pa (:class:`tfminfer.frames.TractionFrames`); None for
+        every frame of a shape-only analysis and for the frames in ``missing``.
     inputs : list of Path
         The files read (their hashes go into ``metadata.json``).
     segmented : bool
         The labels were segmented from boundary images.
     traction_pixel_size : float or None
-        Pixel size used for traction coordinates in pixels [µm]; None when
-        the file's coordinates were physical.
-    coarsening_factor : int, list of int or None
-        Elements of the file per element of ``fields`` along each axis (one
-        per frame when the frames' spacings differ).
+        Pixel size used for traction coordinates in pixels [µm] (of the first
+        frame's field); None when the file's coordinates were physical.
+    coarsening_factor : int or None
+        Elements of the file per element of ``fields`` along each axis (first frame).
     area : (Y, X) ndarray of bool or None
         The traction integration area drawn with the labels (pyTFM masks), on
         the image's pixels; None when the labels gave none.
-    images : (T, Y, X) ndarray or None
-        The boundary images the labels were segmented from.
+    images : sequence of (Y, X) ndarray, or None
+        The boundary images the labels were segmented from
+        (:func:`tfminfer.io.images.open_stack`).
+    missing : list of int
+        Frames without a traction field (skipped with ``skip_missing``).
     """
 
-    labels: np.ndarray
-    fields: list
+    labels: object
+    fields: object
     inputs: list
     segmented: bool
     traction_pixel_size: float | None
-    coarsening_factor: int | list | None
+    coarsening_factor: int | None
     area: np.ndarray | None = None
-    images: np.ndarray | None = None
+    images: object = None
+    missing: list = field(default_factory=list)
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,13 +328,15 @@ class FrameResult:
 @dataclass(frozen=True, eq=False)
 class Results:
     """What :func:`analyse` found: per-frame results, the tables of the whole stack, and
-    the point-spread estimate when ``Options.psf`` was "auto" (else None)."""
+    the point-spread estimate when ``Options.psf`` was "auto" (else None); ``records``
+    are the frames as :func:`write_results` writes them."""
 
     frames: list
     cells: pd.DataFrame
     edges: pd.DataFrame
     tissue: pd.DataFrame
     psf: PsfEstimate | None = None
+    records: list = field(default_factory=list, repr=False)
 
 
 @dataclass
@@ -350,25 +365,35 @@ class RunReport:
 
 # ------------------------------------------------------------------------- loading
 def load_experiment(*, traction, options: Options, images=None, labels=None,
-                    progress=False) -> Experiment:
-    """Read (or segment) the label stack and the traction fields, aligned frame by frame.
+                    skip_missing=False, progress=False) -> Experiment:
+    """Open the label stack (or the images to segment) and the traction fields.
+
+    Frames are read (and segmented) when they are indexed, so that a movie is never
+    held in memory whole; what can be checked without reading every frame is checked
+    now: the files, the number of frames, missing frames, the calibration, and the
+    first frame's traction field.
 
     Parameters
     ----------
     traction : path, list of paths or None
         One multi-frame traction file or one file per frame (any format of
-        :func:`tfminfer.io.read_traction`); None for shape-only inference
+        :func:`tfminfer.io.read_traction`; files with frame numbers in their names
+        are ordered by them); None for shape-only inference
         (:mod:`tfminfer.shape_inference`: relative tensions and pressures
         from the curved membranes).
     options : Options
     images : path, optional
-        Boundary-image TIFF (2-D or a (T, Y, X) stack) to segment.
+        Boundary images to segment: a TIFF (2-D or a (T, Y, X) stack), or anything
+        :func:`tfminfer.io.images.open_stack` opens.
     labels : path, optional
         Label image(s) instead of ``images`` (TIFF/PNG labels, Cellpose
         ``_seg.npy`` with ``trust_pickle``, skeletons; see
         :func:`tfminfer.io.read_segmentation`).
+    skip_missing : bool
+        Frames missing from numbered traction files are skipped (and recorded)
+        instead of an error.
     progress : bool
-        Show a progress bar while segmenting.
+        Unused; kept for callers that pass it (frames are read lazily).
 
     Returns
     -------
@@ -379,37 +404,34 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
                          f"{type(options).__name__}")
     if (images is None) == (labels is None):
         raise InputError("give either images (to segment) or labels, not both or neither")
+    _checks.flag(skip_missing, "skip_missing")
     area = raw = None
     _check_calibration(images if images is not None else labels, options.pixel_size)
     if images is not None:
-        raw, stack = _segment_stack(images, options, progress)
+        raw = open_stack(images, what="boundary images")
+        stack = _segmented_frames(images, raw, options)
     else:
-        stack, area = _label_stack(labels, options)
+        stack = LabelFrames(labels, kind=options.label_kind, trust=options.trust_pickle)
+        area = stack.area
     inputs = [Path(images or labels)]
     if traction is None:
         return Experiment(labels=stack, fields=[None] * len(stack), inputs=inputs,
                           segmented=images is not None, traction_pixel_size=None,
                           coarsening_factor=None, area=area, images=raw)
-    paths = [traction] if isinstance(traction, (str, Path)) else list(traction)
-    source = traction if isinstance(traction, (str, Path)) else paths
-    fields = read_traction_series(source, units=options.traction_units,
-                                  pixel_size=options.traction_pixel_size,
-                                  image_pixel_size=options.pixel_size,
-                                  sign=options.traction_sign,
-                                  grid_step=options.traction_grid_step)
-    if len(fields) != len(stack):
-        raise InputError(
-            f"the image stack has {len(stack)} frame(s) but the traction input has "
-            f"{len(fields)}; give one traction field per frame")
-    used = fields[0].metadata.get("pixel_size_um")
-    factors = [_coarsening_factor(f, options.grid, source=f"frame {k}")
-               for k, f in enumerate(fields)]
-    aligned = [coarsen(_shifted(f, options.offset), factor or 1)
-               for f, factor in zip(fields, factors, strict=True)]
-    factor = factors[0] if len(set(factors)) == 1 else factors
-    return Experiment(labels=stack, fields=aligned, inputs=inputs + [Path(p) for p in paths],
-                      segmented=images is not None, traction_pixel_size=used,
-                      coarsening_factor=factor, area=area, images=raw)
+    fields = TractionFrames(
+        traction, n_frames=len(stack), offset=options.offset, grid=options.grid,
+        skip_missing=skip_missing,
+        read={"units": options.traction_units, "pixel_size": options.traction_pixel_size,
+              "image_pixel_size": options.pixel_size, "sign": options.traction_sign,
+              "grid_step": options.traction_grid_step})
+    first = next(k for k in range(len(fields)) if k not in fields.missing)
+    field0 = fields[first]
+    return Experiment(labels=stack, fields=fields, inputs=inputs + fields.inputs,
+                      segmented=images is not None,
+                      traction_pixel_size=field0.metadata.get("pixel_size_um"),
+                      coarsening_factor=field0.metadata.get("coarsened_by", 1)
+                      if options.grid is not None else None,
+                      area=area, images=raw, missing=list(fields.missing))
 
 
 def _check_calibration(path, pixel_size):
@@ -426,11 +448,10 @@ def _check_calibration(path, pixel_size):
             "file (Fiji: Image > Properties) if its calibration is wrong")
 
 
-def _segment_stack(images, options, progress):
+def _segmented_frames(images, raw, options):
     if options.cell_diameter is None:
         raise InputError("segmenting images needs the expected cell diameter in µm "
                          "(cell_diameter / --cell-diameter)")
-    raw = read_stack(images, what="boundary images")
     # Segmentation's work arrays scale with the cell size in pixels: a cell larger than
     # the image is a wrong unit, not a tissue (1e4 µm on a 142 px image took 15.6 GB).
     diameter_px = options.cell_diameter / options.pixel_size
@@ -439,75 +460,16 @@ def _segment_stack(images, options, progress):
             f"{images}: --cell-diameter {options.cell_diameter:g} µm is {diameter_px:.3g} px "
             f"at {options.pixel_size:g} µm per pixel, larger than the image "
             f"({raw.shape[-1]} x {raw.shape[-2]} px); give the diameter in µm")
-    return raw, np.stack([segment(frame, pixel_size=options.pixel_size,
-                                  cell_diameter=options.cell_diameter)
-                          for frame in tqdm(raw, disable=not progress, desc="segment")])
-
-
-def _label_stack(labels, options):
-    """The labels as a (T, Y, X) stack and the traction area (pyTFM masks), from any file
-    :func:`tfminfer.io.read_segmentation` reads: a label image or stack, an RGB or binary
-    skeleton or boundary mask (a stack of them frame by frame), a pyTFM mask."""
-    seg = read_segmentation(labels, kind=options.label_kind, trust=options.trust_pickle)
-    # The file's own ids (a stack's are the same in every frame): cells.csv's cell_id is
-    # the input label.
-    ids = np.concatenate([[0], seg.original_ids])
-    stack = seg.labels if seg.labels.ndim == 3 else seg.labels[None]
-    if ids.max() > np.iinfo(np.uint32).max or ids.min() < 0:
-        return stack, seg.area
-    return ids[stack].astype(np.uint32), seg.area
-
-
-def _coarsening_factor(field, grid, *, source):
-    if grid is None:
-        return None
-    ratio = grid / field.element_size
-    factor = int(round(ratio))
-    if factor < 1 or abs(ratio - factor) > 1e-6 * ratio:
-        raise InputError(f"{source}: grid {grid:g} µm is not a whole multiple of the traction "
-                         f"spacing {field.element_size:g} µm")
-    return factor
-
-
-def coarsen(field: TractionField, factor: int) -> TractionField:
-    """Sum the forces of ``factor x factor`` blocks of elements into one element.
-
-    Elements of an incomplete block at the far edges are dropped; a block with
-    any masked element is masked.
-    """
-    if not isinstance(factor, (int, np.integer)) or factor < 1:
-        raise InputError(f"the coarsening factor must be a positive integer; got {factor!r}")
-    if factor == 1:
-        return field
-    coarse = field.grid.coarsened(factor)
-    ny, nx = coarse.shape
-    if ny == 0 or nx == 0:
-        raise InputError(f"a grid of {field.element_size * factor:g} {field.length_unit} is "
-                         f"larger than the traction field ({field.shape[1]} x "
-                         f"{field.shape[0]} elements of {field.element_size:g})")
-    f = field.forces()[: ny * factor, : nx * factor].reshape(ny, factor, nx, factor, 2)
-    m = field.mask[: ny * factor, : nx * factor].reshape(ny, factor, nx, factor)
-    forces = f.sum(axis=(1, 3))
-    return TractionField.from_forces(
-        forces[..., 0], forces[..., 1], element_size=coarse.spacing,
-        length_unit=field.length_unit, traction_unit=field.traction_unit, origin=coarse.origin,
-        mask=m.all(axis=(1, 3)), metadata={**field.metadata, "coarsened_by": int(factor)})
-
-
-def _shifted(field, offset):
-    if offset is None or (offset[0] == 0 and offset[1] == 0):
-        return field
-    return TractionField(x=field.x + offset[0], y=field.y + offset[1], tx=field.tx, ty=field.ty,
-                         element_size=field.element_size, length_unit=field.length_unit,
-                         traction_unit=field.traction_unit, mask=field.mask,
-                         metadata={**field.metadata, "offset": list(map(float, offset))},
-                         coverage=field.coverage)
+    return SegmentedFrames(raw, pixel_size=options.pixel_size,
+                           cell_diameter=options.cell_diameter)
 
 
 # ------------------------------------------------------------------------ analysis
 def analyse(experiment: Experiment, *, options: Options, progress=False) -> Results:
-    """Extract, infer and track every frame of an experiment.
+    """Extract, infer and track every frame of an experiment, in this process, in memory.
 
+    For movies use :func:`run`, which analyses the frames in parallel, writes them
+    as they finish and resumes a killed run; both give the same results.
     Warnings raised while a frame is analysed are re-issued with the frame's
     number in front.
 
@@ -526,46 +488,119 @@ def analyse(experiment: Experiment, *, options: Options, progress=False) -> Resu
         Per-frame :class:`FrameResult` and the ``cells``, ``edges`` and
         ``tissue`` tables (units in the column names).
     """
-    tracks = track_labels(experiment.labels)
     n = len(experiment.labels)
-    estimate_psf_first = options.psf == "auto" and experiment.fields[0] is not None
+    frames = [k for k in range(n) if k not in experiment.missing]
+    estimate_psf_first = options.psf == "auto" and experiment.fields[frames[0]] is not None
     # Stages of every frame (and the point-spread scan), so a single long frame shows progress.
-    bar = tqdm(total=2 * n + estimate_psf_first, disable=not progress, unit="step")
+    bar = tqdm(total=2 * len(frames) + estimate_psf_first, disable=not progress, unit="step")
     estimate = None
-    frames, cells, edges, tissue = [], [], [], []
-    for k in range(n):
-        field = experiment.fields[k]
+    results, records = [], []
+    for k in frames:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            bar.set_description(f"frame {k + 1}/{n}: extract")
-            network, report = _extract_frame(
-                experiment.labels[k], field, options, source=f"frame {k}",
-                image=None if experiment.images is None else experiment.images[k])
-            bar.update(1)
-            if k == 0 and estimate_psf_first:
-                bar.set_description("point-spread width")
-                _check_coverage(network, field, "frame 0")
-                estimate = _estimate_psf(network, field, experiment.area, options)
-                options = dataclasses.replace(options, psf=estimate.psf)
-                bar.update(1)
-            bar.set_description(f"frame {k + 1}/{n}: infer")
-            res = _infer_frame(network, report, experiment.labels[k], field, options=options,
-                               frame=k, tracks=tracks[k], source=f"frame {k}",
-                               area=experiment.area)
-            bar.update(1)
+            res, found = _frame_result(experiment, k, options, estimate_psf=estimate is None
+                                       and estimate_psf_first, bar=bar, n=n)
         for w in caught:  # say which frame a warning is about
             warnings.warn(f"frame {k}: {w.message}", w.category, stacklevel=2)
-        frames.append(res)
-        table = export.cell_table(res.inference, frame=k, track_ids=res.track_ids)
-        table["misshapen"] = res.extraction.misshapen
-        cells.append(table)
-        edges.append(export.edge_table(res.inference, frame=k))
-        tissue.append(export.tissue_row(res.inference, frame=k, time=None
-                                        if options.frame_interval is None
-                                        else k * options.frame_interval))
+        if found is not None:
+            estimate = found
+            options = dataclasses.replace(options, psf=estimate.psf)
+        results.append(res)
+        records.append(_record(res, options))
     bar.close()
-    return Results(frames=frames, cells=pd.concat(cells), edges=pd.concat(edges),
-                   tissue=pd.DataFrame(tissue), psf=estimate)
+    tables = _tables(records, options)
+    results = [dataclasses.replace(res, track_ids=ids)
+               for res, ids in zip(results, tables.track_ids, strict=True)]
+    return Results(frames=results, cells=tables.cells, edges=tables.edges,
+                   tissue=tables.tissue, psf=estimate, records=records)
+
+
+def _frame_result(experiment, k, options, *, estimate_psf, bar=None, n=None):
+    """Frame ``k`` analysed (track ids not yet known), and the point-spread estimate made
+    on it when ``estimate_psf``."""
+    def stage(text):
+        if bar is not None:
+            bar.set_description(text)
+
+    labels = experiment.labels[k]
+    field = experiment.fields[k]
+    image = None if experiment.images is None else experiment.images[k]
+    stage(f"frame {k + 1}/{n}: extract")
+    network, report = _extract_frame(labels, field, options, source=f"frame {k}", image=image)
+    if bar is not None:
+        bar.update(1)
+    estimate = None
+    if estimate_psf:
+        stage("point-spread width")
+        _check_coverage(network, field, f"frame {k}")
+        estimate = _estimate_psf(network, field, experiment.area, options)
+        options = dataclasses.replace(options, psf=estimate.psf)
+        if bar is not None:
+            bar.update(1)
+    stage(f"frame {k + 1}/{n}: infer")
+    res = _infer_frame(network, report, labels, field, options=options, frame=k, tracks=None,
+                       source=f"frame {k}", area=experiment.area)
+    if bar is not None:
+        bar.update(1)
+    return res, estimate
+
+
+def _analyse_one(experiment, k, options, *, estimate_psf, bar=None):
+    """Frame ``k`` as a record (:func:`tfminfer.movie.frame_record`) and the point-spread
+    estimate made on it when ``estimate_psf``: the task of one worker (``bar``, in this
+    process only, shows its stages)."""
+    res, estimate = _frame_result(experiment, k, options, estimate_psf=estimate_psf, bar=bar,
+                                  n=len(experiment.labels))
+    if estimate is not None:
+        options = dataclasses.replace(options, psf=estimate.psf)
+    return _record(res, options), estimate
+
+
+def _record(res, options):
+    time = None if options.frame_interval is None else res.frame * options.frame_interval
+    return frame_record(res, input_labels=res.labels,
+                        tissue=export.tissue_row(res.inference, frame=res.frame, time=time),
+                        summary=_frame_summary(res, res.inference.units))
+
+
+@dataclass
+class _Tables:
+    cells: pd.DataFrame
+    edges: pd.DataFrame
+    tissue: pd.DataFrame
+    summaries: list
+    track_ids: list
+
+
+def _tables(records, options):
+    """The tables of every frame, with the cells tracked across frames, from the records."""
+    cells, edges, tissue, summaries, track_ids = [], [], [], [], []
+    opened = (open_record(r) for r in records)
+    for rec, tracks in _tracked(opened):
+        table = record_table(rec, "cells")
+        ids = np.array([tracks.get(int(c), -1) for c in rec["cell_ids"]], dtype=np.int64)
+        table["track_id"] = ids
+        cells.append(table)
+        edges.append(record_table(rec, "edges"))
+        tissue.append(json.loads(str(rec["tissue"])))
+        summaries.append(json.loads(str(rec["summary"])))
+        track_ids.append(ids)
+    return _Tables(cells=pd.concat(cells), edges=pd.concat(edges), tissue=pd.DataFrame(tissue),
+                   summaries=summaries, track_ids=track_ids)
+
+
+def _tracked(records):
+    """``(record, tracks)`` for every record, tracking on the input labels as they come."""
+    it = iter(records)
+    held = []
+
+    def labels():
+        for rec in it:
+            held.append(rec)
+            yield rec["input_labels"]
+
+    for tracks in iter_tracks(labels()):
+        yield held.pop(0), tracks
 
 
 def _estimate_psf(network, field, area, options):
@@ -746,66 +781,91 @@ def write_results(results: Results, out, *, experiment: Experiment,
     -------
     RunReport
     """
+    return write_records_folder(results.records, out, experiment=experiment, options=options,
+                                psf=results.psf)
+
+
+def write_records_folder(records, out, *, experiment, options, psf, workers=1,
+                         progress=False) -> RunReport:
+    """Write the outputs of frame records (dicts, or ``.npz`` paths read one at a time)
+    into ``out``, replaced whole (see :func:`write_results`); figures are drawn on
+    ``workers`` local processes."""
     out = Path(out)
-    with replacing_folder(out, format=RESULTS_FORMAT, what="results",
-                          legacy_keys=("tfminfer_version", "parameters", "frames")) as folder:
-        report = _write_files(results, folder, experiment=experiment, options=options)
+    with replacing_folder(out, **RESULTS_FOLDER) as folder:
+        report = _write_files(records, folder, experiment=experiment, options=options,
+                              psf=psf, workers=workers, progress=progress)
     report.out = out
     report.files = [out / Path(f).name for f in report.files]
     return report
 
 
-def _write_files(results, out, *, experiment, options):
-    units = results.frames[0].inference.units
-    shape_only = experiment.fields[0] is None
-    report = RunReport(out=out)
-    maps = {name: [] for name in _MAPS}
-    # One colour scale for every frame of a movie: the 98th percentile of |sigma_n|.
-    normal = np.concatenate([stress_components(r.inference.cell_stress)[0]
-                             for r in results.frames])
-    normal = np.abs(normal[np.isfinite(normal)])
-    limit = float(np.percentile(normal, 98)) if normal.size else 1.0
-    for res in results.frames:
-        _frame_maps(res, maps)
-        if options.figures:
-            from tfminfer.plot import save_stress_map  # matplotlib: imported only when drawing
-
-            what = "from shape alone" if shape_only else "arrows: tractions"
-            flagged = getattr(res.inference, "uncertain", np.zeros(res.network.n_cells, bool))
-            flagged = flagged | getattr(res.inference, "prior_dominated", False)
-            note = ("\nhatched: cut by the field of view or decided by the prior"
-                    if flagged.any() else "")
-            report.files.append(save_stress_map(
-                out / f"stress_map_{res.frame:04d}.png", res.network, res.inference.cell_stress,
-                field=res.field, units=units, vmin=-limit, vmax=limit, flagged=flagged,
-                title=f"frame {res.frame}: inferred normal stress; {what}{note}"))
-        report.frames.append(_frame_summary(res, units))
-    labels = np.stack([res.extraction.labels for res in results.frames])
-    report.files.append(write_label_tiff(out / "labels.tif", labels, pixel_size=options.pixel_size,
-                                         unit=units.key, interval=options.frame_interval))
-    for name, table in (("cells", results.cells), ("edges", results.edges),
-                        ("tissue", results.tissue)):
+def _write_files(records, out, *, experiment, options, psf, workers, progress):
+    tables = _tables(records, options)
+    units = record_units(open_record(records[0]))
+    report = RunReport(out=out, frames=tables.summaries)
+    if options.figures:
+        # One colour scale for every frame of a movie: the 98th percentile of |sigma_n|.
+        normal = np.concatenate([open_record(r)["map/sigma_n"] for r in records])
+        normal = np.abs(normal[np.isfinite(normal)])
+        limit = float(np.percentile(normal, 98)) if normal.size else 1.0
+        tasks = [(r, out, limit, experiment.fields[0] is None) for r in records]
+        bar = tqdm(total=len(tasks), disable=not progress, unit="frame", desc="figures")
+        local = workers if all(isinstance(r, (str, Path)) for r in records) else 1
+        for _, path in run_tasks(_draw_frame, tasks, workers=min(local, len(tasks))):
+            report.files.append(path)
+            bar.update(1)
+        bar.close()
+        report.files.sort()
+    frames = [int(open_record(r)["frame"]) for r in records]
+    report.files.append(write_label_tiff(
+        out / "labels.tif", np.stack([open_record(r)["labels"] for r in records]),
+        pixel_size=options.pixel_size, unit=units.key, interval=options.frame_interval))
+    for name, table in (("cells", tables.cells), ("edges", tables.edges),
+                        ("tissue", tables.tissue)):
         report.files.append(write_csv(out / f"{name}.csv", table))
     quantity = {"pressure": "pressure", "tension": "tension", "sigma_n": "stress",
                 "sigma_s": "stress"}
-    for name, frames in maps.items():
+    for name in _MAPS:
+        stack = np.stack([_cell_map(open_record(r), name) for r in records])
         report.files.append(write_map_tiff(
-            out / f"{name}.tif", np.stack(frames).squeeze(), pixel_size=options.pixel_size,
+            out / f"{name}.tif", stack.squeeze(), pixel_size=options.pixel_size,
             unit=units.key, quantity=f"{name} [{units.label(quantity[name])}]",
             interval=options.frame_interval))
     parameters = options.parameters() | {
         "traction_pixel_size": experiment.traction_pixel_size,
         "coarsening_factor": experiment.coarsening_factor, "segmented": experiment.segmented}
-    if results.psf is not None:
+    if experiment.missing:
+        parameters["skipped_frames"] = list(experiment.missing)
+    if psf is not None:
         parameters["psf_estimate"] = {
-            "psf_um": results.psf.psf, "weight": results.psf.weight,
-            "at_bound": results.psf.at_bound,
-            "scan": results.psf.table.to_dict(orient="list")}
+            "psf_um": psf.psf, "weight": psf.weight, "at_bound": psf.at_bound,
+            "scan": psf.table.to_dict(orient="list")}
+    del frames
     report.files.append(write_metadata(out / "metadata.json", parameters=parameters,
                                        units=units.metadata(), inputs=experiment.inputs,
                                        extra={"format": RESULTS_FORMAT,
                                               "frames": report.frames}))
     return report
+
+
+def _cell_map(rec, name):
+    return export.per_cell_map(rec["labels"], rec[f"map/{name}"])
+
+
+def _draw_frame(task):
+    """Worker: the stress map figure of one frame record; returns the PNG's path."""
+    from tfminfer.plot import save_stress_map  # matplotlib: imported only when drawing
+
+    source, out, limit, shape_only = task
+    rec = open_record(source)
+    k = int(rec["frame"])
+    what = "from shape alone" if shape_only else "arrows: tractions"
+    flagged = rec["flagged"]
+    note = "\nhatched: cut by the field of view or decided by the prior" if flagged.any() else ""
+    return save_stress_map(
+        Path(out) / f"stress_map_{k:04d}.png", record_network(rec), rec["cell_stress"],
+        field=record_field(rec), units=record_units(rec), vmin=-limit, vmax=limit,
+        flagged=flagged, title=f"frame {k}: inferred normal stress; {what}{note}")
 
 
 def _frame_summary(res, units):
@@ -821,27 +881,29 @@ def _frame_summary(res, units):
                   "prior_dominated": int(inf.prior_dominated.sum())}
 
 
-def _frame_maps(res, maps):
-    inf, net = res.inference, res.network
-    normal, _, shear = stress_components(inf.cell_stress)
-    tension = inf.cell_tension if inf.cell_tension is not None else np.full(net.n_cells, np.nan)
-    values = {"pressure": inf.pressure, "tension": tension, "sigma_n": normal, "sigma_s": shear}
-    for name, v in values.items():
-        maps[name].append(export.per_cell_map(res.extraction.labels, v))
+def run(*, traction, out, options: Options, images=None, labels=None, workers=1,
+        scheduler=None, restart=False, skip_missing=False, progress=False) -> RunReport:
+    """Load, analyse and write a whole experiment, frames in parallel and resumable.
 
-
-def run(*, traction, out, options: Options, images=None, labels=None,
-        progress=False) -> RunReport:
-    """Load, analyse and write a whole experiment: :func:`load_experiment`,
-    :func:`analyse`, :func:`write_results`.
+    The frames are analysed on ``workers`` local processes (or a Dask cluster),
+    each recorded as it finishes in a work folder ``.NAME.run`` beside ``out``; the
+    same call after a kill analyses only the frames not yet recorded
+    (:mod:`tfminfer.movie`). The outputs are those of :func:`load_experiment`,
+    :func:`analyse` and :func:`write_results`, byte for byte, whatever ``workers``.
 
     Parameters
     ----------
-    traction, images, labels
+    traction, images, labels, skip_missing
         As in :func:`load_experiment`.
     out : path
         Output folder.
     options : Options
+    workers : int
+        Local worker processes (see :func:`tfminfer.workers.default_workers`).
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler (``tcp://host:8786``) to run the frames on instead.
+    restart : bool
+        Discard the recorded frames of an earlier, unfinished run of ``out``.
     progress : bool
         Show progress bars.
 
@@ -849,7 +911,10 @@ def run(*, traction, out, options: Options, images=None, labels=None,
     -------
     RunReport
     """
+    workers = _checks.positive_int(workers, "workers")
+    _checks.flag(restart, "restart")
+    check_replaceable(out, **RESULTS_FOLDER)
     experiment = load_experiment(traction=traction, options=options, images=images,
-                                 labels=labels, progress=progress)
-    results = analyse(experiment, options=options, progress=progress)
-    return write_results(results, out, experiment=experiment, options=options)
+                                 labels=labels, skip_missing=skip_missing)
+    return run_movie(experiment, out, options=options, workers=workers, scheduler=scheduler,
+                     restart=restart, progress=progress)

@@ -40,6 +40,7 @@ from scipy import ndimage
 
 from tfminfer.errors import InputError
 from tfminfer.io._source import _check_declared, _check_npy
+from tfminfer.io.images import open_stack
 from tfminfer.io.tiff import _read_tiff_array
 from tfminfer.segment import (
     _SPECK_AREA_FRACTION,
@@ -122,6 +123,7 @@ def read_segmentation(
     max_gap=None,
     max_area=None,
     border_outside=False,
+    frame=None,
 ):
     """Read a segmentation made elsewhere as consecutive, confluent labels.
 
@@ -172,6 +174,10 @@ def read_segmentation(
         What counts as outside for skeletons and boundary masks, as in
         :func:`labels_from_boundaries`. Not used for pyTFM masks, where the
         borders say what is a cell.
+    frame : int, optional
+        Read only this frame of a TIFF stack (one page is read from the file,
+        so a long movie is never held whole); ``kind="auto"`` is then decided
+        on that frame alone. Other files hold one frame: 0.
 
     Returns
     -------
@@ -247,7 +253,10 @@ def read_segmentation(
     if outline_value is not None and kind not in ("auto", "pytfm"):
         raise InputError(f"outline_value is the outline of a pyTFM mask's traction area; "
                          f"got it with kind={kind!r}: pass kind='pytfm' or leave it out")
-    data, kind = _read_file(p, kind, bool(trust), key)
+    if frame is not None and (isinstance(frame, bool) or not isinstance(frame, (int, np.integer))
+                              or frame < 0):
+        raise InputError(f"frame must be a frame index >= 0; got {frame!r}")
+    data, kind = _read_file(p, kind, bool(trust), key, frame)
     image = _grey(data, p)
     if kind == "auto":
         kind = "pytfm" if outline_value is not None else _guess_kind(image, boundary_value, p)
@@ -265,9 +274,9 @@ def read_segmentation(
     if max_gap is None:
         max_gap = _BOUNDARY_GAP_PX if kind == "boundaries" else 0
     frames = [
-        labels_from_boundaries(_boundary_pixels(frame, boundary_value, p), max_gap=max_gap,
+        labels_from_boundaries(_boundary_pixels(page, boundary_value, p), max_gap=max_gap,
                                max_area=max_area, border_outside=border_outside)
-        for frame in image.reshape((-1, *image.shape[-2:]))
+        for page in image.reshape((-1, *image.shape[-2:]))
     ]
     n = max(int(f.max()) for f in frames)
     labels = np.stack([f.astype(_label_dtype(n)) for f in frames]).reshape(image.shape)
@@ -275,10 +284,13 @@ def read_segmentation(
                         kind=kind, source=str(p))
 
 
-def _read_file(p, kind, trust, key):
-    """The array a file holds and the kind it must be read as (a pickle is Cellpose's)."""
+def _read_file(p, kind, trust, key, frame=None):
+    """The array a file holds (one frame of it, with ``frame``) and the kind it must be read
+    as (a pickle is Cellpose's)."""
     suffix = p.suffix.lower()
     pickled = False
+    if suffix in (".tif", ".tiff") and frame is not None and tiff_frames(p) > 1:
+        return open_stack(p, what="labels")[frame], kind
     if suffix in (".tif", ".tiff"):
         data = _read_tiff(p)
     elif suffix == ".png":
@@ -290,6 +302,8 @@ def _read_file(p, kind, trust, key):
     else:
         raise InputError(f"{p}: unknown file type {p.suffix!r}; read_segmentation reads TIFF "
                          "(.tif, .tiff), PNG (.png), .npy and .npz files")
+    if frame not in (None, 0):
+        raise InputError(f"{p}: holds one frame; frame={frame} is not in it")
     if pickled:
         if kind not in ("auto", "cellpose"):
             raise InputError(f"{p}: holds a pickled object (a Cellpose _seg.npy?), not an "
@@ -300,6 +314,18 @@ def _read_file(p, kind, trust, key):
         raise InputError(f"{p}: kind='cellpose' expects a Cellpose _seg.npy (a pickled dict "
                          "with 'masks'); this file holds a plain array: use kind='labels'")
     return data, kind
+
+
+def tiff_frames(path) -> int:
+    """Frames of a TIFF's first series from its header: 1 for one grey or RGB(A) image (the
+    axes other than Y, X and samples count as frames)."""
+    try:
+        with tifffile.TiffFile(path) as tif:
+            series = tif.series[0]
+            return int(np.prod([n for n, a in zip(series.shape, series.axes, strict=True)
+                                if a not in "YXS"], dtype=np.int64))
+    except (tifffile.TiffFileError, OSError, ValueError, IndexError):
+        return 1  # reading the file says what is wrong with it
 
 
 def _read_tiff(p):

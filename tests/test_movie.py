@@ -1,0 +1,233 @@
+"""Movies: frames in parallel, byte for byte a serial run; killed runs resumed; bad input early.
+
+The synthetic ``ci`` experiment (64 cells, 3 frames, tractions in Pa on a µm grid) is run
+through :func:`tfminfer.pipeline.run` as a user would. Every output file is compared byte
+for byte, PNG figures included, because a frame's analysis must not depend on which
+worker ran it, in which order, or whether the run was interrupted.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import tifffile
+
+from tests.test_pipeline import LENGTH_UM, physical
+from tfminfer import InputError, movie, pipeline, workers
+from tfminfer.cli import main
+from tfminfer.io import write_traction_csv
+from tfminfer.pipeline import Options
+from tfminfer.synthetic import experiment as ex
+
+pytestmark = pytest.mark.filterwarnings("ignore::tfminfer.inference.InferenceWarning")
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    exp = ex.make_experiment(ex.load_case("ci"))
+    src = tmp_path_factory.mktemp("movie")
+    for k, f in enumerate(exp.frames):
+        write_traction_csv(physical(f.field), src / f"t{k}.csv")
+    tifffile.imwrite(src / "labels.tif", np.stack([f.labels for f in exp.frames]),
+                     photometric="minisblack")
+    return src, exp.pixel_size * LENGTH_UM
+
+
+def _run(src, px, out, **kw):
+    options = kw.pop("options", None) or Options(pixel_size=px)
+    return pipeline.run(labels=src / "labels.tif", traction=[src / f"t{k}.csv" for k in range(3)],
+                        out=out, options=options, **kw)
+
+
+def _files(folder):
+    return {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir())}
+
+
+def test_two_workers_and_a_resumed_run_write_the_serial_run_byte_for_byte(inputs, tmp_path,
+                                                                           monkeypatch):
+    src, px = inputs
+    _run(src, px, tmp_path / "serial")
+    serial = _files(tmp_path / "serial")
+    assert {"cells.csv", "labels.tif", "metadata.json", "stress_map_0002.png"} <= set(serial)
+    _run(src, px, tmp_path / "parallel", workers=2)
+    assert _files(tmp_path / "parallel") == serial
+    # A run that stops at frame 2 keeps frames 0 and 1; the same call again analyses
+    # only frame 2 and writes the same files.
+    real = pipeline._analyse_one
+    seen = []
+
+    def failing(experiment, k, options, **kw):
+        seen.append(k)
+        if k == 2 and seen.count(2) == 1:
+            raise KeyboardInterrupt
+        return real(experiment, k, options, **kw)
+
+    monkeypatch.setattr(pipeline, "_analyse_one", failing)
+    with pytest.raises(KeyboardInterrupt):
+        _run(src, px, tmp_path / "resumed")
+    work = tmp_path / ".resumed.run"
+    assert sorted(p.name for p in work.glob("frame_*.npz")) == ["frame_00000.npz",
+                                                                "frame_00001.npz"]
+    assert not (tmp_path / "resumed").exists()
+    _run(src, px, tmp_path / "resumed")
+    assert seen == [0, 1, 2, 2]  # the point-spread width was not estimated again
+    assert _files(tmp_path / "resumed") == serial
+    assert not work.exists()
+
+
+def test_a_run_killed_mid_way_continues_where_it_stopped(inputs, tmp_path):
+    src, px = inputs
+    out = tmp_path / "killed"
+    script = (
+        "import sys, pathlib; from tfminfer import pipeline; "
+        "src = pathlib.Path(sys.argv[1]); "
+        "pipeline.run(labels=src / 'labels.tif', "
+        "traction=[src / f't{k}.csv' for k in range(3)], out=sys.argv[2], "
+        "options=pipeline.Options(pixel_size=float(sys.argv[3])))"
+    )
+    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", script, str(src), str(out),
+                             repr(px)])
+    first = tmp_path / ".killed.run" / "frame_00000.npz"
+    deadline = time.monotonic() + 120
+    while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert first.exists(), "the run recorded no frame"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = sorted(p.name for p in (tmp_path / ".killed.run").glob("frame_*.npz"))
+    assert "frame_00000.npz" in done and not out.exists()
+    _run(src, px, out)
+    _run(src, px, tmp_path / "whole")
+    assert _files(out) == _files(tmp_path / "whole")
+
+
+def test_a_resume_with_other_options_is_refused_saying_what_differs(inputs, tmp_path,
+                                                                    monkeypatch):
+    src, px = inputs
+    real = pipeline._analyse_one
+
+    def failing(experiment, k, options, **kw):
+        if k == 1:
+            raise KeyboardInterrupt
+        return real(experiment, k, options, **kw)
+
+    monkeypatch.setattr(pipeline, "_analyse_one", failing)
+    with pytest.raises(KeyboardInterrupt):
+        _run(src, px, tmp_path / "out")
+    monkeypatch.undo()
+    with pytest.raises(InputError, match=r"regularization: 'auto' then, None now.*--restart"):
+        _run(src, px, tmp_path / "out", options=Options(pixel_size=px, regularization=None))
+    assert (tmp_path / ".out.run" / "frame_00000.npz").exists()  # nothing was lost
+    _run(src, px, tmp_path / "out", options=Options(pixel_size=px, regularization=None),
+         restart=True)
+    meta = (tmp_path / "out" / "metadata.json").read_text()
+    assert '"regularization": null' in meta and not (tmp_path / ".out.run").exists()
+
+
+def test_a_missing_traction_frame_is_refused_unless_skipped_and_recorded(inputs, tmp_path):
+    src, px = inputs
+    traction = [src / "t0.csv", src / "t2.csv"]  # t1.csv missing
+    with pytest.raises(InputError, match=r"number\(s\) 1 are missing.*--skip-missing-frames"):
+        pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "a",
+                     options=Options(pixel_size=px))
+    assert not any(tmp_path.iterdir())  # refused before any work
+    pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "b",
+                 options=Options(pixel_size=px, figures=False), skip_missing=True)
+    cells = pd.read_csv(tmp_path / "b" / "cells.csv")
+    assert sorted(set(cells["frame"])) == [0, 2]
+    assert '"skipped_frames": [\n      1\n    ]' in (tmp_path / "b" / "metadata.json").read_text()
+    assert tifffile.imread(tmp_path / "b" / "labels.tif").shape[0] == 2
+
+
+def test_frames_of_different_shapes_are_refused_before_any_work(inputs, tmp_path, capsys):
+    src, px = inputs
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    labels = tifffile.imread(src / "labels.tif")
+    tifffile.imwrite(folder / "f_0.tif", labels[0])
+    tifffile.imwrite(folder / "f_1.tif", labels[1][:-3])
+    assert main(["run", "--images", str(folder), "--cell-diameter", "10", "--pixel-size",
+                 str(px), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "f_1.tif: frame 1 is (139, 142)" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]
+
+
+def test_records_round_trip_the_network_and_the_field(inputs, tmp_path):
+    src, px = inputs
+    options = Options(pixel_size=px, psf=0.0, figures=False)
+    experiment = pipeline.load_experiment(labels=src / "labels.tif",
+                                          traction=[src / f"t{k}.csv" for k in range(3)],
+                                          options=options)
+    results = pipeline.analyse(experiment, options=options)
+    rec = results.records[1]
+    movie_path = tmp_path / "r.npz"
+    np.savez(movie_path, **rec)
+    back = movie.open_record(movie_path)
+    net, res = movie.record_network(back), results.frames[1]
+    for name in ("vertices", "edges", "edge_cells", "cell_offsets", "cell_ids", "edge_outside"):
+        np.testing.assert_array_equal(getattr(net, name), getattr(res.network, name))
+    field = movie.record_field(back)
+    np.testing.assert_array_equal(field.tx, res.field.tx)
+    np.testing.assert_array_equal(field.mask, res.field.mask)
+    assert field.metadata == res.field.metadata
+    pd.testing.assert_frame_equal(movie.record_table(back, "cells").drop(columns="track_id"),
+                                  results.cells[results.cells["frame"] == 1].drop(
+                                      columns="track_id").reset_index(drop=True))
+
+
+def test_an_unreachable_scheduler_is_refused_before_any_work(inputs, tmp_path, monkeypatch):
+    src, px = inputs
+    monkeypatch.setattr(workers, "SCHEDULER_TIMEOUT", "1s")
+    with pytest.raises(InputError, match="cannot reach the dask scheduler"):
+        _run(src, px, tmp_path / "out", scheduler="tcp://127.0.0.1:1")
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_local_dask_cluster_writes_the_serial_run_byte_for_byte(inputs, tmp_path):
+    distributed = pytest.importorskip("distributed")  # in the test extras: runs in CI
+    src, px = inputs
+    options = Options(pixel_size=px, psf=0.0)
+    _run(src, px, tmp_path / "serial", options=options)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        _run(src, px, tmp_path / "dask", options=options, scheduler=cluster.scheduler_address)
+    assert _files(tmp_path / "dask") == _files(tmp_path / "serial")
+
+
+def _sleep_task(seconds):
+    time.sleep(seconds)
+    return os.getpid()
+
+
+def test_local_workers_end_when_their_parent_is_killed(tmp_path):
+    # Workers of a parent killed with SIGKILL were reparented and still waiting 47 s later.
+    pids = tmp_path / "pids"
+    script = (
+        "import os, sys, time; from tfminfer import workers; "
+        "from tests.test_movie import _sleep_task; "
+        "import threading, psutil; "
+        "it = workers.run_tasks(_sleep_task, [60, 60], workers=2); "
+        "threading.Thread(target=lambda: next(it), daemon=True).start(); "
+        "time.sleep(3); "
+        "open(sys.argv[1], 'w').write(' '.join(str(c.pid) for c in "
+        "psutil.Process().children())); time.sleep(60)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script, str(pids)],
+                            cwd=Path(__file__).parent.parent)
+    deadline = time.monotonic() + 60
+    while not (pids.exists() and pids.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    children = [int(p) for p in pids.read_text().split()]
+    assert children, "the pool started no worker"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    psutil = pytest.importorskip("psutil")  # with distributed, in the test extras
+    gone, alive = psutil.wait_procs([psutil.Process(p) for p in children if psutil.pid_exists(p)],
+                                    timeout=10)
+    assert not alive, f"workers {[p.pid for p in alive]} outlived their parent"

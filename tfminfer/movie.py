@@ -1,0 +1,324 @@
+"""Movies: frames analysed in parallel, each recorded as it finishes, a killed run resumed.
+
+:func:`run_movie` is what :func:`tfminfer.pipeline.run` does with an
+:class:`~tfminfer.pipeline.Experiment`:
+
+1. A work folder ``.NAME.run`` beside the output folder ``NAME`` records the run
+   (``run.json``: the options, the inputs' sizes and modification times, the frames)
+   and one file per finished frame (``frame_00007.npz``, written atomically: it is
+   there whole or not at all). The same command after a kill finds it and analyses
+   only the frames that are not there; a command with other options or inputs is
+   refused, saying what differs (``restart=True`` starts over).
+2. The point-spread width, when ``psf="auto"``, is estimated on the first frame (and
+   recorded, so a resumed run uses the same); then the other frames run on local
+   worker processes or a Dask cluster (:func:`tfminfer.workers.run_tasks`), each
+   worker reading its own frame from the files (:mod:`tfminfer.frames`), so memory
+   does not grow with the number of frames.
+3. The outputs are written from the frame records (:func:`write_records`), frame by
+   frame, into a fresh folder swapped in at the end; then the work folder is removed.
+
+Every frame's analysis is deterministic and independent of the others (cells are
+tracked afterwards, from the recorded labels), so the outputs are byte for byte the
+same whatever the number of workers, and after any number of kills and resumes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from tfminfer._atomic import atomic_savez, atomic_write_json
+from tfminfer.errors import InputError
+from tfminfer.network import CellNetwork
+from tfminfer.point_spread import PsfEstimate
+from tfminfer.traction import TractionField
+from tfminfer.units import Units, units_of
+from tfminfer.workers import connect, run_tasks
+
+__all__ = ["RUN_FORMAT", "frame_record", "open_record", "record_field", "record_network",
+           "record_table", "record_units", "run_movie"]
+
+#: ``run.json``'s ``format``: the work folder of a run that can be resumed.
+RUN_FORMAT = "tfminfer-run/1"
+_RECORD = "frame_{:05d}.npz"
+_TABLES = ("cells", "edges")
+
+
+# ----------------------------------------------------------------------- records
+def frame_record(res, *, input_labels, tissue, summary) -> dict:
+    """One analysed frame as plain arrays (an ``.npz`` without pickles).
+
+    Parameters
+    ----------
+    res : tfminfer.pipeline.FrameResult
+    input_labels : (Y, X) ndarray of int
+        The frame's labels as read or segmented (cells are tracked on them).
+    tissue, summary : dict
+        The frame's row of ``tissue.csv`` and its summary in ``metadata.json``.
+
+    Returns
+    -------
+    dict of str -> ndarray
+    """
+    from tfminfer import export
+    from tfminfer.stress import stress_components
+
+    inf, net = res.inference, res.network
+    rec = {"frame": np.int64(res.frame), "input_labels": np.asarray(input_labels),
+           "labels": np.asarray(res.extraction.labels), "cell_ids": net.cell_ids,
+           "units": np.str_(inf.units.key),
+           # shape-only inference: the same lengths, forces on a relative scale
+           "relative_units": np.bool_(inf.units != units_of(inf.units.key))}
+    cells = export.cell_table(inf, frame=res.frame)
+    cells["misshapen"] = res.extraction.misshapen
+    for name, table in (("cells", cells), ("edges", export.edge_table(inf, frame=res.frame))):
+        rec[f"{name}/columns"] = np.str_(json.dumps(list(table.columns)))
+        for i, col in enumerate(table.columns):
+            rec[f"{name}/{i}"] = table[col].to_numpy()
+    rec["tissue"] = np.str_(json.dumps(_plain(tissue)))
+    rec["summary"] = np.str_(json.dumps(_plain(summary)))
+    normal, _, shear = stress_components(inf.cell_stress)
+    tension = inf.cell_tension if inf.cell_tension is not None else np.full(net.n_cells, np.nan)
+    for name, v in (("pressure", inf.pressure), ("tension", tension), ("sigma_n", normal),
+                    ("sigma_s", shear)):
+        rec[f"map/{name}"] = np.asarray(v, dtype=float)
+    rec["cell_stress"] = np.asarray(inf.cell_stress)
+    flagged = getattr(inf, "uncertain", np.zeros(net.n_cells, bool))
+    rec["flagged"] = np.asarray(flagged | getattr(inf, "prior_dominated", False), dtype=bool)
+    rec.update(_dataclass_arrays(net, "network"))
+    if res.field is not None:
+        rec.update(_dataclass_arrays(res.field, "field"))
+    return rec
+
+
+def _plain(obj):
+    """JSON-ready copy: numpy scalars as Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _dataclass_arrays(obj, prefix):
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if v is None:
+            continue
+        if isinstance(v, (dict, tuple, str)):
+            out[f"{prefix}/{f.name}"] = np.str_(json.dumps(_plain(v)))
+        else:
+            out[f"{prefix}/{f.name}"] = np.asarray(v)
+    return out
+
+
+def _restored(cls, rec, prefix):
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}/{f.name}"
+        if key not in rec:
+            continue
+        v = rec[key]
+        kwargs[f.name] = json.loads(str(v)) if v.dtype.kind == "U" else (
+            v.item() if v.ndim == 0 else v)
+    if "box" in kwargs and kwargs["box"] is not None:
+        kwargs["box"] = tuple(kwargs["box"])
+    return cls(**kwargs)
+
+
+def record_table(rec, name) -> pd.DataFrame:
+    """The ``cells`` or ``edges`` table of a frame record."""
+    columns = json.loads(str(rec[f"{name}/columns"]))
+    return pd.DataFrame({col: rec[f"{name}/{i}"] for i, col in enumerate(columns)})
+
+
+def record_units(rec) -> Units:
+    """The unit system of a frame record's results."""
+    units = units_of(str(rec["units"]))
+    return units.relative() if bool(rec["relative_units"]) else units
+
+
+def record_network(rec) -> CellNetwork:
+    return _restored(CellNetwork, rec, "network")
+
+
+def record_field(rec) -> TractionField | None:
+    return _restored(TractionField, rec, "field") if "field/tx" in rec else None
+
+
+# ---------------------------------------------------------------------- the run
+def _analyse_task(task, bar=None):
+    """Worker: analyse one frame; its record, its point-spread estimate (or None) and the
+    warnings it raised, to be re-issued by the caller. ``bar`` (in this process) shows the
+    frame's stages."""
+    from tfminfer.pipeline import _analyse_one
+
+    experiment, k, options, estimate = task
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        record, psf = _analyse_one(experiment, k, options, estimate_psf=estimate, bar=bar)
+    return record, psf, [(str(w.message), w.category) for w in caught]
+
+
+def _describe(experiment, options, n_frames):
+    inputs = []
+    for p in experiment.inputs:
+        st = Path(p).stat()
+        inputs.append({"path": str(Path(p).resolve()), "size": st.st_size,
+                       "mtime_ns": st.st_mtime_ns})
+    return json.loads(json.dumps(_plain({
+        "format": RUN_FORMAT, "parameters": options.parameters(), "inputs": inputs,
+        "frames": n_frames, "missing_frames": list(experiment.missing)})))
+
+
+def _work_folder(out: Path, description: dict, *, restart: bool) -> Path:
+    work = out.parent / f".{out.name}.run"
+    record = work / "run.json"
+    if work.exists() and restart:
+        shutil.rmtree(work)
+    if work.exists():
+        try:
+            old = json.loads(record.read_text())
+        except (OSError, ValueError):
+            old = None
+        if not isinstance(old, dict) or old.get("format") != RUN_FORMAT:
+            raise InputError(f"{work} is not the work folder of a tfminfer run (no readable "
+                             f"{record.name}); remove it, or pass restart=True (--restart)")
+        if old != description and not any(work.glob("frame_*.npz")):
+            atomic_write_json(record, description)  # nothing finished: nothing to resume
+        elif old != description:
+            raise InputError(f"{work} holds a run with other settings "
+                             f"({_differences(old, description)}); rerun with the same "
+                             "inputs and options to resume it, or pass restart=True "
+                             "(--restart) to start over")
+        return work
+    work.mkdir(parents=True, mode=0o777)
+    atomic_write_json(record, description)
+    return work
+
+
+def _differences(old, new, prefix=""):
+    said = []
+    for key in sorted(set(old) | set(new), key=str):
+        a, b = old.get(key), new.get(key)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            said.append(_differences(a, b, f"{prefix}{key}."))
+        else:
+            said.append(f"{prefix}{key}: {a!r} then, {b!r} now")
+    return "; ".join(said)
+
+
+def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=False,
+              progress=False):
+    """Analyse every frame of ``experiment`` (in parallel, resumably) and write the outputs.
+
+    Parameters
+    ----------
+    experiment : tfminfer.pipeline.Experiment
+    out : path
+        The output folder (as :func:`tfminfer.pipeline.write_results`); the work folder
+        ``.NAME.run`` beside it holds the finished frames until the end.
+    options : tfminfer.pipeline.Options
+    workers : int
+        Local worker processes (1: this process).
+    scheduler : str or distributed.Client, optional
+        Run the frames on a Dask cluster (``tcp://host:8786``) instead; its workers must
+        read the input files at the same paths.
+    restart : bool
+        Discard the finished frames of an earlier run of the same output.
+    progress : bool
+        Show progress bars.
+
+    Returns
+    -------
+    tfminfer.pipeline.RunReport
+    """
+    from tfminfer.pipeline import write_records_folder
+
+    out = Path(out)
+    n = len(experiment.labels)
+    client, owned = connect(scheduler) if scheduler is not None else (None, False)
+    work = None
+    try:
+        work = _work_folder(out, _describe(experiment, options, n), restart=restart)
+        frames = [k for k in range(n) if k not in experiment.missing]
+        if not frames:
+            raise InputError("no frame has a traction field: nothing to analyse")
+        # Two steps a frame (extract, infer) and the point-spread scan; a frame analysed
+        # in this process shows its stages, one in a worker both steps when it is done.
+        psf_scan = options.psf == "auto" and experiment.fields[frames[0]] is not None
+        bar = tqdm(total=2 * len(frames) + psf_scan, disable=not progress, unit="step")
+        estimate = _psf_stage(experiment, work, frames[0], options, bar)
+        # The frames use the estimate; the outputs record the options as given.
+        used = options if estimate is None else dataclasses.replace(options, psf=estimate.psf)
+        todo = [k for k in frames if not (work / _RECORD.format(k)).exists()]
+        bar.update(2 * (len(frames) - len(todo)) + psf_scan - bar.n)
+        tasks = [(experiment, k, used, False) for k in todo]
+        workers = min(workers, max(1, len(tasks)))
+        if client is None and workers == 1:
+            for k, task in zip(todo, tasks, strict=True):
+                record, _, caught = _analyse_task(task, bar=bar)
+                _save(work, k, record, caught)
+        else:
+            bar.set_description(f"frames on {'the cluster' if client else f'{workers} workers'}")
+            for i, (record, _, caught) in run_tasks(_analyse_task, tasks, workers=workers,
+                                                    client=client):
+                _save(work, todo[i], record, caught)
+                bar.update(2)
+        bar.close()
+        records = [work / _RECORD.format(k) for k in frames]
+        report = write_records_folder(records, out, experiment=experiment, options=options,
+                                      psf=estimate, workers=workers, progress=progress)
+    except BaseException:
+        if work is not None and not any(work.glob("frame_*.npz")):
+            shutil.rmtree(work, ignore_errors=True)  # nothing to resume
+        raise
+    finally:
+        if owned:
+            client.close()
+    shutil.rmtree(work, ignore_errors=True)
+    return report
+
+
+def _psf_stage(experiment, work, first, options, bar):
+    """The point-spread estimate of the first frame, from the work folder or made now."""
+    if options.psf != "auto" or experiment.fields[first] is None:
+        return None
+    saved = work / "psf.json"
+    if saved.exists():
+        d = json.loads(saved.read_text())
+        return PsfEstimate(psf=d["psf_um"], weight=d["weight"], at_bound=d["at_bound"],
+                           table=pd.DataFrame(d["scan"]))
+    record, estimate, caught = _analyse_task((experiment, first, options, True), bar=bar)
+    atomic_write_json(saved, {"psf_um": estimate.psf, "weight": estimate.weight,
+                              "at_bound": estimate.at_bound,
+                              "scan": estimate.table.to_dict(orient="list")})
+    _save(work, first, record, caught)
+    return PsfEstimate(psf=estimate.psf, weight=estimate.weight, at_bound=estimate.at_bound,
+                       table=pd.DataFrame(estimate.table.to_dict(orient="list")))
+
+
+def _save(work, k, record, caught):
+    for message, category in caught:  # say which frame a warning is about
+        warnings.warn(f"frame {k}: {message}", category, stacklevel=3)
+    atomic_savez(work / _RECORD.format(k), compressed=True, **record)
+
+
+def open_record(source):
+    """A frame record from its ``.npz`` file (read lazily, no pickles) or as it is."""
+    if isinstance(source, (str, os.PathLike)):
+        return np.load(source, allow_pickle=False)
+    return source
