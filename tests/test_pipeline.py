@@ -472,16 +472,34 @@ def test_a_cell_larger_than_the_image_is_refused_at_once(experiment, tmp_path):
                                  options=Options(pixel_size=exp.pixel_size, cell_diameter=1e4))
 
 
-def test_a_pixel_size_contradicting_the_tiff_calibration_is_refused(physical_inputs, tmp_path):
+def test_a_pixel_size_contradicting_the_tiff_calibration_is_named(physical_inputs, tmp_path,
+                                                                   capsys):
     # A label TIFF calibrated at 0.65 um per pixel read with --pixel-size 0.3 changed
     # sigma_n 2.5x without a word; an ImageJ resolution of 0 raised ZeroDivisionError.
     exp, src, fields, px = physical_inputs
     labels = tifffile.imread(src / "labels.tif")
     calibrated = tmp_path / "calibrated.tif"
-    write_calibrated_tiff(calibrated, labels.astype(np.uint16), pixel_size=0.65, unit="um")
-    with pytest.raises(InputError, match="calibrated at 0.65"):
+    write_calibrated_tiff(calibrated, labels.astype(np.uint16), pixel_size=0.65, unit="um",
+                          metadata={"axes": "TYX", "finterval": 30.0}, photometric="minisblack")
+    with pytest.warns(pipeline.CalibrationWarning, match=r"pixel_size 0.3 µm overrides the 0.65"):
         pipeline.load_experiment(labels=calibrated, traction=None,
-                                 options=Options(pixel_size=0.3))
+                                 options=Options(pixel_size=0.3, frame_interval=30.0))
+    with pytest.warns(pipeline.CalibrationWarning, match="frame_interval 60 s overrides the 30"):
+        pipeline.load_experiment(labels=calibrated, traction=None,
+                                 options=Options(pixel_size=0.65, frame_interval=60.0))
+    # The command line uses the file's calibration when no --pixel-size is given.
+    assert pipeline.file_calibration(calibrated)["pixel_size"] == pytest.approx(0.65)
+    code = main(["infer", "--labels", str(calibrated), "--out", str(tmp_path / "out"),
+                 "--no-figures", "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    meta = json.loads((tmp_path / "out" / "metadata.json").read_text())
+    assert meta["parameters"]["pixel_size"] == pytest.approx(0.65)
+    assert meta["parameters"]["frame_interval_s"] == pytest.approx(30.0)
+    assert "0.65 µm per pixel" in capsys.readouterr().out
+    uncalibrated = tmp_path / "plain.tif"
+    tifffile.imwrite(uncalibrated, labels, photometric="minisblack")
+    assert main(["infer", "--labels", str(uncalibrated), "--out", str(tmp_path / "o2")]) == 2
+    assert "--pixel-size" in capsys.readouterr().err
     experiment = pipeline.load_experiment(labels=calibrated, traction=None,
                                           options=Options(pixel_size=0.65))
     assert experiment.labels.shape == labels.shape

@@ -84,12 +84,13 @@ def _pipeline(args) -> int:
             raise InputError(f"--psf must be auto or a width in µm; got {args.psf!r}") from None
     if args.shape_prior:
         regularization = None
+    pixel_size, frame_interval = _calibration(args)
     options = pipeline.Options(
-        **sign, pixel_size=args.pixel_size, cell_diameter=getattr(args, "cell_diameter", None),
+        **sign, pixel_size=pixel_size, cell_diameter=getattr(args, "cell_diameter", None),
         traction_pixel_size=args.traction_pixel_size, traction_units=args.traction_units,
         traction_grid_step=args.traction_grid_step,
         offset=None if args.offset is None else tuple(args.offset), grid=args.grid,
-        frame_interval=args.frame_interval, outside=args.outside,
+        frame_interval=frame_interval, outside=args.outside,
         medium_reach=args.medium_reach, psf=psf, subpixel=args.subpixel,
         outline_tolerance=args.outline_tolerance, area_tolerance=args.area_tolerance,
         label_kind=getattr(args, "label_kind", "auto"), tension_model=args.tension_model,
@@ -105,6 +106,27 @@ def _pipeline(args) -> int:
     return 0
 
 
+def _calibration(args):
+    """--pixel-size and --frame-interval, from the image file where not given."""
+    from tfminfer import pipeline
+    from tfminfer.io.images import resolve_calibration
+
+    path = getattr(args, "images", None) or args.labels
+    if args.pixel_size is not None and args.frame_interval is not None:
+        return args.pixel_size, args.frame_interval
+    cal = pipeline.file_calibration(path)
+    pixel_size, _ = resolve_calibration(cal["pixel_size"], args.pixel_size, name="--pixel-size",
+                                        unit="µm", source=cal["pixel_size_source"])
+    interval, _ = resolve_calibration(cal["interval"], args.frame_interval,
+                                      name="--frame-interval", unit="s",
+                                      source=cal["interval_source"], required=False)
+    if args.pixel_size is None:
+        print(f"{pixel_size:.6g} µm per pixel, from {cal['pixel_size_source']}")
+    if args.frame_interval is None and interval is not None:
+        print(f"{interval:.6g} s between frames, from {cal['interval_source']}")
+    return pixel_size, interval
+
+
 def _inference_options(p):
     from tfminfer import inference, pipeline
 
@@ -114,7 +136,9 @@ def _inference_options(p):
     p.add_argument("--traction", nargs="+", default=None,
                    help="traction file(s): one multi-frame file or one per frame; without "
                         "them, relative tensions and pressures from the cells' shapes alone")
-    p.add_argument("--pixel-size", type=float, required=True, help="image pixel size [µm]")
+    p.add_argument("--pixel-size", type=float, default=None,
+                   help="image pixel size [µm] (default: the image file's calibration: "
+                        "OME-XML, ImageJ or TIFF resolution in µm)")
     p.add_argument("--traction-pixel-size", type=float, default=None,
                    help="pixel size [µm] of the traction coordinates (default: --pixel-size)")
     p.add_argument("--traction-units", default=None,
@@ -134,7 +158,8 @@ def _inference_options(p):
                    help="shift [µm] added to the traction coordinates")
     p.add_argument("--grid", type=float, default=None,
                    help="coarsen the traction grid to elements of this size [µm]")
-    p.add_argument("--frame-interval", type=float, default=None, help="time between frames [s]")
+    p.add_argument("--frame-interval", type=float, default=None,
+                   help="time between frames [s] (default: the image file's, if it states one)")
     p.add_argument("--outside", choices=list(pipeline.OUTSIDE), default=default("outside"),
                    help="what lies outside the cells (auto: label 0 = medium, image border = "
                         "unknown)")

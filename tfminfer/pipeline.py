@@ -46,7 +46,7 @@ from tfminfer.errors import InputError
 from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
 from tfminfer.frames import LabelFrames, SegmentedFrames, TractionFrames, coarsen
 from tfminfer.io import write_csv, write_label_tiff, write_map_tiff, write_metadata
-from tfminfer.io.images import open_stack
+from tfminfer.io.images import open_stack, resolve_calibration
 from tfminfer.io.segmentations import KINDS as SEGMENTATION_KINDS
 from tfminfer.io.tiff import tiff_pixel_size
 from tfminfer.movie import (
@@ -67,6 +67,7 @@ from tfminfer.units import PHYSICAL, units_of
 from tfminfer.workers import run_tasks
 
 __all__ = [
+    "CalibrationWarning",
     "Experiment",
     "FrameResult",
     "Options",
@@ -75,6 +76,7 @@ __all__ = [
     "analyse",
     "analyse_frame",
     "coarsen",
+    "file_calibration",
     "load_experiment",
     "run",
     "write_results",
@@ -90,7 +92,8 @@ RESULTS_FORMAT = "tfminfer-results/1"
 # What replaces an output folder, and what an earlier one looks like.
 RESULTS_FOLDER = {"format": RESULTS_FORMAT, "what": "results",
                   "legacy_keys": ("tfminfer_version", "parameters", "frames")}
-#: Largest relative difference between --pixel-size and a TIFF's own calibration.
+#: Largest relative difference between a pixel size or frame interval given and the file's
+#: own before a CalibrationWarning.
 CALIBRATION_RTOL = 0.01
 #: What ``Options.outside`` may say.
 OUTSIDE = ("auto", "medium", "unknown")
@@ -406,7 +409,7 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
         raise InputError("give either images (to segment) or labels, not both or neither")
     _checks.flag(skip_missing, "skip_missing")
     area = raw = None
-    _check_calibration(images if images is not None else labels, options.pixel_size)
+    _compare_calibration(images if images is not None else labels, options)
     if images is not None:
         raw = open_stack(images, what="boundary images")
         stack = _segmented_frames(images, raw, options)
@@ -434,18 +437,50 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
                       area=area, images=raw, missing=list(fields.missing))
 
 
-def _check_calibration(path, pixel_size):
-    """Refuse a --pixel-size that contradicts the µm calibration stored in a TIFF."""
-    if Path(path).suffix.lower() not in (".tif", ".tiff"):
-        return
-    stated = tiff_pixel_size(path)
-    if stated is None or stated[1] != PHYSICAL.key:
-        return
-    if abs(stated[0] - pixel_size) > CALIBRATION_RTOL * stated[0]:
-        raise InputError(
-            f"{path} is calibrated at {stated[0]:.6g} µm per pixel, but the pixel size given "
-            f"is {pixel_size:.6g} µm: pass --pixel-size {stated[0]:.6g}, or recalibrate the "
-            "file (Fiji: Image > Properties) if its calibration is wrong")
+class CalibrationWarning(UserWarning):
+    """A pixel size or frame interval given that differs from what the image file states;
+    the value given is used."""
+
+
+def file_calibration(path) -> dict:
+    """The pixel size [µm] and frame interval [s] an image or label file states.
+
+    Read from OME-XML, ImageJ metadata or a TIFF's resolution
+    (:func:`tfminfer.io.images.open_stack`); files in other units (simulation units)
+    or without a calibration state None.
+
+    Returns
+    -------
+    dict
+        ``pixel_size``, ``interval`` (float or None) and where each came from
+        (``pixel_size_source``, ``interval_source``).
+    """
+    try:
+        stack = open_stack(path, what="calibration")
+    except InputError:
+        # Not a stack of grey frames (an RGB skeleton, a Cellpose .npy): its ImageJ
+        # calibration, if it is a TIFF.
+        stated = tiff_pixel_size(path) if Path(path).suffix.lower() in (".tif", ".tiff") else None
+        ok = stated is not None and stated[1] == PHYSICAL.key
+        return {"pixel_size": stated[0] if ok else None,
+                "pixel_size_source": f"{path} (ImageJ calibration)" if ok else None,
+                "interval": None, "interval_source": None}
+    return {"pixel_size": stack.pixel_size,
+            "pixel_size_source": f"{path} ({stack.pixel_size_source})",
+            "interval": stack.interval, "interval_source": f"{path} ({stack.interval_source})"}
+
+
+def _compare_calibration(path, options):
+    """Warn when the pixel size or frame interval given differs from the file's."""
+    cal = file_calibration(path)
+    for name, stated, given, source, unit in (
+            ("pixel_size", cal["pixel_size"], options.pixel_size, cal["pixel_size_source"], "µm"),
+            ("frame_interval", cal["interval"], options.frame_interval, cal["interval_source"],
+             "s")):
+        _, message = resolve_calibration(stated, given, name=name, unit=unit, source=source,
+                                         rtol=CALIBRATION_RTOL, required=False)
+        if message:
+            warnings.warn(message, CalibrationWarning, stacklevel=3)
 
 
 def _segmented_frames(images, raw, options):
