@@ -3,6 +3,7 @@
 Usage::
 
     python synthetic/validate_fttc.py [--samples ../shared/samples]
+        [--figures docs/validation/figures]
 
 1. Half-space: tractions of known loads, their exact displacement computed in real
    space (tfminfer.fttc.halfspace_displacements: the closed-form integral of the
@@ -21,6 +22,7 @@ Runs in about 10 s on 2 cores. Seeds are fixed; the output is deterministic.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import warnings
 from pathlib import Path
@@ -68,7 +70,7 @@ def load(h: float, kind: str) -> TractionField:
     return TractionField.from_grid(tx, ty, element_size=h, length_unit="um", traction_unit="Pa")
 
 
-def halfspace_section() -> None:
+def halfspace_section(figures: dict) -> None:
     print("## 1. Half-space: known loads, real-space displacements, inverted back (weight 0)\n")
     print("| load | h [um] | grid | rel. L2 error, whole field | rel. L2 error, central half |")
     print("|---|---|---|---|---|")
@@ -79,8 +81,9 @@ def halfspace_section() -> None:
             r = traction_from_displacements(u, young=E, poisson=NU, weight=0.0)
             n = t.shape[0]
             q = np.s_[n // 4: 3 * n // 4, n // 4: 3 * n // 4]
-            print(f"| {kind} | {h:g} | {n}² | {rel_l2(r, t.tx, t.ty):.4f} | "
-                  f"{rel_l2(r, t.tx, t.ty, q):.2e} |")
+            whole, inner = rel_l2(r, t.tx, t.ty), rel_l2(r, t.tx, t.ty, q)
+            figures.setdefault("convergence", []).append((kind, h, whole, inner))
+            print(f"| {kind} | {h:g} | {n}² | {whole:.4f} | {inner:.2e} |")
     print("\nPoint loads (one element of 1 kPa and its opposite 16 um away): force recovered "
           "within 3 um of the loaded element [nN]\n")
     print("| h [um] | exact | recovered | rel. error |")
@@ -192,7 +195,33 @@ def weight_section() -> None:
     print()
 
 
-def samples_section(samples: Path) -> None:
+def imagej_emulation(u, young: float, nu: float, lam: float) -> TractionField:
+    """The ImageJ FTTC plugin's algorithm as its source describes it, mode by mode in SI
+    units: no padding, k = 0 dropped, (G^T G + lam^2 I)^-1 G^T u, the off-diagonal of G
+    dropped on column nCol/2 + 1 and row nRow/2 + 1 (when that is an integer), real part."""
+    ny, nx = u.shape
+    d = u.element_size * 1e-6
+    uf = np.fft.fft2(u.ux * 1e-6)
+    vf = np.fft.fft2(u.uy * 1e-6)
+    kx = 2 * np.pi * np.fft.fftfreq(nx, d)
+    ky = 2 * np.pi * np.fft.fftfreq(ny, d)
+    txf = np.zeros_like(uf)
+    tyf = np.zeros_like(vf)
+    for j in range(ny):
+        for i in range(nx):
+            if i == 0 and j == 0:
+                continue
+            k = math.hypot(kx[i], ky[j])
+            off = 0.0 if (i == nx / 2 + 1 or j == ny / 2 + 1) else -nu * kx[i] * ky[j]
+            diag = ((1 - nu) * k * k + nu * ky[j] ** 2, (1 - nu) * k * k + nu * kx[i] ** 2)
+            g = 2 * (1 + nu) / (young * k**3) * np.array([[diag[0], off], [off, diag[1]]])
+            txf[j, i], tyf[j, i] = np.linalg.solve(g.T @ g + lam**2 * np.eye(2),
+                                                   g.T @ np.array([uf[j, i], vf[j, i]]))
+    return TractionField(x=u.x, y=u.y, tx=np.fft.ifft2(txf).real, ty=np.fft.ifft2(tyf).real,
+                         element_size=u.element_size, length_unit="um", traction_unit="Pa")
+
+
+def samples_section(samples: Path, figures: dict) -> None:
     print("## 4. Real samples, recomputed with the settings of the program that made them\n")
     mdck = samples / "mdck_monolayer_tfm"
     params = (mdck / "FTTCparameters_PIV1.txt").read_text()
@@ -224,6 +253,12 @@ def samples_section(samples: Path) -> None:
             extra = f" (λ = {t.metadata['weight_m_per_Pa']:.2e}" + (
                 ", at the search bound: warned)" if caught else ")")
         print(f"| {label}{extra} | {rel_l2(t, ref.tx, ref.ty):.4f} |")
+        if label.startswith("as the plugin"):
+            figures["imagej"] = (t, ref.tx, ref.ty)
+    emulated = imagej_emulation(u, young, nu, lam)
+    print(f"| a per-mode 2 x 2 solve that drops the off-diagonal of G on column nCol/2 + 1, as "
+          f"the plugin does, instead of the Nyquist lines | "
+          f"{rel_l2(emulated, ref.tx, ref.ty):.1e} |")
     print()
     col = samples / "pytfm_colony_KO05"
     table = {}
@@ -254,21 +289,79 @@ def samples_section(samples: Path) -> None:
     for label, kw in runs.items():
         t = traction_from_displacements(u, young=young, poisson=nu, **kw)
         print(f"| {label} | {rel_l2(t, ref_tx, ref_ty):.2e} |")
+        if label.startswith("as pyTFM:"):
+            figures["pytfm"] = (t, ref_tx, ref_ty)
     print()
+
+
+def draw(figures: dict, folder: Path) -> None:
+    import matplotlib
+    import matplotlib.ticker
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
+    for kind, marker in (("gaussian", "o"), ("patches", "s")):
+        rows = [r for r in figures["convergence"] if r[0] == kind]
+        hs = [r[1] for r in rows]
+        ax.loglog(hs, [r[3] for r in rows], marker + "-", label=f"{kind}, central half")
+        ax.loglog(hs, [r[2] for r in rows], marker + ":", label=f"{kind}, whole field")
+    hs = sorted({r[1] for r in figures["convergence"]})
+    ax.set_xticks(hs, [f"{h:g}" for h in hs])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.set_xlabel("grid step h [µm] (field of view 64 µm)")
+    ax.set_ylabel("relative L2 error of the tractions")
+    ax.invert_xaxis()
+    ax.legend(fontsize=7)
+    ax.set_title("Half-space, exact real-space displacements inverted", fontsize=9)
+    fig.savefig(folder / "fttc_convergence.png", dpi=120)
+    plt.close(fig)
+    panels = [k for k in ("imagej", "pytfm") if k in figures]
+    if not panels:
+        return
+    fig, axes = plt.subplots(len(panels), 3, figsize=(10, 3.2 * len(panels)),
+                             constrained_layout=True, squeeze=False)
+    names = {"imagej": "ImageJ FTTC plugin", "pytfm": "pyTFM"}
+    for row, key in zip(axes, panels, strict=True):
+        t, rx, ry = figures[key]
+        mine, ref = np.hypot(t.tx, t.ty), np.hypot(rx, ry)
+        top = float(np.percentile(ref, 99.5))
+        ext = t.extent
+        kw = dict(origin="upper", extent=(ext[0], ext[1], ext[3], ext[2]), vmin=0, vmax=top)
+        for ax, img, title in ((row[0], ref, f"{names[key]}: |t| [Pa]"),
+                               (row[1], mine, "tfminfer, same settings: |t| [Pa]")):
+            im = ax.imshow(img, cmap="magma", **kw)
+            ax.set_title(title, fontsize=9)
+            ax.set_xlabel("x [µm]")
+            fig.colorbar(im, ax=ax, shrink=0.8)
+        diff = np.hypot(t.tx - rx, t.ty - ry)
+        im = row[2].imshow(diff, cmap="viridis", origin="upper",
+                           extent=(ext[0], ext[1], ext[3], ext[2]))
+        row[2].set_title("|difference| [Pa]", fontsize=9)
+        fig.colorbar(im, ax=row[2], shrink=0.8)
+    fig.savefig(folder / "fttc_samples.png", dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=Path,
                         default=Path(__file__).resolve().parents[2] / "shared" / "samples")
+    parser.add_argument("--figures", type=Path, default=None,
+                        help="folder for fttc_convergence.png and fttc_samples.png")
     args = parser.parse_args(argv)
-    halfspace_section()
+    figures: dict = {}
+    halfspace_section(figures)
     finite_section()
     weight_section()
     if args.samples.is_dir():
-        samples_section(args.samples)
+        samples_section(args.samples, figures)
     else:
         print(f"(samples folder {args.samples} not found: section 4 skipped)")
+    if args.figures is not None:
+        draw(figures, args.figures)
     return 0
 
 

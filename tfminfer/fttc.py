@@ -126,41 +126,81 @@ def _eigen_compliances(k: np.ndarray, gel: _Gel) -> tuple[np.ndarray, np.ndarray
     return (1 - nu) * base / gamma, base * t
 
 
-def _green(shape: tuple[int, int], h: float, gel: _Gel):
-    """Entries (a, b, c) of the symmetric G = [[a, b], [b, c]] [µm/Pa] on the rfft grid.
+@dataclass
+class _Spectrum:
+    """The Green's function on the rfft grid of the padded field, in its eigen-form."""
 
-    Also returns the eigenvalues (g1, g2) with the eigen-projections needed for
-    the weight search, and the mask of the k = 0 mode (a = b = c = 0 there).
-    """
+    kx: np.ndarray  # (1, Mx // 2 + 1) [1/µm]
+    ky: np.ndarray  # (My, 1)
+    k2: np.ndarray  # (My, Mx // 2 + 1), |k|^2 with 1 in place of the k = 0 mode
+    g_par: np.ndarray  # compliances [µm/Pa], 0 at k = 0
+    g_perp: np.ndarray
+    # Nyquist lines of even axes: (index, a, c) where G is the diagonal diag(a, c)
+    lines: list
+
+
+def _spectrum(shape: tuple[int, int], h: float, gel: _Gel) -> _Spectrum:
     ky, kx = _wave_vectors(shape, h)
-    kx2, ky2 = kx * kx, ky * ky
-    k2 = kx2 + ky2
-    zero = k2 == 0
-    k2[zero] = 1.0
-    k = np.sqrt(k2)
-    g_par, g_perp = _eigen_compliances(k, gel)
-    a = (g_par * kx2 + g_perp * ky2) / k2
-    c = (g_par * ky2 + g_perp * kx2) / k2
-    b = (g_par - g_perp) * (kx * ky) / k2
-    nyquist = np.zeros(k2.shape, dtype=bool)
+    k2 = kx * kx + ky * ky
+    k2[0, 0] = 1.0
+    g_par, g_perp = _eigen_compliances(np.sqrt(k2), gel)
+    g_par[0, 0] = g_perp[0, 0] = 0.0
     my, mx = shape
-    if mx % 2 == 0:
-        nyquist[:, -1] = True
-    if my % 2 == 0:
-        nyquist[my // 2, :] = True
-    b[nyquist] = 0.0
-    for arr in (a, b, c, g_par, g_perp):
-        arr[zero] = 0.0
-    return a, b, c, g_par, g_perp, nyquist, zero, kx, ky, k
+    lines = []
+    # Butler et al. 2002: at the Nyquist wave number the sign of kx ky is undefined, so the
+    # off-diagonal of G is dropped there and G = diag(a, c)
+    for index in ([np.s_[:, -1]] if mx % 2 == 0 else []) + (
+            [np.s_[my // 2, :]] if my % 2 == 0 else []):
+        kx2 = np.broadcast_to(kx * kx, k2.shape)[index]
+        ky2 = np.broadcast_to(ky * ky, k2.shape)[index]
+        gp, gq, kk = g_par[index], g_perp[index], k2[index]
+        lines.append((index, (gp * kx2 + gq * ky2) / kk, (gp * ky2 + gq * kx2) / kk))
+    return _Spectrum(kx, ky, k2, g_par, g_perp, lines)
 
 
-def _phi(a, b, c, lam2):
-    """Entries of (G^2 + lambda^2)^-1 G, the regularised inverse of G = [[a, b], [b, c]]."""
-    det = a * c - b * b
-    d = det * det + lam2 * (a * a + c * c + 2 * b * b) + lam2 * lam2
+def _tikhonov(g: np.ndarray, lam2: float) -> np.ndarray:
+    """g / (g^2 + lambda^2), the regularised inverse of a compliance (0 where g = 0)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 0.0)
-    return (c * det + a * lam2) * inv, b * (lam2 - det) * inv, (a * det + c * lam2) * inv
+        out = g / (g * g + lam2)
+    out[g == 0] = 0.0
+    return out
+
+
+def _apply(spec: _Spectrum, fun, xf: np.ndarray, yf: np.ndarray):
+    """f(G) (xf, yf) for the spectral function ``fun`` of the compliance:
+    ``f(g_perp) u + (f(g_par) - f(g_perp)) k (k . u) / k^2`` off the Nyquist lines.
+
+    Overwrites and returns ``xf`` and ``yf`` (one pass less over the largest arrays).
+    """
+    f_perp = fun(spec.g_perp)
+    diff = fun(spec.g_par)
+    diff -= f_perp
+    diff /= spec.k2
+    lines = [(index, fun(a) * xf[index], fun(c) * yf[index]) for index, a, c in spec.lines]
+    s = spec.kx * xf
+    s += spec.ky * yf
+    s *= diff
+    xf *= f_perp
+    yf *= f_perp
+    xf += spec.kx * s
+    s *= spec.ky
+    yf += s
+    for index, x_line, y_line in lines:
+        xf[index] = x_line
+        yf[index] = y_line
+    xf[0, 0] = yf[0, 0] = 0.0
+    return xf, yf
+
+
+def _rfft2_padded(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``rfft2(a, s=shape)``, transforming only the rows that hold data along x."""
+    return scipy.fft.fft(scipy.fft.rfft(a, n=shape[1], axis=1), n=shape[0], axis=0)
+
+
+def _irfft2_cropped(f: np.ndarray, shape: tuple[int, int], out: tuple[int, int]) -> np.ndarray:
+    """``irfft2(f, s=shape)[:out[0], :out[1]]``, transforming along x only the rows kept."""
+    rows = scipy.fft.ifft(f, axis=0)[: out[0]]
+    return scipy.fft.irfft(rows, n=shape[1], axis=1)[:, : out[1]]
 
 
 def _check_pad(pad, shape: tuple[int, int]) -> tuple[int, int]:
@@ -241,29 +281,32 @@ def _rfft_weights(shape: tuple[int, int]) -> np.ndarray:
     return w[None, :]
 
 
-def _choose_weight(kind, uxf, uyf, green, shape) -> tuple[float, dict]:
-    """lambda^2 [(µm/Pa)^2] minimising GCV or -log evidence, and what the search found."""
-    a, b, c, g_par, g_perp, nyquist, zero, kx, ky, k = green
-    # eigen-projections of u: P_par/P_perp off the Nyquist lines, the axes on them (b = 0)
-    kk = np.where(zero, 1.0, k)
-    p_par = np.abs((kx * uxf + ky * uyf) / kk) ** 2
-    p_perp = np.abs((kx * uyf - ky * uxf) / kk) ** 2
-    g1 = np.where(nyquist, a, g_par)
-    g2 = np.where(nyquist, c, g_perp)
-    p1 = np.where(nyquist, np.abs(uxf) ** 2, p_par)
-    p2 = np.where(nyquist, np.abs(uyf) ** 2, p_perp)
-    w = np.broadcast_to(_rfft_weights(shape), a.shape)
-    keep = ~zero
+def _choose_weight(kind, uxf, uyf, spec: _Spectrum, shape) -> tuple[float, dict]:
+    """lambda^2 [(µm/Pa)^2] optimising the criterion ``kind``, and what the search found."""
+    # power of u along the eigenvectors: k and its normal off the Nyquist lines, the axes
+    # on them (where G is diagonal)
+    total = np.abs(uxf) ** 2
+    total += np.abs(uyf) ** 2
+    along = spec.kx * uxf
+    along += spec.ky * uyf
+    p1 = np.abs(along) ** 2
+    p1 /= spec.k2
+    g1, g2 = spec.g_par.copy(), spec.g_perp.copy()
+    for index, a, c in spec.lines:
+        g1[index], g2[index] = a, c
+        p1[index] = np.abs(uxf[index]) ** 2
+    p2 = total - p1
+    w = np.broadcast_to(_rfft_weights(shape), spec.k2.shape)
+    keep = g1 > 0
     g = np.concatenate([g1[keep], g2[keep]])
     p = np.concatenate([p1[keep], p2[keep]])
     ww = np.concatenate([w[keep], w[keep]])
     # Bin the modes by compliance: both criteria depend on a mode only through g, so the
     # search then costs O(bins) per trial weight (relative bin width ~0.3 %).
-    lg = np.log(g[g > 0])
+    lg = np.log(g)
     lo, hi = float(lg.min()), float(lg.max())
-    edges = np.linspace(lo, hi + 1e-12, _N_BINS + 1)
-    idx = np.clip(np.searchsorted(edges, np.log(np.where(g > 0, g, math.exp(lo)))) - 1,
-                  0, _N_BINS - 1)
+    idx = np.minimum(((lg - lo) * (_N_BINS / max(hi - lo, 1e-300))).astype(np.intp),
+                     _N_BINS - 1)
     count = np.bincount(idx, weights=ww, minlength=_N_BINS)
     power = np.bincount(idx, weights=ww * p, minlength=_N_BINS)
     sumg = np.bincount(idx, weights=ww * g, minlength=_N_BINS)
@@ -446,31 +489,22 @@ def traction_from_displacements(
     fft_shape = _check_pad(pad, shape)
     h = field.element_size
     mode, dx, dy = _drift(drift, field.ux, field.uy, mask)
-    ux = np.zeros(fft_shape)
-    uy = np.zeros(fft_shape)
     ny, nx = shape
-    ux[:ny, :nx] = np.where(mask, field.ux - dx, 0.0)
-    uy[:ny, :nx] = np.where(mask, field.uy - dy, 0.0)
-    uxf = scipy.fft.rfft2(ux)
-    uyf = scipy.fft.rfft2(uy)
-    del ux, uy
-    green = _green(fft_shape, h, gel)
+    uxf = _rfft2_padded(np.where(mask, field.ux - dx, 0.0), fft_shape)
+    uyf = _rfft2_padded(np.where(mask, field.uy - dy, 0.0), fft_shape)
+    spec = _spectrum(fft_shape, h, gel)
     meta_weight: dict = {}
     if isinstance(weight, str):
-        lam2, meta_weight = _choose_weight(weight, uxf, uyf, green, fft_shape)
+        lam2, meta_weight = _choose_weight(weight, uxf, uyf, spec, fft_shape)
         lam = math.sqrt(lam2) * _M_PER_UM
         choice = weight
     else:
         lam = weight
         lam2 = (weight / _M_PER_UM) ** 2
         choice = "given"
-    a, b, c = green[:3]
-    p11, p12, p22 = _phi(a, b, c, lam2)
-    txf = p11 * uxf + p12 * uyf
-    tyf = p12 * uxf + p22 * uyf
-    del uxf, uyf
-    tx = scipy.fft.irfft2(txf, s=fft_shape)[:ny, :nx]
-    ty = scipy.fft.irfft2(tyf, s=fft_shape)[:ny, :nx]
+    txf, tyf = _apply(spec, lambda g: _tikhonov(g, lam2), uxf, uyf)
+    tx = _irfft2_cropped(txf, fft_shape, shape)
+    ty = _irfft2_cropped(tyf, fft_shape, shape)
     if filter_sigma is not None:
         tx, ty = _gaussian(tx, ty, mask, filter_sigma / h)
     meta = {
@@ -551,12 +585,12 @@ def displacements_from_traction(
     gel = _check_gel(young, poisson, thickness)
     shape = traction.shape
     fft_shape = _check_pad(pad, shape)
-    a, b, c = _green(fft_shape, traction.element_size, gel)[:3]
+    spec = _spectrum(fft_shape, traction.element_size, gel)
     ny, nx = shape
-    txf = scipy.fft.rfft2(traction.tx, s=fft_shape)
-    tyf = scipy.fft.rfft2(traction.ty, s=fft_shape)
-    ux = scipy.fft.irfft2(a * txf + b * tyf, s=fft_shape)[:ny, :nx]
-    uy = scipy.fft.irfft2(b * txf + c * tyf, s=fft_shape)[:ny, :nx]
+    uxf, uyf = _apply(spec, lambda g: g, _rfft2_padded(traction.tx, fft_shape),
+                      _rfft2_padded(traction.ty, fft_shape))
+    ux = _irfft2_cropped(uxf, fft_shape, shape)
+    uy = _irfft2_cropped(uyf, fft_shape, shape)
     meta = {"method": "FTTC forward model", "young_Pa": gel.young, "poisson": gel.poisson,
             "thickness_um": "inf" if math.isinf(gel.thickness) else gel.thickness,
             "fft_shape": list(fft_shape)}
