@@ -29,10 +29,11 @@ import os
 import re
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+from tfminfer.workers import default_workers, run_tasks
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = Path(os.environ.get("TFMINFER_RHEOLOGY_CACHE", ROOT / "synthetic" / ".cache" / "rheology"))
@@ -149,8 +150,8 @@ def simulate(workers=2):
                 fh.write(f"{name}\t{sec:.0f}\n")
 
     def series():
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(_series_job, _series_jobs()))
+        for _ in run_tasks(_series_job, list(_series_jobs()), workers=workers):
+            pass
 
     stage("main grid 10 x 10, 1e5 steps, seed 0",
           lambda: run_sweep(_spec(0), out=CACHE / "main_seed0.csv", workers=workers))
@@ -1128,7 +1129,8 @@ def _verdict_e(a0):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stage", choices=("all", "sim", "report"), default="all")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=default_workers(),
+                    help="local processes (default: the cores, %(default)s)")
     args = ap.parse_args()
     if args.stage in ("all", "sim"):
         simulate(args.workers)
