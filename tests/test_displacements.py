@@ -207,3 +207,11 @@ def test_read_then_fttc_equals_fttc_of_the_array(tmp_path):
     b = traction_from_displacements(direct, young=1e4, poisson=0.5, weight=1e-10)
     np.testing.assert_array_equal(a.tx, b.tx)
     assert a.metadata["displacement_source"] == str(p)
+
+
+def test_an_irregular_table_is_refused(tmp_path):
+    xs = np.array([16.0, 32.0, 57.0, 64.0])  # 57 is 9 px off its node: not a regular grid
+    ys = np.array([16.0, 32.0])
+    p = write_table(tmp_path / "PIV1.txt", xs, ys, np.zeros((2, 4)), np.zeros((2, 4)))
+    with pytest.raises(InputError, match="do not lie on a regular grid"):
+        read_displacements(p, units="px", pixel_size=PX)

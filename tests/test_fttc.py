@@ -385,6 +385,10 @@ def test_bad_fields_are_refused():
         traction_from_displacements(sim, young=E, poisson=NU)
     with pytest.raises(InputError, match="expected a DisplacementField"):
         traction_from_displacements(np.zeros((4, 4)), young=E, poisson=NU)
+    with pytest.raises(InputError, match="needs at least 2 x 2"):
+        traction_from_displacements(
+            DisplacementField.from_grid(np.ones((1, 5)), np.ones((1, 5)), element_size=1.0,
+                                        length_unit="um"), young=E, poisson=NU)
     with pytest.raises(InputError, match="the grid is not regular"):
         DisplacementField(x=[0.0, 1.0, 3.0], y=[0.0, 1.0], ux=np.zeros((2, 3)),
                           uy=np.zeros((2, 3)), element_size=1.0, length_unit="um")

@@ -486,6 +486,11 @@ def traction_from_displacements(
             "the variables read."
         )
     shape = field.shape
+    if min(shape) < 2:
+        raise InputError(
+            f"field: a grid of {shape[0]} x {shape[1]} elements has no spatial frequencies to "
+            "invert; FTTC needs at least 2 x 2 (in practice many more) grid points."
+        )
     fft_shape = _check_pad(pad, shape)
     h = field.element_size
     mode, dx, dy = _drift(drift, field.ux, field.uy, mask)
