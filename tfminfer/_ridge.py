@@ -100,9 +100,10 @@ def ridge_points(image, points, owner, *, periodic):
     mode = "grid-wrap" if periodic else "mirror"
     coeffs = ndimage.spline_filter(np.asarray(image, dtype=float), order=3, mode=mode)
 
-    def sample(offsets):
-        """Image at ``points + offsets * normals``, ``offsets (P, K)`` [px] -> ``(P, K)``."""
-        xy = points[:, None, :] + offsets[:, :, None] * normals[:, None, :]
+    def sample(offsets, which=slice(None)):
+        """Image at ``points[which] + offsets * normals[which]``, ``offsets (P', K)`` [px]
+        -> ``(P', K)``."""
+        xy = points[which, None, :] + offsets[:, :, None] * normals[which, None, :]
         rows, cols = xy[..., 1].ravel() - 0.5, xy[..., 0].ravel() - 0.5
         values = ndimage.map_coordinates(coeffs, [rows, cols], order=3, mode=mode,
                                          prefilter=False)
@@ -153,7 +154,8 @@ def junction_gap(fwhm):
 def _ridge_width(sample, n_p):
     """Median full width at half maximum [px] of the ridge across ``_WIDTH_POINTS`` points.
 
-    ``sample(offsets (P, K))`` samples the image across the points. Each profile, over
+    ``sample(offsets (P', K), which)`` samples the image across the points ``which``.
+    Each profile, over
     ``+-_WIDTH_REACH`` px, is taken above its lowest sample; the width is the distance
     between the half-maximum crossings on either side of its highest sample within
     ``MAX_SHIFT`` px of the point (linearly interpolated); profiles without both
@@ -161,9 +163,7 @@ def _ridge_width(sample, n_p):
     """
     pick = np.unique(np.linspace(0, n_p - 1, min(n_p, _WIDTH_POINTS)).astype(np.int64))
     grid = np.arange(-_WIDTH_REACH, _WIDTH_REACH + 0.5 * STEP, STEP)
-    offsets = np.zeros((n_p, grid.size))
-    offsets[pick] = grid
-    prof = sample(offsets)[pick]
+    prof = sample(np.broadcast_to(grid, (pick.size, grid.size)), pick)
     prof -= prof.min(axis=1, keepdims=True)
     near = np.abs(grid) <= MAX_SHIFT
     top = np.flatnonzero(near)[np.argmax(prof[:, near], axis=1)]
