@@ -1,14 +1,20 @@
 """BISM continuum stress maps: analytic fields, the first-moment identity, probed posterior
 standard deviations against the dense answer, evidence, per-cell averages, bad input."""
 
-import numpy as np
-import pytest
-import scipy.sparse as sp
-from scipy import stats
+import matplotlib
 
-from tfminfer import continuum as cm
-from tfminfer.errors import InputError
-from tfminfer.traction import TractionField
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+from scipy import stats  # noqa: E402
+
+from tfminfer import continuum as cm  # noqa: E402
+from tfminfer.errors import InputError  # noqa: E402
+from tfminfer.plot_continuum import side_by_side  # noqa: E402
+from tfminfer.traction import TractionField  # noqa: E402
 
 SIDE = 10.0  # [um]
 
@@ -273,3 +279,19 @@ def test_nested_dissection_is_a_permutation():
     for shape in [(1, 1), (3, 1), (5, 7), (40, 33)]:
         order = cm._nested_dissection(shape)
         np.testing.assert_array_equal(np.sort(order), np.arange(shape[0] * shape[1]))
+
+
+def test_side_by_side_draws_both_panels_on_one_scale():
+    field = analytic_field(8, 8, 1.0)
+    m = cm.bism(field, posterior_std=False)
+    labels = np.zeros((16, 16), dtype=np.int32)
+    labels[:8] = 1
+    labels[8:] = 2
+    fig = side_by_side(m, labels, [0.5, np.nan], pixel_size=0.5, vmax=2.0)
+    left, right = fig.axes[:2]
+    assert left.images[0].get_clim() == right.images[0].get_clim() == (-2.0, 2.0)
+    drawn = right.images[0].get_array()
+    assert drawn[0, 0] == 0.5 and drawn.mask[-1, -1]  # NaN drawn as "bad" (grey)
+    plt.close(fig)
+    with pytest.raises(InputError, match="component"):
+        side_by_side(m, labels, [0.5, 1.0], pixel_size=0.5, component="trace")

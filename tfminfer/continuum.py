@@ -43,7 +43,10 @@ maximum-likelihood value (:func:`log_evidence`). Both rules pick large
 weights on tissue tractions (``docs/validation/continuum.md``: the white prior
 on the stress expects rough tractions, so smooth ones look like noise to
 the evidence), which shrink the maps; the default is a small fixed weight,
-``1e-3``, in the range (1e-7 .. 1e-3) where the maps no longer change.
+``1e-6``. A weight shrinks the largest scales most: the smallest squared
+singular value of ``A`` is about ``(π / n)²`` on ``n`` elements, so the mean
+stress comes out multiplied by about ``1 / (1 + w n² / π²)`` (0.7 % low at
+``w = 1e-6`` on 256², 8 % low at ``w = 1e-3`` on 28²).
 
 Linear algebra is sparse throughout: the dual system ``M = A Aᵀ + w I`` over
 the measured elements (``A`` the divergence with prior-scaled columns) is
@@ -474,7 +477,7 @@ def _posterior_variances(problem, lu, weight, variance, shape, spacing):
     return cov * (variance / weight)
 
 
-def bism(field: TractionField, *, boundary="free", weight=1e-3, tissue=None,
+def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
          posterior_std=True, probe_spacing=8) -> StressMap:
     """Continuum stress map of a traction field by Bayesian inversion stress microscopy.
 
@@ -488,9 +491,11 @@ def bism(field: TractionField, *, boundary="free", weight=1e-3, tissue=None,
         ``"free"``: ``σ·n = 0`` on the edge of the field of view (a colony
         inside the field of view, medium at the edge); ``"unknown"``: no
         condition (a tissue cut by the field of view).
-    weight : "evidence" or float
-        The prior weight ``w`` of the module docstring (dimensionless, > 0):
-        chosen by maximum evidence over ``WEIGHT_RANGE``, or given.
+    weight : float, "lcurve" or "evidence"
+        The prior weight ``w`` of the module docstring (dimensionless, > 0), or
+        the rule that chooses it over ``WEIGHT_RANGE``: the L-curve corner
+        (10-12 factorisations) or maximum evidence (about 10). Both rules pick
+        weights that shrink tissue stress maps (module docstring).
     tissue : (ny, nx) array_like of bool, optional
         Elements inside the tissue. Nodes whose elements are all outside
         carry no stress; the maps are NaN outside. Default: all inside.
