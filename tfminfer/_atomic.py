@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "atomic_path",
     "atomic_savez",
     "atomic_write_bytes",
     "atomic_write_json",
@@ -62,6 +63,25 @@ def atomic_write_bytes(path, data: bytes) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path`` to write a large file into piece by piece;
+    it is flushed and renamed over ``path`` when the block finishes, removed on error."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = _open_temporary(path)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def atomic_write_text(path, text: str) -> Path:

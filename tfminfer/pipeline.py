@@ -851,21 +851,23 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
             bar.update(1)
         bar.close()
         report.files.sort()
-    frames = [int(open_record(r)["frame"]) for r in records]
+    # The stacks are written frame by frame from the records: a movie is never held whole.
+    shape = (len(records), *open_record(records[0])["labels"].shape)
     report.files.append(write_label_tiff(
-        out / "labels.tif", np.stack([open_record(r)["labels"] for r in records]),
-        pixel_size=options.pixel_size, unit=units.key, interval=options.frame_interval))
+        out / "labels.tif", (open_record(r)["labels"] for r in records),
+        pixel_size=options.pixel_size, unit=units.key, interval=options.frame_interval,
+        shape=shape, max_label=max(int(row["n_cells"]) for row in tables.summaries)))
     for name, table in (("cells", tables.cells), ("edges", tables.edges),
                         ("tissue", tables.tissue)):
         report.files.append(write_csv(out / f"{name}.csv", table))
     quantity = {"pressure": "pressure", "tension": "tension", "sigma_n": "stress",
                 "sigma_s": "stress"}
     for name in _MAPS:
-        stack = np.stack([_cell_map(open_record(r), name) for r in records])
         report.files.append(write_map_tiff(
-            out / f"{name}.tif", stack.squeeze(), pixel_size=options.pixel_size,
-            unit=units.key, quantity=f"{name} [{units.label(quantity[name])}]",
-            interval=options.frame_interval))
+            out / f"{name}.tif", (_cell_map(open_record(r), name) for r in records),
+            pixel_size=options.pixel_size, unit=units.key,
+            quantity=f"{name} [{units.label(quantity[name])}]",
+            interval=options.frame_interval, shape=shape))
     parameters = options.parameters() | {
         "traction_pixel_size": experiment.traction_pixel_size,
         "coarsening_factor": experiment.coarsening_factor, "segmented": experiment.segmented}
@@ -875,7 +877,6 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
         parameters["psf_estimate"] = {
             "psf_um": psf.psf, "weight": psf.weight, "at_bound": psf.at_bound,
             "scan": psf.table.to_dict(orient="list")}
-    del frames
     report.files.append(write_metadata(out / "metadata.json", parameters=parameters,
                                        units=units.metadata(), inputs=experiment.inputs,
                                        extra={"format": RESULTS_FORMAT,

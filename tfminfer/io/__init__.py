@@ -11,8 +11,10 @@ Readers
   displacement fields (:class:`~tfminfer.displacement.DisplacementField`) for
   FTTC, from the same formats (PIVlab ``.mat``, ImageJ PIV tables, pyTFM
   ``.npy`` pairs, TIFF) (:mod:`tfminfer.io.displacements`);
-- :func:`read_stack`: a TIFF image or time-lapse as ``(T, Y, X)`` frames
-  (:mod:`tfminfer.io.images`);
+- :func:`open_stack`: image stacks read one frame at a time (TIFF, OME-TIFF,
+  folders and globs of frames, vendor files with the ``microscope`` extra) with
+  their calibration; :func:`read_stack` reads one whole as ``(T, Y, X)``
+  (:mod:`tfminfer.io.stacks`, :mod:`tfminfer.io.images`);
 - :func:`read_segmentation`: other tools' segmentations (label images,
   Cellpose, skeletons, boundary masks) as consecutive, confluent labels
   (:mod:`tfminfer.io.segmentations`);
@@ -33,7 +35,7 @@ Writers (all atomic, no timestamps: the same inputs give the same bytes)
 
 from tfminfer.io.displacements import read_displacement_series, read_displacements
 from tfminfer.io.evolver import EvolverTissue, read_surface_evolver
-from tfminfer.io.images import read_stack
+from tfminfer.io.images import ImageStack, open_stack, read_stack, resolve_calibration
 from tfminfer.io.metadata import file_sha256, write_metadata
 from tfminfer.io.segmentations import Segmentation, read_segmentation
 from tfminfer.io.tables import write_csv, write_traction_csv
@@ -47,8 +49,10 @@ from tfminfer.io.traction import read_traction, read_traction_series
 
 __all__ = [
     "EvolverTissue",
+    "ImageStack",
     "Segmentation",
     "file_sha256",
+    "open_stack",
     "read_displacement_series",
     "read_displacements",
     "read_segmentation",
@@ -56,6 +60,7 @@ __all__ = [
     "read_surface_evolver",
     "read_traction",
     "read_traction_series",
+    "resolve_calibration",
     "write_calibrated_tiff",
     "write_csv",
     "write_label_tiff",

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import tifffile
 
-from tfminfer._atomic import atomic_write_bytes
+from tfminfer._atomic import atomic_path, atomic_write_bytes
 from tfminfer.errors import InputError
 from tfminfer.io._source import (
     _LENGTH_ALIASES,
@@ -48,15 +48,17 @@ __all__ = ["tiff_pixel_size", "write_calibrated_tiff", "write_label_tiff", "writ
 
 
 def write_calibrated_tiff(path, data, *, pixel_size, unit, metadata=None, imagej=True,
-                          photometric=None) -> Path:
+                          photometric=None, shape=None, dtype=None) -> Path:
     """Write an array as a TIFF calibrated in ``unit`` per pixel, atomically.
 
     Parameters
     ----------
     path : str or path-like
         Output file; missing folders are created.
-    data : (Y, X), (T, Y, X) or (C, Y, X) ndarray
-        Written with its own dtype (ImageJ files hold uint8, uint16 or float32).
+    data : (Y, X), (T, Y, X) or (C, Y, X) ndarray, or an iterable of (Y, X) frames
+        Written with its own dtype (ImageJ files hold uint8, uint16 or float32). An
+        iterable (with ``shape`` and ``dtype``) is written frame by frame, so a long
+        stack is never held in memory whole.
     pixel_size : float
         Side of one pixel [``unit``]; the resolution is ``1 / pixel_size``.
     unit : {"um", "sim"}
@@ -68,18 +70,27 @@ def write_calibrated_tiff(path, data, *, pixel_size, unit, metadata=None, imagej
         hold (uint32 labels); the metadata then goes to a JSON description.
     photometric : str, optional
         Passed to :func:`tifffile.imwrite` (e.g. ``"minisblack"``).
+    shape, dtype : optional
+        Of the whole stack, when ``data`` is an iterable of frames.
 
     Returns
     -------
     pathlib.Path
         The file written.
     """
-    buf = io.BytesIO()
     options = {} if photometric is None else {"photometric": photometric}
-    tifffile.imwrite(buf, data, imagej=imagej, resolution=(1.0 / pixel_size, 1.0 / pixel_size),
-                     metadata={"unit": "micron" if unit == "um" else unit, **(metadata or {})},
-                     **options)
-    return atomic_write_bytes(path, buf.getvalue())
+    if shape is not None:
+        options.update(shape=tuple(shape), dtype=np.dtype(dtype))
+    kwargs = {"imagej": imagej, "resolution": (1.0 / pixel_size, 1.0 / pixel_size),
+              "metadata": {"unit": "micron" if unit == "um" else unit, **(metadata or {})},
+              **options}
+    if shape is None:
+        buf = io.BytesIO()
+        tifffile.imwrite(buf, data, **kwargs)
+        return atomic_write_bytes(path, buf.getvalue())
+    with atomic_path(path) as tmp:
+        tifffile.imwrite(tmp, data, **kwargs)
+    return Path(path)
 
 
 def _stack_metadata(ndim, info, interval):
@@ -90,14 +101,15 @@ def _stack_metadata(ndim, info, interval):
     return meta
 
 
-def write_map_tiff(path, stack, *, pixel_size, unit, quantity, interval=None) -> Path:
+def write_map_tiff(path, stack, *, pixel_size, unit, quantity, interval=None,
+                   shape=None) -> Path:
     """Write a per-cell map (one page per frame) as a float32 calibrated TIFF.
 
     Parameters
     ----------
     path : str or path-like
-    stack : (Y, X) or (T, Y, X) array_like of float
-        NaN outside cells.
+    stack : (Y, X) or (T, Y, X) array_like of float, or an iterable of (Y, X) frames
+        NaN outside cells; an iterable (with ``shape``) is written frame by frame.
     pixel_size : float
         [``unit``] per pixel.
     unit : {"um", "sim"}
@@ -105,44 +117,66 @@ def write_map_tiff(path, stack, *, pixel_size, unit, quantity, interval=None) ->
         What the map holds, with its unit (``"pressure [nN/µm]"``), written to ``Info``.
     interval : float, optional
         Time between frames [s], stored as ImageJ's ``finterval``.
+    shape : (T, Y, X), optional
+        Of the stack, when ``stack`` is an iterable; ``T = 1`` is written as one image.
 
     Returns
     -------
     pathlib.Path
     """
+    info = f"tfminfer per-cell map: {quantity}"
+    if shape is not None:
+        frames = (np.asarray(f, dtype=np.float32) for f in stack)
+        shape = tuple(shape) if shape[0] > 1 else tuple(shape[1:])
+        return write_calibrated_tiff(path, frames, pixel_size=pixel_size, unit=unit,
+                                     metadata=_stack_metadata(len(shape), info, interval),
+                                     shape=shape, dtype=np.float32)
     stack = np.asarray(stack, dtype=np.float32)
     return write_calibrated_tiff(path, stack, pixel_size=pixel_size, unit=unit,
-                                 metadata=_stack_metadata(
-                                     stack.ndim, f"tfminfer per-cell map: {quantity}", interval))
+                                 metadata=_stack_metadata(stack.ndim, info, interval))
 
 
-def write_label_tiff(path, labels, *, pixel_size, unit, interval=None) -> Path:
+def write_label_tiff(path, labels, *, pixel_size, unit, interval=None, shape=None,
+                     max_label=None) -> Path:
     """Write label images (label = cell index + 1, 0 = no cell) as a calibrated TIFF.
 
     Parameters
     ----------
     path : str or path-like
-    labels : (Y, X) or (T, Y, X) array_like of int
+    labels : (Y, X) or (T, Y, X) array_like of int, or an iterable of (Y, X) frames
         Written as uint16 (an ImageJ file), or as uint32 (plain TIFF) above
-        65 535 labels.
+        65 535 labels. An iterable (with ``shape`` and ``max_label``) is written frame
+        by frame.
     pixel_size : float
         [``unit``] per pixel.
     unit : {"um", "sim"}
     interval : float, optional
         Time between frames [s], stored as ImageJ's ``finterval``.
+    shape : (T, Y, X), optional
+        Of the stack, when ``labels`` is an iterable; ``T = 1`` is written as one image.
+    max_label : int, optional
+        The largest label of an iterable (it sets the dtype).
 
     Returns
     -------
     pathlib.Path
         A stack is written as frames (Fiji's T axis), not channels.
     """
-    labels = np.asarray(labels).squeeze()
-    dtype = np.uint16 if labels.max(initial=0) <= np.iinfo(np.uint16).max else np.uint32
-    return write_calibrated_tiff(
-        path, labels.astype(dtype), pixel_size=pixel_size, unit=unit,
-        metadata=_stack_metadata(labels.ndim, "tfminfer labels: label = cell + 1, 0 = no cell",
-                                 interval),
-        imagej=dtype == np.uint16, photometric="minisblack")
+    info = "tfminfer labels: label = cell + 1, 0 = no cell"
+    if shape is None:
+        labels = np.asarray(labels).squeeze()
+        max_label = labels.max(initial=0)
+    dtype = np.uint16 if max_label <= np.iinfo(np.uint16).max else np.uint32
+    common = {"pixel_size": pixel_size, "unit": unit, "imagej": dtype == np.uint16,
+              "photometric": "minisblack"}
+    if shape is None:
+        return write_calibrated_tiff(path, labels.astype(dtype),
+                                     metadata=_stack_metadata(labels.ndim, info, interval),
+                                     **common)
+    shape = tuple(shape) if shape[0] > 1 else tuple(shape[1:])
+    return write_calibrated_tiff(path, (np.asarray(f).astype(dtype) for f in labels),
+                                 metadata=_stack_metadata(len(shape), info, interval),
+                                 shape=shape, dtype=dtype, **common)
 
 
 def write_traction_tiff(
