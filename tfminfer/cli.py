@@ -85,6 +85,7 @@ def _pipeline(args) -> int:
     if args.shape_prior:
         regularization = None
     pixel_size, frame_interval = _calibration(args)
+    fttc = None if args.displacements is None else _fttc_options(args)
     options = pipeline.Options(
         **sign, pixel_size=pixel_size, cell_diameter=getattr(args, "cell_diameter", None),
         traction_pixel_size=args.traction_pixel_size, traction_units=args.traction_units,
@@ -95,15 +96,98 @@ def _pipeline(args) -> int:
         outline_tolerance=args.outline_tolerance, area_tolerance=args.area_tolerance,
         label_kind=getattr(args, "label_kind", "auto"), tension_model=args.tension_model,
         method=args.method, regularization=regularization, shape_prior=args.shape_prior,
-        trust_pickle=args.trust_pickle, figures=not args.no_figures)
+        trust_pickle=args.trust_pickle, fttc=fttc,
+        displacement_units=args.displacement_units, figures=not args.no_figures)
     report = pipeline.run(
         images=getattr(args, "images", None), labels=getattr(args, "labels", None),
-        traction=(None if args.traction is None
-                  else args.traction if len(args.traction) > 1 else args.traction[0]),
+        traction=_one_or_list(args.traction), displacements=_one_or_list(args.displacements),
         out=args.out, options=options, workers=args.workers, scheduler=args.scheduler,
         restart=args.restart, skip_missing=args.skip_missing_frames, progress=not args.quiet)
     print(report.summary())
     return 0
+
+
+def _one_or_list(paths):
+    return None if paths is None else paths if len(paths) > 1 else paths[0]
+
+
+def _number_or(value, words, flag, what):
+    """A flag's value as a float, or one of the words it may also be."""
+    if value in words:
+        return value
+    try:
+        return float(value)
+    except ValueError:
+        raise InputError(f"{flag} must be {what} or one of {', '.join(words)}; got "
+                         f"{value!r}") from None
+
+
+def _fttc_options(args):
+    from tfminfer.fttc import WEIGHT_CHOICES, FttcOptions
+
+    if args.young is None or args.poisson is None:
+        raise InputError("tractions from displacements need the gel: --young (Pa) and "
+                         "--poisson, and --thickness (µm) unless the gel is much thicker "
+                         "than the cells (default: a half-space)")
+    thickness = _number_or(args.thickness, ("inf",), "--thickness", "a thickness in µm")
+    return FttcOptions(young=args.young, poisson=args.poisson,
+                       thickness=None if thickness == "inf" else thickness,
+                       weight=_number_or(args.weight, WEIGHT_CHOICES, "--weight",
+                                         "a weight in m/Pa"),
+                       filter_sigma=args.filter_sigma, pad=not args.no_pad, drift=args.drift)
+
+
+def _gel_options(p):
+    from tfminfer.fttc import WEIGHT_CHOICES, FttcOptions
+
+    default = FttcOptions.__dataclass_fields__
+    g = p.add_argument_group("gel and FTTC (with --displacements)")
+    g.add_argument("--young", type=float, default=None, help="Young's modulus of the gel [Pa]")
+    g.add_argument("--poisson", type=float, default=None, help="Poisson ratio, in (0, 0.5]")
+    g.add_argument("--thickness", default="inf",
+                   help="gel thickness [µm] (default: inf, a half-space)")
+    g.add_argument("--weight", default=default["weight"].default,
+                   help=f"Tikhonov weight lambda [m/Pa] (the ImageJ FTTC plugin's "
+                        f"regularization factor; 0: none) or how to choose it per frame: "
+                        f"{', '.join(WEIGHT_CHOICES)} (default %(default)s)")
+    g.add_argument("--filter-sigma", type=float, default=None,
+                   help="Gaussian filter of the tractions [µm] (pyTFM: filter_size x grid "
+                        "step); default none")
+    g.add_argument("--drift", choices=["mean", "margin"], default=None,
+                   help="subtract the mean displacement of the whole field or of its outer "
+                        "10 %% (default: none)")
+    g.add_argument("--no-pad", action="store_true", help="do not zero-pad the FFT")
+    g.add_argument("--displacement-units", default=None,
+                   help="unit of the displacements in the files: px (PIVlab, pyTFM, ImageJ "
+                        "PIV) or um (default: what the file says)")
+
+
+def _traction(args) -> int:
+    from tfminfer import pipeline
+
+    written = pipeline.compute_tractions(
+        _one_or_list(args.displacements), args.out, fttc=_fttc_options(args),
+        units=args.displacement_units, pixel_size=args.pixel_size, grid_step=args.grid_step,
+        skip_missing=args.skip_missing_frames, progress=not args.quiet)
+    print(f"{len(written)} traction field(s) in {args.out} (read them with --traction)")
+    return 0
+
+
+def _traction_options(p):
+    p.add_argument("--displacements", nargs="+", required=True,
+                   help="displacement file(s): one multi-frame file (PIVlab .mat, .npz) or one "
+                        "per frame (ImageJ PIV tables, pyTFM .npy pairs, TIFF pairs)")
+    p.add_argument("--pixel-size", type=float, default=None,
+                   help="µm per pixel of the displacement files' pixels (PIV coordinates and "
+                        "displacements in px)")
+    p.add_argument("--grid-step", type=float, default=None,
+                   help="pixels between grid points of bare grids without coordinates (pyTFM)")
+    _gel_options(p)
+    p.add_argument("--skip-missing-frames", action="store_true",
+                   help="skip the frames missing from numbered files (recorded)")
+    p.add_argument("--out", required=True, help="output folder (replaced whole)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_traction)
 
 
 def _calibration(args):
@@ -133,9 +217,14 @@ def _inference_options(p):
     def default(name):
         return pipeline.Options.__dataclass_fields__[name].default
 
-    p.add_argument("--traction", nargs="+", default=None,
-                   help="traction file(s): one multi-frame file or one per frame; without "
-                        "them, relative tensions and pressures from the cells' shapes alone")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--traction", nargs="+", default=None,
+                        help="traction file(s): one multi-frame file or one per frame; without "
+                             "them (or --displacements), relative tensions and pressures from "
+                             "the cells' shapes alone")
+    source.add_argument("--displacements", nargs="+", default=None,
+                        help="substrate displacement file(s) instead of --traction: each "
+                             "frame's tractions by FTTC with the gel options below")
     p.add_argument("--pixel-size", type=float, default=None,
                    help="image pixel size [µm] (default: the image file's calibration: "
                         "OME-XML, ImageJ or TIFF resolution in µm)")
@@ -199,6 +288,7 @@ def _inference_options(p):
     p.add_argument("--trust-pickle", action="store_true",
                    help="allow loading Cellpose _seg.npy files (they can run code: only "
                         "for files you made)")
+    _gel_options(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG stress maps")
     p.add_argument("--skip-missing-frames", action="store_true",
                    help="analyse the frames that have a traction file when numbered files "
@@ -355,6 +445,7 @@ COMMANDS = {
     "infer": ("infer stresses from a label image and tractions (or its shape alone)",
               _infer_options),
     "run": ("segment boundary images, then infer as `infer`", _run_options),
+    "traction": ("tractions from substrate displacements (FTTC)", _traction_options),
     "sweep": ("SPV parameter sweep reduced to rheological observables", _sweep_options),
     "simulate": ("run an SPV simulation and save its trajectory", _simulate_options),
 }

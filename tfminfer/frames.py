@@ -12,7 +12,8 @@ frame:
 - :class:`TractionFrames`: one traction field per frame, aligned with the image
   (offset) and coarsened (grid) when it is read: a file per frame is read when its
   frame is, the frames of one multi-frame file are read once, up front (traction
-  grids are small beside the images).
+  grids are small beside the images); from displacement files, each frame's
+  tractions are computed by FTTC (:mod:`tfminfer.fttc`) when it is read.
 
 Frame numbers in file names: traction files named with a number (``t_0001.csv``,
 ``Traction_PIV12.txt``) are put in the order of those numbers, and a gap in them is a
@@ -28,8 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
+from tfminfer.displacement import DisplacementField
 from tfminfer.errors import InputError
-from tfminfer.io import read_segmentation, read_traction, read_traction_series
+from tfminfer.io import (
+    read_displacement_series,
+    read_displacements,
+    read_segmentation,
+    read_traction,
+    read_traction_series,
+)
 from tfminfer.io.images import open_stack
 from tfminfer.io.segmentations import tiff_frames
 from tfminfer.segment import segment
@@ -143,8 +151,8 @@ class TractionFrames(Sequence):
         One multi-frame file (read whole, now), or one file per frame (each read when
         its frame is). Files whose names carry frame numbers are ordered by them; a
         number missing between the first and the last is a missing frame.
-    n_frames : int
-        Frames of the image stack the fields go with.
+    n_frames : int or None
+        Frames of the image stack the fields go with (None: as many as the files hold).
     read : dict
         Keyword arguments of :func:`tfminfer.io.read_traction`.
     offset : (float, float) or None
@@ -154,6 +162,10 @@ class TractionFrames(Sequence):
     skip_missing : bool
         Frames missing from a numbered series are skipped (``None`` in the sequence,
         listed in :attr:`missing`) instead of an error.
+    fttc : tfminfer.fttc.FttcOptions, optional
+        The files hold substrate displacements (read with
+        :func:`tfminfer.io.read_displacements` and ``read``): each frame's tractions
+        are computed by FTTC with these settings when it is read.
 
     Attributes
     ----------
@@ -162,8 +174,9 @@ class TractionFrames(Sequence):
     """
 
     def __init__(self, traction, *, n_frames, read, offset=None, grid=None,
-                 skip_missing=False):
+                 skip_missing=False, fttc=None):
         self.read = dict(read)
+        self.fttc = fttc
         self.offset = offset
         self.grid = grid
         single = isinstance(traction, (str, Path))
@@ -173,8 +186,8 @@ class TractionFrames(Sequence):
         self.inputs = paths
         self.missing = []
         if single:
-            fields = read_traction_series(paths[0], **self.read)
-            self._refs = list(fields)
+            series = read_displacement_series if fttc is not None else read_traction_series
+            self._refs = list(series(paths[0], **self.read))
         else:
             numbers = frame_numbers(paths)
             if numbers is None:
@@ -193,7 +206,7 @@ class TractionFrames(Sequence):
                         f"missing ({len(self.missing)} frame(s)); supply them, or skip those "
                         "frames explicitly (skip_missing / --skip-missing-frames)")
                 self._refs = [by_frame.get(k) for k in range(span)]
-        if len(self._refs) != n_frames:
+        if n_frames is not None and len(self._refs) != n_frames:
             raise InputError(
                 f"the image stack has {n_frames} frame(s) but the traction input has "
                 f"{len(self._refs)}; give one traction field per frame")
@@ -206,7 +219,13 @@ class TractionFrames(Sequence):
         ref = self._refs[k]
         if ref is None:
             return None
-        field = ref if isinstance(ref, TractionField) else read_traction(ref, **self.read)
+        if isinstance(ref, (TractionField, DisplacementField)):
+            field = ref
+        else:
+            field = (read_displacements if self.fttc is not None else read_traction)(
+                ref, **self.read)
+        if self.fttc is not None:
+            field = self.fttc.apply(field)
         factor = coarsening_factor(field, self.grid, source=f"frame {k}")
         return coarsen(_shifted(field, self.offset), factor or 1)
 

@@ -57,6 +57,7 @@ from tfminfer.traction import TractionField
 
 __all__ = [
     "WEIGHT_CHOICES",
+    "FttcOptions",
     "WeightWarning",
     "displacements_from_traction",
     "halfspace_displacements",
@@ -101,6 +102,65 @@ def _check_gel(young, poisson, thickness) -> _Gel:
                                    fix="pass the gel thickness in µm, or thickness=None for "
                                        "an infinitely thick gel (half-space)")
     return _Gel(e, nu, h)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FttcOptions:
+    """The gel and the FTTC settings of an experiment, checked once
+    (:func:`traction_from_displacements` takes them as keywords).
+
+    Parameters
+    ----------
+    young : float
+        Young's modulus of the gel [Pa].
+    poisson : float
+        Poisson ratio, in (0, 0.5].
+    thickness : float, optional
+        Gel thickness [µm]; None (or inf): a half-space.
+    weight : float or {"gcv", "bayes", "lcurve"}
+        Tikhonov weight lambda [m/Pa] or how to choose it, per frame.
+    filter_sigma : float, optional
+        Gaussian filter of the tractions [µm] (pyTFM's ``filter_size`` x its grid step).
+    pad : bool
+        Zero-pad the FFT to about twice the grid.
+    drift : {None, "mean", "margin"}
+        Remove the mean displacement of the whole grid or of its margin.
+    """
+
+    young: float
+    poisson: float
+    thickness: float | None = None
+    weight: float | str = "gcv"
+    filter_sigma: float | None = None
+    pad: bool = True
+    drift: str | None = None
+
+    def __post_init__(self):
+        gel = _check_gel(self.young, self.poisson, self.thickness)
+        object.__setattr__(self, "young", gel.young)
+        object.__setattr__(self, "poisson", gel.poisson)
+        object.__setattr__(self, "thickness", None if gel.thickness == math.inf
+                           else gel.thickness)
+        object.__setattr__(self, "weight", _check_weight(self.weight))
+        if self.filter_sigma is not None:
+            object.__setattr__(self, "filter_sigma", _checks.positive_float(
+                self.filter_sigma, "filter_sigma", unit="µm"))
+        _checks.flag(self.pad, "pad")
+        if self.drift not in (None, "mean", "margin"):
+            raise InputError(f"drift: expected None, 'mean' or 'margin'; got {self.drift!r}")
+
+    def apply(self, field: DisplacementField) -> TractionField:
+        """:func:`traction_from_displacements` of ``field`` with these settings."""
+        return traction_from_displacements(
+            field, young=self.young, poisson=self.poisson, thickness=self.thickness,
+            weight=self.weight, filter_sigma=self.filter_sigma, pad=self.pad, drift=self.drift)
+
+    def parameters(self) -> dict:
+        """As written to ``metadata.json``, with units in the names."""
+        return {"young_Pa": self.young, "poisson": self.poisson,
+                "thickness_um": "inf" if self.thickness is None else self.thickness,
+                "weight": self.weight, "weight_unit": "m/Pa",
+                "filter_sigma_um": self.filter_sigma, "pad": self.pad, "drift": self.drift}
 
 
 def _wave_vectors(shape: tuple[int, int], h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -45,7 +45,14 @@ from tfminfer._output_folder import check_replaceable, replacing_folder
 from tfminfer.errors import InputError
 from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
 from tfminfer.frames import LabelFrames, SegmentedFrames, TractionFrames, coarsen
-from tfminfer.io import write_csv, write_label_tiff, write_map_tiff, write_metadata
+from tfminfer.fttc import FttcOptions
+from tfminfer.io import (
+    write_csv,
+    write_label_tiff,
+    write_map_tiff,
+    write_metadata,
+    write_traction_csv,
+)
 from tfminfer.io.images import open_stack, resolve_calibration
 from tfminfer.io.segmentations import KINDS as SEGMENTATION_KINDS
 from tfminfer.io.tiff import tiff_pixel_size
@@ -76,6 +83,7 @@ __all__ = [
     "analyse",
     "analyse_frame",
     "coarsen",
+    "compute_tractions",
     "file_calibration",
     "load_experiment",
     "run",
@@ -92,6 +100,8 @@ RESULTS_FORMAT = "tfminfer-results/1"
 # What replaces an output folder, and what an earlier one looks like.
 RESULTS_FOLDER = {"format": RESULTS_FORMAT, "what": "results",
                   "legacy_keys": ("tfminfer_version", "parameters", "frames")}
+#: ``metadata.json``'s ``format`` of a folder of tractions computed from displacements.
+TRACTIONS_FORMAT = "tfminfer-tractions/1"
 #: Largest relative difference between a pixel size or frame interval given and the file's
 #: own before a CalibrationWarning.
 CALIBRATION_RTOL = 0.01
@@ -175,6 +185,13 @@ class Options:
         least-squares solution.
     trust_pickle : bool
         Allow Cellpose ``_seg.npy`` files (pickles: only for files you made).
+    fttc : tfminfer.fttc.FttcOptions, optional
+        The gel and FTTC settings, to compute each frame's tractions from substrate
+        displacements (``load_experiment(displacements=...)``).
+    displacement_units : str, optional
+        Unit of the displacements in the files ("px" for PIVlab, pyTFM and ImageJ PIV,
+        "um"); default: what the file says. Pixels are converted with
+        ``traction_pixel_size`` (default ``pixel_size``).
     figures : bool
         Write a PNG stress map with the traction quiver per frame.
     """
@@ -201,6 +218,8 @@ class Options:
     prior: str = "smooth"
     shape_prior: bool = False
     trust_pickle: bool = False
+    fttc: FttcOptions | None = None
+    displacement_units: str | None = None
     figures: bool = True
 
     def __post_init__(self):
@@ -250,6 +269,12 @@ class Options:
             raise InputError("shape_prior replaces the regularisation; set regularization=None "
                              "(--regularization none) with it")
         _checks.flag(self.trust_pickle, "trust_pickle")
+        if self.fttc is not None and not isinstance(self.fttc, FttcOptions):
+            raise InputError(f"fttc must be a tfminfer.fttc.FttcOptions (the gel); got "
+                             f"{type(self.fttc).__name__}")
+        if self.displacement_units is not None and not isinstance(self.displacement_units, str):
+            raise InputError(f"displacement_units must be a unit name such as 'px' or 'um'; "
+                             f"got {self.displacement_units!r}")
         _checks.flag(self.figures, "figures")
 
     def parameters(self) -> dict:
@@ -267,6 +292,8 @@ class Options:
             "tension_model": self.tension_model,
             "method": self.method, "regularization": self.regularization, "prior": self.prior,
             "shape_prior": self.shape_prior,
+            "fttc": None if self.fttc is None else self.fttc.parameters(),
+            "displacement_units": self.displacement_units,
         }
 
 
@@ -367,8 +394,8 @@ class RunReport:
 
 
 # ------------------------------------------------------------------------- loading
-def load_experiment(*, traction, options: Options, images=None, labels=None,
-                    skip_missing=False, progress=False) -> Experiment:
+def load_experiment(*, traction=None, options: Options, images=None, labels=None,
+                    displacements=None, skip_missing=False, progress=False) -> Experiment:
     """Open the label stack (or the images to segment) and the traction fields.
 
     Frames are read (and segmented) when they are indexed, so that a movie is never
@@ -392,8 +419,12 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
         Label image(s) instead of ``images`` (TIFF/PNG labels, Cellpose
         ``_seg.npy`` with ``trust_pickle``, skeletons; see
         :func:`tfminfer.io.read_segmentation`).
+    displacements : path or list of paths, optional
+        Substrate displacement files instead of ``traction`` (any format of
+        :func:`tfminfer.io.read_displacements`): each frame's tractions are computed by
+        FTTC with ``options.fttc`` (the gel).
     skip_missing : bool
-        Frames missing from numbered traction files are skipped (and recorded)
+        Frames missing from numbered traction (or displacement) files are skipped (and recorded)
         instead of an error.
     progress : bool
         Unused; kept for callers that pass it (frames are read lazily).
@@ -417,16 +448,28 @@ def load_experiment(*, traction, options: Options, images=None, labels=None,
         stack = LabelFrames(labels, kind=options.label_kind, trust=options.trust_pickle)
         area = stack.area
     inputs = [Path(images or labels)]
-    if traction is None:
+    if traction is not None and displacements is not None:
+        raise InputError("give traction files or displacement files, not both")
+    if displacements is not None and options.fttc is None:
+        raise InputError("tractions from displacements need the gel: options.fttc = "
+                         "tfminfer.fttc.FttcOptions(young=..., poisson=..., thickness=...) "
+                         "(--young, --poisson, --thickness)")
+    if traction is None and displacements is None:
         return Experiment(labels=stack, fields=[None] * len(stack), inputs=inputs,
                           segmented=images is not None, traction_pixel_size=None,
                           coarsening_factor=None, area=area, images=raw)
+    if displacements is not None:
+        read = {"units": options.displacement_units,
+                "pixel_size": options.traction_pixel_size or options.pixel_size,
+                "grid_step": options.traction_grid_step}
+    else:
+        read = {"units": options.traction_units, "pixel_size": options.traction_pixel_size,
+                "image_pixel_size": options.pixel_size, "sign": options.traction_sign,
+                "grid_step": options.traction_grid_step}
     fields = TractionFrames(
-        traction, n_frames=len(stack), offset=options.offset, grid=options.grid,
-        skip_missing=skip_missing,
-        read={"units": options.traction_units, "pixel_size": options.traction_pixel_size,
-              "image_pixel_size": options.pixel_size, "sign": options.traction_sign,
-              "grid_step": options.traction_grid_step})
+        traction if displacements is None else displacements, n_frames=len(stack),
+        offset=options.offset, grid=options.grid, skip_missing=skip_missing, read=read,
+        fttc=None if displacements is None else options.fttc)
     first = next(k for k in range(len(fields)) if k not in fields.missing)
     field0 = fields[first]
     return Experiment(labels=stack, fields=fields, inputs=inputs + fields.inputs,
@@ -911,14 +954,17 @@ def _frame_summary(res, units):
     if isinstance(inf, ShapeInference):
         return row | {"rank_deficiency": inf.rank_deficiency,
                       "junctions_used": int(inf.trusted_junctions.sum())}
+    if res.field is not None and "weight_m_per_Pa" in res.field.metadata:  # FTTC, per frame
+        row["fttc_weight_m_per_Pa"] = res.field.metadata["weight_m_per_Pa"]
     return row | {"rank": inf.rank, "unknowns": int(inf.system.shape[1]),
                   "elements_used": inf.system.diagnostics.get("elements_used"),
                   "undetermined_cells": int((~np.isfinite(inf.pressure)).sum()),
                   "prior_dominated": int(inf.prior_dominated.sum())}
 
 
-def run(*, traction, out, options: Options, images=None, labels=None, workers=1,
-        scheduler=None, restart=False, skip_missing=False, progress=False) -> RunReport:
+def run(*, traction=None, out, options: Options, images=None, labels=None,
+        displacements=None, workers=1, scheduler=None, restart=False, skip_missing=False,
+        progress=False) -> RunReport:
     """Load, analyse and write a whole experiment, frames in parallel and resumable.
 
     The frames are analysed on ``workers`` local processes (or a Dask cluster),
@@ -929,7 +975,7 @@ def run(*, traction, out, options: Options, images=None, labels=None, workers=1,
 
     Parameters
     ----------
-    traction, images, labels, skip_missing
+    traction, images, labels, displacements, skip_missing
         As in :func:`load_experiment`.
     out : path
         Output folder.
@@ -951,6 +997,66 @@ def run(*, traction, out, options: Options, images=None, labels=None, workers=1,
     _checks.flag(restart, "restart")
     check_replaceable(out, **RESULTS_FOLDER)
     experiment = load_experiment(traction=traction, options=options, images=images,
-                                 labels=labels, skip_missing=skip_missing)
+                                 labels=labels, displacements=displacements,
+                                 skip_missing=skip_missing)
     return run_movie(experiment, out, options=options, workers=workers, scheduler=scheduler,
                      restart=restart, progress=progress)
+
+
+def compute_tractions(displacements, out, *, fttc: FttcOptions, units=None, pixel_size=None,
+                      grid_step=None, skip_missing=False, progress=False) -> list[Path]:
+    """Tractions from substrate displacement files by FTTC, written as traction files.
+
+    Parameters
+    ----------
+    displacements : path or list of paths
+        One multi-frame file or one file per frame (any format of
+        :func:`tfminfer.io.read_displacements`; numbered files in the order of their
+        numbers).
+    out : path
+        Output folder, replaced whole: ``traction_FFFF.csv`` per frame (``x y tx ty`` in µm
+        and Pa, the tissue's traction on the substrate: ``--traction`` reads them) and
+        ``metadata.json`` (the gel, the FTTC settings, each frame's weight and method).
+    fttc : FttcOptions
+        The gel and the FTTC settings.
+    units, pixel_size, grid_step
+        Of the displacement files, as :func:`tfminfer.io.read_displacements` takes them
+        (``units="px"`` with ``pixel_size`` [µm] for PIVlab, pyTFM and ImageJ PIV).
+    skip_missing : bool
+        Frames missing from numbered files are skipped instead of an error.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    list of Path
+        The traction files written.
+    """
+    if not isinstance(fttc, FttcOptions):
+        raise InputError(f"fttc must be a tfminfer.fttc.FttcOptions (the gel); got "
+                         f"{type(fttc).__name__}")
+    single = isinstance(displacements, (str, Path))
+    paths = [Path(displacements)] if single else [Path(d) for d in displacements]
+    frames = TractionFrames(displacements, n_frames=None, fttc=fttc,
+                            read={"units": units, "pixel_size": pixel_size,
+                                  "grid_step": grid_step}, skip_missing=skip_missing)
+    written, summary = [], []
+    with replacing_folder(out, format=TRACTIONS_FORMAT, what="traction fields") as folder:
+        for k in tqdm(range(len(frames)), disable=not progress, desc="FTTC", unit="frame"):
+            field = frames[k]
+            if field is None:
+                continue
+            name = f"traction_{k:04d}.csv"
+            write_traction_csv(field, folder / name)
+            written.append(Path(out) / name)
+            summary.append({"frame": k, "file": name, **{
+                key: field.metadata.get(key) for key in (
+                    "method", "weight_m_per_Pa", "weight_choice", "weight_criterion",
+                    "weight_at_search_bound", "drift_um", "displacement_source",
+                    "displacement_frame")}})
+        write_metadata(folder / "metadata.json", parameters={
+            "fttc": fttc.parameters(), "displacement_units": units,
+            "pixel_size_um": pixel_size, "grid_step_px": grid_step,
+            "skipped_frames": list(frames.missing)}, units=PHYSICAL.metadata(), inputs=paths,
+            extra={"format": TRACTIONS_FORMAT, "frames": summary})
+    return written
