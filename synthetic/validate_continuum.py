@@ -23,7 +23,8 @@ and its figures ``docs/validation/figures/continuum_*.png``:
 3. A free colony (the cells of a window of an SPV tissue, medium around, exact
    tractions, optionally blurred and noisy): the BISM mean over the colony against the
    first-moment identity ``-M / A`` and the exact tissue stress.
-4. The weight rules (fixed, L-curve, evidence) on the SPV tissues.
+4. The posterior standard deviations against the actual errors of the maps.
+5. The weight rules (fixed, L-curve, evidence) on the SPV tissues.
 
     python synthetic/validate_continuum.py [--quick]
 """
@@ -221,6 +222,23 @@ def weight_table(cases):
                   f"{r:.3f} | {slope:.3f} |")
 
 
+def std_table(phases):
+    """How well the posterior std describes the actual error of the map (means removed)."""
+    print("\n### Posterior standard deviation against the actual error (psf 0.25 d, snr 10)\n")
+    print("| phase | component | rms of error / std | within 1 std | within 2 std |")
+    print("|---|---|---|---|---|")
+    for phase in phases:
+        case = ex.load_case(phase, relax_steps=2000, traction_smoothing=0.25, traction_snr=10.0)
+        frame = ex.make_experiment(case).frames[0]
+        m = cm.bism(frame.field, boundary="unknown")
+        t = coarse_grained(frame.network, frame.truth.stress, frame.field.grid)
+        for name, est, ref, sd in (("σn", m.sn, 0.5 * (t[0] + t[1]), m.sn_std),
+                                   ("σxy", m.sxy, t[2], m.sxy_std)):
+            z = ((est - est.mean()) - (ref - ref.mean())) / sd
+            print(f"| {phase} | {name} | {np.sqrt(np.mean(z**2)):.2f} | "
+                  f"{np.mean(np.abs(z) < 1):.0%} | {np.mean(np.abs(z) < 2):.0%} |")
+
+
 # --------------------------------------------------------------------------------------
 # 3. Free colony: the first-moment identity
 # --------------------------------------------------------------------------------------
@@ -316,6 +334,7 @@ def main(argv=None):
     rows = spv_table(cases)
     figures(next(r for r in rows if r["phase"] == "liquid" and r["psf"] == 0.25
                  and r["h"] == 0.5))
+    std_table(phases)
     colony_table()
     weight_table([(p, psf, snr) for p in phases for psf, snr in ((0.25, 10.0), (0.5, 3.0))])
     return 0

@@ -442,7 +442,12 @@ def _lcurve_weight(a, d, perm):
 
 
 def _posterior_variances(problem, lu, weight, variance, shape, spacing):
-    """Probed ``(3 + 3, E)`` variances and covariances of the centre values (module docstring)."""
+    """Probed covariances ``(3, 3, E)`` of the centre values of sxx, syy, sxy per element.
+
+    ``Cov = (v / w) (Q Qᵀ - Q Aᵀ M⁻¹ A Qᵀ)`` with ``Q`` the centre operator on the
+    scaled unknowns: the first (prior) term's diagonal is exact, the second is probed
+    (module docstring).
+    """
     ny, nx = shape
     centre = centre_operator(shape)
     n_nodes = centre.shape[1]
@@ -455,7 +460,6 @@ def _posterior_variances(problem, lu, weight, variance, shape, spacing):
         q.append(sp.hstack([sp.csr_matrix((ny * nx, offsets[c])), block,
                             sp.csr_matrix((ny * nx, offsets[-1] - offsets[c + 1]))],
                            format="csr"))
-    # Prior part, exact: Q_c Q_c^T is diagonal-dominant; its diagonal is what we need.
     prior = [np.asarray(qc.multiply(qc).sum(axis=1)).ravel() for qc in q]
     a = problem.a
     iy, ix = np.divmod(np.arange(ny * nx), nx)
