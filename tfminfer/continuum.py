@@ -69,6 +69,7 @@ the continuum stress beside the cell-resolved inference.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -290,6 +291,7 @@ class _Problem:
     free: np.ndarray        # (3 N,) bool
 
 
+@lru_cache(maxsize=8)  # the frames of a series share their grid
 def _nested_dissection(shape, leaf=4):
     """Elements of an ``(ny, nx)`` grid in nested-dissection order (C-order indices).
 
@@ -320,7 +322,9 @@ def _nested_dissection(shape, leaf=4):
         else:
             m = r0 + h // 2
             stack += [("sep", m * nx + np.arange(c0, c1)), (m + 1, r1, c0, c1), (r0, m, c0, c1)]
-    return np.concatenate(out)
+    order = np.concatenate(out)
+    order.setflags(write=False)
+    return order
 
 
 class _Dual:
@@ -345,7 +349,7 @@ class _Dual:
 def _row_order(shape, rows):
     """Nested-dissection order of the data rows (``t_x``, ``t_y`` of each element together)."""
     n_el = shape[0] * shape[1]
-    order = _nested_dissection(shape)
+    order = _nested_dissection(tuple(shape))
     both = np.stack([order, order + n_el], axis=1).ravel()
     position = np.cumsum(rows) - 1
     return position[both[rows[both]]]
