@@ -47,7 +47,7 @@ def inputs(tmp_path_factory):
 def test_traction_command_recovers_the_tractions_the_displacements_came_from(inputs, tmp_path):
     src, fields, _ = inputs
     piv = [str(src / f"PIV{k + 1}.txt") for k in range(3)]
-    gel = ["--young", "12000", "--poisson", "0.49", "--weight", "1e-12", "--no-pad"]
+    gel = ["--young", "12000", "--poisson", "0.49", "--weight", "1e-12", "--pad", "none"]
     assert main(["traction", "--displacements", *piv, "--pixel-size", str(PIV_PX),
                  "--displacement-units", "px", *gel, "--out", str(tmp_path / "t"),
                  "--quiet"]) == 0

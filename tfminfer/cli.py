@@ -90,6 +90,8 @@ def _pipeline(args) -> int:
         **sign, pixel_size=pixel_size, cell_diameter=getattr(args, "cell_diameter", None),
         traction_pixel_size=args.traction_pixel_size, traction_units=args.traction_units,
         traction_grid_step=args.traction_grid_step,
+        traction_image_shape=None if args.image_shape is None else tuple(args.image_shape),
+        traction_variables=_variables(args.variables),
         offset=None if args.offset is None else tuple(args.offset), grid=args.grid,
         frame_interval=frame_interval, outside=args.outside,
         medium_reach=args.medium_reach, psf=psf, subpixel=args.subpixel,
@@ -134,7 +136,9 @@ def _fttc_options(args):
                        thickness=None if thickness == "inf" else thickness,
                        weight=_number_or(args.weight, WEIGHT_CHOICES, "--weight",
                                          "a weight in m/Pa"),
-                       filter_sigma=args.filter_sigma, pad=not args.no_pad, drift=args.drift)
+                       filter_sigma=args.filter_sigma,
+                       pad={"double": True, "none": False, "square": "square"}[args.pad],
+                       drift=args.drift)
 
 
 def _gel_options(p):
@@ -156,10 +160,37 @@ def _gel_options(p):
     g.add_argument("--drift", choices=["mean", "margin"], default=None,
                    help="subtract the mean displacement of the whole field or of its outer "
                         "10 %% (default: none)")
-    g.add_argument("--no-pad", action="store_true", help="do not zero-pad the FFT")
+    g.add_argument("--pad", choices=["double", "none", "square"], default="double",
+                   help="zero-padding of the FFT: to about twice the grid, none (the ImageJ "
+                        "FTTC plugin) or a square of the larger side (pyTFM) "
+                        "(default %(default)s)")
     g.add_argument("--displacement-units", default=None,
                    help="unit of the displacements in the files: px (PIVlab, pyTFM, ImageJ "
                         "PIV) or um (default: what the file says)")
+
+
+def _grid_options(p):
+    p.add_argument("--image-shape", type=int, nargs=2, default=None, metavar=("H", "W"),
+                   help="height and width [px] of the image a bare grid was computed on "
+                        "(pyTFM: grid step mean(H / ny, W / nx)), instead of a grid step")
+    p.add_argument("--variables", nargs="+", default=None, metavar="ROLE=NAME",
+                   help="which variables or columns of the files hold what, e.g. tx=Tx ty=Ty "
+                        "x=x_TFM y=y_TFM (ux=, uy= for displacements; a column number for "
+                        "tables); default: recognised by name")
+
+
+def _variables(items):
+    """``["tx=Tx", "ty=3"]`` as ``{"tx": "Tx", "ty": 3}`` (numbers are table columns)."""
+    if items is None:
+        return None
+    out = {}
+    for item in items:
+        role, sep, name = item.partition("=")
+        if not sep or not role or not name:
+            raise InputError(f"--variables: expected ROLE=NAME items such as tx=Tx; got "
+                             f"{item!r}")
+        out[role.strip()] = int(name) if name.strip().isdigit() else name.strip()
+    return out
 
 
 def _traction(args) -> int:
@@ -168,7 +199,9 @@ def _traction(args) -> int:
     written = pipeline.compute_tractions(
         _one_or_list(args.displacements), args.out, fttc=_fttc_options(args),
         units=args.displacement_units, pixel_size=args.pixel_size, grid_step=args.grid_step,
-        skip_missing=args.skip_missing_frames, progress=not args.quiet)
+        image_shape=None if args.image_shape is None else tuple(args.image_shape),
+        variables=_variables(args.variables), skip_missing=args.skip_missing_frames,
+        progress=not args.quiet)
     print(f"{len(written)} traction field(s) in {args.out} (read them with --traction)")
     return 0
 
@@ -182,6 +215,7 @@ def _traction_options(p):
                         "displacements in px)")
     p.add_argument("--grid-step", type=float, default=None,
                    help="pixels between grid points of bare grids without coordinates (pyTFM)")
+    _grid_options(p)
     _gel_options(p)
     p.add_argument("--skip-missing-frames", action="store_true",
                    help="skip the frames missing from numbered files (recorded)")
@@ -234,6 +268,7 @@ def _inference_options(p):
                    help="traction units (Pa, kPa, nN/um2); default from the file, else Pa")
     p.add_argument("--traction-grid-step", type=float, default=None,
                    help="pixels between grid points of bare grids without coordinates (pyTFM)")
+    _grid_options(p)
     sign = p.add_mutually_exclusive_group()
     # Default None (Options holds the default) so that argparse sees an explicit
     # "--traction-sign 1" and refuses it beside --substrate-on-cells.
@@ -469,12 +504,22 @@ def _parser(commands=None) -> argparse.ArgumentParser:
 #: The library's argument names in its messages, and the flags that set them.
 _FLAGS = (("grid_step=", "--traction-grid-step "), ("units=", "--traction-units "),
           ("kind=", "--label-kind "), ("overwrite=True", "--overwrite"),
-          ("trust=True", "--trust-pickle"), ("pixel_size=", "--traction-pixel-size "))
+          ("trust=True", "--trust-pickle"), ("pixel_size=", "--traction-pixel-size "),
+          ("image_shape=", "--image-shape "), ("variables=", "--variables "))
+# Where the files read are displacements, some keywords are other flags.
+_DISPLACEMENT_FLAGS = {"units=": "--displacement-units "}
+_TRACTION_COMMAND_FLAGS = {"grid_step=": "--grid-step ", "pixel_size=": "--pixel-size ",
+                           "units=": "--displacement-units "}
 
 
-def _for_the_command_line(message: str) -> str:
+def _for_the_command_line(message: str, args=None) -> str:
     """A library message with its keyword arguments named as this CLI's flags."""
-    for name, flag in _FLAGS:
+    flags = dict(_FLAGS)
+    if getattr(args, "command", None) == "traction":
+        flags.update(_TRACTION_COMMAND_FLAGS)
+    elif getattr(args, "displacements", None) is not None:
+        flags.update(_DISPLACEMENT_FLAGS)
+    for name, flag in flags.items():
         message = re.sub(rf"(?<![\w-]){re.escape(name)}", flag, message)
     return message
 
@@ -486,7 +531,7 @@ def main(argv=None) -> int:
 
     def show(message, category, *_args, **_kwargs):
         # One line per warning, without the Python source line it was raised from.
-        print(f"tfminfer {args.command}: warning: {_for_the_command_line(str(message))}",
+        print(f"tfminfer {args.command}: warning: {_for_the_command_line(str(message), args)}",
               file=sys.stderr)
 
     with warnings.catch_warnings():
@@ -494,7 +539,7 @@ def main(argv=None) -> int:
         try:
             return args.func(args)
         except InputError as exc:
-            print(f"tfminfer {args.command}: error: {_for_the_command_line(str(exc))}",
+            print(f"tfminfer {args.command}: error: {_for_the_command_line(str(exc), args)}",
                   file=sys.stderr)
             return 2
 

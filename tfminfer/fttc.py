@@ -121,8 +121,10 @@ class FttcOptions:
         Tikhonov weight lambda [m/Pa] or how to choose it, per frame.
     filter_sigma : float, optional
         Gaussian filter of the tractions [µm] (pyTFM's ``filter_size`` x its grid step).
-    pad : bool
-        Zero-pad the FFT to about twice the grid.
+    pad : bool or "square"
+        Zero-pad the FFT to about twice the grid (True), not at all (False, as the ImageJ
+        FTTC plugin), or to the square of the larger side rounded up to even
+        (``"square"``, as pyTFM).
     drift : {None, "mean", "margin"}
         Remove the mean displacement of the whole grid or of its margin.
     """
@@ -132,7 +134,7 @@ class FttcOptions:
     thickness: float | None = None
     weight: float | str = "gcv"
     filter_sigma: float | None = None
-    pad: bool = True
+    pad: bool | str = True
     drift: str | None = None
 
     def __post_init__(self):
@@ -145,15 +147,20 @@ class FttcOptions:
         if self.filter_sigma is not None:
             object.__setattr__(self, "filter_sigma", _checks.positive_float(
                 self.filter_sigma, "filter_sigma", unit="µm"))
-        _checks.flag(self.pad, "pad")
+        if self.pad != "square":
+            _checks.flag(self.pad, "pad")
         if self.drift not in (None, "mean", "margin"):
             raise InputError(f"drift: expected None, 'mean' or 'margin'; got {self.drift!r}")
 
     def apply(self, field: DisplacementField) -> TractionField:
         """:func:`traction_from_displacements` of ``field`` with these settings."""
+        pad = self.pad
+        if pad == "square":
+            side = max(field.shape) + max(field.shape) % 2
+            pad = (side, side)
         return traction_from_displacements(
             field, young=self.young, poisson=self.poisson, thickness=self.thickness,
-            weight=self.weight, filter_sigma=self.filter_sigma, pad=self.pad, drift=self.drift)
+            weight=self.weight, filter_sigma=self.filter_sigma, pad=pad, drift=self.drift)
 
     def parameters(self) -> dict:
         """As written to ``metadata.json``, with units in the names."""

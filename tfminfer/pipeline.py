@@ -131,6 +131,13 @@ class Options:
         -1 for files that store the substrate's force on the cells.
     traction_grid_step : float, optional
         Pixels between the points of a bare grid without coordinates (pyTFM).
+    traction_image_shape : (int, int), optional
+        ``(height, width)`` [px] of the image a bare grid was computed on (pyTFM: the grid
+        step is then ``mean(H / ny, W / nx)``); instead of ``traction_grid_step``.
+    traction_variables : dict, optional
+        Which variables or columns of the traction (or displacement) files hold what:
+        ``{"tx": "Tx", "ty": "Ty", "x": ..., "y": ...}`` (``"ux"``, ``"uy"`` for
+        displacements); default: recognised by name.
     offset : (float, float), optional
         Shift [µm] added to the traction coordinates.
     grid : float, optional
@@ -202,6 +209,8 @@ class Options:
     traction_units: str | None = None
     traction_sign: int = 1
     traction_grid_step: float | None = None
+    traction_image_shape: tuple[int, int] | None = None
+    traction_variables: dict | None = None
     offset: tuple[float, float] | None = None
     grid: float | None = None
     frame_interval: float | None = None
@@ -243,6 +252,13 @@ class Options:
                              f"{self.traction_units!r}")
         if self.offset is not None:
             put(self, "offset", _checks.finite_pair(self.offset, "offset", unit="µm"))
+        if self.traction_image_shape is not None:
+            put(self, "traction_image_shape", tuple(self.traction_image_shape))
+        if self.traction_variables is not None:
+            if not isinstance(self.traction_variables, dict):
+                raise InputError(f"traction_variables must be a dict such as {{'tx': 'Tx'}}; "
+                                 f"got {self.traction_variables!r}")
+            put(self, "traction_variables", dict(self.traction_variables))
         _checks.choice(self.outside, "outside", OUTSIDE)
         _checks.choice(self.tension_model, "tension_model", inference.TENSION_MODELS)
         _checks.choice(self.method, "method", inference.METHODS)
@@ -283,6 +299,9 @@ class Options:
             "pixel_size": self.pixel_size, "cell_diameter": self.cell_diameter,
             "traction_units": self.traction_units, "traction_sign": self.traction_sign,
             "traction_grid_step_px": self.traction_grid_step,
+            "traction_image_shape_px": (None if self.traction_image_shape is None
+                                        else list(self.traction_image_shape)),
+            "traction_variables": self.traction_variables,
             "offset_um": None if self.offset is None else list(self.offset),
             "grid_um": self.grid, "frame_interval_s": self.frame_interval,
             "outside": self.outside, "medium_reach_um": self.medium_reach,
@@ -460,12 +479,12 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
                           coarsening_factor=None, area=area, images=raw)
     if displacements is not None:
         read = {"units": options.displacement_units,
-                "pixel_size": options.traction_pixel_size or options.pixel_size,
-                "grid_step": options.traction_grid_step}
+                "pixel_size": options.traction_pixel_size or options.pixel_size}
     else:
         read = {"units": options.traction_units, "pixel_size": options.traction_pixel_size,
-                "image_pixel_size": options.pixel_size, "sign": options.traction_sign,
-                "grid_step": options.traction_grid_step}
+                "image_pixel_size": options.pixel_size, "sign": options.traction_sign}
+    read.update(grid_step=options.traction_grid_step, image_shape=options.traction_image_shape,
+                variables=options.traction_variables)
     fields = TractionFrames(
         traction if displacements is None else displacements, n_frames=len(stack),
         offset=options.offset, grid=options.grid, skip_missing=skip_missing, read=read,
@@ -1004,7 +1023,8 @@ def run(*, traction=None, out, options: Options, images=None, labels=None,
 
 
 def compute_tractions(displacements, out, *, fttc: FttcOptions, units=None, pixel_size=None,
-                      grid_step=None, skip_missing=False, progress=False) -> list[Path]:
+                      grid_step=None, image_shape=None, variables=None, skip_missing=False,
+                      progress=False) -> list[Path]:
     """Tractions from substrate displacement files by FTTC, written as traction files.
 
     Parameters
@@ -1019,7 +1039,7 @@ def compute_tractions(displacements, out, *, fttc: FttcOptions, units=None, pixe
         ``metadata.json`` (the gel, the FTTC settings, each frame's weight and method).
     fttc : FttcOptions
         The gel and the FTTC settings.
-    units, pixel_size, grid_step
+    units, pixel_size, grid_step, image_shape, variables
         Of the displacement files, as :func:`tfminfer.io.read_displacements` takes them
         (``units="px"`` with ``pixel_size`` [µm] for PIVlab, pyTFM and ImageJ PIV).
     skip_missing : bool
@@ -1039,7 +1059,8 @@ def compute_tractions(displacements, out, *, fttc: FttcOptions, units=None, pixe
     paths = [Path(displacements)] if single else [Path(d) for d in displacements]
     frames = TractionFrames(displacements, n_frames=None, fttc=fttc,
                             read={"units": units, "pixel_size": pixel_size,
-                                  "grid_step": grid_step}, skip_missing=skip_missing)
+                                  "grid_step": grid_step, "image_shape": image_shape,
+                                  "variables": variables}, skip_missing=skip_missing)
     written, summary = [], []
     with replacing_folder(out, format=TRACTIONS_FORMAT, what="traction fields") as folder:
         for k in tqdm(range(len(frames)), disable=not progress, desc="FTTC", unit="frame"):
@@ -1057,6 +1078,8 @@ def compute_tractions(displacements, out, *, fttc: FttcOptions, units=None, pixe
         write_metadata(folder / "metadata.json", parameters={
             "fttc": fttc.parameters(), "displacement_units": units,
             "pixel_size_um": pixel_size, "grid_step_px": grid_step,
+            "image_shape_px": None if image_shape is None else list(image_shape),
+            "variables": variables,
             "skipped_frames": list(frames.missing)}, units=PHYSICAL.metadata(), inputs=paths,
             extra={"format": TRACTIONS_FORMAT, "frames": summary})
     return written
