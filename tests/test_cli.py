@@ -114,3 +114,27 @@ def test_a_negative_seed_is_a_clear_error(tmp_path, capsys):
     code = main(["simulate", "--seed", "-1", "--n-cells", "20", "--steps", "10", "--out",
                  str(tmp_path / "run")])
     assert code == 2 and "--seed must be an integer" in capsys.readouterr().err
+
+
+def test_image_shape_and_variables_flags_reach_the_readers(tmp_path, capsys):
+    # The readers' image_shape= and variables= had no flags: the messages named Python.
+    labels = np.zeros((40, 40), dtype=np.uint16)
+    labels[:, :20], labels[:, 20:] = 1, 2
+    tifffile.imwrite(tmp_path / "labels.tif", labels)
+    np.save(tmp_path / "05tx.npy", np.ones((8, 8)))
+    np.save(tmp_path / "05ty.npy", np.zeros((8, 8)))
+    base = ["infer", "--labels", str(tmp_path / "labels.tif"), "--pixel-size", "1",
+            "--no-figures", "--quiet", "--workers", "1", "--psf", "0"]
+    assert main([*base, "--traction", str(tmp_path / "05tx.npy"), "--image-shape", "40", "40",
+                 "--out", str(tmp_path / "a")]) == 0, capsys.readouterr().err
+    meta = (tmp_path / "a" / "metadata.json").read_text()
+    assert '"traction_image_shape_px": [\n      40,\n      40\n    ]' in meta
+    np.savez(tmp_path / "odd.npz", forcex=np.ones((8, 8)), forcey=np.zeros((8, 8)))
+    assert main([*base, "--traction", str(tmp_path / "odd.npz"), "--traction-grid-step", "5",
+                 "--out", str(tmp_path / "b")]) == 2
+    assert "--variables" in capsys.readouterr().err
+    assert main([*base, "--traction", str(tmp_path / "odd.npz"), "--traction-grid-step", "5",
+                 "--variables", "tx=forcex", "ty=forcey", "--out", str(tmp_path / "b")]) == 0
+    assert main([*base, "--traction", str(tmp_path / "odd.npz"), "--variables", "tx",
+                 "--out", str(tmp_path / "c")]) == 2
+    assert "ROLE=NAME" in capsys.readouterr().err
