@@ -135,7 +135,7 @@ def test_bad_params_name_the_parameter(kwargs, match):
 
 
 def test_bad_run_arguments():
-    with pytest.raises(InputError, match="at least 16"):
+    with pytest.raises(InputError, match=r"n_cells must be an integer >= 16; got 8"):
         spv.init(8, P, rng=0)
     with pytest.raises(InputError, match="n_cells"):
         spv.init(20.5, P, rng=0)

@@ -27,15 +27,23 @@ from tfminfer.spv.dynamics import (
     to_network,
 )
 from tfminfer.spv.lattice import hexagonal_lattice
-from tfminfer.spv.params import Params, check_n_cells, check_seed
+from tfminfer.spv.params import (
+    BYTES_PER_CELL,
+    Params,
+    available_memory,
+    check_n_cells,
+    check_seed,
+)
 from tfminfer.spv.tessellation import MIN_CELLS
 from tfminfer.spv.trajectory import Trajectory, read_trajectory, resume, simulate
 
 __all__ = [
+    "BYTES_PER_CELL",
     "MIN_CELLS",
     "Params",
     "State",
     "Trajectory",
+    "available_memory",
     "check_n_cells",
     "check_seed",
     "energy",

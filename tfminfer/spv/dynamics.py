@@ -18,7 +18,7 @@ from tqdm.auto import tqdm
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork, cell_areas
 from tfminfer.spv import kernels
-from tfminfer.spv.params import Params, check_seed
+from tfminfer.spv.params import Params, check_n_cells, check_seed
 from tfminfer.spv.tessellation import (
     Triangulation,
     build_triangulation,
@@ -104,7 +104,8 @@ def init(n_cells, params: Params, *, rng, box=None, seed=None) -> State:
     Parameters
     ----------
     n_cells : int
-        Number of cells N (at least :data:`~tfminfer.spv.tessellation.MIN_CELLS`).
+        Number of cells N (at least :data:`~tfminfer.spv.tessellation.MIN_CELLS`,
+        and few enough for the memory available: :func:`~tfminfer.spv.check_n_cells`).
     params : Params
         Model parameters; ``a0`` sets the default box.
     rng : int, sequence of int or numpy.random.Generator
@@ -125,10 +126,10 @@ def init(n_cells, params: Params, *, rng, box=None, seed=None) -> State:
         raise InputError(f"params must be a tfminfer.spv.Params; got {type(params).__name__}")
     if not isinstance(n_cells, (int, np.integer)) or isinstance(n_cells, bool):
         raise InputError(f"n_cells must be an integer; got {n_cells!r}")
-    n_cells = int(n_cells)
+    n_cells = check_n_cells(n_cells)
     box = _box_for(n_cells, params, box)
     rng = np.random.default_rng(rng)
-    positions = rng.random((max(n_cells, 0), 2)) * box
+    positions = rng.random((n_cells, 2)) * box
     positions, box = check_positions(positions, box)
     theta = rng.random(n_cells) * 2.0 * np.pi
     seed = int(rng.integers(0, 2**63 - 1)) if seed is None else check_seed(seed)

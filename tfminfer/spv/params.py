@@ -8,11 +8,14 @@ and the overdamped dynamics ``dr_i/dt = mu F_i + v0 n_i``,
 Everything that sets up SPV runs — the synthetic cases, parameter sweeps, the
 command line — takes its model defaults from :class:`Params` and checks its
 run settings with :func:`check_n_cells` and :func:`check_seed`, so a default or
-a bound is stated once.
+a bound is stated once. :func:`check_n_cells` also refuses a tissue whose
+arrays would not fit in the memory available (:data:`BYTES_PER_CELL`), so an
+absurd cell count is a clear error before anything is allocated.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
@@ -21,7 +24,18 @@ from tfminfer._checks import nonnegative_float, positive_float, positive_int
 from tfminfer.errors import InputError
 from tfminfer.spv.tessellation import MIN_CELLS
 
-__all__ = ["Params", "check_n_cells", "check_seed"]
+__all__ = ["BYTES_PER_CELL", "Params", "available_memory", "check_n_cells", "check_seed"]
+
+BYTES_PER_CELL = 2048
+"""Peak memory of a simulation per cell [bytes], the bound :func:`check_n_cells` applies.
+
+Measured as the growth of the peak resident size over an ``init`` plus a
+short :func:`~tfminfer.spv.simulate` with saves: 1959, 1913 and 1835 bytes per
+cell for 20 000, 100 000 and 400 000 cells (the periodic Delaunay build of
+``init`` alone 1270-1330). The engine's own arrays are about 300 bytes per
+cell (positions, displacements, polarities and 2 triangles of 15 indices);
+the rest is the triangulation's construction and the frames being saved.
+"""
 
 # Parameters that must be strictly positive: a0 and mu scale the units, dt is a step.
 _POSITIVE = frozenset({"a0", "mu", "dt"})
@@ -93,9 +107,44 @@ class Params:
         return cls(**values)
 
 
+def available_memory() -> int | None:
+    """Bytes of memory this process can still use, or None when the system does not say.
+
+    ``MemAvailable`` of ``/proc/meminfo`` (Linux), else the physical memory
+    (``os.sysconf``).
+    """
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
 def check_n_cells(value, name="n_cells") -> int:
-    """``value`` as a number of cells the SPV engine can tessellate (>= ``MIN_CELLS``)."""
-    return positive_int(value, name, minimum=MIN_CELLS, fix="use a larger tissue")
+    """``value`` as a number of cells the SPV engine can tessellate and hold in memory.
+
+    Raises
+    ------
+    InputError
+        Fewer than ``MIN_CELLS`` cells, not an integer, or more cells than
+        :func:`available_memory` holds at :data:`BYTES_PER_CELL` each (the
+        message says how much the tissue would need).
+    """
+    n = positive_int(value, name, minimum=MIN_CELLS, fix="use a larger tissue")
+    free = available_memory()
+    need = n * BYTES_PER_CELL
+    if free is not None and need > free:
+        raise InputError(
+            f"{name} {n} would need about {need / 2**30:.3g} GiB of memory "
+            f"({BYTES_PER_CELL} bytes per cell) and {free / 2**30:.3g} GiB are available; "
+            f"use at most {free // BYTES_PER_CELL} cells here, or a machine with more memory")
+    return n
 
 
 def check_seed(value, name="seed") -> int:

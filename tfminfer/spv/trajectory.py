@@ -2,8 +2,10 @@
 
 A trajectory is a folder:
 
-- ``run.json``: parameters, box, number of cells, noise seed, save interval,
-  the target number of steps, tfminfer version and units;
+- ``run.json``: parameters, box, number of cells, noise seed (``seed``, the
+  key of the noise stream) and the seed the initial state was made from
+  (``init_seed``, e.g. ``--seed``; null when not given), save interval, the
+  target number of steps, tfminfer version and units;
 - ``checkpoint.npz``: the complete state at the last save (positions,
   displacements, polarities, step, seed and the triangulation), enough to
   continue bit for bit, and the manifest of the saved frames: ``n_chunks``
@@ -45,7 +47,7 @@ from tfminfer import __version__
 from tfminfer._atomic import atomic_savez, atomic_write_json, remove_temporaries
 from tfminfer.errors import InputError
 from tfminfer.spv.dynamics import State, geometry, run
-from tfminfer.spv.params import Params
+from tfminfer.spv.params import Params, check_seed
 from tfminfer.spv.tessellation import Triangulation
 
 __all__ = ["Trajectory", "read_trajectory", "resume", "simulate"]
@@ -302,8 +304,17 @@ def _advance(state, params, target, writer, *, start, save_every, progress):
     return state
 
 
+def _check_init_seed(value):
+    """``value`` as JSON: None, a seed, or a sequence of seeds (``init``'s ``rng``)."""
+    if value is None:
+        return None
+    if isinstance(value, (list, tuple)) and value:
+        return [check_seed(v, "init_seed entries") for v in value]
+    return check_seed(value, "init_seed")
+
+
 def simulate(state: State, params: Params, n_steps: int, *, out, save_every: int,
-             progress=False, overwrite=False) -> State:
+             progress=False, overwrite=False, init_seed=None) -> State:
     """Run and save a trajectory folder that :func:`resume` can continue.
 
     Parameters
@@ -325,6 +336,12 @@ def simulate(state: State, params: Params, n_steps: int, *, out, save_every: int
         Show a progress bar.
     overwrite : bool
         Replace an existing trajectory in ``out`` (its own files only).
+    init_seed : int or sequence of int, optional
+        The seed :func:`~tfminfer.spv.init` made ``state`` from (its ``rng``),
+        recorded in ``run.json`` as ``init_seed`` beside the noise key
+        ``seed`` that init derived from it, so the run can be made again from
+        the number the user chose: ``init(n_cells, params, rng=init_seed)``.
+        Default None: recorded as null.
 
     Returns
     -------
@@ -335,6 +352,7 @@ def simulate(state: State, params: Params, n_steps: int, *, out, save_every: int
             or save_every < 1:
         raise InputError(f"save_every must be a positive integer; got {save_every!r}")
     n_steps = _check_steps(n_steps)
+    init_seed = _check_init_seed(init_seed)
     path = Path(out)
     _prepare_folder(path, overwrite)
     atomic_write_json(path / _META, {
@@ -344,6 +362,7 @@ def simulate(state: State, params: Params, n_steps: int, *, out, save_every: int
         "n_cells": state.n_cells,
         "box": [float(b) for b in state.box],
         "seed": str(state.seed),
+        "init_seed": init_seed,
         "start_step": int(state.step),
         "n_steps": n_steps,
         "save_every": int(save_every),
