@@ -556,3 +556,35 @@ def test_an_output_folder_follows_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "out").stat().st_mode & 0o777 == 0o750
+
+
+def test_continuum_maps_and_their_cell_averages_are_written(physical_inputs, tmp_path):
+    # BISM beside the cell-resolved inference: calibrated maps on the traction grid, the
+    # map averaged over each cell in cells.csv, and the side-by-side figure per frame.
+    exp, src, fields, px = physical_inputs
+    traction = [src / f"t{k}.csv" for k in range(3)]
+    pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "on",
+                 options=Options(pixel_size=px, psf=0.0))
+    out = tmp_path / "on"
+    sn = tifffile.imread(out / "continuum_sigma_n.tif")
+    assert sn.shape == (3, *fields[0].shape) and sn.dtype == np.float32
+    std = tifffile.imread(out / "continuum_sigma_n_std.tif")
+    assert np.all(std[np.isfinite(std)] > 0)
+    with tifffile.TiffFile(out / "continuum_sigma_n.tif") as tif:
+        assert tif.pages[0].tags["XResolution"].value[1] / tif.pages[0].tags[
+            "XResolution"].value[0] == pytest.approx(fields[0].element_size, rel=1e-6)
+    cells = pd.read_csv(out / "cells.csv")
+    col = "continuum_sigma_n_nN_per_um"
+    assert col in cells and cells[col].notna().mean() > 0.9
+    # The per-cell average is the map's mean over the cell's pixels: a cell inside one
+    # element takes about that element's value; here only check that averages and map
+    # agree in range (the interpolation is tested in test_continuum).
+    assert np.nanmin(sn[0]) - 1e-6 <= cells.loc[cells.frame == 0, col].min()
+    assert cells.loc[cells.frame == 0, col].max() <= np.nanmax(sn[0]) + 1e-6
+    assert (out / "continuum_0002.png").exists()
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["parameters"]["continuum"] is True
+    pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "off",
+                 options=Options(pixel_size=px, psf=0.0, continuum=False, figures=False))
+    assert not list((tmp_path / "off").glob("continuum*"))
+    assert col not in pd.read_csv(tmp_path / "off" / "cells.csv")

@@ -99,7 +99,8 @@ def _pipeline(args) -> int:
         label_kind=getattr(args, "label_kind", "auto"), tension_model=args.tension_model,
         method=args.method, regularization=regularization, shape_prior=args.shape_prior,
         trust_pickle=args.trust_pickle, fttc=fttc,
-        displacement_units=args.displacement_units, figures=not args.no_figures)
+        displacement_units=args.displacement_units, continuum=not args.no_continuum,
+        figures=not args.no_figures)
     report = pipeline.run(
         images=getattr(args, "images", None), labels=getattr(args, "labels", None),
         traction=_one_or_list(args.traction), displacements=_one_or_list(args.displacements),
@@ -324,6 +325,9 @@ def _inference_options(p):
                    help="allow loading Cellpose _seg.npy files (they can run code: only "
                         "for files you made)")
     _gel_options(p)
+    p.add_argument("--no-continuum", action="store_true",
+                   help="skip the continuum (BISM) stress maps from the tractions and their "
+                        "per-cell averages")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG stress maps")
     p.add_argument("--skip-missing-frames", action="store_true",
                    help="analyse the frames that have a traction file when numbered files "

@@ -44,16 +44,19 @@ from tfminfer.units import Units, units_of
 from tfminfer.workers import connect, run_tasks
 
 __all__ = ["RUN_FORMAT", "frame_record", "open_record", "record_field", "record_network",
-           "record_table", "record_units", "run_movie"]
+           "record_stress_map", "record_table", "record_units", "run_movie"]
 
 #: ``run.json``'s ``format``: the work folder of a run that can be resumed.
 RUN_FORMAT = "tfminfer-run/1"
 _RECORD = "frame_{:05d}.npz"
+# The arrays of a continuum StressMap kept in a record.
+CONTINUUM_MAPS = ("sxx", "syy", "sxy", "sn", "ss", "sxx_std", "syy_std", "sxy_std", "sn_std",
+                  "ss_std", "fitted_tx", "fitted_ty")
 _TABLES = ("cells", "edges")
 
 
 # ----------------------------------------------------------------------- records
-def frame_record(res, *, input_labels, tissue, summary) -> dict:
+def frame_record(res, *, input_labels, tissue, summary, cell_columns=None) -> dict:
     """One analysed frame as plain arrays (an ``.npz`` without pickles).
 
     Parameters
@@ -63,6 +66,8 @@ def frame_record(res, *, input_labels, tissue, summary) -> dict:
         The frame's labels as read or segmented (cells are tracked on them).
     tissue, summary : dict
         The frame's row of ``tissue.csv`` and its summary in ``metadata.json``.
+    cell_columns : dict of str -> (C,) ndarray, optional
+        More columns of ``cells.csv`` (the continuum stress averaged over each cell).
 
     Returns
     -------
@@ -79,6 +84,8 @@ def frame_record(res, *, input_labels, tissue, summary) -> dict:
            "relative_units": np.bool_(inf.units != units_of(inf.units.key))}
     cells = export.cell_table(inf, frame=res.frame)
     cells["misshapen"] = res.extraction.misshapen
+    for name, values in (cell_columns or {}).items():
+        cells[name] = values
     for name, table in (("cells", cells), ("edges", export.edge_table(inf, frame=res.frame))):
         rec[f"{name}/columns"] = np.str_(json.dumps(list(table.columns)))
         for i, col in enumerate(table.columns):
@@ -96,7 +103,38 @@ def frame_record(res, *, input_labels, tissue, summary) -> dict:
     rec.update(_dataclass_arrays(net, "network"))
     if res.field is not None:
         rec.update(_dataclass_arrays(res.field, "field"))
+    if res.continuum is not None:
+        rec.update(_stress_map_arrays(res.continuum))
     return rec
+
+
+def _stress_map_arrays(m):
+    out = {f"continuum/{name}": getattr(m, name) for name in CONTINUUM_MAPS
+           if getattr(m, name) is not None}
+    out["continuum/tissue"] = m.tissue
+    out["continuum/grid"] = np.str_(json.dumps({"origin": list(m.grid.origin),
+                                                "spacing": m.grid.spacing,
+                                                "shape": list(m.grid.shape)}))
+    out["continuum/length_unit"] = np.str_(m.length_unit)
+    out["continuum/metadata"] = np.str_(json.dumps(_plain(m.metadata)))
+    return out
+
+
+def record_stress_map(rec):
+    """The continuum :class:`~tfminfer.continuum.StressMap` of a frame record, or None."""
+    from tfminfer.continuum import StressMap
+    from tfminfer.grid import Grid
+
+    if "continuum/sxx" not in rec:
+        return None
+    grid = json.loads(str(rec["continuum/grid"]))
+    maps = {f.name: (rec[f"continuum/{f.name}"] if f"continuum/{f.name}" in rec else None)
+            for f in dataclasses.fields(StressMap) if f.name in CONTINUUM_MAPS}
+    return StressMap(**maps, grid=Grid(tuple(grid["origin"]), grid["spacing"],
+                                       tuple(grid["shape"])),
+                     length_unit=str(rec["continuum/length_unit"]),
+                     tissue=rec["continuum/tissue"],
+                     metadata=json.loads(str(rec["continuum/metadata"])))
 
 
 def _plain(obj):

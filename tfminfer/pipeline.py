@@ -31,6 +31,7 @@ not cover the tissue is an error that says by how much.
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import warnings
 from dataclasses import dataclass, field
@@ -41,7 +42,9 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from tfminfer import _checks, export, inference
+from tfminfer._atomic import atomic_write_bytes
 from tfminfer._output_folder import check_replaceable, replacing_folder
+from tfminfer.continuum import StressMap, bism, cell_averages
 from tfminfer.errors import InputError
 from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
 from tfminfer.frames import LabelFrames, SegmentedFrames, TractionFrames, coarsen
@@ -61,6 +64,7 @@ from tfminfer.movie import (
     open_record,
     record_field,
     record_network,
+    record_stress_map,
     record_table,
     record_units,
     run_movie,
@@ -199,6 +203,12 @@ class Options:
         Unit of the displacements in the files ("px" for PIVlab, pyTFM and ImageJ PIV,
         "um"); default: what the file says. Pixels are converted with
         ``traction_pixel_size`` (default ``pixel_size``).
+    continuum : bool
+        Also map the stress of the tissue as a continuum from the tractions (BISM,
+        :func:`tfminfer.continuum.bism`: free edge for a colony, unknown where the field
+        of view cuts the tissue), with its posterior standard deviation: maps
+        ``continuum_*.tif`` on the traction grid, the map averaged over each cell in
+        ``cells.csv`` beside the cell-resolved stresses, and a side-by-side figure.
     figures : bool
         Write a PNG stress map with the traction quiver per frame.
     """
@@ -229,6 +239,7 @@ class Options:
     trust_pickle: bool = False
     fttc: FttcOptions | None = None
     displacement_units: str | None = None
+    continuum: bool = True
     figures: bool = True
 
     def __post_init__(self):
@@ -291,6 +302,7 @@ class Options:
         if self.displacement_units is not None and not isinstance(self.displacement_units, str):
             raise InputError(f"displacement_units must be a unit name such as 'px' or 'um'; "
                              f"got {self.displacement_units!r}")
+        _checks.flag(self.continuum, "continuum")
         _checks.flag(self.figures, "figures")
 
     def parameters(self) -> dict:
@@ -312,7 +324,7 @@ class Options:
             "method": self.method, "regularization": self.regularization, "prior": self.prior,
             "shape_prior": self.shape_prior,
             "fttc": None if self.fttc is None else self.fttc.parameters(),
-            "displacement_units": self.displacement_units,
+            "displacement_units": self.displacement_units, "continuum": self.continuum,
         }
 
 
@@ -363,7 +375,9 @@ class Experiment:
 
 @dataclass(frozen=True, eq=False)
 class FrameResult:
-    """One analysed frame: its labels, network, extraction report, field and inference."""
+    """One analysed frame: its labels, network, extraction report, field, inference and
+    continuum stress map (:func:`tfminfer.continuum.bism`; None without tractions or with
+    ``Options.continuum`` False)."""
 
     frame: int
     labels: np.ndarray
@@ -372,6 +386,7 @@ class FrameResult:
     field: TractionField | None
     inference: inference.Inference | ShapeInference
     track_ids: np.ndarray
+    continuum: StressMap | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -657,7 +672,30 @@ def _record(res, options):
     time = None if options.frame_interval is None else res.frame * options.frame_interval
     return frame_record(res, input_labels=res.labels,
                         tissue=export.tissue_row(res.inference, frame=res.frame, time=time),
-                        summary=_frame_summary(res, res.inference.units))
+                        summary=_frame_summary(res, res.inference.units),
+                        cell_columns=_continuum_columns(res, options))
+
+
+def _continuum_columns(res, options):
+    """The continuum map averaged over each cell: columns of ``cells.csv``."""
+    if res.continuum is None:
+        return None
+    avg = cell_averages(res.continuum, res.extraction.labels, pixel_size=options.pixel_size)
+    units = res.inference.units
+    cell = avg.labels - 1  # the exported labels are cell + 1
+    columns = {}
+    for name, values in (("continuum_sigma_xx", avg.sxx), ("continuum_sigma_yy", avg.syy),
+                         ("continuum_sigma_n", avg.sn), ("continuum_sigma_s", avg.sxy),
+                         ("continuum_sigma_n_std", avg.sn_std),
+                         ("continuum_sigma_s_std", avg.sxy_std)):
+        full = np.full(res.network.n_cells, np.nan)
+        if values is not None:
+            full[cell] = values
+        columns[units.column(name, "stress")] = full
+    coverage = np.zeros(res.network.n_cells)
+    coverage[cell] = avg.coverage
+    columns["continuum_coverage"] = coverage
+    return columns
 
 
 @dataclass
@@ -807,7 +845,21 @@ def _infer_frame(network, report, labels, field, *, options, frame, tracks, sour
                              psf=options.psf, medium_reach=options.medium_reach,
                              moment_area=_moment_area(area, field, options.pixel_size),
                              shape_prior=options.shape_prior)
-    return FrameResult(frame, np.asarray(labels), network, report, field, result, ids)
+    stress_map = _continuum(network, field, options, area) if options.continuum else None
+    return FrameResult(frame, np.asarray(labels), network, report, field, result, ids,
+                       stress_map)
+
+
+def _continuum(network, field, options, area):
+    """The BISM map of a frame: a free edge when the tissue is a colony inside the field of
+    view (every outer edge faces the medium), else unknown."""
+    outside = options.outside
+    if outside == "auto":
+        cut = (network.edge_outside == Outside.UNKNOWN).any()
+        outside = "unknown" if cut else "medium"
+    tissue = _moment_area(area, field, options.pixel_size)
+    return bism(field, boundary="free" if outside == "medium" else "unknown",
+                tissue=None if tissue is None or not tissue.any() else tissue)
 
 
 def _check_cell_size(labels, pixel_size, source):
@@ -905,11 +957,12 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
         normal = np.concatenate([open_record(r)["map/sigma_n"] for r in records])
         normal = np.abs(normal[np.isfinite(normal)])
         limit = float(np.percentile(normal, 98)) if normal.size else 1.0
-        tasks = [(r, out, limit, experiment.fields[0] is None) for r in records]
+        tasks = [(r, out, limit, experiment.fields[0] is None, options.pixel_size)
+                 for r in records]
         bar = tqdm(total=len(tasks), disable=not progress, unit="frame", desc="figures")
         local = workers if all(isinstance(r, (str, Path)) for r in records) else 1
-        for _, path in run_tasks(_draw_frame, tasks, workers=min(local, len(tasks))):
-            report.files.append(path)
+        for _, paths in run_tasks(_draw_frame, tasks, workers=min(local, len(tasks))):
+            report.files.extend(paths)
             bar.update(1)
         bar.close()
         report.files.sort()
@@ -930,6 +983,7 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
             pixel_size=options.pixel_size, unit=units.key,
             quantity=f"{name} [{units.label(quantity[name])}]",
             interval=options.frame_interval, shape=shape))
+    report.files.extend(_write_continuum(records, out, units=units, options=options))
     parameters = options.parameters() | {
         "traction_pixel_size": experiment.traction_pixel_size,
         "coarsening_factor": experiment.coarsening_factor, "segmented": experiment.segmented}
@@ -946,6 +1000,45 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
     return report
 
 
+# The continuum maps written, with the StressMap field each holds.
+_CONTINUUM_FILES = (("continuum_sigma_xx", "sxx"), ("continuum_sigma_yy", "syy"),
+                    ("continuum_sigma_xy", "sxy"), ("continuum_sigma_n", "sn"),
+                    ("continuum_max_shear", "ss"))
+
+
+def _write_continuum(records, out, *, units, options):
+    """The continuum maps and their standard deviations as calibrated TIFF stacks on the
+    traction grid (one file per frame instead when the frames' grids differ)."""
+    first = open_record(records[0])
+    if "continuum/sxx" not in first:
+        return []
+    grids = [json.loads(str(open_record(r)["continuum/grid"])) for r in records]
+    same = all(g["shape"] == grids[0]["shape"] for g in grids)
+    written = []
+    for name, key in _CONTINUUM_FILES:
+        for suffix, field_name in (("", key), ("_std", f"{key}_std")):
+            if f"continuum/{field_name}" not in first:
+                continue
+            g = grids[0]
+            what = (f"{name}{suffix} [{units.label('stress')}] on the traction grid: element "
+                    f"[0, 0] at x, y = {g['origin'][0]:.6g}, {g['origin'][1]:.6g} "
+                    f"{units.label('length')}")
+            if same:
+                written.append(write_map_tiff(
+                    out / f"{name}{suffix}.tif",
+                    (open_record(r)[f"continuum/{field_name}"] for r in records),
+                    pixel_size=g["spacing"], unit=units.key, quantity=what,
+                    interval=options.frame_interval, shape=(len(records), *g["shape"])))
+                continue
+            for r, grid in zip(records, grids, strict=True):
+                rec = open_record(r)
+                written.append(write_map_tiff(
+                    out / f"{name}{suffix}_{int(rec['frame']):04d}.tif",
+                    rec[f"continuum/{field_name}"], pixel_size=grid["spacing"], unit=units.key,
+                    quantity=what))
+    return written
+
+
 def _cell_map(rec, name):
     return export.per_cell_map(rec["labels"], rec[f"map/{name}"])
 
@@ -954,16 +1047,39 @@ def _draw_frame(task):
     """Worker: the stress map figure of one frame record; returns the PNG's path."""
     from tfminfer.plot import save_stress_map  # matplotlib: imported only when drawing
 
-    source, out, limit, shape_only = task
+    source, out, limit, shape_only, pixel_size = task
     rec = open_record(source)
     k = int(rec["frame"])
     what = "from shape alone" if shape_only else "arrows: tractions"
     flagged = rec["flagged"]
     note = "\nhatched: cut by the field of view or decided by the prior" if flagged.any() else ""
-    return save_stress_map(
+    paths = [save_stress_map(
         Path(out) / f"stress_map_{k:04d}.png", record_network(rec), rec["cell_stress"],
         field=record_field(rec), units=record_units(rec), vmin=-limit, vmax=limit,
-        flagged=flagged, title=f"frame {k}: inferred normal stress; {what}{note}")
+        flagged=flagged, title=f"frame {k}: inferred normal stress; {what}{note}")]
+    stress_map = record_stress_map(rec)
+    if stress_map is not None:
+        import matplotlib.pyplot as plt
+
+        from tfminfer.plot_continuum import side_by_side
+
+        cells = rec["map/sigma_n"]
+        titles = (f"frame {k}: continuum (BISM)", "cell-resolved inference")
+        if stress_map.metadata.get("boundary") == "unknown":
+            # A tissue cut by the field of view: the continuum map's mean is undetermined,
+            # so both panels show the stress about their own median (the cut border cells
+            # would pull a mean).
+            stress_map = dataclasses.replace(
+                stress_map, sn=stress_map.sn - np.nanmedian(stress_map.sn[stress_map.tissue]))
+            cells = cells - np.nanmedian(cells)
+            titles = tuple(f"{t}, median removed" for t in titles)
+        fig = side_by_side(stress_map, rec["labels"], cells, pixel_size=pixel_size,
+                           titles=titles)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+        plt.close(fig)
+        paths.append(atomic_write_bytes(Path(out) / f"continuum_{k:04d}.png", buf.getvalue()))
+    return paths
 
 
 def _frame_summary(res, units):
