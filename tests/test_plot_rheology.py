@@ -44,9 +44,22 @@ def test_phase_diagram_grid_mean_and_contour(table):
     assert z[1, 2] == pytest.approx(expected)
     assert [t.get_text() for t in ax.get_xticklabels()] == ["3.5", "3.7", "3.9", "4.1"]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["0.05", "0.2", "0.8"]
-    assert ax.get_xlabel() == "p0" and ax.get_ylabel() == "v0"
-    # the q = 3.813 contour is drawn (white halo + dashed black)
-    assert len(ax.collections) >= 2 or len(ax.lines) > 0
+    # Axes and colour bar name the quantities in words with their units, not the columns.
+    assert ax.get_xlabel() == r"preferred perimeter $p_0$ [$\sqrt{a_0}$]"
+    assert ax.get_ylabel() == r"self-propulsion speed $v_0$ [$\sqrt{a_0}\,\mu k_A a_0$]"
+    assert ax.figure.axes[-1].get_ylabel() == (r"shape index $q = \langle P / \sqrt{A} "
+                                               r"\rangle$ [dimensionless]")
+    # The q = 3.813 contour is drawn (white halo + dashed black) and the legend says what it
+    # is; nothing is hatched here (every q is defined), so the legend does not mention it.
+    dashed = [c for c in ax.collections if "--" in str(c.get_linestyle()) or
+              any(d is not None and d[1] for d in c.get_linestyle())]
+    assert len(dashed) == 1
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert texts == ["q = 3.813: solid-fluid transition"]
+    plt.close(ax.figure)
+    # Columns the table does not describe keep their names; no contour, no legend.
+    ax = tp.phase_diagram(table.assign(extra=1.0), "extra", contour_q=None)
+    assert ax.figure.axes[-1].get_ylabel() == "extra" and ax.get_legend() is None
     plt.close(ax.figure)
 
 
@@ -58,6 +71,9 @@ def test_phase_diagram_hatches_not_reached(table):
     hatched = [p for p in ax.patches if isinstance(p, Rectangle) and p.get_hatch()]
     assert len(hatched) == solid.sum() > 0
     assert ax.figure.axes[-1].get_ylabel() == "tau"
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert texts[0] == "no value: not reached in the record, or undefined"
+    assert ax.get_legend().legend_handles[0].get_hatch() == hatched[0].get_hatch()
     plt.close(ax.figure)
 
 
@@ -104,6 +120,21 @@ def test_save_phase_diagrams_draws_the_columns_present(table, tmp_path):
     assert image.shape[:2] == (420, 1560)
     again = tp.save_phase_diagrams(tmp_path / "again.png", table)
     assert again.read_bytes() == path.read_bytes()  # no timestamps: reproducible
+    # Panels are titled with the quantity in words, colour bars with the unit, and one
+    # legend under the panels explains the hatching and the dashed line.
+    fig = tp._phase_figure(table, tp.SWEEP_MAPS)
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == [
+        r"shape index $q = \langle P / \sqrt{A} \rangle$",
+        r"effective diffusivity $D_\mathrm{eff} = D_s / D_0$",
+        r"shear-stress correlation time $\tau_m$"]
+    bars = [ax.get_ylabel() for ax in fig.axes if not ax.get_title()]
+    assert bars == ["[dimensionless]", "[dimensionless]", r"[$1 / (\mu k_A a_0)$]"]
+    assert all(ax.get_legend() is None for ax in fig.axes)
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == [
+        "q = 3.813: solid-fluid transition",
+        "no value: not reached in the record, or undefined"]
     with pytest.raises(InputError, match="none of the columns"):
         tp.save_phase_diagrams(tmp_path / "x.png", table[["v0", "p0"]])
     with pytest.raises(InputError, match="empty"):

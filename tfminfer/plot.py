@@ -430,8 +430,39 @@ def _edges_index(n):
     return np.arange(n + 1) - 0.5
 
 
+#: What the columns of a sweep table are, in words, and their units (SPV simulation units:
+#: length sqrt(a0), time 1/(mu ka a0), stress ka a0): panel titles and axis labels.
+SWEEP_QUANTITIES = {
+    "p0": (r"preferred perimeter $p_0$", r"$\sqrt{a_0}$"),
+    "v0": (r"self-propulsion speed $v_0$", r"$\sqrt{a_0}\,\mu k_A a_0$"),
+    "dr": (r"rotational diffusion rate $D_r$", r"$\mu k_A a_0$"),
+    "a0": (r"preferred area $a_0$", "mean cell area"),
+    "q": (r"shape index $q = \langle P / \sqrt{A} \rangle$", "dimensionless"),
+    "d_eff": (r"effective diffusivity $D_\mathrm{eff} = D_s / D_0$", "dimensionless"),
+    "sigma_n_int": (r"interaction normal stress $\sigma_n^\mathrm{int}$",
+                    r"$k_A a_0$, > 0 contractile"),
+    "sigma_n_swim": (r"swim normal stress $\sigma_n^\mathrm{swim}$",
+                     r"$k_A a_0$, > 0 contractile"),
+    "sigma_n_total": (r"total normal stress $\sigma_n^\mathrm{int} + \sigma_n^\mathrm{swim}$",
+                      r"$k_A a_0$, > 0 contractile"),
+    "tau_m": (r"shear-stress correlation time $\tau_m$", r"$1 / (\mu k_A a_0)$"),
+    "eta_eff": (r"Green-Kubo viscosity $\eta_\mathrm{eff}$", r"$1 / \mu$"),
+}
+
+_HATCH = {"facecolor": "white", "edgecolor": "0.6", "hatch": "//", "linewidth": 0.0}
+_NO_VALUE = "no value: not reached in the record, or undefined"
+
+
+def _quantity_label(column):
+    """``column`` in words with its unit when it is a sweep quantity, else the name."""
+    if column not in SWEEP_QUANTITIES:
+        return column
+    words, unit = SWEEP_QUANTITIES[column]
+    return f"{words} [{unit}]"
+
+
 def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=False,
-                  contour_q=3.813, label=None, vmin=None, vmax=None):
+                  contour_q=3.813, label=None, vmin=None, vmax=None, legend=True):
     """Heat map of one column of a sweep table over a ``(x, y)`` grid, paper Fig. 1B style.
 
     Grid cells are drawn with equal size (one per distinct ``x`` and ``y`` value,
@@ -439,7 +470,9 @@ def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=
     Several rows at one grid point (seeds) are averaged. Cells whose value is NaN,
     or where a ``<value>_reached`` column is False for any row, are drawn white
     and hatched: the paper's "diverged" (not reached within the record) regions.
-    The ``q = contour_q`` line is drawn from the table's ``q`` column.
+    The ``q = contour_q`` line (the SPV's solid-fluid transition) is drawn
+    dashed from the table's ``q`` column. Axes and colour bar name the sweep
+    quantities in words with their units (:data:`SWEEP_QUANTITIES`).
 
     Parameters
     ----------
@@ -457,15 +490,28 @@ def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=
     contour_q : float or None
         Level of the shape-index contour; None for no contour.
     label : str, optional
-        Colour-bar label (default ``value``).
+        Colour-bar label (default: ``value`` in words with its unit).
     vmin, vmax : float, optional
         Colour limits.
+    legend : bool
+        Say in a legend what the hatching and the dashed line are (when drawn).
 
     Returns
     -------
     matplotlib.axes.Axes
     """
+    ax, handles = _phase_diagram(table, value, x=x, y=y, ax=ax, cmap=cmap, log=log,
+                                 contour_q=contour_q, label=label, vmin=vmin, vmax=vmax)
+    if legend and handles:
+        ax.legend(handles=handles, loc="best", fontsize="small", framealpha=0.9)
+    return ax
+
+
+def _phase_diagram(table, value, *, x, y, ax, cmap, log, contour_q, label, vmin, vmax):
+    """:func:`phase_diagram` without its legend, and the legend's handles."""
     from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     for col in (x, y, value):
         if col not in getattr(table, "columns", ()):
@@ -508,10 +554,12 @@ def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=
         norm = Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1)
     mesh = ax.pcolormesh(_edges_index(xs.size), _edges_index(ys.size), z, cmap=cmap, norm=norm,
                          shading="flat")
+    handles = []
     for j, i in zip(*np.nonzero(bad), strict=True):
-        ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, facecolor="white", edgecolor="0.6",
-                               hatch="//", linewidth=0.0))
-    ax.figure.colorbar(mesh, ax=ax, label=value if label is None else label)
+        ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, **_HATCH))
+    if bad.any():
+        handles.append(Patch(**{**_HATCH, "linewidth": 0.5}, label=_NO_VALUE))
+    ax.figure.colorbar(mesh, ax=ax, label=_quantity_label(value) if label is None else label)
     if contour_q is not None and "q" in table.columns and xs.size > 1 and ys.size > 1:
         qz = grid(table["q"])
         if np.isfinite(qz).all() and qz.min() < contour_q < qz.max():
@@ -519,13 +567,15 @@ def phase_diagram(table, value, *, x="p0", y="v0", ax=None, cmap="viridis", log=
                        colors="w", linewidths=2.5)
             ax.contour(np.arange(xs.size), np.arange(ys.size), qz, levels=[contour_q],
                        colors="k", linewidths=1.0, linestyles="--")
+            handles.append(Line2D([], [], color="k", linewidth=1.0, linestyle="--",
+                                  label=f"q = {contour_q:g}: solid-fluid transition"))
     ax.set_xticks(np.arange(xs.size), [f"{v:g}" for v in xs])
     ax.set_yticks(np.arange(ys.size), [f"{v:g}" for v in ys])
     ax.set_xlim(-0.5, xs.size - 0.5)
     ax.set_ylim(-0.5, ys.size - 0.5)
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
-    return ax
+    ax.set_xlabel(_quantity_label(x))
+    ax.set_ylabel(_quantity_label(y))
+    return ax, handles
 
 
 #: Heat maps :func:`save_phase_diagrams` draws by default: column, colour map, log scale,
@@ -539,7 +589,9 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
     """Write heat maps of a sweep table over (v0, p0) as one PNG, atomically.
 
     Each panel is :func:`phase_diagram` of one column (seeds averaged, not
-    reached or undefined points hatched, the q = 3.813 contour dashed); columns
+    reached or undefined points hatched, the q = 3.813 contour dashed), titled
+    with the quantity in words and its colour bar with its unit; one legend
+    under the panels says what the hatching and the dashed line are. Columns
     the table lacks are skipped. Stress maps are centred on zero (red
     contractile).
 
@@ -564,6 +616,14 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
         values of ``dr`` or ``a0`` (a map over (v0, p0) would average them as if
         they were seeds: draw each value's rows separately).
     """
+    fig = _phase_figure(table, maps)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _phase_figure(table, maps):
+    """The figure :func:`save_phase_diagrams` writes."""
     from matplotlib.figure import Figure
 
     if len(table) == 0:
@@ -581,17 +641,23 @@ def save_phase_diagrams(path, table, *, maps=SWEEP_MAPS, dpi=100):
     cols = min(3, len(chosen))
     rows = -(-len(chosen) // cols)
     fig = Figure(figsize=(5.2 * cols, 4.2 * rows), layout="constrained")
+    legend = {}
     for k, (col, cmap, log, centred) in enumerate(chosen):
         ax = fig.add_subplot(rows, cols, k + 1)
         values = np.asarray(table[col], dtype=float)
         finite = np.abs(values[np.isfinite(values)])
         span = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
-        phase_diagram(table, col, ax=ax, cmap=cmap, log=log,
-                      vmin=-span if centred else None, vmax=span if centred else None)
-        ax.set_title(col)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    return atomic_write_bytes(path, buf.getvalue())
+        words, unit = SWEEP_QUANTITIES.get(col, (col, None))
+        _, handles = _phase_diagram(
+            table, col, x="p0", y="v0", ax=ax, cmap=cmap, log=log, contour_q=3.813,
+            label=col if unit is None else f"[{unit}]", vmin=-span if centred else None,
+            vmax=span if centred else None)
+        legend.update({h.get_label(): h for h in handles})
+        ax.set_title(words)
+    if legend:
+        fig.legend(handles=list(legend.values()), loc="outside lower center",
+                   ncols=len(legend), frameon=False)
+    return fig
 
 
 def correlation_curves(curves, *, ax=None, normalise=True, logx=False):
