@@ -82,6 +82,8 @@ def test_cell_count_beyond_memory_is_refused_with_what_it_needs(monkeypatch, cap
 
 def test_an_impossible_tissue_is_refused_before_allocating():
     # 10^12 cells need 1.8 PiB: no machine has it, and nothing of that size is allocated.
+    if spv.available_memory() is None:
+        pytest.skip("this system does not say how much memory it has")
     tracemalloc.start()
     try:
         with pytest.raises(InputError, match="would need about"):
