@@ -10,6 +10,14 @@ from tfminfer import spv
 from tfminfer.cli import main
 
 
+def test_simulate_refuses_a_tissue_that_cannot_fit_by_its_flag(tmp_path, capsys):
+    for n, said in (("-5", "got -5"), ("100000000000", "would need about")):
+        assert main(["simulate", "--cells", n, "--out", str(tmp_path / "r"), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert said in err and "--cells" in err
+    assert not (tmp_path / "r").exists()
+
+
 def test_simulate_and_resume(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["simulate", "--cells", "30", "--p0", "3.9", "--v0", "0.2", "--steps", "60",
@@ -18,6 +26,7 @@ def test_simulate_and_resume(tmp_path, capsys):
     assert "step 60" in capsys.readouterr().out
     meta = json.loads((out / "run.json").read_text())
     assert meta["params"]["p0"] == 3.9 and meta["n_steps"] == 60
+    assert meta["init_seed"] == 3  # the user's seed, beside the derived noise key
     traj = spv.read_trajectory(out)
     np.testing.assert_array_equal(traj.steps, [0, 20, 40, 60])
     assert main(["simulate", "--resume", "--out", str(out), "--quiet"]) == 0

@@ -192,6 +192,11 @@ def test_prior_pinned_cells_have_posterior_errors_and_are_flagged(monkeypatch):
     assert np.all(whole.pressure_stderr > 0) and np.all(whole.cell_tension_stderr > 0)
     flagged = whole.prior_dominated
     assert 0 < flagged.sum() < net.n_cells
+    # Without a prior nothing is decided by one (what the data leave open is the
+    # minimum-norm part, said by the rank warning); it was all the rank-deficient cells.
+    with pytest.warns(inf.InferenceWarning, match="rank"):
+        plain = inf.infer(net, field, regularization=None)
+    assert not plain.prior_dominated.any()
     res = whole.resolution
     assert np.all((res >= 0) & (res <= 1))
     # The effective number of unknowns the data fix is less than the unknowns.

@@ -37,10 +37,12 @@ def _simulate(args) -> int:
     else:
         params = spv.Params(p0=args.p0, v0=args.v0, dr=args.dr, dt=args.dt, a0=args.a0,
                             ka=args.ka, kp=args.kp, mu=args.mu)
-        state = spv.init(args.n_cells, params, rng=spv.check_seed(args.seed, "--seed"))
+        seed = spv.check_seed(args.seed, "--seed")
+        state = spv.init(spv.check_n_cells(args.n_cells, "--cells"), params, rng=seed)
         steps = args.new_run_steps if args.steps is None else args.steps
         state = spv.simulate(state, params, steps, out=args.out, save_every=args.save_every,
-                             progress=not args.quiet, overwrite=args.overwrite)
+                             progress=not args.quiet, overwrite=args.overwrite,
+                             init_seed=seed)
         done = "done"
     print(f"step {state.step} ({done}): shape index q = {spv.shape_index(state):.4f}; "
           f"trajectory in {args.out}")

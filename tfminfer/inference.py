@@ -658,9 +658,13 @@ class Inference:
         """Cells whose pressure or cortical tension comes mostly from the prior, ``(C,)``.
 
         Resolution below 1/2: the data say less about the value than the
-        regularisation does (in the edge model, the pressure's resolution).
+        regularisation does (in the edge model, the pressure's resolution). None
+        without regularisation: a value the data do not determine is undetermined
+        (NaN), not decided by a prior.
         """
         c = self.network.n_cells
+        if not self.regularization:
+            return np.zeros(c, dtype=bool)
         low = self.resolution[:c] < 0.5
         if self.cell_tension is not None:
             low = low | (self.resolution[c:2 * c] < 0.5)
