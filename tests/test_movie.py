@@ -231,3 +231,33 @@ def test_local_workers_end_when_their_parent_is_killed(tmp_path):
     gone, alive = psutil.wait_procs([psutil.Process(p) for p in children if psutil.pid_exists(p)],
                                     timeout=10)
     assert not alive, f"workers {[p.pid for p in alive]} outlived their parent"
+
+
+def test_several_positions_run_as_one_job_with_a_table_across_them(inputs, tmp_path, capsys):
+    src, px = inputs
+    import shutil
+
+    for name, frames in (("pos1", 3), ("pos2", 3)):
+        folder = tmp_path / "dish" / name
+        folder.mkdir(parents=True)
+        shutil.copy(src / "labels.tif", folder / "labels.tif")
+        for k in range(frames):
+            shutil.copy(src / f"t{k}.csv", folder / f"t_{k:03d}.csv")
+    dish = tmp_path / "dish"
+    options = ["--pixel-size", repr(px), "--psf", "0", "--no-figures", "--no-continuum",
+               "--quiet", "--workers", "1", "--out", str(tmp_path / "out")]
+    args = ["infer", "--positions", str(dish / "pos1"), str(dish / "pos2"),
+            "--labels", "{position}/labels.tif", "--traction", "{position}/t_*.csv", *options]
+    assert main(args) == 0, capsys.readouterr().err
+    table = pd.read_csv(tmp_path / "out" / "positions.csv")
+    assert list(table["position"]) == ["pos1", "pos2"] and list(table["frames"]) == [3, 3]
+    one = pd.read_csv(tmp_path / "out" / "pos1" / "tissue.csv")
+    sigma = [c for c in one.columns if c.startswith("sigma_n")][0]
+    assert table["sigma_n_mean_nN_per_um"][0] == pytest.approx(one[sigma].mean(), rel=1e-12)
+    # The same job again finds both positions done and does not run them again.
+    stamp = (tmp_path / "out" / "pos2" / "cells.csv").stat().st_mtime_ns
+    assert main(args) == 0
+    assert (tmp_path / "out" / "pos2" / "cells.csv").stat().st_mtime_ns == stamp
+    assert main(["infer", "--positions", str(dish / "pos1"), "--labels",
+                 str(src / "labels.tif"), "--traction", str(src / "t0.csv"), *options]) == 2
+    assert "{position}" in capsys.readouterr().err

@@ -103,13 +103,60 @@ def _pipeline(args) -> int:
         trust_pickle=args.trust_pickle, fttc=fttc,
         displacement_units=args.displacement_units, continuum=not args.no_continuum,
         figures=not args.no_figures)
+    common = {"options": options, "workers": args.workers, "scheduler": args.scheduler,
+              "restart": args.restart, "skip_missing": args.skip_missing_frames,
+              "progress": not args.quiet}
+    if args.positions:
+        table = pipeline.run_positions(_positions(args), out=args.out, **common)
+        print(table.to_string(index=False))
+        print(f"{len(table)} position(s); table in {args.out}/{pipeline.POSITIONS_TABLE}")
+        return 0
     report = pipeline.run(
         images=getattr(args, "images", None), labels=getattr(args, "labels", None),
         traction=_one_or_list(args.traction), displacements=_one_or_list(args.displacements),
-        out=args.out, options=options, workers=args.workers, scheduler=args.scheduler,
-        restart=args.restart, skip_missing=args.skip_missing_frames, progress=not args.quiet)
+        out=args.out, **common)
     print(report.summary())
     return 0
+
+
+_PLACE = "{position}"
+
+
+def _positions(args):
+    """Each --positions folder's inputs: the input flags with {position} replaced by it,
+    traction and displacement patterns expanded (sorted) when they name no file."""
+    import glob
+    from pathlib import Path
+
+    flags = {"images": getattr(args, "images", None), "labels": getattr(args, "labels", None),
+             "traction": args.traction, "displacements": args.displacements}
+    given = [v for v in flags.values() if v is not None]
+    if not any(_PLACE in x for v in given for x in ([v] if isinstance(v, str) else v)):
+        raise InputError(f"--positions: put {_PLACE} in the input paths, e.g. --labels "
+                         f"'{_PLACE}/labels.tif' --traction '{_PLACE}/t_*.csv'")
+    positions = {}
+    for folder in args.positions:
+        name = Path(folder).name or str(folder)
+        if name in positions:
+            raise InputError(f"--positions: two positions are named {name!r}; give folders "
+                             "with different names")
+        inputs = {}
+        for key, value in flags.items():
+            if value is None:
+                continue
+            if isinstance(value, str):
+                inputs[key] = value.replace(_PLACE, str(folder))
+                continue
+            paths = []
+            for pattern in (v.replace(_PLACE, str(folder)) for v in value):
+                found = [pattern] if Path(pattern).exists() else sorted(glob.glob(pattern))
+                if not found:
+                    raise InputError(f"--positions {folder}: no file matches {pattern!r} "
+                                     f"(--{key})")
+                paths.extend(found)
+            inputs[key] = paths[0] if len(paths) == 1 else paths
+        positions[name] = inputs
+    return positions
 
 
 def _one_or_list(paths):
@@ -233,6 +280,8 @@ def _calibration(args):
     from tfminfer.io.images import resolve_calibration
 
     path = getattr(args, "images", None) or args.labels
+    if args.positions:  # every position takes the first one's calibration
+        path = path.replace(_PLACE, str(args.positions[0]))
     if args.pixel_size is not None and args.frame_interval is not None:
         return args.pixel_size, args.frame_interval
     cal = pipeline.file_calibration(path)
@@ -335,6 +384,10 @@ def _inference_options(p):
                    help="analyse the frames that have a traction file when numbered files "
                         "leave gaps (the gaps are recorded in metadata.json)")
     _worker_options(p, what="frames")
+    p.add_argument("--positions", nargs="+", default=None, metavar="FOLDER",
+                   help="several experiments (positions) as one job: {position} in the input "
+                        "paths stands for each folder; results in --out/NAME per position and "
+                        "a table across them, positions.csv")
     p.add_argument("--restart", action="store_true",
                    help="discard the finished frames of an interrupted run of --out instead of "
                         "resuming it")

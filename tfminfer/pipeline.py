@@ -50,6 +50,7 @@ from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_n
 from tfminfer.frames import LabelFrames, SegmentedFrames, TractionFrames, coarsen
 from tfminfer.fttc import FttcOptions
 from tfminfer.io import (
+    file_sha256,
     write_csv,
     write_label_tiff,
     write_map_tiff,
@@ -90,6 +91,7 @@ __all__ = [
     "compute_tractions",
     "file_calibration",
     "load_experiment",
+    "run_positions",
     "run",
     "write_results",
 ]
@@ -481,7 +483,8 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
     else:
         stack = LabelFrames(labels, kind=options.label_kind, trust=options.trust_pickle)
         area = stack.area
-    inputs = [Path(images or labels)]
+    # A folder or glob of frames is recorded as its files.
+    inputs = list(raw.files) if images is not None else [Path(labels)]
     if traction is not None and displacements is not None:
         raise InputError("give traction files or displacement files, not both")
     if displacements is not None and options.fttc is None:
@@ -1199,3 +1202,87 @@ def compute_tractions(displacements, out, *, fttc: FttcOptions, units=None, pixe
             "skipped_frames": list(frames.missing)}, units=PHYSICAL.metadata(), inputs=paths,
             extra={"format": TRACTIONS_FORMAT, "frames": summary})
     return written
+
+
+#: The table across the positions of a multi-position job, in its output folder.
+POSITIONS_TABLE = "positions.csv"
+
+
+def run_positions(positions, *, out, options: Options, workers=1, scheduler=None,
+                  restart=False, skip_missing=False, progress=False) -> pd.DataFrame:
+    """Run several experiments (positions of a dish) as one job: one output folder each
+    and a table across them.
+
+    Parameters
+    ----------
+    positions : dict of str -> dict
+        For each position's name, its inputs as :func:`run` takes them (``images`` or
+        ``labels``, ``traction`` or ``displacements``).
+    out : path
+        A folder holding one results folder per position (``out / name``) and
+        ``positions.csv``: per position, its frames, the mean cell count, the tissue's
+        mean normal stress over the frames with its standard deviation, and its folder.
+    options : Options
+        The same for every position.
+    workers, scheduler, restart, skip_missing, progress
+        As in :func:`run`, for each position in turn. A position whose results are
+        already in ``out`` with the same options and the same inputs (by hash) is not
+        run again, so a killed job resumes; ``restart`` runs every position again.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The table written to ``positions.csv``.
+    """
+    if not isinstance(positions, dict) or not positions:
+        raise InputError("positions: expected a dict of position name -> its inputs, e.g. "
+                         "{'pos1': {'labels': ..., 'traction': ...}}")
+    out = Path(out)
+    rows = []
+    for name, inputs in positions.items():
+        if not isinstance(inputs, dict):
+            raise InputError(f"positions[{name!r}]: expected a dict of inputs (images or "
+                             f"labels, traction or displacements); got {inputs!r}")
+        folder = out / str(name)
+        if restart or not _finished(folder, options, inputs):
+            run(out=folder, options=options, workers=workers, scheduler=scheduler,
+                restart=restart, skip_missing=skip_missing, progress=progress, **inputs)
+        meta = json.loads((folder / "metadata.json").read_text())
+        frames = meta["frames"]
+        sigma = np.array([f["sigma_n"] for f in frames], dtype=float)
+        rows.append({"position": str(name), "frames": len(frames),
+                     "mean_cells": float(np.mean([f["n_cells"] for f in frames])),
+                     f"sigma_n_mean_{_unit_suffix(frames)}": float(np.mean(sigma)),
+                     f"sigma_n_std_{_unit_suffix(frames)}": float(np.std(sigma)),
+                     "results": str(folder)})
+    table = pd.DataFrame(rows)
+    write_csv(out / POSITIONS_TABLE, table)
+    return table
+
+
+def _unit_suffix(frames):
+    return "nN_per_um" if frames[0]["stress_unit"] == PHYSICAL.label("stress") else "sim"
+
+
+def _finished(folder, options, inputs):
+    """The results of ``inputs`` with ``options`` are already in ``folder``."""
+    try:
+        meta = json.loads((folder / "metadata.json").read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(meta, dict) or meta.get("format") != RESULTS_FORMAT:
+        return False
+    given = options.parameters()
+    recorded = meta.get("parameters", {})
+    if any(recorded.get(k) != json.loads(json.dumps(v)) for k, v in given.items()):
+        return False
+    paths = []
+    for key in ("images", "labels", "traction", "displacements"):
+        value = inputs.get(key)
+        if value is not None:
+            paths.extend([value] if isinstance(value, (str, Path)) else value)
+    hashes = meta.get("inputs", {})
+    if images := inputs.get("images"):
+        paths = [p for p in paths if p != images] + list(open_stack(images, what="images").files)
+    return all(str(Path(p)) in hashes and hashes[str(Path(p))] == file_sha256(p)
+               for p in paths)
