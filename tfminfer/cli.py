@@ -338,7 +338,7 @@ def _inference_options(p):
                    help="time between frames [s] (default: the image file's, if it states one)")
     p.add_argument("--outside", choices=list(pipeline.OUTSIDE), default=default("outside"),
                    help="what lies outside the cells (auto: label 0 = medium, image border = "
-                        "unknown)")
+                        "unknown) (default %(default)s)")
     p.add_argument("--medium-reach", type=float, default=default("medium_reach"),
                    help="medium tractions within this distance [µm] of the tissue count for "
                         "the nearest tissue element (default: 5 traction elements)")
@@ -521,7 +521,7 @@ def _simulate_options(p):
     p.add_argument("--save-every", type=int, default=100,
                    help="steps between saved frames; the last step is saved too "
                         "(default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
     p.add_argument("--out", required=True, help="trajectory folder")
     p.add_argument("--resume", action="store_true",
                    help="continue the trajectory in --out (options other than --steps are "
