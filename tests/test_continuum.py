@@ -68,15 +68,17 @@ def max_error(stress_map, field):
                zip((stress_map.sxx, stress_map.syy, stress_map.sxy), exact, strict=True)) / scale
 
 
-def test_an_analytic_free_stress_field_is_recovered_to_second_order():
+@pytest.mark.parametrize("prior", cm.PRIORS)
+def test_an_analytic_free_stress_field_is_recovered_to_second_order(prior):
     errors = []
     for n in (16, 32):
         field = analytic_field(n, n + 4, SIDE / n)
-        m = cm.bism(field, boundary="free", weight=1e-6, posterior_std=False)
+        m = cm.bism(field, boundary="free", weight=1e-6, posterior_std=False, prior=prior)
         errors.append(max_error(m, field))
-    # Measured 2.0 % and 0.52 % of the peak stress everywhere, boundary included (the
-    # trapezoid-weighted prior keeps the edge nodes consistent): 1 % at 32 elements, and
-    # second order (ratio ~4) so that a first-order slip (ratio ~2) fails.
+    # Measured 2.0 % and 0.52 % (ridge), 1.9 % and 0.49 % (smooth) of the peak stress
+    # everywhere, boundary included (the trapezoid-weighted priors keep the edge nodes
+    # consistent): 1 % at 32 elements, and second order (ratio ~4) so that a first-order
+    # slip (ratio ~2) fails.
     assert errors[1] < 0.01
     assert errors[0] / errors[1] > 3.5
     assert m.unit == "nN/µm"
@@ -85,8 +87,8 @@ def test_an_analytic_free_stress_field_is_recovered_to_second_order():
 def test_units_and_the_unknown_boundary():
     pa = analytic_field(24, 24, SIDE / 24)
     sim = analytic_field(24, 24, SIDE / 24, unit="sim")
-    a = cm.bism(pa, weight=1e-6, posterior_std=False)
-    b = cm.bism(sim, weight=1e-6, posterior_std=False)
+    a = cm.bism(pa, weight=1e-6, posterior_std=False, prior="ridge")
+    b = cm.bism(sim, weight=1e-6, posterior_std=False, prior="ridge")
     # Pa -> nN/um^2 is 1e-3 and the analytic field was scaled by 1e3: the same numbers.
     np.testing.assert_allclose(a.sxx, b.sxx, rtol=1e-9, atol=1e-12)
     assert b.unit == "sim"
@@ -95,14 +97,15 @@ def test_units_and_the_unknown_boundary():
     # unknowns (a uniform stress, an Airy field with values on the edge). The boundary
     # condition is information: without it the analytic field is missed by ~40 % (measured
     # 41 % of the peak); with it, by 0.5 %.
-    u = cm.bism(pa, boundary="unknown", weight=1e-6, posterior_std=False)
+    u = cm.bism(pa, boundary="unknown", weight=1e-6, posterior_std=False, prior="ridge")
     rms = np.sqrt(np.mean(pa.tx**2 + pa.ty**2))
     assert u.metadata["mean_residual"] < 1e-3 * rms
     assert max_error(u, pa) > 0.2
     assert u.metadata["n_unknowns"] > a.metadata["n_unknowns"]
 
 
-def test_the_free_map_mean_is_minus_the_first_moment_over_the_area():
+@pytest.mark.parametrize("prior", cm.PRIORS)
+def test_the_free_map_mean_is_minus_the_first_moment_over_the_area(prior):
     rng = np.random.default_rng(3)
     ny, nx, h = 12, 15, 0.8
     yy, xx = np.mgrid[0:ny, 0:nx]
@@ -112,7 +115,7 @@ def test_the_free_map_mean_is_minus_the_first_moment_over_the_area():
     field = TractionField.from_grid(tx, ty, element_size=h, length_unit="um",
                                     traction_unit="Pa")
     for weight in (1e-4, 0.3):
-        m = cm.bism(field, weight=weight, posterior_std=False)
+        m = cm.bism(field, weight=weight, posterior_std=False, prior=prior)
         fitted = TractionField.from_grid(m.fitted_tx, m.fitted_ty, element_size=h,
                                          length_unit="um", traction_unit="Pa")
         area = ny * nx * h * h
@@ -124,20 +127,64 @@ def test_the_free_map_mean_is_minus_the_first_moment_over_the_area():
     # With a small weight the fit is close to the data's own first moment: what it cannot
     # fit is the noise's net force and torque, which no free stress carries (measured
     # 1.0e-3 of the largest component).
-    m = cm.bism(field, weight=1e-6, posterior_std=False)
+    m = cm.bism(field, weight=1e-6, posterior_std=False, prior=prior)
     moment = field.first_moment()
     want = -0.5 * (moment + moment.T) / area
     assert np.abs(m.mean() - want).max() < 2e-3 * np.abs(want).max()
 
 
-def dense_std(field, boundary, weight):
+def pressure_field(n, side):
+    """Tractions ``∇p`` of an isotropic stress ``σ = p I`` on n x n elements (sim units).
+
+    ``p = cos(2πx/L) cos(2πy/L) + sin(2πx/L) / 2``; element means of ``div σ`` from the
+    face integrals of ``p`` (6-point Gauss-Legendre). Returns the field and ``p`` at the
+    element centres.
+    """
+    h = side / n
+
+    def p(x, y):
+        k = 2 * np.pi / side
+        return np.cos(k * x) * np.cos(k * y) + 0.5 * np.sin(k * x)
+
+    g, w = np.polynomial.legendre.leggauss(6)
+    edges = np.arange(n + 1) * h
+    along = edges[:-1, None] + h * (g[None] + 1) / 2
+    vertical = np.sum(p(edges[None, :, None], along[:, None, :]) * w, -1) * h / 2
+    horizontal = np.sum(p(along[None, :, :], edges[:, None, None]) * w, -1) * h / 2
+    field = TractionField.from_grid(np.diff(vertical, axis=1) / h**2,
+                                    np.diff(horizontal, axis=0) / h**2, element_size=h,
+                                    length_unit="sim", traction_unit="sim")
+    x, y = np.meshgrid(field.x, field.y)
+    return field, p(x, y)
+
+
+@pytest.mark.parametrize("prior", cm.PRIORS)
+def test_a_large_deviatoric_weight_recovers_an_isotropic_stress(prior):
+    field, p = pressure_field(32, 10.0)
+    exact = p - p.mean()
+    slopes = {}
+    for deviatoric in (1.0, 1e4):
+        m = cm.bism(field, boundary="unknown", weight=1e-6, posterior_std=False, prior=prior,
+                    deviatoric=deviatoric)
+        sn = m.sn - m.sn.mean()  # a uniform stress exerts no traction
+        slopes[deviatoric] = np.sum(sn * exact) / np.sum(exact**2)
+        error = np.abs(sn - exact).max() / np.abs(exact).max()
+    # A pressure field is half a divergence-free (Airy) field: the Frobenius prior keeps
+    # about half of σn (measured slope 0.36 ridge, 0.48 smooth); a prior that expects an
+    # isotropic stress returns it (measured 0.62-0.67 % of the peak, shear < 3e-4 of it).
+    assert slopes[1.0] < 0.55
+    assert error < 0.01 and slopes[1e4] == pytest.approx(1.0, abs=0.01)
+    assert np.abs(m.sxy).max() < 1e-3 * np.abs(exact).max()
+
+
+def dense_std(field, boundary, weight, deviatoric=1.0):
     """Posterior standard deviations of the centre values from dense matrices."""
     shape = field.shape
     free = cm._free_unknowns(shape, boundary, None)
-    prior = cm._FROBENIUS[:, None] * cm._node_areas(shape).ravel()[None]
+    prior = np.kron(cm.component_weights(deviatoric), np.diag(cm._node_areas(shape).ravel()))
     a = cm.divergence_operator(shape).toarray()[:, free]
     d = 1e-3 * field.element_size * np.concatenate([field.tx.ravel(), field.ty.ravel()])
-    precision_prior = np.diag(prior.ravel()[free])
+    precision_prior = prior[free][:, free]
     # Noise variance at its maximum-likelihood value, as bism does.
     cov_d = a @ np.linalg.solve(precision_prior, a.T) + weight * np.eye(a.shape[0])
     v = weight * d @ np.linalg.solve(cov_d, d) / d.size
@@ -151,14 +198,15 @@ def dense_std(field, boundary, weight):
 
 
 @pytest.mark.parametrize("boundary", ["free", "unknown"])
-@pytest.mark.parametrize("weight", [1e-3, 0.1])
-def test_probed_standard_deviations_match_the_dense_posterior(boundary, weight):
+@pytest.mark.parametrize(("weight", "deviatoric"), [(1e-3, 1.0), (0.1, 1.0)])
+def test_probed_standard_deviations_match_the_dense_posterior(boundary, weight, deviatoric):
     rng = np.random.default_rng(0)
     shape = (14, 17)
     field = TractionField.from_grid(rng.normal(size=shape), rng.normal(size=shape),
                                     element_size=0.7, length_unit="um", traction_unit="Pa")
-    exact = dense_std(field, boundary, weight)
-    m = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=8)
+    exact = dense_std(field, boundary, weight, deviatoric)
+    m = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=8, prior="ridge",
+                deviatoric=deviatoric)
     # Probing misses the covariances between elements of one colour, 8 elements apart:
     # measured at most 5.3 % of the largest std and 3.2 % median per element (free, w = 1e-3).
     for got, want in zip((m.sxx_std, m.syy_std, m.sxy_std), exact, strict=True):
@@ -167,8 +215,83 @@ def test_probed_standard_deviations_match_the_dense_posterior(boundary, weight):
     # sn = (sxx + syy)/2 takes the probed covariance of the two: between their bounds.
     assert np.all(m.sn_std <= 0.5 * (m.sxx_std + m.syy_std) + 1e-15)
     # Coarser probing is visibly worse, so the check above can fail.
-    coarse = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=2)
+    coarse = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=2, prior="ridge",
+                     deviatoric=deviatoric)
     assert np.abs(coarse.sxx_std - exact[0]).max() > 0.1 * exact[0].max()
+
+
+def dense_smooth(field, boundary, weight):
+    """Posterior mean, noise variance and centre-value std of the smooth prior, dense."""
+    shape = field.shape
+    free = cm._free_unknowns(shape, boundary, None)
+    a = cm.divergence_operator(shape).toarray()[:, free]
+    d = 1e-3 * field.element_size * np.concatenate([field.tx.ravel(), field.ty.ravel()])
+    k = a.T @ a + weight * cm.smooth_precision(shape, free).toarray()
+    s = np.linalg.solve(k, a.T @ d)
+    v = d @ (d - a @ s) / d.size
+    cov = v * np.linalg.inv(k)
+    centre = cm.centre_operator(shape).toarray()
+    n = centre.shape[1]
+    select = np.zeros((3 * n, free.sum()))
+    select[np.flatnonzero(free), np.arange(free.sum())] = 1.0
+    q = [centre @ select[c * n:(c + 1) * n] for c in range(3)]
+    return [np.sqrt(np.diag(qc @ cov @ qc.T)).reshape(shape) for qc in q]
+
+
+@pytest.mark.parametrize("boundary", ["free", "unknown"])
+@pytest.mark.parametrize("weight", [1e-3, 0.1])
+def test_probed_smooth_prior_standard_deviations_match_the_dense_posterior(boundary, weight):
+    rng = np.random.default_rng(0)
+    shape = (14, 17)
+    field = TractionField.from_grid(rng.normal(size=shape), rng.normal(size=shape),
+                                    element_size=0.7, length_unit="um", traction_unit="Pa")
+    exact = dense_smooth(field, boundary, weight)
+    m = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=8, prior="smooth")
+    # The smoothest 27 modes are exact, the rest probed: measured at most 8.6 % of the
+    # largest std and 4.1 % median (free), 2.5 % and 0.6 % (unknown). Without the
+    # low-rank part the unknown boundary was 110 % off.
+    for got, want in zip((m.sxx_std, m.syy_std, m.sxy_std), exact, strict=True):
+        assert np.abs(got - want).max() < 0.10 * want.max()
+        assert np.median(np.abs(got - want) / want) < 0.05
+    coarse = cm.bism(field, boundary=boundary, weight=weight, probe_spacing=2, prior="smooth")
+    # Measured 1.5-14 times the error at spacing 8: the check above can fail.
+    assert (np.abs(coarse.sxx_std - exact[0]).max()
+            > 1.5 * np.abs(m.sxx_std - exact[0]).max())
+
+
+def test_smooth_prior_precision_integrates_the_squared_gradient():
+    # A linear nodal field x + 2y on 5 x 7 elements of side 1: ∫ |∇σ|² dA = 5 * 7 * 5
+    # exactly by the trapezoid rule, and the amplitude term is ε Σ a_k σ_k² (ε = 1/7²).
+    shape = (5, 7)
+    y, x = np.mgrid[0:6, 0:8].astype(float)
+    field = (x + 2 * y).ravel()
+    g = cm.gradient_operator(shape)
+    assert np.sum((g @ field) ** 2) == pytest.approx(5 * 7 * 5, rel=1e-12)
+    free = np.ones(3 * field.size, dtype=bool)
+    p = cm.smooth_precision(shape, free)
+    stacked = np.concatenate([field, np.zeros(field.size), field])
+    amplitude = np.sum(cm._node_areas(shape).ravel() * field**2) / 49
+    # Frobenius weights 1 (xx) and 2 (xy).
+    assert stacked @ (p @ stacked) == pytest.approx(3 * (175 + amplitude), rel=1e-12)
+
+
+def test_smooth_prior_evidence_is_the_gaussian_marginal_likelihood():
+    rng = np.random.default_rng(6)
+    shape = (5, 6)
+    field = TractionField.from_grid(rng.normal(size=shape), rng.normal(size=shape),
+                                    element_size=1.0, length_unit="sim", traction_unit="sim")
+    m = cm.bism(field, boundary="unknown", weight="evidence", posterior_std=False,
+                prior="smooth")
+    w = m.metadata["weight"]
+    free = cm._free_unknowns(shape, "unknown", None)
+    a = cm.divergence_operator(shape).toarray()[:, free]
+    d = np.concatenate([field.tx.ravel(), field.ty.ravel()])
+    # d = D σ + e, σ ~ N(0, (v / w) P⁻¹), e ~ N(0, v I), v at its maximum-likelihood value.
+    cov = w * np.eye(d.size) + a @ np.linalg.solve(cm.smooth_precision(shape, free).toarray(),
+                                                   a.T)
+    v = w * d @ np.linalg.solve(cov, d) / d.size
+    want = stats.multivariate_normal(mean=np.zeros(d.size), cov=v / w * cov).logpdf(d)
+    assert m.metadata["log_evidence"] == pytest.approx(want, rel=1e-9)
 
 
 def test_log_evidence_is_the_gaussian_marginal_likelihood():
@@ -182,23 +305,38 @@ def test_log_evidence_is_the_gaussian_marginal_likelihood():
     assert cm.log_evidence(a, d, weight) == pytest.approx(want, rel=1e-10)
 
 
-def test_evidence_rule_picks_the_maximum_of_the_scan():
+@pytest.mark.parametrize("prior", cm.PRIORS)
+def test_evidence_rule_picks_the_maximum_of_the_scan(prior):
     field = analytic_field(10, 12, 1.0)
     rng = np.random.default_rng(4)
     noisy = TractionField.from_grid(field.tx + rng.normal(scale=50.0, size=field.shape),
                                     field.ty + rng.normal(scale=50.0, size=field.shape),
                                     element_size=1.0, length_unit="um", traction_unit="Pa")
-    m = cm.bism(noisy, weight="evidence", posterior_std=False)
-    assert m.metadata["weight_rule"] == "evidence"
+    m = cm.bism(noisy, weight="evidence", posterior_std=False, prior=prior)
+    assert m.metadata["weight_rule"] == "evidence" and m.metadata["prior"] == prior
     best = m.metadata["log_evidence"]
-    for other in (m.metadata["weight"] * 3, m.metadata["weight"] / 3):
-        o = cm.bism(noisy, weight=other, posterior_std=False)
-        assert o.metadata["log_evidence"] is None
+    problem = (cm._Ridge if prior == "ridge" else cm._Smooth)(
+        *_problem_arguments(noisy))
     lo, hi = cm.WEIGHT_RANGE
+    # A third of a decade either way inside the search range is less likely (the ridge
+    # prior's maximum is at the top of the range here: only the lower side is checked).
+    others = [w for w in (m.metadata["weight"] * 3, m.metadata["weight"] / 3) if lo <= w <= hi]
+    assert others
+    for other in others:
+        fit = problem.fit(other)
+        assert cm._profile_log_evidence(fit.quad, fit.logdet, fit.residual.size) < best
     assert lo <= m.metadata["weight"] <= hi
     assert np.isfinite(best)
-    lc = cm.bism(noisy, weight="lcurve", posterior_std=False)
+    lc = cm.bism(noisy, weight="lcurve", posterior_std=False, prior=prior)
     assert lc.metadata["weight_rule"] == "lcurve" and lo <= lc.metadata["weight"] <= hi
+
+
+def _problem_arguments(field):
+    rows = np.concatenate([field.mask.ravel(), field.mask.ravel()])
+    free = cm._free_unknowns(field.shape, "free", None)
+    data = 1e-3 * field.element_size * np.concatenate([field.tx.ravel(), field.ty.ravel()])
+    return (cm.divergence_operator(field.shape)[rows][:, free], free, field.shape, rows, data,
+            1.0)
 
 
 def test_a_tissue_mask_sets_the_outside_to_nan_and_carries_no_stress_there():
@@ -263,6 +401,10 @@ def test_zero_tractions_give_zero_stress_and_bad_input_is_refused():
         cm.bism(field, weight=-1.0)
     with pytest.raises(InputError, match="tissue"):
         cm.bism(field, tissue=np.ones((5, 6), dtype=bool))
+    with pytest.raises(InputError, match="prior"):
+        cm.bism(field, prior="laplacian")
+    with pytest.raises(InputError, match="deviatoric"):
+        cm.bism(field, deviatoric=0.0)
     with pytest.raises(InputError, match="probe_spacing"):
         cm.bism(field, probe_spacing=1)
     masked = TractionField.from_grid(np.full((6, 6), np.nan), np.zeros((6, 6)),

@@ -82,12 +82,12 @@ from tfminfer.grid import Grid
 from tfminfer.traction import TractionField
 from tfminfer.units import units_of
 
-__all__ = ["CellStress", "StressMap", "bism", "cell_averages", "log_evidence"]
+__all__ = ["PRIORS", "CellStress", "StressMap", "bism", "cell_averages", "gradient_operator",
+           "log_evidence", "smooth_precision"]
 
 _NN_PER_PA_UM2 = 1e-3  # 1 Pa = 1e-3 nN/um^2: tractions to stress per length
 #: Bounds of the weight search (dimensionless; the data operator has norm ~1).
 WEIGHT_RANGE = (1e-7, 1e2)
-_FROBENIUS = np.array([1.0, 1.0, 2.0])  # prior weight of sxx, syy, sxy nodes
 _XX, _YY, _XY = 0, 1, 2
 
 
@@ -280,25 +280,123 @@ def _free_unknowns(shape, boundary, tissue):
 
 
 # --------------------------------------------------------------------------------------
-# The inversion
+# The priors
 # --------------------------------------------------------------------------------------
 
 
-@dataclass
-class _Problem:
-    a: sp.csc_matrix        # data rows x free unknowns, prior-scaled columns
-    scale: np.ndarray       # column scale (1/sqrt(prior weight)) of the free unknowns
-    free: np.ndarray        # (3 N,) bool
+def gradient_operator(shape) -> sp.csr_matrix:
+    """First differences between neighbouring nodes, trapezoid-weighted, ``(edges, N)``.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        ``(ny, nx)`` elements; the nodes are ``(ny + 1, nx + 1)``.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix
+        One row per pair of neighbouring nodes (the x pairs, then the y pairs), scaled by
+        the square root of its trapezoid weight (½ for pairs along the edge of the field
+        of view, 1 inside), so that ``|G σ|²`` of one nodal component is the trapezoid
+        rule for ``∫ |∇σ|² dA`` (grid units, dimensionless).
+    """
+    ny, nx = shape
+    node = np.arange((ny + 1) * (nx + 1)).reshape(ny + 1, nx + 1)
+    wx = np.ones((ny + 1, nx))
+    wx[[0, -1]] = 0.5
+    wy = np.ones((ny, nx + 1))
+    wy[:, [0, -1]] = 0.5
+    lo = np.concatenate([node[:, :-1].ravel(), node[:-1, :].ravel()])
+    hi = np.concatenate([node[:, 1:].ravel(), node[1:, :].ravel()])
+    root = np.sqrt(np.concatenate([wx.ravel(), wy.ravel()]))
+    rows = np.tile(np.arange(lo.size), 2)
+    return sp.csr_matrix((np.concatenate([root, -root]), (rows, np.concatenate([hi, lo]))),
+                         shape=(lo.size, node.size))
+
+
+def component_weights(deviatoric=1.0) -> np.ndarray:
+    """The prior's quadratic form on one node's ``(σxx, σyy, σxy)``, ``(3, 3)``.
+
+    ``σᵀ F σ = (tr σ)² / 2 + deviatoric |dev σ|²`` with ``|dev σ|² = (σxx - σyy)² / 2 +
+    2 σxy²``: 1 gives the Frobenius norm ``σxx² + σyy² + 2 σxy²`` (BISM's); larger
+    values expect the stress to be closer to isotropic. Independent of the orientation of
+    the axes either way.
+    """
+    p, q = 0.5 * (1.0 + deviatoric), 0.5 * (1.0 - deviatoric)
+    return np.array([[p, q, 0.0], [q, p, 0.0], [0.0, 0.0, 2.0 * deviatoric]])
+
+
+def _inverse_sqrt_prior(shape, free, deviatoric):
+    """``P^-1/2`` of the ridge prior over the free unknowns (sparse, 2 x 2 blocks per node).
+
+    ``P = F ⊗ diag(a)`` restricted to the free unknowns (the fixed ones are zero), ``F``
+    :func:`component_weights`, ``a`` the trapezoid areas. Where both normal components
+    of a node are free its ``(σxx, σyy)`` block has eigenvalues ``a`` (trace direction)
+    and ``deviatoric a``; where only one is, its diagonal ``p a``.
+    """
+    n = (shape[0] + 1) * (shape[1] + 1)
+    a = _node_areas(shape).ravel()
+    fx, fy, _ = free.reshape(3, n)
+    p = 0.5 * (1.0 + deviatoric)
+    both = fx & fy
+    iso, dev = 1.0 / np.sqrt(a), 1.0 / np.sqrt(deviatoric * a)
+    diag_n = np.where(both, 0.5 * (iso + dev), 1.0 / np.sqrt(p * a))
+    cross = np.where(both, 0.5 * (iso - dev), 0.0)
+    k = np.arange(n)
+    rows = np.concatenate([k, n + k, 2 * n + k, k, n + k])
+    cols = np.concatenate([k, n + k, 2 * n + k, n + k, k])
+    vals = np.concatenate([diag_n, diag_n, 1.0 / np.sqrt(2.0 * deviatoric * a), cross, cross])
+    full = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, 3 * n))
+    return full[free][:, free].tocsc()
+
+
+def smooth_precision(shape, free, deviatoric=1.0) -> sp.csc_matrix:
+    """Precision (up to the weight) of the smoothness prior over the free unknowns.
+
+    ``|G σ|²_F + ε Σ_k a_k |σ_k|²_F`` with ``|·|_F`` the form of
+    :func:`component_weights` (the Frobenius norm at ``deviatoric = 1``), ``G``
+    :func:`gradient_operator` on each component, ``a_k`` the trapezoid areas and
+    ``ε = 1 / max(ny, nx)²``: the amplitude term, as weak as a gradient across the whole
+    field of view, keeps the prior proper (a uniform stress is otherwise free) for the
+    evidence.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        ``(ny, nx)`` elements.
+    free : (3 N,) ndarray of bool
+        The free nodal unknowns (:func:`_free_unknowns`).
+    deviatoric : float
+        Weight of the deviatoric part (:func:`component_weights`).
+
+    Returns
+    -------
+    scipy.sparse.csc_matrix
+        ``(p, p)``, ``p = free.sum()``, symmetric positive definite.
+    """
+    g = gradient_operator(shape)
+    epsilon = 1.0 / max(shape) ** 2
+    one = (g.T @ g + epsilon * sp.diags(_node_areas(shape).ravel())).tocsr()
+    full = sp.kron(sp.csr_matrix(component_weights(deviatoric)), one, format="csr")
+    return full[free][:, free].tocsc()
+
+
+# --------------------------------------------------------------------------------------
+# The inversion
+# --------------------------------------------------------------------------------------
+
+#: Priors of :func:`bism`.
+PRIORS = ("ridge", "smooth")
 
 
 @lru_cache(maxsize=8)  # the frames of a series share their grid
 def _nested_dissection(shape, leaf=4):
-    """Elements of an ``(ny, nx)`` grid in nested-dissection order (C-order indices).
+    """Cells of an ``(ny, nx)`` grid in nested-dissection order (C-order indices).
 
-    The dual matrix couples elements that share a node, so one column (or row)
-    of elements separates the two halves; SuperLU's minimum-degree orderings
-    fill about twice as much on these grids (48e6 against 21e6 nonzeros on
-    256 x 256 elements, 8.5 s against 1.3 s).
+    The dual matrix couples elements that share a node and the primal one nodes that
+    share an element, so one column (or row) of the grid separates the two halves;
+    SuperLU's minimum-degree orderings fill about twice as much on these grids (48e6
+    against 21e6 nonzeros for the dual on 256 x 256 elements, 8.5 s against 1.3 s).
     """
     ny, nx = shape
     out = []
@@ -327,14 +425,23 @@ def _nested_dissection(shape, leaf=4):
     return order
 
 
-class _Dual:
-    """A factorisation of the SPD dual matrix ``M = a aᵀ + w I`` in nested-dissection order."""
+def _interleaved_order(order, blocks, size, keep):
+    """Positions in the kept unknowns of ``blocks`` unknowns per cell, cells in ``order``.
 
-    def __init__(self, a, weight, perm):
-        m = (a @ a.T + weight * sp.identity(a.shape[0], format="csr")).tocsr()
+    Unknown ``b`` of cell ``i`` is ``b * size + i``; ``keep`` marks the kept unknowns.
+    """
+    both = np.stack([order + b * size for b in range(blocks)], axis=1).ravel()
+    position = np.cumsum(keep) - 1
+    return position[both[keep[both]]]
+
+
+class _Spd:
+    """A factorisation of a sparse SPD matrix in a given order (SuperLU, no pivoting)."""
+
+    def __init__(self, m, perm):
         self.perm = perm
         # No pivoting (M is SPD): the factors are those of a Cholesky decomposition.
-        self.lu = spl.splu(m[perm][:, perm].tocsc(), permc_spec="NATURAL",
+        self.lu = spl.splu(sp.csr_matrix(m)[perm][:, perm].tocsc(), permc_spec="NATURAL",
                            diag_pivot_thresh=0.0, options={"SymmetricMode": True})
 
     def solve(self, b):
@@ -346,22 +453,11 @@ class _Dual:
         return float(np.sum(np.log(np.abs(self.lu.U.diagonal()))))
 
 
-def _row_order(shape, rows):
-    """Nested-dissection order of the data rows (``t_x``, ``t_y`` of each element together)."""
-    n_el = shape[0] * shape[1]
-    order = _nested_dissection(tuple(shape))
-    both = np.stack([order, order + n_el], axis=1).ravel()
-    position = np.cumsum(rows) - 1
-    return position[both[rows[both]]]
-
-
 def _factor(a, weight, perm=None):
-    return _Dual(sp.csr_matrix(a), weight, np.arange(a.shape[0]) if perm is None else perm)
-
-
-def _evidence_terms(lu, d):
-    """``dᵀ M⁻¹ d`` and ``log det M`` from a factorisation of the SPD matrix ``M``."""
-    return float(d @ lu.solve(d)), lu.logdet()
+    """Factor of the dual matrix ``a aᵀ + weight I``."""
+    a = sp.csr_matrix(a)
+    m = a @ a.T + weight * sp.identity(a.shape[0], format="csr")
+    return _Spd(m, np.arange(a.shape[0]) if perm is None else perm)
 
 
 def _profile_log_evidence(quad, logdet, n):
@@ -383,19 +479,138 @@ def log_evidence(a, d, weight) -> float:
     weight : float
         > 0.
     """
-    lu = _factor(sp.csc_matrix(a), weight)
-    return _profile_log_evidence(*_evidence_terms(lu, d), d.size)
+    lu = _factor(a, weight)
+    return _profile_log_evidence(float(d @ lu.solve(d)), lu.logdet(), d.size)
 
 
-def _choose_weight(a, d, perm):
+@dataclass
+class _Fit:
+    """The posterior mean at one weight and what the weight rules read off it."""
+
+    weight: float
+    nodal: np.ndarray     # (p,) free nodal unknowns [data unit]
+    residual: np.ndarray  # (n,) d - D σ
+    quad: float           # dᵀ M⁻¹ d, M = w I + D P⁻¹ Dᵀ (P the prior precision)
+    logdet: float         # log det M
+    prior_norm: float     # sqrt(σᵀ P σ)
+    lu: _Spd
+    deflation: tuple | None = None  # smooth prior's low-rank part of the covariance
+
+
+class _Ridge:
+    """BISM's prior, independent nodal stresses: the dual system ``M = a aᵀ + w I``.
+
+    ``a`` is the divergence with its columns scaled by ``P^-1/2`` (diagonal), so the
+    posterior mean is ``P^-1/2 aᵀ M⁻¹ d`` and ``log det M`` is the evidence's.
+    """
+
+    def __init__(self, div, free, shape, rows, data, deviatoric):
+        self.scale = _inverse_sqrt_prior(shape, free, deviatoric)
+        self.a = (div @ self.scale).tocsc()
+        self.perm = _interleaved_order(_nested_dissection(tuple(shape)), 2,
+                                       shape[0] * shape[1], rows)
+        self.data = data
+
+    def fit(self, weight):
+        lu = _factor(self.a, weight, self.perm)
+        dual = lu.solve(self.data)
+        scaled = self.a.T @ dual
+        # The residual is w M^-1 d (normal equations of the dual form).
+        return _Fit(weight, self.scale @ scaled, weight * dual, float(self.data @ dual),
+                    lu.logdet(), float(np.linalg.norm(scaled)), lu)
+
+    def exact_variance(self, q, fit):
+        """The prior part of ``Q Cov Qᵀ / v``, diagonal and exact: ``|Q P^-1/2|² / w`` per row."""
+        out = []
+        for qc in q:
+            qs = qc @ self.scale
+            out.append(np.asarray(qs.multiply(qs).sum(axis=1)).ravel() / fit.weight)
+        return out
+
+    def covariance_columns(self, fit, columns):
+        """The probed part of ``Cov / v`` times ``columns``: ``-P^-1/2 aᵀ M⁻¹ a P^-1/2 / w``."""
+        scaled = self.scale @ columns
+        return -(self.scale @ (self.a.T @ fit.lu.solve(self.a @ scaled))) / fit.weight
+
+
+class _Smooth:
+    """The smoothness prior (:func:`smooth_precision`): the primal system ``K = DᵀD + w P``.
+
+    ``P⁻¹`` is dense, so the dual form is out; ``K`` couples the nodes of one element
+    (three unknowns each) and is factorised in a nested-dissection order of the nodes.
+    ``det M = wⁿ det K / det(w P)`` and ``dᵀ M⁻¹ d = dᵀ (d - D σ) / w`` (Woodbury) give
+    the evidence.
+    """
+
+    def __init__(self, div, free, shape, rows, data, deviatoric):
+        self.d = div.tocsr()
+        self.precision = smooth_precision(shape, free, deviatoric)
+        self.gram = (self.d.T @ self.d).tocsc()
+        self.rhs = self.d.T @ data
+        n_nodes = (shape[0] + 1) * (shape[1] + 1)
+        self.perm = _interleaved_order(_nested_dissection((shape[0] + 1, shape[1] + 1)), 3,
+                                       n_nodes, free)
+        self.data = data
+        self._logdet_prior = None
+        # cos(k π x / Lx) cos(l π y / Ly), k, l < 3, for each component.
+        y, x = np.meshgrid(np.linspace(0, np.pi, shape[0] + 1), np.linspace(0, np.pi, shape[1] + 1),
+                           indexing="ij")
+        waves = np.stack([np.cos(k * x) * np.cos(m * y) for k in range(3) for m in range(3)],
+                         axis=-1).reshape(n_nodes, 9)
+        modes = np.zeros((3, n_nodes, 27))
+        for c in range(3):
+            modes[c, :, 9 * c:9 * c + 9] = waves
+        self.smooth_modes = modes.reshape(3 * n_nodes, 27)[free]
+
+    def fit(self, weight):
+        lu = _Spd(self.gram + weight * self.precision, self.perm)
+        nodal = lu.solve(self.rhs)
+        residual = self.data - self.d @ nodal
+        n, p = self.data.size, nodal.size
+        if self._logdet_prior is None:
+            self._logdet_prior = _Spd(self.precision, self.perm).logdet()
+        logdet = (n - p) * np.log(weight) + lu.logdet() - self._logdet_prior
+        return _Fit(weight, nodal, residual, float(self.data @ residual) / weight, logdet,
+                    float(np.sqrt(nodal @ (self.precision @ nodal))), lu)
+
+    def deflation(self, fit):
+        """``K⁻¹ U`` and ``(Uᵀ K⁻¹ U)⁻¹`` for the smoothest modes ``U`` (1, x, y per component)."""
+        if fit.deflation is None:
+            u = self.smooth_modes
+            ku = fit.lu.solve(u)
+            fit.deflation = (ku, np.linalg.inv(u.T @ ku))
+        return fit.deflation
+
+    def exact_variance(self, q, fit):
+        """The smoothest modes' part of ``Q K⁻¹ Qᵀ``, ``Q K⁻¹ U (Uᵀ K⁻¹ U)⁻¹ Uᵀ K⁻¹ Qᵀ``.
+
+        The prior correlates the stress over the whole field of view (a Laplacian's
+        Green function), which probing alone gets wrong by up to 100 % (a uniform stress
+        is almost free with the unknown boundary); this low-rank part is exact and the
+        rest, much shorter-ranged, is probed.
+        """
+        ku, inner = self.deflation(fit)
+        out = []
+        for qc in q:
+            b = qc @ ku
+            out.append(np.einsum("ei,ij,ej->e", b, inner, b))
+        return out
+
+    def covariance_columns(self, fit, columns):
+        """The probed part: ``(K⁻¹ - K⁻¹ U (Uᵀ K⁻¹ U)⁻¹ Uᵀ K⁻¹) columns``."""
+        ku, inner = self.deflation(fit)
+        return fit.lu.solve(columns) - ku @ (inner @ (ku.T @ columns))
+
+
+def _choose_weight(problem):
     """Maximum evidence over ``log10 weight``: a coarse scan, then a bounded refinement."""
-    n = d.size
+    n = problem.data.size
     cache = {}
 
     def negative(logw):
         if logw not in cache:
-            lu = _factor(a, 10.0**logw, perm)
-            cache[logw] = (-_profile_log_evidence(*_evidence_terms(lu, d), n), lu)
+            fit = problem.fit(10.0**logw)
+            cache[logw] = (-_profile_log_evidence(fit.quad, fit.logdet, n), fit)
         return cache[logw][0]
 
     lo, hi = np.log10(WEIGHT_RANGE)
@@ -407,15 +622,7 @@ def _choose_weight(a, d, perm):
                                     options={"xatol": 0.05})
     logw = float(best.x) if best.fun <= values[k] else float(scan[k])
     negative(logw)
-    return 10.0**logw, -cache[logw][0], cache[logw][1]
-
-
-def _lcurve_point(a, d, logw, perm):
-    lu = _factor(a, 10.0**logw, perm)
-    dual = lu.solve(d)
-    s = a.T @ dual
-    # The residual is w M^-1 d (normal equations of the dual form).
-    return np.log(10.0**logw * np.linalg.norm(dual)), np.log(np.linalg.norm(s)), lu
+    return cache[logw][1], -cache[logw][0]
 
 
 def _corner(logw, rho, eta):
@@ -428,65 +635,69 @@ def _corner(logw, rho, eta):
     return 1 + int(np.argmax(kappa[1:-1]))
 
 
-def _lcurve_weight(a, d, perm):
+def _lcurve_weight(problem):
     """The L-curve corner: a scan by decades over ``WEIGHT_RANGE``, then half decades around it."""
     lo, hi = np.log10(WEIGHT_RANGE)
-    points = {float(x): _lcurve_point(a, d, float(x), perm) for x in np.arange(lo, hi + 0.5)}
-    for _ in range(2):
+    points = {}
+
+    def point(logw):
+        if logw not in points:
+            fit = problem.fit(10.0**logw)
+            points[logw] = (np.log(np.linalg.norm(fit.residual)), np.log(fit.prior_norm), fit)
+        return points[logw]
+
+    def corner():
         logw = np.array(sorted(points))
         k = _corner(logw, np.array([points[x][0] for x in logw]),
                     np.array([points[x][1] for x in logw]))
+        return logw, k
+
+    for x in np.arange(lo, hi + 0.5):
+        point(float(x))
+    for _ in range(2):
+        logw, k = corner()
         step = np.min(np.diff(logw)) / 2
         for x in (logw[k] - step, logw[k] + step):
-            points.setdefault(float(x), _lcurve_point(a, d, float(x), perm))
-    logw = np.array(sorted(points))
-    k = _corner(logw, np.array([points[x][0] for x in logw]),
-                np.array([points[x][1] for x in logw]))
-    return 10.0 ** logw[k], points[float(logw[k])][2]
+            point(float(x))
+    logw, k = corner()
+    return points[float(logw[k])][2]
 
 
-def _posterior_variances(problem, lu, weight, variance, shape, spacing):
+def _posterior_variances(problem, fit, variance, shape, free, spacing):
     """Probed covariances ``(3, 3, E)`` of the centre values of sxx, syy, sxy per element.
 
-    ``Cov = (v / w) (Q Qᵀ - Q Aᵀ M⁻¹ A Qᵀ)`` with ``Q`` the centre operator on the
-    scaled unknowns: the first (prior) term's diagonal is exact, the second is probed
+    ``Q Cov Qᵀ`` with ``Q`` the centre operator on the free unknowns: the prior's exactly
+    known part (ridge) plus the part probed with one solve per colour and component
     (module docstring).
     """
     ny, nx = shape
     centre = centre_operator(shape)
     n_nodes = centre.shape[1]
-    free = problem.free.reshape(3, n_nodes)
-    # Q_c: element-centre value of component c from the free (scaled) unknowns.
+    free = free.reshape(3, n_nodes)
     offsets = np.concatenate([[0], np.cumsum(free.sum(axis=1))])
-    q = []
-    for c in range(3):
-        block = centre[:, free[c]] @ sp.diags(problem.scale[offsets[c]:offsets[c + 1]])
-        q.append(sp.hstack([sp.csr_matrix((ny * nx, offsets[c])), block,
-                            sp.csr_matrix((ny * nx, offsets[-1] - offsets[c + 1]))],
-                           format="csr"))
-    prior = [np.asarray(qc.multiply(qc).sum(axis=1)).ravel() for qc in q]
-    a = problem.a
+    # Q_c: element-centre value of component c from the free unknowns.
+    q = [sp.hstack([sp.csr_matrix((ny * nx, offsets[c])), centre[:, free[c]],
+                    sp.csr_matrix((ny * nx, offsets[-1] - offsets[c + 1]))], format="csr")
+         for c in range(3)]
     iy, ix = np.divmod(np.arange(ny * nx), nx)
     colour = (iy % spacing) * spacing + ix % spacing
-    data_part = np.zeros((3, 3, ny * nx))
+    cov = np.zeros((3, 3, ny * nx))
     for k in range(spacing * spacing):
-        z = (colour == k).astype(float)
-        if not z.any():
-            continue
-        rhs = np.column_stack([a @ (qc.T @ z) for qc in q])
-        y = a.T @ lu.solve(rhs)
         on = colour == k
+        if not on.any():
+            continue
+        z = on.astype(float)
+        y = problem.covariance_columns(fit, np.column_stack([qc.T @ z for qc in q]))
         for c in range(3):
             for c2 in range(3):
-                data_part[c2, c, on] = (q[c2] @ y[:, c])[on]
-    cov = -data_part
-    for c in range(3):
-        cov[c, c] += prior[c]
-    return cov * (variance / weight)
+                cov[c2, c, on] = (q[c2] @ y[:, c])[on]
+    for c, exact in enumerate(problem.exact_variance(q, fit)):
+        cov[c, c] += exact
+    return cov * variance
 
 
 def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
-         posterior_std=True, probe_spacing=8) -> StressMap:
+         posterior_std=True, probe_spacing=8, prior="smooth", deviatoric=1.0) -> StressMap:
     """Continuum stress map of a traction field by Bayesian inversion stress microscopy.
 
     Parameters
@@ -502,8 +713,7 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
     weight : float, "lcurve" or "evidence"
         The prior weight ``w`` of the module docstring (dimensionless, > 0), or
         the rule that chooses it over ``WEIGHT_RANGE``: the L-curve corner
-        (10-12 factorisations) or maximum evidence (about 10). Both rules pick
-        weights that shrink tissue stress maps (module docstring).
+        (10-12 factorisations) or maximum evidence (about 10).
     tissue : (ny, nx) array_like of bool, optional
         Elements inside the tissue. Nodes whose elements are all outside
         carry no stress; the maps are NaN outside. Default: all inside.
@@ -513,6 +723,14 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
     probe_spacing : int
         Spacing in elements of the probing colours (>= 2; larger is more
         accurate and slower).
+    prior : {"ridge", "smooth"}
+        ``"ridge"``: BISM's independent nodal stresses; ``"smooth"``: a
+        first-difference (gradient) penalty on each component with a weak
+        amplitude term (:func:`smooth_precision`). Module docstring.
+    deviatoric : float
+        Prior weight of the deviatoric part of the stress against its trace
+        (:func:`component_weights`, > 0): 1 is BISM's Frobenius norm; larger
+        values expect a more nearly isotropic stress.
 
     Returns
     -------
@@ -533,6 +751,9 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
         raise InputError(f"bism field: expected a tfminfer.traction.TractionField, got "
                          f"{type(field).__name__}; read one with tfminfer.io.read_traction.")
     boundary = _checks.choice(boundary, "bism boundary", ("free", "unknown"))
+    prior = _checks.choice(prior, "bism prior", PRIORS)
+    deviatoric = _checks.positive_float(deviatoric, "bism deviatoric",
+                                        fix="1 is BISM's Frobenius prior")
     if isinstance(weight, str):
         if weight not in ("evidence", "lcurve"):
             raise InputError(f"bism weight: expected 'lcurve', 'evidence' or a number > 0, got "
@@ -563,36 +784,28 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
     h = field.element_size
     data = h * factor * np.concatenate([field.tx.ravel(), field.ty.ravel()])[rows]
     n_nodes = (shape[0] + 1) * (shape[1] + 1)
-    scale = (1.0 / np.sqrt(_FROBENIUS[:, None] * _node_areas(shape).ravel()[None])).ravel()[free]
     div = divergence_operator(shape)
-    a = (div[rows][:, free] @ sp.diags(scale)).tocsc()
-    problem = _Problem(a, scale, free)
-    perm = _row_order(shape, rows)
-
+    problem = (_Ridge if prior == "ridge" else _Smooth)(div[rows][:, free], free, shape, rows,
+                                                        data, deviatoric)
+    evidence = None
     if weight == "evidence":
-        weight, evidence, lu = _choose_weight(a, data, perm)
-        rule = "evidence"
+        fit, evidence = _choose_weight(problem)
     elif weight == "lcurve":
-        weight, lu = _lcurve_weight(a, data, perm)
-        evidence = None
-        rule = "lcurve"
+        fit = _lcurve_weight(problem)
     else:
-        lu = _factor(a, weight, perm)
-        evidence = None
-        rule = "given"
-    dual = lu.solve(data)
-    scaled = a.T @ dual
-    variance = weight * float(data @ dual) / data.size
+        fit = problem.fit(weight)
+    rule = weight if isinstance(weight, str) else "given"
+    variance = float(data @ fit.residual) / data.size
     nodal = np.zeros(3 * n_nodes)
-    nodal[free] = scale * scaled
+    nodal[free] = fit.nodal
     centre = centre_operator(shape)
     sxx, syy, sxy = (centre @ nodal.reshape(3, n_nodes)[c] for c in range(3))
-    residual = (data - a @ scaled) / (h * factor)
+    residual = fit.residual / (h * factor)
     fitted = (div @ nodal).reshape(2, *shape) / (h * factor)
 
     std = None
     if posterior_std:
-        cov = _posterior_variances(problem, lu, weight, variance, shape, spacing)
+        cov = _posterior_variances(problem, fit, variance, shape, free, spacing)
         std = _std_maps(cov, sxx, syy, sxy)
     inside = np.ones(shape, dtype=bool) if tissue_mask is None else tissue_mask
 
@@ -608,8 +821,9 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
         grid=field.grid, length_unit=field.length_unit, tissue=inside,
         metadata={
             "method": "BISM (Nier et al. 2016), finite volumes on the element corners",
-            "boundary": boundary, "prior": "ridge on the nodal stress (Frobenius norm)",
-            "weight": float(weight), "weight_rule": rule,
+            "boundary": boundary, "prior": prior, "prior_description": _PRIOR_TEXT[prior],
+            "deviatoric": deviatoric,
+            "weight": float(fit.weight), "weight_rule": rule,
             "log_evidence": None if evidence is None else float(evidence),
             "noise_std": float(np.sqrt(variance) / (h * factor)),
             "std_method": (f"probing, colours {spacing} elements apart" if posterior_std
@@ -617,6 +831,13 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
             "n_data": int(data.size), "n_unknowns": int(free.sum()),
             "mean_residual": float(np.sqrt(np.mean(residual**2))),
         })
+
+
+_PRIOR_TEXT = {
+    "ridge": "independent nodal stresses (ridge on the Frobenius norm, trapezoid areas)",
+    "smooth": "gradient penalty on each component (Frobenius, trapezoid) plus amplitude "
+              "1/max(ny, nx)^2",
+}
 
 
 def _std_maps(cov, sxx, syy, sxy):
