@@ -30,19 +30,16 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from tfminfer import _checks
+from tfminfer._vector_grid import checked_fields, freeze, grid_centres
 from tfminfer.errors import InputError
 from tfminfer.grid import Grid
 
 __all__ = ["DisplacementField"]
 
-_SPACING_RTOL = 1e-6  # as for traction fields
 _LENGTH_UNITS = ("um", "sim")
 
 
@@ -92,36 +89,7 @@ class DisplacementField:
                 "expected 'um' (physical data) or 'sim' (simulations). Convert pixels when "
                 "reading (read_displacements(units='px', pixel_size=...))."
             )
-        h = _checks.positive_float(self.element_size, "DisplacementField element_size",
-                                   unit="length_unit")
-        x = _coordinates(self.x, "x", h)
-        y = _coordinates(self.y, "y", h)
-        shape = (y.size, x.size)
-        ux = _component(self.ux, "ux", shape)
-        uy = _component(self.uy, "uy", shape)
-        if self.mask is None:
-            mask = np.ones(shape, dtype=bool)
-        else:
-            mask = np.asarray(self.mask)
-            if mask.dtype != bool or mask.shape != shape:
-                raise InputError(
-                    f"DisplacementField mask: expected a boolean array of shape {shape} "
-                    f"(ny, nx), got dtype {mask.dtype} and shape {mask.shape}; pass "
-                    "mask=np.asarray(m, dtype=bool) on the same grid as ux and uy."
-                )
-        mask = mask & np.isfinite(ux) & np.isfinite(uy)
-        ux = np.where(mask, ux, 0.0)
-        uy = np.where(mask, uy, 0.0)
-        if not isinstance(self.metadata, Mapping):
-            raise InputError(
-                "DisplacementField metadata: expected a dict, got "
-                f"{type(self.metadata).__name__}; pass metadata={{...}} or leave it out."
-            )
-        for name, value in (("x", x), ("y", y), ("ux", ux), ("uy", uy), ("mask", mask)):
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "element_size", h)
-        object.__setattr__(self, "metadata", dict(self.metadata))
+        freeze(self, checked_fields(self, "DisplacementField", ("ux", "uy")))
 
     @classmethod
     def from_grid(
@@ -155,15 +123,7 @@ class DisplacementField:
         -------
         DisplacementField
         """
-        h = _checks.positive_float(element_size, "from_grid element_size", unit="length_unit")
-        origin = _checks.finite_pair(origin, "from_grid origin", unit="length_unit")
-        shape = np.shape(ux)
-        if len(shape) != 2:
-            raise InputError(
-                f"from_grid ux: expected a 2-D (ny, nx) array, got shape {shape}; pass one "
-                "frame at a time."
-            )
-        x, y = Grid(origin, h, shape).centres()
+        h, x, y = grid_centres(ux, element_size, origin, "ux")
         return cls(x=x, y=y, ux=ux, uy=uy, element_size=h, length_unit=length_unit,
                    mask=mask, metadata={} if metadata is None else metadata)
 
@@ -181,45 +141,3 @@ class DisplacementField:
     def extent(self) -> tuple[float, float, float, float]:
         """``(xmin, xmax, ymin, ymax)`` of the element edges [``length_unit``]."""
         return self.grid.extent
-
-
-def _coordinates(values: Any, name: str, h: float) -> np.ndarray:
-    try:
-        v = np.array(values, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise InputError(
-            f"DisplacementField {name}: expected a 1-D array of numbers, got "
-            f"{type(values).__name__}."
-        ) from err
-    if v.ndim != 1 or v.size == 0 or not np.all(np.isfinite(v)):
-        raise InputError(
-            f"DisplacementField {name}: expected a non-empty 1-D array of finite element "
-            f"centres, got shape {v.shape}; pass the coordinate vector, not a meshgrid, and "
-            "mark bad data with mask."
-        )
-    if v.size > 1:
-        d = np.diff(v)
-        if np.any(np.abs(d - h) > _SPACING_RTOL * h):
-            raise InputError(
-                f"DisplacementField {name}: expected increasing centres with uniform spacing "
-                f"equal to element_size={h!r} (to {_SPACING_RTOL:g} relative), got spacings "
-                f"from {d.min()!r} to {d.max()!r}; the grid is not regular - resample the "
-                "displacements onto a regular grid first."
-            )
-    return v
-
-
-def _component(values: Any, name: str, shape: tuple[int, int]) -> np.ndarray:
-    try:
-        a = np.array(values, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise InputError(
-            f"DisplacementField {name}: expected a numeric (ny, nx) array, got "
-            f"{type(values).__name__}."
-        ) from err
-    if a.shape != shape:
-        raise InputError(
-            f"DisplacementField {name}: expected shape {shape} = (len(y), len(x)), got "
-            f"{a.shape}; arrays are indexed [iy, ix] (row = y)."
-        )
-    return a

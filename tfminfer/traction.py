@@ -48,20 +48,19 @@ array([0.024, 0.   ])
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from tfminfer import _checks
+from tfminfer._vector_grid import SPACING_RTOL, checked_fields, freeze, grid_centres
 from tfminfer.errors import InputError
 from tfminfer.grid import Grid
 from tfminfer.units import PHYSICAL, SIMULATION
 
 __all__ = ["TractionField", "TractionWarning"]
 
-_SPACING_RTOL = 1e-6  # uniform grid spacing, relative to the spacing
+_SPACING_RTOL = SPACING_RTOL  # the readers check grids from files with it too
 _NN_PER_PA_UM2 = 1e-3  # 1 Pa * 1 um^2 = 1e-12 N = 1e-3 nN
 # The (length_unit, traction_unit) pair of each unit system, and the unit of forces.
 _UNIT_PAIRS = {(u.key, u.traction_key): u.label("force") for u in (PHYSICAL, SIMULATION)}
@@ -137,26 +136,8 @@ class TractionField:
                 "('um', 'Pa') for physical data or ('sim', 'sim') for simulations. "
                 "Convert other units when reading (read_traction(units=..., pixel_size=...))."
             )
-        h = _checks.positive_float(self.element_size, "TractionField element_size",
-                                  unit="length_unit")
-        x = _grid_coordinates(self.x, "x", h)
-        y = _grid_coordinates(self.y, "y", h)
-        shape = (y.size, x.size)
-        tx = _float_grid(self.tx, "tx", shape)
-        ty = _float_grid(self.ty, "ty", shape)
-        if self.mask is None:
-            mask = np.ones(shape, dtype=bool)
-        else:
-            mask = np.asarray(self.mask)
-            if mask.dtype != bool or mask.shape != shape:
-                raise InputError(
-                    f"TractionField mask: expected a boolean array of shape {shape} "
-                    f"(ny, nx), got dtype {mask.dtype} and shape {mask.shape}; pass "
-                    "mask=np.asarray(m, dtype=bool) on the same grid as tx and ty."
-                )
-        mask = mask & np.isfinite(tx) & np.isfinite(ty)
-        tx = np.where(mask, tx, 0.0)
-        ty = np.where(mask, ty, 0.0)
+        checked = checked_fields(self, "TractionField", ("tx", "ty"))
+        shape = checked["mask"].shape
         if self.coverage is None:
             coverage = np.ones(shape)
         else:
@@ -166,17 +147,7 @@ class TractionField:
                     f"TractionField coverage: expected fractions in (0, 1] of shape {shape} "
                     f"(ny, nx), got shape {coverage.shape}; leave it out for whole elements."
                 )
-        if not isinstance(self.metadata, Mapping):
-            raise InputError(
-                f"TractionField metadata: expected a dict, got {type(self.metadata).__name__}; "
-                "pass metadata={...} or leave it out."
-            )
-        for name, value in (("x", x), ("y", y), ("tx", tx), ("ty", ty), ("mask", mask),
-                            ("coverage", coverage)):
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "element_size", h)
-        object.__setattr__(self, "metadata", dict(self.metadata))
+        freeze(self, checked | {"coverage": coverage})
 
     @classmethod
     def from_grid(
@@ -214,15 +185,7 @@ class TractionField:
         -------
         TractionField
         """
-        h = _checks.positive_float(element_size, "from_grid element_size", unit="length_unit")
-        origin = _checks.finite_pair(origin, "from_grid origin", unit="length_unit")
-        shape = np.shape(tx)
-        if len(shape) != 2:
-            raise InputError(
-                f"from_grid tx: expected a 2-D (ny, nx) array, got shape {shape}; "
-                "pass one frame at a time."
-            )
-        x, y = Grid(origin, h, shape).centres()
+        h, x, y = grid_centres(tx, element_size, origin, "tx")
         return cls(
             x=x,
             y=y,
@@ -376,45 +339,3 @@ class TractionField:
         )
 
 
-def _grid_coordinates(values: Any, name: str, h: float) -> np.ndarray:
-    try:
-        v = np.array(values, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise InputError(
-            f"TractionField {name}: expected a 1-D array of numbers, got {type(values).__name__}."
-        ) from err
-    if v.ndim != 1 or v.size == 0:
-        raise InputError(
-            f"TractionField {name}: expected a non-empty 1-D array of element centres, got "
-            f"shape {v.shape}; pass the coordinate vector, not a meshgrid."
-        )
-    if not np.all(np.isfinite(v)):
-        raise InputError(
-            f"TractionField {name}: coordinates must be finite, got {np.sum(~np.isfinite(v))} "
-            "non-finite values; mark bad data with mask, not with NaN coordinates."
-        )
-    if v.size > 1:
-        d = np.diff(v)
-        if np.any(np.abs(d - h) > _SPACING_RTOL * h):
-            raise InputError(
-                f"TractionField {name}: expected strictly increasing centres with uniform "
-                f"spacing equal to element_size={h!r} (to {_SPACING_RTOL:g} relative), got "
-                f"spacings from {d.min()!r} to {d.max()!r}; resample onto a regular grid "
-                "or fix element_size."
-            )
-    return v
-
-
-def _float_grid(values: Any, name: str, shape: tuple[int, int]) -> np.ndarray:
-    try:
-        a = np.array(values, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise InputError(
-            f"TractionField {name}: expected a numeric (ny, nx) array, got {type(values).__name__}."
-        ) from err
-    if a.shape != shape:
-        raise InputError(
-            f"TractionField {name}: expected shape {shape} = (len(y), len(x)), got {a.shape}; "
-            "arrays are indexed [iy, ix] (row = y)."
-        )
-    return a
