@@ -218,6 +218,26 @@ def _check_npy(p: Path, what: str, fh: Any) -> None:
     _check_declared(p, what, shape, dtype.itemsize)
 
 
+def _frame_index(src: _Source, frame, series: str) -> int:
+    """The frame of ``src`` that ``frame`` names (None: the only one), or InputError."""
+    n = len(src.frames)
+    if frame is None:
+        if n > 1:
+            raise InputError(
+                f"{src.path}: holds {n} frames; pass frame=k (0-based, 0..{n - 1}) or read "
+                f"them all with {series}()."
+            )
+        return 0
+    if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
+        raise InputError(f"frame: expected an integer frame index, got {frame!r}.")
+    if not 0 <= frame < n:
+        raise InputError(
+            f"{src.path}: frame={frame} is out of range; the file holds {n} frame(s), "
+            f"pass 0..{n - 1}."
+        )
+    return int(frame)
+
+
 def _guarded(p: Path, what: str, fn: Callable[[], Any]) -> Any:
     """Call a third-party reader, turning its errors into InputError naming the file."""
     errors = _PARSE_ERRORS + _optional_errors()

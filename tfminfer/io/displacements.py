@@ -24,7 +24,7 @@ import numpy as np
 
 from tfminfer.displacement import DisplacementField
 from tfminfer.errors import InputError
-from tfminfer.io._source import _LENGTH_ALIASES, DISPLACEMENT, _Options, _Source
+from tfminfer.io._source import _LENGTH_ALIASES, DISPLACEMENT, _frame_index, _Options, _Source
 from tfminfer.io.traction import (
     _canonical_unit,
     _check_options,
@@ -176,23 +176,7 @@ def read_displacements(
                     coordinates=coordinates, variables=variables, grid_step=grid_step,
                     image_shape=image_shape, variant=variant)
     src = _load(path, opts)
-    n = len(src.frames)
-    if frame is None:
-        if n > 1:
-            raise InputError(
-                f"{src.path}: holds {n} frames; pass frame=k (0-based, 0..{n - 1}) or read "
-                "them all with read_displacement_series()."
-            )
-        k = 0
-    else:
-        if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
-            raise InputError(f"frame: expected an integer frame index, got {frame!r}.")
-        if not 0 <= frame < n:
-            raise InputError(
-                f"{src.path}: frame={frame} is out of range; the file holds {n} frame(s), "
-                f"pass 0..{n - 1}."
-            )
-        k = int(frame)
+    k = _frame_index(src, frame, "read_displacement_series")
     fld = _build(src, k, opts)
     _warn(src.notes)
     return fld

@@ -28,6 +28,7 @@ from tfminfer.grid import Grid
 from tfminfer.io._source import (
     _LENGTH_ALIASES,
     _TRACTION_ALIASES,
+    _frame_index,
     _guarded,
     _Options,
     _Source,
@@ -274,23 +275,7 @@ def read_traction(
         image_pixel_size=image_pixel_size,
     )  # fmt: skip
     src = _load(path, opts)
-    n = len(src.frames)
-    if frame is None:
-        if n > 1:
-            raise InputError(
-                f"{src.path}: holds {n} frames; pass frame=k (0-based, 0..{n - 1}) or read "
-                "them all with read_traction_series()."
-            )
-        k = 0
-    else:
-        if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
-            raise InputError(f"frame: expected an integer frame index, got {frame!r}.")
-        if not 0 <= frame < n:
-            raise InputError(
-                f"{src.path}: frame={frame} is out of range; the file holds {n} frame(s), "
-                f"pass 0..{n - 1}."
-            )
-        k = int(frame)
+    k = _frame_index(src, frame, "read_traction_series")
     fld = _build(src, k, opts)
     _emit_warnings(src.notes, [fld], stacklevel=3)
     return fld
