@@ -63,6 +63,8 @@ GAP_OFFSET = 1.5
 # Points whose profiles give the ridge width, and how far those profiles reach [px].
 _WIDTH_POINTS = 2000
 _WIDTH_REACH = 6.0
+# Points sampled at once (bounds the work arrays: a 4096^2 frame has ~10^6 points).
+_CHUNK = 1 << 15
 # Re-centring passes of the window (each converges the centre ~5-10-fold on blurred lines).
 _ITERATIONS = 3
 
@@ -100,32 +102,47 @@ def ridge_points(image, points, owner, *, periodic):
     mode = "grid-wrap" if periodic else "mirror"
     coeffs = ndimage.spline_filter(np.asarray(image, dtype=float), order=3, mode=mode)
 
-    def sample(offsets, which=slice(None)):
+    def sample(offsets, which):
         """Image at ``points[which] + offsets * normals[which]``, ``offsets (P', K)`` [px]
         -> ``(P', K)``."""
         xy = points[which, None, :] + offsets[:, :, None] * normals[which, None, :]
-        rows, cols = xy[..., 1].ravel() - 0.5, xy[..., 0].ravel() - 0.5
-        values = ndimage.map_coordinates(coeffs, [rows, cols], order=3, mode=mode,
-                                         prefilter=False)
-        return values.reshape(offsets.shape)
+        return ndimage.map_coordinates(coeffs, [xy[..., 1] - 0.5, xy[..., 0] - 0.5], order=3,
+                                       mode=mode, prefilter=False)
 
     fwhm = _ridge_width(sample, n_p)
     # Wide ridges (strong blur, fine pixels) are sampled in proportion to their width.
     half = max(HALF_WIDTH, fwhm)
     half_window = max(WINDOW, 0.5 * fwhm)
     grid = np.arange(-half, half + 0.5 * STEP, STEP)
-    profile = sample(np.broadcast_to(grid, (n_p, grid.size)))
+    window = np.linspace(-half_window, half_window, 2 * int(np.ceil(half_window / STEP)) + 1)
+    centre, rise = np.zeros(n_p), np.zeros(n_p)
+    # Point by point, in chunks, so that the work arrays stay small (a 4096^2 frame has
+    # ~10^6 points: its profiles whole took 2 GB).
+    for lo in range(0, n_p, _CHUNK):
+        which = np.arange(lo, min(lo + _CHUNK, n_p))
+        centre[which], rise[which], found[which] = _ridge_centres(
+            lambda offsets, which=which: sample(offsets, which), which.size, grid, window)
+    ok = found & (np.abs(centre) <= MAX_SHIFT)
+    if ok.any():
+        ok &= rise >= MIN_PROMINENCE * np.median(rise[ok])
+    moved = points + np.where(ok, centre, 0.0)[:, None] * normals
+    return moved, ok, fwhm
+
+
+def _ridge_centres(sample, n, grid, window):
+    """Ridge offsets along the normals of ``n`` points, their rise above the profile's
+    lowest sample, and which have a clear peak (``sample(offsets (n, K)) -> (n, K)``)."""
+    profile = sample(np.broadcast_to(grid, (n, grid.size)))
     smooth = profile.copy()
     smooth[:, 1:-1] = 0.25 * profile[:, :-2] + 0.5 * profile[:, 1:-1] + 0.25 * profile[:, 2:]
     top = np.argmax(smooth[:, 1:-1], axis=1) + 1
-    rows = np.arange(n_p)
+    rows = np.arange(n)
     lo, mid, hi = smooth[rows, top - 1], smooth[rows, top], smooth[rows, top + 1]
     interior = (mid >= lo) & (mid >= hi) & (mid > np.maximum(smooth[:, 0], smooth[:, -1]))
     curvature = lo - 2.0 * mid + hi
     safe = np.where(curvature < 0, curvature, -1.0)
     centre = grid[top] + STEP * np.clip(0.5 * (lo - hi) / safe, -0.5, 0.5)
-
-    window = np.linspace(-half_window, half_window, 2 * int(np.ceil(half_window / STEP)) + 1)
+    half_window = window[-1]
     w2 = window**2 - np.mean(window**2)
     ok = interior & (curvature < 0)
     peak = mid
@@ -138,12 +155,7 @@ def ridge_points(image, points, owner, *, periodic):
         move = np.clip(-b1 / (2.0 * b2), -0.5 * half_window, 0.5 * half_window)
         centre = centre + move
         peak = values.mean(axis=1) - b2 * np.mean(window**2) - b1**2 / (4.0 * b2)
-    rise = peak - profile.min(axis=1)
-    ok &= np.abs(centre) <= MAX_SHIFT
-    if ok.any():
-        ok &= rise >= MIN_PROMINENCE * np.median(rise[ok])
-    moved = points + np.where(ok, centre, 0.0)[:, None] * normals
-    return moved, ok, fwhm
+    return centre, peak - profile.min(axis=1), ok
 
 
 def junction_gap(fwhm):
