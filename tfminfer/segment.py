@@ -236,8 +236,9 @@ def segment(
         out.append(_segment_frame(frame, d_px, line_px, min_area_px, depth, mask,
                                   bool(detect_outside)))
     dtype = np.uint32 if max(int(o.max()) for o in out) > np.iinfo(np.uint16).max else np.uint16
-    labels = np.stack([o.astype(dtype) for o in out])
-    return labels[0] if np.ndim(image) == 2 else labels
+    if np.ndim(image) == 2:
+        return out[0].astype(dtype)
+    return np.stack([o.astype(dtype) for o in out])
 
 
 def _segment_frame(frame, d_px, line_px, min_area_px, depth, mask, detect_outside):
@@ -253,10 +254,14 @@ def _segment_frame(frame, d_px, line_px, min_area_px, depth, mask, detect_outsid
     smooth = _blur(corrected, sigma_seed)
     # White noise of standard deviation s_n has s_n / (2 sqrt(pi) s) after a blur of s.
     noise = _noise_sigma(corrected) / (2.0 * math.sqrt(math.pi) * sigma_seed)
+    # Every full-frame array is dropped once used: an 8192^2 frame holds 268 MB per
+    # float32 image.
+    del corrected
     dynamic = max(depth * noise, _MIN_SEED_DYNAMIC)
     inside = np.ones((ny, nx), dtype=bool) if mask is None else mask
     flat_inside = np.ascontiguousarray(inside).reshape(-1).view(np.uint8)
     seeds = _seeds(smooth, inside, sigma_seed, dynamic)
+    del smooth
     markers = np.zeros(ny * nx, dtype=np.int32)
     markers[seeds] = np.arange(1, seeds.size + 1, dtype=np.int32)
     outside_label = 0
@@ -266,7 +271,9 @@ def _segment_frame(frame, d_px, line_px, min_area_px, depth, mask, detect_outsid
             outside_label = seeds.size + 1
             flat_far = far.reshape(-1)
             markers[flat_far] = outside_label
-    ridge_levels, _ = _quantised(ridge, inside)
+    ridge_levels = _quantised(ridge, inside, np.uint16)[0]
+    if not outside_label:
+        del ridge
     labels = _flood(ridge_levels, markers, flat_inside, ny, nx)
     # Small regions: drop their seeds and flood again.
     areas = np.bincount(labels, minlength=seeds.size + 2)
@@ -280,7 +287,9 @@ def _segment_frame(frame, d_px, line_px, min_area_px, depth, mask, detect_outsid
         small[outside_label] = False
     if small[markers].any():
         markers[small[markers]] = 0
+        del labels, grid
         labels = _flood(ridge_levels, markers, flat_inside, ny, nx)
+    del markers, ridge_levels
     if outside_label:
         labels = _absorb_weakly_bounded(labels.reshape(ny, nx), ridge, outside_label)
         labels[labels == outside_label] = 0
@@ -332,7 +341,9 @@ def _background_corrected(frame, d_px):
     side = max(3, 2 * int(round(_BACKGROUND_SIZE * d_px / 2.0)) + 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (side, side))
     background = cv2.morphologyEx(frame, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REFLECT)
-    return frame - _blur(background, _BACKGROUND_SIZE * d_px)
+    blurred = _blur(background, _BACKGROUND_SIZE * d_px)
+    del background
+    return np.subtract(frame, blurred, out=blurred)
 
 
 def _subsample(values, mask):
@@ -356,7 +367,10 @@ def _normalised(corrected, mask):
         high = float(sample.max())
         if not high > low:
             return None
-    return ((corrected - np.float32(low)) * np.float32(1.0 / (high - low))).astype(np.float32)
+    # In place: ``corrected`` is the caller's temporary.
+    corrected -= np.float32(low)
+    corrected *= np.float32(1.0 / (high - low))
+    return corrected
 
 
 def _noise_sigma(image):
@@ -422,15 +436,20 @@ def _seeds(smooth, inside, sigma_seed, dynamic):
     return rows * k * nx + cols * k
 
 
-def _quantised(image, inside):
-    """``image`` mapped to integer levels 0..65535 (flattened int32) and the level step."""
+def _quantised(image, inside, dtype=np.int32):
+    """``image`` mapped to integer levels 0..65535 (flattened ``dtype``) and the level step.
+
+    ``np.uint16`` holds every level in half the memory of the default int32.
+    """
     values = image[inside] if not inside.all() else image
     low, high = float(values.min()), float(values.max())
     if not high > low:
-        return np.zeros(image.size, dtype=np.int32), 1.0
+        return np.zeros(image.size, dtype=dtype), 1.0
     step = (high - low) / (_LEVELS - 1)
-    levels = np.clip((image - low) * (1.0 / step), 0, _LEVELS - 1).astype(np.int32)
-    return levels.reshape(-1), step
+    scaled = np.subtract(image, low, dtype=image.dtype)
+    scaled *= 1.0 / step
+    np.clip(scaled, 0, _LEVELS - 1, out=scaled)
+    return scaled.astype(dtype).reshape(-1), step
 
 
 # ---------------------------------------------------------------------- numba kernels
@@ -507,7 +526,6 @@ def _dynamic_minima(levels, inside, ny, nx, dynamic):
     return np.flatnonzero(is_seed)
 
 
-@njit(cache=True)
 def _flood(levels, markers, inside, ny, nx):
     """Seeded watershed without lines: priority flood with a bucket queue (FIFO per level).
 
@@ -515,16 +533,23 @@ def _flood(levels, markers, inside, ny, nx):
     enters the queue at ``max(its level, current level)``; pixels with
     ``inside == 0`` stay 0, as do regions without a marker.
     """
+    # The queue's links are pixel indices: int32 below 2^31 pixels (half the memory).
+    nxt = np.full(ny * nx, -1, dtype=np.int32 if ny * nx < 2**31 else np.int64)
+    return _flood_queue(levels, markers, inside, ny, nx, nxt)
+
+
+@njit(cache=True)
+def _flood_queue(levels, markers, inside, ny, nx, nxt):
+    """:func:`_flood` with the queue's links ``nxt`` (n,), all -1, given."""
     n = ny * nx
     head = np.full(_LEVELS, -1, dtype=np.int64)
     tail = np.full(_LEVELS, -1, dtype=np.int64)
-    nxt = np.full(n, -1, dtype=np.int64)
     out = np.zeros(n, dtype=np.int32)
     lowest = _LEVELS
     for i in range(n):
         if markers[i] > 0 and inside[i]:
             out[i] = markers[i]
-            lv = levels[i]
+            lv = np.int64(levels[i])
             if tail[lv] < 0:
                 head[lv] = i
             else:
@@ -562,7 +587,7 @@ def _flood(levels, markers, inside, ny, nx):
             if out[q] != 0 or not inside[q]:
                 continue
             out[q] = out[p]
-            lv = max(levels[q], cur)
+            lv = max(np.int64(levels[q]), cur)
             nxt[q] = -1
             if tail[lv] < 0:
                 head[lv] = q
