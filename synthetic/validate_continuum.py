@@ -12,7 +12,8 @@ and its figures ``docs/validation/figures/continuum_*.png``:
    spread of ``psf`` cell diameters and noisy at signal-to-noise ratio ``snr``, on
    elements of ``h`` cell diameters. The periodic box's edge carries stress, so the
    maps use ``boundary="unknown"``; a uniform stress exerts no traction, so every
-   comparison removes the (area) mean. Compared: the BISM map with the exact cell
+   comparison removes the (area) mean. Compared, for both priors of ``bism``
+   (``ridge`` and ``smooth``): the BISM map with the exact cell
    stresses coarse-grained to the elements (the piecewise-constant cell stress
    averaged over each element, 8 x 8 sub-samples), the BISM per-cell averages
    (:func:`tfminfer.continuum.cell_averages` over the exact label image) with the
@@ -24,7 +25,8 @@ and its figures ``docs/validation/figures/continuum_*.png``:
    tractions, optionally blurred and noisy): the BISM mean over the colony against the
    first-moment identity ``-M / A`` and the exact tissue stress.
 4. The posterior standard deviations against the actual errors of the maps.
-5. The weight rules (fixed, L-curve, evidence) on the SPV tissues.
+5. The weight rules (fixed, L-curve, evidence) of both priors on the SPV tissues.
+6. The prior's deviatoric weight (``bism(deviatoric=...)``) on the SPV tissues.
 
     python synthetic/validate_continuum.py [--quick]
 """
@@ -55,6 +57,7 @@ from tfminfer.traction import TractionField  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 FIGURES = ROOT / "docs" / "validation" / "figures"
 SUB = 8  # sub-samples per element side for coarse-graining the exact cell stress
+DEFAULT_PRIOR = "smooth"  # bism's default: the figures and the colony use it
 
 
 # --------------------------------------------------------------------------------------
@@ -94,21 +97,24 @@ def analytic_table(sizes):
         x, y = np.meshgrid(field.x, field.y)
         exact = analytic_stress(x, y, 10.0, 10.0)
         peak = max(np.abs(e).max() for e in exact)
-        errors = {}
-        for boundary in ("free", "unknown"):
-            # A tiny weight: at 1e-6 the prior's shrinkage of the largest scales,
-            # 1 / (1 + w n² / π²), is already 0.16 % on 128².
-            m = cm.bism(field, boundary=boundary, weight=1e-9, posterior_std=False)
-            diff = np.max([np.abs(a - e) for a, e in zip((m.sxx, m.syy, m.sxy), exact,
-                                                         strict=True)], axis=0)
-            inner = diff[n // 5:-(n // 5), n // 5:-(n // 5)]
-            errors[boundary] = (diff.max() / peak, inner.max() / peak)
-        rows.append((n, *errors["free"], *errors["unknown"]))
+        for prior in cm.PRIORS:
+            errors = {}
+            for boundary in ("free", "unknown"):
+                # A tiny weight: at 1e-6 the ridge prior's shrinkage of the largest scales,
+                # 1 / (1 + w n² / π²), is already 0.16 % on 128².
+                m = cm.bism(field, boundary=boundary, weight=1e-9, posterior_std=False,
+                            prior=prior)
+                diff = np.max([np.abs(a - e) for a, e in zip((m.sxx, m.syy, m.sxy), exact,
+                                                             strict=True)], axis=0)
+                inner = diff[n // 5:-(n // 5), n // 5:-(n // 5)]
+                errors[boundary] = (diff.max() / peak, inner.max() / peak)
+            rows.append((n, prior, *errors["free"], *errors["unknown"]))
     print("\n### Analytic free field (weight 1e-9)\n")
-    print("| elements | free: max error | free: inner 60 % | unknown: max | unknown: inner |")
-    print("|---|---|---|---|---|")
-    for n, a, b, c, d in rows:
-        print(f"| {n}² | {a:.2%} | {b:.2%} | {c:.1%} | {d:.1%} |")
+    print("| elements | prior | free: max error | free: inner 60 % | unknown: max "
+          "| unknown: inner |")
+    print("|---|---|---|---|---|---|")
+    for n, prior, a, b, c, d in rows:
+        print(f"| {n}² | {prior} | {a:.2%} | {b:.2%} | {c:.1%} | {d:.1%} |")
     return rows
 
 
@@ -153,9 +159,12 @@ def spv_case(phase, psf, snr, h, *, weight=1e-6):
     exp = ex.make_experiment(case)
     frame = exp.frames[0]
     net, truth, field = frame.network, frame.truth, frame.field
-    started = time.perf_counter()
-    bism_map = cm.bism(field, boundary="unknown", weight=weight, posterior_std=False)
-    bism_time = time.perf_counter() - started
+    maps, times = {}, {}
+    for prior in cm.PRIORS:
+        started = time.perf_counter()
+        maps[prior] = cm.bism(field, boundary="unknown", weight=weight, posterior_std=False,
+                              prior=prior)
+        times[prior] = time.perf_counter() - started
     started = time.perf_counter()
     with warnings.catch_warnings():
         # Rank warnings of the cell-resolved system (a few combinations of tensions exert no
@@ -166,77 +175,111 @@ def spv_case(phase, psf, snr, h, *, weight=1e-6):
     grid = field.grid
     true_map = coarse_grained(net, truth.stress, grid)
     cell_map = coarse_grained(net, np.nan_to_num(inferred.cell_stress), grid)
-    bism_stack = np.stack([bism_map.sxx, bism_map.syy, bism_map.sxy])
-    averages = cm.cell_averages(bism_map, frame.labels, pixel_size=exp.pixel_size)
-    index = averages.labels - 1
+    index = np.unique(frame.labels[frame.labels > 0]) - 1  # cell_averages' labels, 0-based
     true_cells = np.stack([truth.stress[index, 0, 0], truth.stress[index, 1, 1],
                            truth.stress[index, 0, 1]])
     inf_cells = np.stack([inferred.cell_stress[index, 0, 0], inferred.cell_stress[index, 1, 1],
                           inferred.cell_stress[index, 0, 1]])
-    bism_cells = np.stack([averages.sxx, averages.syy, averages.sxy])
-    areas = cell_areas(net)[index]
+    areas = cell_areas(net)
     out = {"phase": phase, "psf": psf, "snr": snr, "h": h, "grid": grid.shape,
-           "bism_time": bism_time, "infer_time": infer_time}
-    for name, est, ref, w in (("map_bism", bism_stack, true_map, None),
-                              ("map_cells", cell_map, true_map, None),
-                              ("cell_bism", bism_cells, true_cells, areas),
-                              ("cell_cells", inf_cells, true_cells, areas)):
+           "time": times, "infer_time": infer_time}
+    compared = [("map_cells", cell_map, true_map, None),
+                ("cell_cells", inf_cells, true_cells, areas)]
+    for prior, stress_map in maps.items():
+        averages = cm.cell_averages(stress_map, frame.labels, pixel_size=exp.pixel_size)
+        compared += [(f"map_{prior}", np.stack([stress_map.sxx, stress_map.syy, stress_map.sxy]),
+                      true_map, None),
+                     (f"cell_{prior}", np.stack([averages.sxx, averages.syy, averages.sxy]),
+                      true_cells, areas)]
+        if prior == DEFAULT_PRIOR:
+            out["_plot"] = (stress_map, frame.labels, averages, truth, inferred,
+                            exp.pixel_size)
+    for name, est, ref, w in compared:
         (en, es), (tn, ts) = normal_and_shear(est), normal_and_shear(ref)
         out[name] = (*agreement(en, tn, w), *agreement(es, ts, w))
-    out["_plot"] = (bism_map, frame.labels, averages, truth, inferred, exp.pixel_size)
     return out
 
 
 def spv_table(cases):
     rows = [spv_case(*c) for c in cases]
-    print("\n### SPV tissues: r (slope) of σn and σxy, means removed\n")
-    print("| phase | psf [d] | snr | h [d] | grid | σn: BISM map | σn: inference map "
-          "| σn: BISM per cell | σn: inference per cell | σxy: BISM map | σxy: inference map "
-          "| σxy: BISM per cell | σxy: inference per cell | BISM [s] | inference [s] |")
-    print("|" + "---|" * 15)
+
     def cell(r, key, k):
         return f"{r[key][2 * k]:.2f} ({r[key][2 * k + 1]:.2f})"
 
+    print("\n### SPV tissues: r (slope) of σn and σxy, means removed\n")
+    print("| phase | psf [d] | snr | h [d] | grid | method | σn map | σn per cell | σxy map "
+          "| σxy per cell | time [s] |")
+    print("|" + "---|" * 11)
     for r in rows:
         snr = "∞" if r["snr"] is None else f"{r['snr']:g}"
-        columns = " | ".join(cell(r, key, k) for k in (0, 1) for key in
-                             ("map_bism", "map_cells", "cell_bism", "cell_cells"))
-        print(f"| {r['phase']} | {r['psf']:g} | {snr} | {r['h']:g} | {r['grid'][0]}² | "
-              f"{columns} | {r['bism_time']:.2f} | {r['infer_time']:.2f} |")
+        head = f"| {r['phase']} | {r['psf']:g} | {snr} | {r['h']:g} | {r['grid'][0]}² |"
+        for method, seconds in [*((f"BISM {p}", r["time"][p]) for p in cm.PRIORS),
+                                ("inference", r["infer_time"])]:
+            key = method.split()[-1] if method.startswith("BISM") else "cells"
+            columns = " | ".join(cell(r, f"{kind}_{key}", k) for k in (0, 1)
+                                 for kind in ("map", "cell"))
+            print(f"{head} {method} | {columns} | {seconds:.2f} |")
     return rows
 
 
 def weight_table(cases):
     print("\n### Weight rules (BISM map σn against the coarse-grained truth)\n")
-    print("| phase | psf [d] | snr | rule | weight | r | slope |")
-    print("|---|---|---|---|---|---|---|")
+    print("| phase | psf [d] | snr | prior | rule | weight | r | slope |")
+    print("|---|---|---|---|---|---|---|---|")
     for phase, psf, snr in cases:
         case = ex.load_case(phase, relax_steps=2000, traction_smoothing=psf, traction_snr=snr)
         frame = ex.make_experiment(case).frames[0]
         truth = coarse_grained(frame.network, frame.truth.stress, frame.field.grid)
-        for rule in (1e-7, 1e-6, 1e-3, 1e-1, "lcurve", "evidence"):
-            m = cm.bism(frame.field, boundary="unknown", weight=rule, posterior_std=False)
-            r, slope = agreement(m.sn, normal_and_shear(truth)[0])
-            snr_s = "∞" if snr is None else f"{snr:g}"
-            print(f"| {phase} | {psf:g} | {snr_s} | {rule} | {m.metadata['weight']:.2g} | "
-                  f"{r:.3f} | {slope:.3f} |")
+        for prior in cm.PRIORS:
+            for rule in (1e-6, 1e-3, 1e-1, 1.0, "lcurve", "evidence"):
+                m = cm.bism(frame.field, boundary="unknown", weight=rule, posterior_std=False,
+                            prior=prior)
+                r, slope = agreement(m.sn, normal_and_shear(truth)[0])
+                snr_s = "∞" if snr is None else f"{snr:g}"
+                print(f"| {phase} | {psf:g} | {snr_s} | {prior} | {rule} | "
+                      f"{m.metadata['weight']:.2g} | {r:.3f} | {slope:.3f} |")
+
+
+def deviatoric_table(cases):
+    """The prior's deviatoric weight (``bism(deviatoric=...)``) on the SPV tissues."""
+    print("\n### Deviatoric weight (h = 0.5 d, weight 1e-6; σn and σxy maps, means removed)\n")
+    print("| phase | psf [d] | snr | prior | deviatoric | σn r | σn slope | σxy r | σxy slope "
+          "| log evidence at its best weight |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for phase, psf, snr in cases:
+        case = ex.load_case(phase, relax_steps=2000, traction_smoothing=psf, traction_snr=snr)
+        frame = ex.make_experiment(case).frames[0]
+        tn, ts = normal_and_shear(coarse_grained(frame.network, frame.truth.stress,
+                                                 frame.field.grid))
+        for prior in cm.PRIORS:
+            for deviatoric in (1.0, 3.0, 10.0, 100.0):
+                m = cm.bism(frame.field, boundary="unknown", posterior_std=False, prior=prior,
+                            deviatoric=deviatoric)
+                e = cm.bism(frame.field, boundary="unknown", posterior_std=False, prior=prior,
+                            deviatoric=deviatoric, weight="evidence")
+                (r, slope), (rs, ss) = agreement(m.sn, tn), agreement(m.sxy, ts)
+                snr_s = "∞" if snr is None else f"{snr:g}"
+                print(f"| {phase} | {psf:g} | {snr_s} | {prior} | {deviatoric:g} | {r:.3f} | "
+                      f"{slope:.3f} | {rs:.3f} | {ss:.3f} | {e.metadata['log_evidence']:.1f} "
+                      f"(w {e.metadata['weight']:.2g}) |")
 
 
 def std_table(phases):
     """How well the posterior std describes the actual error of the map (means removed)."""
     print("\n### Posterior standard deviation against the actual error (psf 0.25 d, snr 10)\n")
-    print("| phase | component | rms of error / std | within 1 std | within 2 std |")
-    print("|---|---|---|---|---|")
+    print("| phase | prior | component | rms of error / std | within 1 std | within 2 std |")
+    print("|---|---|---|---|---|---|")
     for phase in phases:
         case = ex.load_case(phase, relax_steps=2000, traction_smoothing=0.25, traction_snr=10.0)
         frame = ex.make_experiment(case).frames[0]
-        m = cm.bism(frame.field, boundary="unknown")
         t = coarse_grained(frame.network, frame.truth.stress, frame.field.grid)
-        for name, est, ref, sd in (("σn", m.sn, 0.5 * (t[0] + t[1]), m.sn_std),
-                                   ("σxy", m.sxy, t[2], m.sxy_std)):
-            z = ((est - est.mean()) - (ref - ref.mean())) / sd
-            print(f"| {phase} | {name} | {np.sqrt(np.mean(z**2)):.2f} | "
-                  f"{np.mean(np.abs(z) < 1):.0%} | {np.mean(np.abs(z) < 2):.0%} |")
+        for prior in cm.PRIORS:
+            m = cm.bism(frame.field, boundary="unknown", prior=prior)
+            for name, est, ref, sd in (("σn", m.sn, 0.5 * (t[0] + t[1]), m.sn_std),
+                                       ("σxy", m.sxy, t[2], m.sxy_std)):
+                z = ((est - est.mean()) - (ref - ref.mean())) / sd
+                print(f"| {phase} | {prior} | {name} | {np.sqrt(np.mean(z**2)):.2f} | "
+                      f"{np.mean(np.abs(z) < 1):.0%} | {np.mean(np.abs(z) < 2):.0%} |")
 
 
 # --------------------------------------------------------------------------------------
@@ -272,19 +315,20 @@ def colony_table():
     shape = tuple(int(v) for v in np.ceil((colony.vertices.max(axis=0) + 2 * d - lo) / h))[::-1]
     field = tr.grid_tractions(colony, truth.pressure, truth.edge_tension, element_size=h,
                               origin=tuple(lo), shape=shape)
-    rng = np.random.default_rng(5)
     print("\n### Free colony: tissue stress (σxx, σyy, σxy) over the colony area\n")
     print(f"{colony.n_cells} cells, area {area:.1f}, field of view {shape[1]} x {shape[0]} "
           f"elements of {h:.3f}.\n")
-    print("| tractions | exact cells | -M/A (data) | BISM free | BISM − (−M/A) |")
-    print("|---|---|---|---|---|")
-    for psf, snr in ((0.0, None), (0.5, None), (0.5, 5.0)):
+    print("| tractions | prior | exact cells | -M/A (data) | BISM free | BISM − (−M/A) |")
+    print("|---|---|---|---|---|---|")
+    for (psf, snr), prior in ((c, p) for c in ((0.0, None), (0.5, None), (0.5, 5.0))
+                              for p in cm.PRIORS):
         f = field
         if psf > 0:
             f = ex.smooth_tractions(f, sigma=psf * d, periodic=False)
         if snr is not None:
-            f = ex.add_traction_noise(f, snr=snr, rng=rng)
-        m = cm.bism(f, boundary="free", posterior_std=False)
+            # One noise draw per case, the same for both priors.
+            f = ex.add_traction_noise(f, snr=snr, rng=np.random.default_rng(5))
+        m = cm.bism(f, boundary="free", posterior_std=False, prior=prior)
         fov = shape[0] * shape[1] * h * h
         bism_mean = m.mean() * fov / area
         moment = f.first_moment()
@@ -293,7 +337,7 @@ def colony_table():
 
         def fmt(t):
             return f"{t[0, 0]:.4f}, {t[1, 1]:.4f}, {t[0, 1]:.4f}"
-        print(f"| {name} | {fmt(exact)} | {fmt(identity)} | {fmt(bism_mean)} | "
+        print(f"| {name} | {prior} | {fmt(exact)} | {fmt(identity)} | {fmt(bism_mean)} | "
               f"{np.abs(bism_mean - identity).max() / np.abs(identity).max():.1e} |")
 
 
@@ -315,7 +359,8 @@ def figures(row):
                                 ("continuum_vs_truth.png", sn_true, "exact (shape-based)")):
         centred = values - np.average(np.nan_to_num(values), weights=areas)
         fig = side_by_side(shifted, labels, centred, pixel_size=pixel, cell_labels=ids,
-                           titles=("continuum (BISM)", title))
+                           titles=(f"continuum (BISM, {bism_map.metadata['prior']} prior)",
+                                   title))
         fig.suptitle(f"{row['phase']}, point spread {row['psf']:g} d, snr {row['snr']}, "
                      f"elements {row['h']:g} d: σn without its mean")
         fig.savefig(FIGURES / name, dpi=110)
@@ -337,6 +382,8 @@ def main(argv=None):
     std_table(phases)
     colony_table()
     weight_table([(p, psf, snr) for p in phases for psf, snr in ((0.25, 10.0), (0.5, 3.0))])
+    deviatoric_table([(p, psf, snr) for p in phases
+                      for psf, snr in ((0.0, None), (0.25, 10.0), (0.5, 3.0))])
     return 0
 
 

@@ -324,7 +324,8 @@ def test_evidence_rule_picks_the_maximum_of_the_scan(prior):
     assert others
     for other in others:
         fit = problem.fit(other)
-        assert cm._profile_log_evidence(fit.quad, fit.logdet, fit.residual.size) < best
+        assert (cm._profile_log_evidence(fit.quad, problem.logdet(fit), fit.residual.size)
+                < best)
     assert lo <= m.metadata["weight"] <= hi
     assert np.isfinite(best)
     lc = cm.bism(noisy, weight="lcurve", posterior_std=False, prior=prior)

@@ -30,37 +30,57 @@ top and bottom) the mean of the reported map over the field of view equals
 the area of the field of view. With ``boundary="unknown"`` the edge nodes are
 unknowns like the others.
 
-Prior and hyperparameters. The prior is BISM's: independent zero-mean
-Gaussians on the nodal stresses, of precision proportional to the node's
-trapezoid area (so that ``Σ a_k |σ_k|²`` is the trapezoid rule for
-``∫ |σ|² dA / h²``) and on the Frobenius norm ``σxx² + σyy² + 2 σxy²`` (no
-dependence on the orientation of the axes). With data ``d = h t`` (grid
-units) and Gaussian noise of variance ``v`` the posterior mean minimises
-``|h D σ - d|² + w Σ a_k |σ_k|²_F``, i.e. it is the minimum-norm stress that
-explains the data when ``w`` is small. ``w`` (dimensionless) is given, or
-chosen by the L-curve corner or by maximum evidence, ``v`` then taking its
-maximum-likelihood value (:func:`log_evidence`). Both rules pick large
-weights on tissue tractions (``docs/validation/continuum.md``: the white prior
-on the stress expects rough tractions, so smooth ones look like noise to
-the evidence), which shrink the maps; the default is a small fixed weight,
-``1e-6``. A weight shrinks the largest scales most: the smallest squared
-singular value of ``A`` is about ``(π / n)²`` on ``n`` elements, so the mean
-stress comes out multiplied by about ``1 / (1 + w n² / π²)`` (0.7 % low at
-``w = 1e-6`` on 256², 8 % low at ``w = 1e-3`` on 28²).
+Priors and hyperparameters. Two Gaussian priors on the nodal stresses, both
+trapezoid-weighted (so that sums over nodes are the trapezoid rule for integrals over
+the field of view) and both on the quadratic form
+``|σ|²_F = (tr σ)² / 2 + deviatoric |dev σ|²`` (:func:`component_weights`; the
+Frobenius norm ``σxx² + σyy² + 2 σxy²`` at ``deviatoric = 1``, independent of the
+orientation of the axes):
 
-Linear algebra is sparse throughout: the dual system ``M = A Aᵀ + w I`` over
-the measured elements (``A`` the divergence with prior-scaled columns) is
-factorised by SuperLU without pivoting in a nested-dissection order of the
-elements; ``σ = Aᵀ M⁻¹ d`` and the evidence's log-determinant is read off the
-factor's diagonal. No dense matrix of the grid's size is formed.
+- ``prior="ridge"`` (BISM's): independent nodes, ``Σ a_k |σ_k|²_F``;
+- ``prior="smooth"`` (default): the squared gradient of each component,
+  ``Σ_edges |σ_i - σ_j|²_F`` with a weak amplitude term ``ε Σ a_k |σ_k|²_F``,
+  ``ε = 1 / max(ny, nx)²``, that keeps it proper for the evidence
+  (:func:`smooth_precision`).
 
-Posterior standard deviations are the diagonal of ``v (Aᵀ A + w I)⁻¹`` pushed
-to the element centres, computed by probing: the elements are coloured so that
-two elements of one colour are ``probe_spacing`` apart in x or y, and one
-solve per colour and component gives every element's variance up to the
-covariances between elements of the same colour, which the posterior makes
-small at that distance (``tests/test_continuum.py`` compares with the dense
-answer).
+With data ``d = h t`` (grid units) and Gaussian noise of variance ``v`` the posterior
+mean minimises ``|h D σ - d|² + w σᵀ P σ``. ``w`` (dimensionless) is given, or chosen
+by the L-curve corner or by maximum evidence, ``v`` then taking its maximum-likelihood
+value. In an infinite periodic grid both priors give the same minimum-norm stress as
+``w -> 0`` (the gradient penalty is the ridge one times ``|k|²`` at every wave vector);
+they differ at the edge of the field of view and in what the evidence makes of the
+data: with the ridge prior it picks weights that shrink tissue maps 3- to 300-fold,
+with the smooth prior ``w ≈ 0.003-0.016`` on noisy tractions, which leave the maps
+within 1 % of ``w -> 0`` (``docs/validation/continuum.md``). The default is the
+smooth prior at a fixed ``w = 1e-6`` (the evidence over-regularises noise-free
+tractions). A ridge weight shrinks the largest scales most: the mean stress comes out
+multiplied by about ``1 / (1 + w n² / π²)`` on ``n`` elements.
+
+``deviatoric`` weighs the deviatoric part against the trace. The tractions fix the
+stress only up to a divergence-free (Airy) field, and half of an isotropic pressure
+field ``p I`` is such a field (at wave vector ``k``, ``p I = p k̂k̂ + p (I - k̂k̂)``, the
+second term divergence-free): the Frobenius prior keeps about half of it. Larger
+values expect a more nearly isotropic stress and return pressure-like fields whole;
+they are an assumption about the tissue, not read from the data (the evidence does not
+pick them reliably), so the default stays 1.
+
+Linear algebra is sparse throughout. Ridge: the dual system ``M = A Aᵀ + w I`` over
+the measured elements (``A`` the divergence times ``P^-1/2``, 2 x 2 blocks per node) is
+factorised by SuperLU without pivoting in a nested-dissection order of the elements;
+``σ = P^-1/2 Aᵀ M⁻¹ d``. Smooth (``P⁻¹`` is dense): the primal system
+``K = DᵀD + w P`` over the free nodal unknowns, in a nested-dissection order of the
+nodes (three unknowns each); ``det M = wⁿ det K / det(w P)``. The evidence's
+log-determinants are read off the factors' diagonals. No dense matrix of the grid's
+size is formed.
+
+Posterior standard deviations are the diagonal of the posterior covariance pushed to
+the element centres, computed by probing: the elements are coloured so that two
+elements of one colour are ``probe_spacing`` apart in x or y, and one solve per colour
+and component gives every element's variance up to the covariances between elements
+of the same colour. The part of the covariance known in closed form is added exactly:
+the prior's diagonal (ridge), the 27 smoothest modes (smooth: cosines of the field of
+view, whose long-range correlation probing cannot resolve). ``tests/test_continuum.py``
+compares both with the dense answer.
 
 Per-cell averages of a map over a segmentation (:func:`cell_averages`) put
 the continuum stress beside the cell-resolved inference.
@@ -120,7 +140,8 @@ class StressMap:
     tissue : (ny, nx) ndarray of bool
         Elements inside the tissue (all True without a tissue mask).
     metadata : dict
-        ``method``, ``boundary``, ``prior``, ``weight``, ``weight_rule``,
+        ``method``, ``boundary``, ``prior`` (``"ridge"`` or ``"smooth"``),
+        ``prior_description``, ``deviatoric``, ``weight``, ``weight_rule``,
         ``log_evidence``, ``noise_std`` (traction unit), ``std_method``,
         ``n_data``, ``n_unknowns``, ``mean_residual`` (traction unit).
     """
@@ -491,7 +512,6 @@ class _Fit:
     nodal: np.ndarray     # (p,) free nodal unknowns [data unit]
     residual: np.ndarray  # (n,) d - D σ
     quad: float           # dᵀ M⁻¹ d, M = w I + D P⁻¹ Dᵀ (P the prior precision)
-    logdet: float         # log det M
     prior_norm: float     # sqrt(σᵀ P σ)
     lu: _Spd
     deflation: tuple | None = None  # smooth prior's low-rank part of the covariance
@@ -517,7 +537,11 @@ class _Ridge:
         scaled = self.a.T @ dual
         # The residual is w M^-1 d (normal equations of the dual form).
         return _Fit(weight, self.scale @ scaled, weight * dual, float(self.data @ dual),
-                    lu.logdet(), float(np.linalg.norm(scaled)), lu)
+                    float(np.linalg.norm(scaled)), lu)
+
+    def logdet(self, fit):
+        """``log det M`` from the dual factor."""
+        return fit.lu.logdet()
 
     def exact_variance(self, q, fit):
         """The prior part of ``Q Cov Qᵀ / v``, diagonal and exact: ``|Q P^-1/2|² / w`` per row."""
@@ -566,12 +590,15 @@ class _Smooth:
         lu = _Spd(self.gram + weight * self.precision, self.perm)
         nodal = lu.solve(self.rhs)
         residual = self.data - self.d @ nodal
-        n, p = self.data.size, nodal.size
+        return _Fit(weight, nodal, residual, float(self.data @ residual) / weight,
+                    float(np.sqrt(nodal @ (self.precision @ nodal))), lu)
+
+    def logdet(self, fit):
+        """``log det M = (n - p) log w + log det K - log det P`` (``P`` factorised once)."""
         if self._logdet_prior is None:
             self._logdet_prior = _Spd(self.precision, self.perm).logdet()
-        logdet = (n - p) * np.log(weight) + lu.logdet() - self._logdet_prior
-        return _Fit(weight, nodal, residual, float(self.data @ residual) / weight, logdet,
-                    float(np.sqrt(nodal @ (self.precision @ nodal))), lu)
+        n, p = self.data.size, fit.nodal.size
+        return (n - p) * np.log(fit.weight) + fit.lu.logdet() - self._logdet_prior
 
     def deflation(self, fit):
         """``K⁻¹ U`` and ``(Uᵀ K⁻¹ U)⁻¹`` for the smoothest modes ``U`` (1, x, y per component)."""
@@ -610,7 +637,7 @@ def _choose_weight(problem):
     def negative(logw):
         if logw not in cache:
             fit = problem.fit(10.0**logw)
-            cache[logw] = (-_profile_log_evidence(fit.quad, fit.logdet, n), fit)
+            cache[logw] = (-_profile_log_evidence(fit.quad, problem.logdet(fit), n), fit)
         return cache[logw][0]
 
     lo, hi = np.log10(WEIGHT_RANGE)
@@ -713,7 +740,8 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
     weight : float, "lcurve" or "evidence"
         The prior weight ``w`` of the module docstring (dimensionless, > 0), or
         the rule that chooses it over ``WEIGHT_RANGE``: the L-curve corner
-        (10-12 factorisations) or maximum evidence (about 10).
+        (10-12 factorisations) or maximum evidence (about 10). With the ridge
+        prior both rules over-regularise tissue maps (module docstring).
     tissue : (ny, nx) array_like of bool, optional
         Elements inside the tissue. Nodes whose elements are all outside
         carry no stress; the maps are NaN outside. Default: all inside.
