@@ -50,7 +50,8 @@ def trace_loops(lab, periodic) -> Loops:
         pad = np.pad(lab, 1, mode="wrap")
     else:
         pad = np.pad(lab, 1, constant_values=BORDER)
-    return Loops(*_trace_kernel(pad.astype(np.int64), periodic, _DI, _DJ, _LEFT_R, _LEFT_C,
+    # The labels' own integer type (int32 from extract): an int64 copy took 8 bytes per pixel.
+    return Loops(*_trace_kernel(pad, periodic, _DI, _DJ, _LEFT_R, _LEFT_C,
                                 _RIGHT_R, _RIGHT_C))
 
 

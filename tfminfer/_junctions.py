@@ -58,6 +58,8 @@ MAX_SHIFT = 2.5
 _STEPS = 3
 # Refits after dropping vertices (too far, invalid cells) before every vertex is kept.
 _MAX_REFITS = 10
+# Points whose work arrays are held at once (~200 bytes each).
+_CHUNK = 1 << 16
 
 
 def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, periodic, gap=0.0):
@@ -162,12 +164,28 @@ def _gradients(at, vid, pts, own, shifts):
     return r, ga, gb
 
 
+def _point_chunks(own):
+    """Slices of the points, ``_CHUNK`` or more each, that end where an edge's points end.
+
+    ``own`` is non-decreasing: each edge's sums then run in one chunk, in the same order
+    as over all points at once, so the results are the same to the bit.
+    """
+    n_p = own.size
+    cuts = [0]
+    while cuts[-1] < n_p:
+        lo = cuts[-1] + _CHUNK
+        cuts.append(n_p if lo >= n_p else int(np.searchsorted(own, own[lo - 1], side="right")))
+    return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
 def _well_determined(at, vid, pts, own, free, directions, n_v):
     """Free vertices whose edges' lines pin them (``MIN_CONDITION``, ``MIN_INFORMATION``)."""
-    _, ga, gb = _gradients(at, vid, pts, own, np.zeros((n_v, 2)))
     info = np.zeros((n_v, 2, 2))
-    for end, g in ((0, ga), (1, gb)):
-        np.add.at(info, vid[own, end], g[:, :, None] * g[:, None, :])
+    zero = np.zeros((n_v, 2))
+    for part in _point_chunks(own):
+        _, ga, gb = _gradients(at, vid, pts[part], own[part], zero)
+        for end, g in ((0, ga), (1, gb)):
+            np.add.at(info, vid[own[part], end], g[:, :, None] * g[:, None, :])
     # Information along each vertex's own directions (one for a border vertex).
     proj = np.einsum("vki,vij,vlj->vkl", directions, info, directions)
     trace = np.trace(info, axis1=1, axis2=2)
@@ -195,20 +213,15 @@ def _fit(at, vid, pts, own, free, directions, gap):
     if n_u == 0:
         return shifts
     n_e = at.shape[0]
+    chunks = _point_chunks(own)
+    cols = np.stack([col[vid[:, end], k] for end in (0, 1) for k in (0, 1)], axis=1)
     for _ in range(_STEPS):
-        r, ga, gb = _gradients(at, vid, pts, own, shifts)
-        r, ga, gb = r * root_w, ga * root_w[:, None], gb * root_w[:, None]
-        # Per point the Jacobian entries of the four unknown slots (two per end).
-        jac = np.stack([np.einsum("pi,pi->p", g, dirs[vid[own, end], k])
-                        for end, g in ((0, ga), (1, gb)) for k in (0, 1)], axis=1)
-        cols = np.stack([col[vid[:, end], k] for end in (0, 1) for k in (0, 1)], axis=1)
         block = np.zeros((n_e, 4, 4))
-        for i in range(4):
-            for j in range(i, 4):
-                block[:, i, j] = block[:, j, i] = np.bincount(own, weights=jac[:, i] * jac[:, j],
-                                                              minlength=n_e)
-        grad = np.stack([np.bincount(own, weights=jac[:, i] * r, minlength=n_e)
-                         for i in range(4)], axis=1)
+        grad = np.zeros((n_e, 4))
+        # In chunks of points: the per-point work arrays of a 8192^2 frame (~4e6 points)
+        # whole took ~1.4 GB.
+        for part in chunks:
+            _accumulate(block, grad, at, vid, pts[part], own[part], shifts, root_w[part], dirs)
         ii = np.repeat(cols, 4, axis=1).ravel()
         jj = np.tile(cols, (1, 4)).ravel()
         use = (ii >= 0) & (jj >= 0)
@@ -223,6 +236,25 @@ def _fit(at, vid, pts, own, free, directions, gap):
             sel = col[:, k] >= 0
             shifts[sel] += step[col[sel, k], None] * dirs[sel, k]
     return shifts
+
+
+def _accumulate(block, grad, at, vid, pts, own, shifts, root_w, dirs):
+    """Add the points' terms to the normal blocks ``(E, 4, 4)`` and gradients ``(E, 4)``
+    of their edges (``own`` the edges of ``pts``, a run of whole edges)."""
+    n_e = block.shape[0]
+    r, ga, gb = _gradients(at, vid, pts, own, shifts)
+    r, ga, gb = r * root_w, ga * root_w[:, None], gb * root_w[:, None]
+    # Per point the Jacobian entries of the four unknown slots (two per end).
+    jac = np.stack([np.einsum("pi,pi->p", g, dirs[vid[own, end], k])
+                    for end, g in ((0, ga), (1, gb)) for k in (0, 1)], axis=1)
+    for i in range(4):
+        for j in range(i, 4):
+            sums = np.bincount(own, weights=jac[:, i] * jac[:, j], minlength=n_e)
+            block[:, i, j] += sums
+            if j != i:
+                block[:, j, i] += sums
+    for i in range(4):
+        grad[:, i] += np.bincount(own, weights=jac[:, i] * r, minlength=n_e)
 
 
 def _onto_chords(pts, own, at, kappa):

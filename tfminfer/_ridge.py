@@ -100,7 +100,8 @@ def ridge_points(image, points, owner, *, periodic):
         return points.copy(), found, float("nan")
     normals = _normals(points, owner)
     mode = "grid-wrap" if periodic else "mirror"
-    coeffs = ndimage.spline_filter(np.asarray(image, dtype=float), order=3, mode=mode)
+    # float64 coefficients straight from the image's own dtype (no float64 copy of it).
+    coeffs = ndimage.spline_filter(np.asarray(image), order=3, output=np.float64, mode=mode)
 
     def sample(offsets, which):
         """Image at ``points[which] + offsets * normals[which]``, ``offsets (P', K)`` [px]

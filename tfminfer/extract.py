@@ -419,8 +419,11 @@ def _check_image(image, shape, subpixel):
             f"segmented from (real numbers, same pixel grid); got shape {arr.shape} dtype "
             f"{arr.dtype}: pass one frame of the boundary image"
         )
-    arr = arr.astype(float)
-    if not np.isfinite(arr).all():
+    # Kept in its own dtype: the ridge fit reads it once, into float64 spline coefficients
+    # (a float64 copy here took 8 bytes per pixel, 0.5 GB on an 8192^2 frame).
+    if arr.dtype in (np.float16, np.longdouble):  # types scipy.ndimage does not take
+        arr = arr.astype(float)
+    if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():
         raise InputError(
             f"image must be finite; got {int((~np.isfinite(arr)).sum())} NaN or infinite "
             "pixels: fill them (e.g. with the background level) before extracting"
