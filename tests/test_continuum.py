@@ -438,3 +438,30 @@ def test_side_by_side_draws_both_panels_on_one_scale():
     plt.close(fig)
     with pytest.raises(InputError, match="component"):
         side_by_side(m, labels, [0.5, 1.0], pixel_size=0.5, component="trace")
+
+
+@pytest.mark.parametrize("prior", ["ridge", "smooth"])
+def test_frames_of_one_grid_share_the_unit_covariances(prior, monkeypatch):
+    # The posterior covariance does not depend on the tractions: a second frame on the
+    # same grid re-uses the first one's probing and gets exactly what it would alone.
+    first = analytic_field(12, 14, 1.5)
+    rng = np.random.default_rng(3)
+    second = TractionField(x=first.x, y=first.y, tx=first.tx + rng.normal(0, 5, first.shape),
+                           ty=first.ty + rng.normal(0, 5, first.shape),
+                           element_size=first.element_size, length_unit="um",
+                           traction_unit="Pa")
+    monkeypatch.setattr(cm, "_COVARIANCES", {})
+    alone = cm.bism(second, boundary="unknown", prior=prior)
+    cm._COVARIANCES.clear()
+    cm.bism(first, boundary="unknown", prior=prior)
+    calls = []
+    real = cm._posterior_variances
+    monkeypatch.setattr(cm, "_posterior_variances",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    shared = cm.bism(second, boundary="unknown", prior=prior)
+    assert calls == []
+    for name in ("sxx_std", "syy_std", "sxy_std", "sn_std"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(alone, name))
+    # Another weight is another posterior.
+    cm.bism(second, boundary="unknown", prior=prior, weight=1e-3)
+    assert calls == [1]

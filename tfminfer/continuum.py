@@ -88,13 +88,14 @@ the continuum stress beside the cell-resolved inference.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
-from scipy import ndimage, optimize
+from scipy import optimize
 
 from tfminfer import _checks
 from tfminfer.errors import InputError
@@ -723,6 +724,23 @@ def _posterior_variances(problem, fit, variance, shape, free, spacing):
     return cov * variance
 
 
+# Unit-noise posterior covariances of recent problems: they depend on the grid, the valid
+# elements, the free nodes, the prior and the weight, not on the tractions, so the frames
+# of a movie (one grid, one weight) share them and pay for the probing once per process.
+_COVARIANCES: dict = {}
+_COVARIANCES_KEPT = 4
+
+
+def _unit_covariances(problem, fit, shape, rows, free, spacing, prior, deviatoric):
+    key = (shape, spacing, prior, float(deviatoric), float(fit.weight),
+           hashlib.sha256(np.packbits(rows).tobytes() + np.packbits(free).tobytes()).digest())
+    if key not in _COVARIANCES:
+        if len(_COVARIANCES) >= _COVARIANCES_KEPT:
+            _COVARIANCES.pop(next(iter(_COVARIANCES)))
+        _COVARIANCES[key] = _posterior_variances(problem, fit, 1.0, shape, free, spacing)
+    return _COVARIANCES[key]
+
+
 def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
          posterior_std=True, probe_spacing=8, prior="smooth", deviatoric=1.0) -> StressMap:
     """Continuum stress map of a traction field by Bayesian inversion stress microscopy.
@@ -833,7 +851,8 @@ def bism(field: TractionField, *, boundary="free", weight=1e-6, tissue=None,
 
     std = None
     if posterior_std:
-        cov = _posterior_variances(problem, fit, variance, shape, free, spacing)
+        cov = _unit_covariances(problem, fit, shape, rows, free, spacing, prior,
+                                deviatoric) * variance
         std = _std_maps(cov, sxx, syy, sxy)
     inside = np.ones(shape, dtype=bool) if tissue_mask is None else tissue_mask
 
@@ -887,6 +906,18 @@ def _std_maps(cov, sxx, syy, sxy):
 # --------------------------------------------------------------------------------------
 
 
+def _bilinear(f, n):
+    """Lower neighbour and weight of the upper one for fractional indices ``f`` on ``n``
+    points, as linear interpolation with the ends held (``mode="nearest"``)."""
+    f = np.clip(f, 0, n - 1)
+    i = np.minimum(np.floor(f).astype(np.int64), max(n - 2, 0))
+    return i, f - i
+
+
+# Label-image rows handled at once by cell_averages.
+_ROWS_AT_ONCE = 256
+
+
 def cell_averages(stress_map: StressMap, labels, *, pixel_size,
                   origin=(0.0, 0.0)) -> CellStress:
     """Area averages of a stress map over the cells of a label image.
@@ -921,28 +952,51 @@ def cell_averages(stress_map: StressMap, labels, *, pixel_size,
     p = _checks.positive_float(pixel_size, "cell_averages pixel_size", unit="length")
     origin = _checks.finite_pair(origin, "cell_averages origin", unit="length")
     pixels = Grid(origin, p, labels.shape)
-    rows, cols = np.meshgrid(np.arange(labels.shape[0]), np.arange(labels.shape[1]),
-                             indexing="ij")
-    x, y = pixels.to_physical(rows, cols)
-    fr, fc = stress_map.grid.to_index(x, y)
     ny, nx = stress_map.grid.shape
-    on = (fr >= -0.5) & (fr < ny - 0.5) & (fc >= -0.5) & (fc < nx - 0.5)
-    coords = np.stack([np.clip(fr, 0, ny - 1), np.clip(fc, 0, nx - 1)])
-
-    def sample(values):
-        filled = np.where(np.isnan(values), 0.0, values)
-        return ndimage.map_coordinates(filled, coords, order=1, mode="nearest")
-
-    inside = sample(stress_map.tissue.astype(float)) > 0.5
-    used = on & inside & (labels > 0)
-    ids, all_counts = np.unique(labels[labels > 0], return_counts=True)
-    index = np.searchsorted(ids, labels[used])
-    counts = np.bincount(index, minlength=ids.size)
+    # Bilinear interpolation between element centres is separable: each pixel row has one
+    # pair of map rows and weights, each pixel column one pair of map columns.
+    xs, ys = pixels.centres()
+    fr = stress_map.grid.to_index(np.full_like(ys, stress_map.grid.centres()[0][0]), ys)[0]
+    fc = stress_map.grid.to_index(xs, np.full_like(xs, stress_map.grid.centres()[1][0]))[1]
+    row_on = (fr >= -0.5) & (fr < ny - 0.5)
+    col_on = (fc >= -0.5) & (fc < nx - 0.5)
+    r0, ar = _bilinear(fr, ny)
+    c0, ac = _bilinear(fc, nx)
+    if labels.size and labels.min() < 0:
+        raise InputError("cell_averages labels: expected labels >= 0 (0 = no cell), got "
+                         f"{int(labels.min())}.")
+    sizes = np.bincount(labels.ravel())
+    ids = np.flatnonzero(sizes[1:]) + 1
+    all_counts = sizes[ids]
+    index_of = np.zeros(sizes.size, dtype=np.int64)
+    index_of[ids] = np.arange(ids.size)
+    tissue = stress_map.tissue.ravel().astype(float)
+    # Sparse (cells, elements) sums of the interpolation weights over each cell's pixels on
+    # the map and in its tissue, a band of rows at a time (a 4096^2 label image at once:
+    # 13 s and GBs of pixel coordinates).
+    weights = sp.csr_matrix((ids.size, ny * nx))
+    counts = np.zeros(ids.size, dtype=np.int64)
+    for lo in range(0, labels.shape[0], _ROWS_AT_ONCE):
+        lab = labels[lo:lo + _ROWS_AT_ONCE]
+        r, c = np.nonzero((lab > 0) & row_on[lo:lo + lab.shape[0], None] & col_on[None, :])
+        cell = index_of[lab[r, c]]
+        r = r + lo
+        corners = [(np.minimum(r0[r] + dr, ny - 1) * nx + np.minimum(c0[c] + dc, nx - 1),
+                    (ar[r] if dr else 1.0 - ar[r]) * (ac[c] if dc else 1.0 - ac[c]))
+                   for dr in (0, 1) for dc in (0, 1)]
+        inside = sum(w * tissue[e] for e, w in corners) > 0.5
+        cell = cell[inside]
+        counts += np.bincount(cell, minlength=ids.size)
+        weights = weights + sp.csr_matrix(
+            (np.concatenate([w[inside] for _, w in corners]),
+             (np.tile(cell, 4), np.concatenate([e[inside] for e, _ in corners]))),
+            shape=(ids.size, ny * nx))
 
     def mean(values):
         if values is None:
             return None
-        total = np.bincount(index, weights=sample(values)[used], minlength=ids.size)
+        filled = np.where(np.isnan(values), 0.0, values).ravel()
+        total = weights @ filled
         return np.where(counts > 0, total / np.maximum(counts, 1), np.nan)
 
     sxx, syy, sxy = mean(stress_map.sxx), mean(stress_map.syy), mean(stress_map.sxy)
