@@ -175,7 +175,7 @@ def _point_chunks(own):
     while cuts[-1] < n_p:
         lo = cuts[-1] + _CHUNK
         cuts.append(n_p if lo >= n_p else int(np.searchsorted(own, own[lo - 1], side="right")))
-    return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+    return [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
 
 
 def _well_determined(at, vid, pts, own, free, directions, n_v):

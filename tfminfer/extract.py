@@ -75,6 +75,8 @@ DEFAULT_AREA_TOLERANCE = 0.25
 # pathological image that still needs repairs after this many passes is an error.
 _MAX_PASSES = 20
 _BORDERS = ("unknown", "medium")
+# Pixels counted at once by _compact (bounds its int64 work array to 32 MB).
+_COUNT_CHUNK = 1 << 22
 
 
 @dataclass(frozen=True, eq=False)
@@ -466,7 +468,11 @@ def _compact(arr):
     flat = arr.reshape(-1)
     top = int(flat.max())
     if top <= 2 * flat.size + 2**16:
-        present = np.flatnonzero(np.bincount(flat.astype(np.int64), minlength=top + 1))
+        # Counted in chunks: an int64 copy of the labels took 8 bytes per pixel.
+        counts = np.zeros(top + 1, dtype=np.int64)
+        for lo in range(0, flat.size, _COUNT_CHUNK):
+            counts += np.bincount(flat[lo:lo + _COUNT_CHUNK].astype(np.int64), minlength=top + 1)
+        present = np.flatnonzero(counts)
         ids = present[present > 0].astype(np.int64)
         lut = np.zeros(top + 1, dtype=np.int32)
         lut[ids] = np.arange(1, ids.size + 1, dtype=np.int32)
@@ -500,13 +506,7 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
     values = values[order]
     box = (nx * h, ny * h) if periodic else None
     pixel_areas = np.bincount(lab.reshape(-1), minlength=int(lab.max()) + 1)[values]
-    lut = np.zeros(int(lab.max()) + 1, dtype=np.int32)
-    lut[values] = np.arange(1, values.size + 1, dtype=np.int32)
-    cells = lut[lab]
     repairs["medium_holes"] = medium_holes(lab, periodic)
-    border_cells = np.zeros(values.size + 1, dtype=bool)
-    if not periodic:
-        border_cells[np.concatenate([cells[0], cells[-1], cells[:, 0], cells[:, -1]])] = True
     side_outside = np.full(side_nb.shape, Outside.MEDIUM, dtype=np.int8)
     if border != "medium":
         side_outside[side_nb == BORDER] = Outside.UNKNOWN
@@ -545,6 +545,13 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
         residuals, points = residuals * h, fit.points
         net = dataclasses.replace(net, edge_curvatures=kappa)
         repairs["curved_edges"] = int(np.count_nonzero(kappa))
+    # The report's label image only now, after the ridge fit's spline coefficients are gone.
+    lut = np.zeros(int(lab.max()) + 1, dtype=np.int32)
+    lut[values] = np.arange(1, values.size + 1, dtype=np.int32)
+    cells = lut[lab]
+    border_cells = np.zeros(values.size + 1, dtype=bool)
+    if not periodic:
+        border_cells[np.concatenate([cells[0], cells[-1], cells[:, 0], cells[:, -1]])] = True
     pixel_areas = pixel_areas.astype(np.int64)
     mismatch = cell_areas(net) / h**2 / pixel_areas - 1.0
     misshapen = np.abs(mismatch) > repairs["area_tolerance"]
