@@ -261,3 +261,21 @@ def test_several_positions_run_as_one_job_with_a_table_across_them(inputs, tmp_p
     assert main(["infer", "--positions", str(dish / "pos1"), "--labels",
                  str(src / "labels.tif"), "--traction", str(src / "t0.csv"), *options]) == 2
     assert "{position}" in capsys.readouterr().err
+
+
+def test_a_worker_is_sent_its_own_frame_of_a_multi_frame_traction_file(inputs, tmp_path):
+    import pickle
+
+    from tfminfer.io import read_traction
+
+    src, px = inputs
+    fields = [read_traction(src / f"t{k}.csv") for k in range(3)]
+    np.savez(tmp_path / "t.npz", tx=np.stack([f.tx for f in fields]),
+             ty=np.stack([f.ty for f in fields]), x=fields[0].x, y=fields[0].y)
+    options = Options(pixel_size=px)
+    experiment = pipeline.load_experiment(labels=src / "labels.tif", traction=tmp_path / "t.npz",
+                                          options=options)
+    mine = movie._one_frame(experiment, 1)
+    np.testing.assert_array_equal(mine.fields[1].tx, experiment.fields[1].tx)
+    assert mine.fields[0] is None and mine.fields[2] is None
+    assert len(pickle.dumps(mine)) < 0.5 * len(pickle.dumps(experiment))

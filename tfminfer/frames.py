@@ -214,6 +214,16 @@ class TractionFrames(Sequence):
     def __len__(self):
         return len(self._refs)
 
+    def only(self, k):
+        """A copy that holds frame ``k``'s source alone (the others read as None): what a
+        worker analysing frame ``k`` is sent, instead of every field of a multi-frame
+        file."""
+        k = _index(k, len(self), "the traction fields")
+        copy = object.__new__(TractionFrames)
+        copy.__dict__.update(self.__dict__)
+        copy._refs = [ref if i == k else None for i, ref in enumerate(self._refs)]
+        return copy
+
     def __getitem__(self, k):
         k = _index(k, len(self), "the traction fields")
         ref = self._refs[k]

@@ -304,7 +304,7 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
         used = options if estimate is None else dataclasses.replace(options, psf=estimate.psf)
         todo = [k for k in frames if not (work / _RECORD.format(k)).exists()]
         bar.update(2 * (len(frames) - len(todo)) + psf_scan - bar.n)
-        tasks = [(experiment, k, used, False) for k in todo]
+        tasks = [(_one_frame(experiment, k), k, used, False) for k in todo]
         workers = min(workers, max(1, len(tasks)))
         if client is None and workers == 1:
             for k, task in zip(todo, tasks, strict=True):
@@ -329,6 +329,15 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
             client.close()
     shutil.rmtree(work, ignore_errors=True)
     return report
+
+
+def _one_frame(experiment, k):
+    """The experiment as a worker analysing frame ``k`` needs it: its own traction source
+    only (a multi-frame file's fields are all in memory)."""
+    fields = experiment.fields
+    if hasattr(fields, "only"):
+        return dataclasses.replace(experiment, fields=fields.only(k))
+    return experiment
 
 
 def _psf_stage(experiment, work, first, options, bar):
