@@ -431,7 +431,7 @@ class RunReport:
 
 # ------------------------------------------------------------------------- loading
 def load_experiment(*, traction=None, options: Options, images=None, labels=None,
-                    displacements=None, skip_missing=False, progress=False) -> Experiment:
+                    displacements=None, skip_missing=False) -> Experiment:
     """Open the label stack (or the images to segment) and the traction fields.
 
     Frames are read (and segmented) when they are indexed, so that a movie is never
@@ -462,8 +462,6 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
     skip_missing : bool
         Frames missing from numbered traction (or displacement) files are skipped (and recorded)
         instead of an error.
-    progress : bool
-        Unused; kept for callers that pass it (frames are read lazily).
 
     Returns
     -------
