@@ -33,7 +33,9 @@ hides a uniform tension.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -446,40 +448,76 @@ def _drop_unchecked_cells(operator, keep, uncertain, diagnostics):
     return keep
 
 
-def _operator_and_footprint(network, grid, psf):
-    """The grid operator, and which elements each force reaches.
+class _Footprint(NamedTuple):
+    """Which elements the forces reach: ``reached (n_elements,)`` bool, and
+    ``blocked(unknown)``, the elements reached by an edge or a vertex on an unknown outside
+    (:func:`_blocked_elements`)."""
 
-    Returns the ``(2 n_elements, C + E)`` operator and the footprint
-    ``(edge, vertex, element, share)``: one entry per (force, element) pair with
-    edge ``-1`` for a vertex force and vertex ``-1`` for an edge's line load,
-    and the share of the force the element receives relative to the largest
-    share of that force in any element, or to a tenth if that is smaller
-    (1 without point spread).
+    reached: np.ndarray
+    blocked: Callable[[np.ndarray], np.ndarray]
+
+
+def _operator_and_footprint(network, grid, psf):
+    """The grid operator, and which elements each force reaches (:class:`_Footprint`).
+
+    Returns the ``(2 n_elements, C + E)`` operator and the footprint. An element is
+    blocked by a force on an unknown outside when its share of that force, relative to
+    the largest share of the force in any element, or to a tenth if that is smaller (1
+    without point spread), is at least :data:`UNKNOWN_SHARE`.
     """
+    n_el, n_v = grid.n_elements, network.n_vertices
     if psf == 0:
         pieces = edge_pieces(network, grid)
         velem = vertex_element(network, grid)
         operator, _ = grid_operator(network, grid, pieces=pieces, vertex_elements=velem)
         edge, element, _ = pieces
-        n_v = network.n_vertices
-        footprint = (np.concatenate([edge, np.full(n_v, -1)]),
-                     np.concatenate([np.full(edge.size, -1), np.arange(n_v)]),
-                     np.concatenate([element, velem]), np.ones(edge.size + n_v))
-        return operator, footprint
+        edge = np.concatenate([edge, np.full(n_v, -1)])
+        vertex = np.concatenate([np.full(pieces[0].size, -1), np.arange(n_v)])
+        element = np.concatenate([element, velem])
+        reached = np.zeros(n_el, dtype=bool)
+        reached[element[element >= 0]] = True
+
+        def blocked(unknown):
+            bad = _on_unknown(network, unknown, edge, vertex) & (element >= 0)
+            out = np.zeros(n_el, dtype=bool)
+            out[element[bad]] = True
+            return out
+
+        return operator, _Footprint(reached, blocked)
     points = force_points(network, spacing=psf / 2)
-    kernel = spread_kernel(points.positions, grid, psf)
+    kernel = spread_kernel(points.positions, grid, psf).tocsr()
     operator, _ = grid_operator(network, grid, psf=psf, points=points, kernel=kernel)
-    k = kernel.tocoo()
-    point, element = k.col, k.row
-    vertex = np.where(point < points.n_vertices, point, -1)
-    # Relative to the point's own largest share, so the rule reads the same at any psf / h
-    # (an absolute share falls below any threshold once the spread covers many elements),
-    # but never to more than a tenth: a narrow spread puts nearly all of a force in one
-    # element, and a tenth of it in the next would be a tenth of an unknown force.
-    peak = np.zeros(kernel.shape[1])
-    np.maximum.at(peak, point, k.data)
-    return operator, (points.edge[point], vertex, element,
-                      k.data / np.minimum(peak[point], 0.1))
+    # Read from the kernel itself, not from a list of its (force, element) entries: a wide
+    # spread on an 8192^2 frame has ~1e8 of them, and four arrays of that size took ~3 GB.
+    reached = np.diff(kernel.indptr) > 0
+
+    def blocked(unknown):
+        n_p = points.edge.size
+        vertex = np.where(np.arange(n_p) < points.n_vertices, np.arange(n_p), -1)
+        cols = np.flatnonzero(_on_unknown(network, unknown, points.edge, vertex))
+        out = np.zeros(n_el, dtype=bool)
+        if cols.size == 0:
+            return out
+        sub = kernel[:, cols].tocsc()
+        # Relative to the point's own largest share, so the rule reads the same at any
+        # psf / h (an absolute share falls below any threshold once the spread covers many
+        # elements), but never to more than a tenth: a narrow spread puts nearly all of a
+        # force in one element, and a tenth of it in the next would be a tenth of an
+        # unknown force.
+        peak = sub.max(axis=0).toarray().ravel()
+        share = sub.data / np.repeat(np.minimum(peak, 0.1), np.diff(sub.indptr))
+        out[sub.indices[share >= UNKNOWN_SHARE]] = True
+        return out
+
+    return operator, _Footprint(reached, blocked)
+
+
+def _on_unknown(network, unknown, edge, vertex):
+    """Which forces (an ``edge``'s line load, -1 for none; a ``vertex``'s force, -1 for
+    none) act on an edge, or at a vertex of an edge, on an unknown outside."""
+    bad_vertex = np.zeros(network.n_vertices + 1, dtype=bool)
+    bad_vertex[network.edges[unknown].ravel()] = True
+    return ((edge >= 0) & unknown[np.maximum(edge, 0)]) | bad_vertex[vertex]
 
 
 def _moment_area(area, grid):
@@ -503,9 +541,7 @@ def _direct_elements(network, grid):
 
 def _tissue_elements(network, field, grid, footprint):
     """Elements that tissue forces reach (an edge piece or a vertex), ``(n_elements,)``."""
-    element = footprint[2]
-    has_tissue = np.zeros(grid.n_elements, dtype=bool)
-    has_tissue[element[element >= 0]] = True
+    has_tissue = footprint.reached
     if not has_tissue.any():
         raise InputError(
             f"the traction field (extent {field.extent}) does not overlap the network "
@@ -526,15 +562,9 @@ def _blocked_elements(network, grid, unknown, footprint):
     border (at psf 0.5 cell diameters and SNR 10, sigma_n R2 0.978 against
     0.962 when every element within the 3-width cut is left out).
     """
-    blocked = np.zeros(grid.n_elements, dtype=bool)
     if unknown.any():
-        edge, vertex, element, share = footprint
-        bad_vertex = np.zeros(network.n_vertices + 1, dtype=bool)
-        bad_vertex[network.edges[unknown].ravel()] = True
-        bad = ((edge >= 0) & unknown[np.maximum(edge, 0)]) | bad_vertex[vertex]
-        bad &= (element >= 0) & (share >= UNKNOWN_SHARE)
-        blocked[element[bad]] = True
-    return blocked
+        return footprint.blocked(unknown)
+    return np.zeros(grid.n_elements, dtype=bool)
 
 
 def _reassign_medium(network, grid, forces, rhs, candidates, target, reach, diagnostics):
