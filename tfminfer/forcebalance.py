@@ -63,6 +63,8 @@ __all__ = ["ForcePoints", "edge_pieces", "force_points", "grid_for", "grid_opera
 
 #: Half-width of the Gaussian point spread kept, in standard deviations.
 PSF_TRUNCATE = 3.0
+# Entries of the spread kernel made at once (its work arrays: ~50 bytes each).
+_KERNEL_ENTRIES = 1 << 22
 
 
 def grid_for(network: CellNetwork, *, element_size, origin=None, shape=None) -> Grid:
@@ -399,6 +401,29 @@ def spread_kernel(positions, grid: Grid, psf) -> sp.csr_matrix:
     reach = int(np.ceil(PSF_TRUNCATE * s / h))
     ny, nx = grid.shape
     px, py = (None, None) if grid.period is None else grid.period
+    # Column by column in chunks of points, so that the work arrays stay small: a spread of
+    # 3 elements puts each force in 19^2 elements, ~1e8 entries on an 8192^2 frame, whose
+    # (force, element) triplets whole took ~10 GB.
+    n_p = pos.shape[0]
+    step = max(1, _KERNEL_ENTRIES // (2 * reach + 1) ** 2)
+    chunks = [_kernel_columns(pos[lo:lo + step], grid, s, reach)
+              for lo in range(0, n_p, step)]
+    if not chunks:
+        return sp.csr_matrix((grid.n_elements, 0))
+    counts = np.concatenate([np.diff(c.indptr) for c in chunks])
+    indptr = np.concatenate([[0], np.cumsum(counts)])
+    kernel = sp.csc_matrix((np.concatenate([c.data for c in chunks]),
+                            np.concatenate([c.indices for c in chunks]), indptr),
+                           shape=(grid.n_elements, n_p))
+    del chunks
+    return kernel.tocsr()
+
+
+def _kernel_columns(pos, grid, s, reach):
+    """:func:`spread_kernel` of the points ``pos (N', 2)`` as a canonical csc_matrix."""
+    h = grid.spacing
+    ny, nx = grid.shape
+    px, py = (None, None) if grid.period is None else grid.period
     ix, wx = _axis_weights(pos[:, 0], grid.origin[0], h, nx, px, s, reach)
     iy, wy = _axis_weights(pos[:, 1], grid.origin[1], h, ny, py, s, reach)
     weight = (wy[:, :, None] * wx[:, None, :]).reshape(pos.shape[0], -1)
@@ -406,9 +431,12 @@ def spread_kernel(positions, grid: Grid, psf) -> sp.csr_matrix:
     ok = (iy[:, :, None] >= 0) & (ix[:, None, :] >= 0)
     ok = ok.reshape(pos.shape[0], -1) & (weight > 0)
     point = np.broadcast_to(np.arange(pos.shape[0])[:, None], weight.shape)
-    # Sum duplicates: a wide spread on a small periodic grid wraps onto itself.
-    return sp.csr_matrix((weight[ok], (element[ok], point[ok])),
-                         shape=(grid.n_elements, pos.shape[0]))
+    # Sum duplicates: a wide spread on a small periodic grid wraps onto itself (within
+    # one column, so in the same order as over all points at once).
+    kernel = sp.csc_matrix((weight[ok], (element[ok], point[ok])),
+                           shape=(grid.n_elements, pos.shape[0]))
+    kernel.sum_duplicates()
+    return kernel
 
 
 def _point_forces(network, points):
@@ -458,9 +486,15 @@ def grid_operator(network: CellNetwork, grid: Grid, *, psf=0.0, pieces=None,
         if kernel is None:
             kernel = spread_kernel(points.positions, grid, psf)
         forces = _point_forces(network, points)
-        operator = (sp.kron(kernel, sp.identity(2), format="csr") @ forces).tocsr()
-        missed = [np.asarray(forces[c::2].sum(axis=0) - operator[c::2].sum(axis=0)).ravel()
+        kernel = kernel.tocsr()
+        # x and y rows of each element interleaved: kron(kernel, I_2) @ forces, without the
+        # kron's copy of the kernel (two entries per entry, in COO).
+        parts = [(kernel @ forces[c::2]).tocsr() for c in (0, 1)]
+        missed = [np.asarray(forces[c::2].sum(axis=0) - parts[c].sum(axis=0)).ravel()
                   for c in (0, 1)]
+        n_el = kernel.shape[0]
+        order = np.column_stack([np.arange(n_el), n_el + np.arange(n_el)]).ravel()
+        operator = sp.vstack(parts, format="csr")[order]
         return operator, sp.csr_matrix(np.vstack(missed))
     n_el = grid.n_elements
     vrow = vertex_element(network, grid) if vertex_elements is None else vertex_elements
