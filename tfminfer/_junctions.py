@@ -241,20 +241,22 @@ def _fit(at, vid, pts, own, free, directions, gap):
 def _accumulate(block, grad, at, vid, pts, own, shifts, root_w, dirs):
     """Add the points' terms to the normal blocks ``(E, 4, 4)`` and gradients ``(E, 4)``
     of their edges (``own`` the edges of ``pts``, a run of whole edges)."""
-    n_e = block.shape[0]
     r, ga, gb = _gradients(at, vid, pts, own, shifts)
     r, ga, gb = r * root_w, ga * root_w[:, None], gb * root_w[:, None]
     # Per point the Jacobian entries of the four unknown slots (two per end).
     jac = np.stack([np.einsum("pi,pi->p", g, dirs[vid[own, end], k])
                     for end, g in ((0, ga), (1, gb)) for k in (0, 1)], axis=1)
+    # Over the chunk's own edges only: all edges per chunk made the assembly quadratic.
+    lo, hi = int(own.min()), int(own.max()) + 1
+    local = own - lo
     for i in range(4):
         for j in range(i, 4):
-            sums = np.bincount(own, weights=jac[:, i] * jac[:, j], minlength=n_e)
-            block[:, i, j] += sums
+            sums = np.bincount(local, weights=jac[:, i] * jac[:, j], minlength=hi - lo)
+            block[lo:hi, i, j] += sums
             if j != i:
-                block[:, j, i] += sums
+                block[lo:hi, j, i] += sums
     for i in range(4):
-        grad[:, i] += np.bincount(own, weights=jac[:, i] * r, minlength=n_e)
+        grad[lo:hi, i] += np.bincount(local, weights=jac[:, i] * r, minlength=hi - lo)
 
 
 def _onto_chords(pts, own, at, kappa):
