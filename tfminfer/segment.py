@@ -461,7 +461,6 @@ def _find(parent, i):
     return i
 
 
-@njit(cache=True)
 def _dynamic_minima(levels, inside, ny, nx, dynamic):
     """Pixel indices of the minima of ``levels`` whose dynamic is at least ``dynamic``.
 
@@ -472,6 +471,20 @@ def _dynamic_minima(levels, inside, ny, nx, dynamic):
     ``inside`` is a seed. These are the regional minima the h-minima
     transform keeps for ``h = dynamic``.
     """
+    # Pixel indices as int32 below 2^31 pixels: half the memory, and the union-find's
+    # random accesses miss the cache less on large frames.
+    n = ny * nx
+    index = np.int32 if n < 2**31 else np.int64
+    order = np.empty(int(np.count_nonzero(inside)), dtype=index)
+    parent = np.full(n, -1, dtype=index)
+    lowest = np.empty(n, dtype=index)
+    return _merge_minima(levels, inside, ny, nx, dynamic, order, parent, lowest)
+
+
+@njit(cache=True)
+def _merge_minima(levels, inside, ny, nx, dynamic, order, parent, lowest):
+    """:func:`_dynamic_minima` with its work arrays given: ``order (n_inside,)``,
+    ``parent (n,)`` all -1 and ``lowest (n,)``."""
     n = ny * nx
     counts = np.zeros(_LEVELS + 1, dtype=np.int64)
     for i in range(n):
@@ -479,14 +492,11 @@ def _dynamic_minima(levels, inside, ny, nx, dynamic):
             counts[levels[i] + 1] += 1
     for k in range(1, _LEVELS + 1):
         counts[k] += counts[k - 1]
-    order = np.empty(counts[_LEVELS], dtype=np.int64)
     fill = counts[:_LEVELS].copy()
     for i in range(n):
         if inside[i]:
             order[fill[levels[i]]] = i
             fill[levels[i]] += 1
-    parent = np.full(n, -1, dtype=np.int64)
-    lowest = np.empty(n, dtype=np.int64)
     is_seed = np.zeros(n, dtype=np.uint8)
     for k in range(order.size):
         p = order[k]
