@@ -363,7 +363,7 @@ def test_relabel():
 def test_missing_and_unreadable_files(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         read_segmentation(tmp_path / "absent.tif")
-    with pytest.raises(InputError, match="not a file"):
+    with pytest.raises(InputError, match="not a regular file"):
         read_segmentation(tmp_path)
     for name in ("bad.tif", "bad.png", "bad.npy", "bad.npz"):
         (tmp_path / name).write_bytes(b"this is not an image at all")

@@ -23,6 +23,7 @@ __all__ = [
     "nonnegative_float",
     "positive_float",
     "positive_int",
+    "regular_file",
     "real",
 ]
 
@@ -67,6 +68,26 @@ def positive_int(value, name, *, minimum=1, fix=None) -> int:
         what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
         raise InputError(f"{name} must be {what}; got {value!r}{_fix(fix)}")
     return int(v)
+
+
+def regular_file(path, what):
+    """InputError unless ``path`` is a regular file (not missing, not a folder, FIFO,
+    device or socket, which would hang or mislead a reader); returns it as a Path."""
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        ok = p.is_file()
+        exists = ok or p.exists()
+    except OSError as err:  # e.g. a name too long for the file system
+        raise InputError(f"{path}: cannot be read ({err.strerror}) ({what})") from None
+    if not exists:
+        raise InputError(f"{p}: no such file ({what}); check the path (relative paths start "
+                         f"from {Path.cwd()})")
+    if not ok:
+        raise InputError(f"{p}: not a regular file ({what}): a folder, pipe or device cannot be "
+                         "read as one; give the file itself")
+    return p
 
 
 def flag(value, name) -> bool:

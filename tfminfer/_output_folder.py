@@ -46,7 +46,6 @@ def replacing_folder(out, *, format, what, legacy_keys=()):
         If ``out`` is a file, or a folder with files that are not such an output.
     """
     out = check_replaceable(out, format=format, what=what, legacy_keys=legacy_keys)
-    out.parent.mkdir(parents=True, exist_ok=True)
     # Made with mode 0777 so that the umask applies, as for any folder (mkdtemp's are 0700),
     # without touching the process-wide umask.
     fresh = out.parent / f".{out.name}.{os.getpid()}.{secrets.token_hex(4)}.partial"
@@ -69,11 +68,18 @@ def check_replaceable(out, *, format, what, legacy_keys=()) -> Path:
     """``out`` as a Path if :func:`replacing_folder` may replace it, else InputError: checked
     before a long job, so that it does not fail at the end."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out} is a file; --out must name a folder")
-    if out.is_dir() and any(out.iterdir()) and not _is_output(out, format, legacy_keys):
-        raise InputError(f"{out} holds files that are not tfminfer {what}; choose a new or "
-                         "empty folder (an earlier output of the same kind is replaced)")
+    try:
+        if out.exists() and not out.is_dir():
+            raise InputError(f"{out} is a file; --out must name a folder")
+        if out.is_dir() and any(out.iterdir()) and not _is_output(out, format, legacy_keys):
+            raise InputError(f"{out} holds files that are not tfminfer {what}; choose a new "
+                             "or empty folder (an earlier output of the same kind is replaced)")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(out.parent, os.W_OK):
+            raise PermissionError(13, "permission denied")
+    except OSError as err:
+        raise InputError(f"{out}: cannot write there ({err.strerror or err}); choose a folder "
+                         "in a place you can write to") from None
     return out
 
 

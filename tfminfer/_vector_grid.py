@@ -85,6 +85,12 @@ def checked_fields(obj, owner: str, names: tuple[str, str]) -> dict:
                 f"dtype {mask.dtype} and shape {mask.shape}; pass mask=np.asarray(m, "
                 f"dtype=bool) on the same grid as {names[0]} and {names[1]}."
             )
+    for name, values in zip(names, (u, v), strict=True):
+        if np.isinf(values).any():
+            raise InputError(
+                f"{owner} {name}: {int(np.isinf(values).sum())} infinite value(s); an infinite "
+                "traction or displacement is corrupt data, not a missing one: mark missing "
+                "points with NaN (they are then masked) and check how the file was made.")
     mask = mask & np.isfinite(u) & np.isfinite(v)
     if not isinstance(obj.metadata, Mapping):
         raise InputError(

@@ -31,6 +31,12 @@ def _simulate(args) -> int:
     from tfminfer import spv
 
     if args.resume:
+        given = [name for name, default in args.run_defaults.items()
+                 if getattr(args, name) != default]
+        if given:
+            flags = " ".join(f"--{name.replace('_', '-')}" for name in given)
+            raise InputError(f"--resume continues the run in {args.out} with its own options; "
+                             f"drop {flags} (only --steps can change, to extend the run)")
         state = spv.resume(args.out, n_steps=args.steps, progress=not args.quiet)
         done = ("resumed" if args.steps is None
                 else f"resumed, run extended to {args.steps} steps in total")
@@ -528,7 +534,10 @@ def _simulate_options(p):
                         "read from it)")
     p.add_argument("--overwrite", action="store_true", help="replace a trajectory in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_simulate, new_run_steps=steps)
+    names = ("n_cells", "p0", "v0", "dr", "dt", "a0", "ka", "kp", "mu", "save_every", "seed",
+             "overwrite")
+    p.set_defaults(func=_simulate, new_run_steps=steps,
+                   run_defaults={name: p.get_default(name) for name in names})
 
 
 #: Every command: its one-line help and the function that adds its options.
@@ -571,6 +580,18 @@ _TRACTION_COMMAND_FLAGS = {"grid_step=": "--grid-step ", "pixel_size=": "--pixel
                            "units=": "--displacement-units "}
 
 
+# Options checked by the library whose messages say "NAME must ...": their flags.
+_OPTION_FLAGS = ("pixel_size", "cell_diameter", "traction_pixel_size", "traction_grid_step",
+                 "grid", "frame_interval", "medium_reach", "offset", "psf", "outline_tolerance",
+                 "area_tolerance", "workers", "young", "poisson", "thickness", "filter_sigma")
+# Keyword arguments with a value written as Python, and the flags' way of writing it.
+_PYTHON_VALUES = ((r"variables=\{[^}]*\}", "--variables ROLE=NAME ..."),
+                  (r"image_shape=\((\d+), (\d+)\)", r"--image-shape \1 \2"),
+                  (r"thickness=None", "--thickness inf"),
+                  (r"weight='(\w+)'", r"--weight \1"),
+                  (r"young=", "--young "), (r"poisson=", "--poisson "))
+
+
 def _for_the_command_line(message: str, args=None) -> str:
     """A library message with its keyword arguments named as this CLI's flags."""
     flags = dict(_FLAGS)
@@ -578,8 +599,14 @@ def _for_the_command_line(message: str, args=None) -> str:
         flags.update(_TRACTION_COMMAND_FLAGS)
     elif getattr(args, "displacements", None) is not None:
         flags.update(_DISPLACEMENT_FLAGS)
+    for pattern, flag in _PYTHON_VALUES:
+        message = re.sub(rf"(?<![\w-]){pattern}", flag, message)
     for name, flag in flags.items():
         message = re.sub(rf"(?<![\w-]){re.escape(name)}", flag, message)
+    for name in _OPTION_FLAGS:
+        flag = "--" + name.replace("_", "-")
+        message = re.sub(rf"(?<![\w-]){name}(?= must)", flag, message)
+        message = re.sub(rf"^{name}(?=:)", flag, message)
     return message
 
 

@@ -27,6 +27,7 @@ import tifffile
 from tfminfer import pipeline, rheology, spv
 from tfminfer import stress as st
 from tfminfer._atomic import atomic_write_json
+from tfminfer.errors import InputError
 from tfminfer.metrics import r_squared
 from tfminfer.synthetic import experiment
 from tfminfer.tracking import match_labels
@@ -109,6 +110,11 @@ def run_demo(*, out="tfminfer-demo", seed=2017, n_cells=400, relax_steps=2000,
     DemoReport
     """
     out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"{out}: cannot make the demo's folder there ({err.strerror or err}); "
+                         "give --out a folder in a place you can write to") from None
     report = DemoReport(out=out)
     for k, (name, (p0, expected)) in enumerate(CASES.items()):
         params = spv.Params(p0=p0, **MOTILITY)

@@ -38,6 +38,8 @@ from tfminfer.io import (
     read_traction,
     read_traction_series,
 )
+from tfminfer.io._source import DISPLACEMENT, TRACTION
+from tfminfer.io.arrays import _pair_partner
 from tfminfer.io.images import open_stack
 from tfminfer.io.segmentations import tiff_frames
 from tfminfer.segment import segment
@@ -180,7 +182,8 @@ class TractionFrames(Sequence):
         self.offset = offset
         self.grid = grid
         single = isinstance(traction, (str, Path))
-        paths = [Path(traction)] if single else [Path(p) for p in traction]
+        paths = [Path(traction)] if single else _one_per_pair(
+            [Path(p) for p in traction], DISPLACEMENT if fttc is not None else TRACTION)
         if not paths:
             raise InputError("traction: got an empty list of files; give one file per frame")
         self.inputs = paths
@@ -238,6 +241,21 @@ class TractionFrames(Sequence):
             field = self.fttc.apply(field)
         factor = coarsening_factor(field, self.grid, source=f"frame {k}")
         return coarsen(_shifted(field, self.offset), factor or 1)
+
+
+def _one_per_pair(paths, quantity):
+    """``paths`` without the second file of a component pair whose first is there too
+    (``05u.npy 05v.npy``, ``t_tx.tif t_ty.tif``: each names the whole pair, one frame)."""
+    kept, pairs = [], set()
+    for p in paths:
+        pair = _pair_partner(p, quantity)
+        if pair is not None:
+            key = tuple(q.resolve() for q in pair)
+            if key in pairs:
+                continue
+            pairs.add(key)
+        kept.append(p)
+    return kept
 
 
 def _index(k, n, what):

@@ -53,7 +53,7 @@ from scipy import ndimage, optimize
 from tfminfer import _checks
 from tfminfer.displacement import DisplacementField
 from tfminfer.errors import InputError
-from tfminfer.traction import TractionField
+from tfminfer.traction import TractionField, TractionWarning
 
 __all__ = [
     "WEIGHT_CHOICES",
@@ -69,6 +69,10 @@ __all__ = [
 WEIGHT_CHOICES: tuple[str, ...] = ("gcv", "bayes", "lcurve")
 
 _M_PER_UM = 1e-6
+#: Thinnest gel accepted [µm]: thinner is a unit mistake (metres or mm typed as µm).
+MIN_THICKNESS_UM = 0.1
+#: Largest traction [Pa] FTTC gives without a TractionWarning (cells stay below ~1e4 Pa).
+PLAUSIBLE_PA = 1e6
 _MARGIN_FRACTION = 0.1  # drift="margin": the outer 10 % of each side
 _N_BINS = 4096  # log-spaced compliance bins for the weight search
 _SEARCH_DECADES = 3.0  # the search spans [g_min / 10^3, g_max * 10^3]
@@ -101,6 +105,11 @@ def _check_gel(young, poisson, thickness) -> _Gel:
         h = _checks.positive_float(thickness, "thickness", unit="µm",
                                    fix="pass the gel thickness in µm, or thickness=None for "
                                        "an infinitely thick gel (half-space)")
+        if h < MIN_THICKNESS_UM:
+            raise InputError(
+                f"thickness: {h:g} µm is not a gel (TFM gels are 5-1000 µm thick; below "
+                f"{MIN_THICKNESS_UM:g} µm is a unit mistake): pass it in µm, or None for a "
+                "half-space.")
     return _Gel(e, nu, h)
 
 
@@ -524,7 +533,7 @@ def traction_from_displacements(
     Examples
     --------
     >>> import numpy as np
-    >>> from tfminfer.traction import TractionField
+    >>> from tfminfer.traction import TractionField, TractionWarning
     >>> t = TractionField.from_grid(np.zeros((32, 32)), np.zeros((32, 32)),
     ...                             element_size=1.0, length_unit="um", traction_unit="Pa")
     >>> u = displacements_from_traction(t, young=1e4, poisson=0.5)
@@ -603,6 +612,13 @@ def traction_from_displacements(
         "displacement_source": field.metadata.get("source"),
         "displacement_frame": field.metadata.get("frame"),
     }
+    peak = float(np.max(np.hypot(tx, ty)[mask])) if mask.any() else 0.0
+    if peak > PLAUSIBLE_PA:
+        warnings.warn(
+            f"{field.metadata.get('source', 'displacements')}: FTTC gives tractions up to "
+            f"{peak:.3g} Pa; cell tractions are below ~1e4 Pa, so this usually means a unit "
+            "mistake: check the displacements' unit and pixel size, and the gel's Young's "
+            "modulus (Pa) and thickness (µm).", TractionWarning, stacklevel=2)
     return TractionField(x=field.x, y=field.y, tx=tx, ty=ty, element_size=h,
                          length_unit="um", traction_unit="Pa", mask=mask, metadata=meta)
 

@@ -241,8 +241,12 @@ def _work_folder(out: Path, description: dict, *, restart: bool) -> Path:
                              "inputs and options to resume it, or pass restart=True "
                              "(--restart) to start over")
         return work
-    work.mkdir(parents=True, mode=0o777)
-    atomic_write_json(record, description)
+    try:
+        work.mkdir(parents=True, mode=0o777)
+        atomic_write_json(record, description)
+    except OSError as err:
+        raise InputError(f"{out}: cannot write there ({err.strerror or err}); choose a folder "
+                         "in a place you can write to") from None
     return work
 
 

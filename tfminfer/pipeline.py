@@ -31,6 +31,7 @@ not cover the tissue is an error that says by how much.
 from __future__ import annotations
 
 import dataclasses
+import glob
 import io
 import json
 import warnings
@@ -533,6 +534,8 @@ def file_calibration(path) -> dict:
         ``pixel_size``, ``interval`` (float or None) and where each came from
         (``pixel_size_source``, ``interval_source``).
     """
+    if not Path(path).is_dir() and not glob.has_magic(str(path)):
+        _checks.regular_file(path, "images or labels")
     try:
         stack = open_stack(path, what="calibration")
     except InputError:
@@ -544,8 +547,9 @@ def file_calibration(path) -> dict:
                 "pixel_size_source": f"{path} (ImageJ calibration)" if ok else None,
                 "interval": None, "interval_source": None}
     return {"pixel_size": stack.pixel_size,
-            "pixel_size_source": f"{path} ({stack.pixel_size_source})",
-            "interval": stack.interval, "interval_source": f"{path} ({stack.interval_source})"}
+            "pixel_size_source": f"{path} ({stack.pixel_size_source or 'no calibration'})",
+            "interval": stack.interval,
+            "interval_source": f"{path} ({stack.interval_source or 'no frame interval'})"}
 
 
 def _compare_calibration(path, options):

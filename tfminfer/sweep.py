@@ -342,6 +342,7 @@ def run_sweep(spec: SweepSpec, *, out, workers=2, scheduler=None, progress=False
     pandas.DataFrame
         One row per point.
     """
+    workers = positive_int(workers, "workers", fix="give the number of local processes (>= 1)")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     spec_file = out.with_suffix(".json")

@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
+from tfminfer._checks import positive_int
 from tfminfer.errors import InputError
 
 __all__ = ["SCHEDULER_TIMEOUT", "connect", "default_workers", "run_tasks"]
@@ -88,6 +89,9 @@ def connect(scheduler: Any):
         raise InputError(f"cannot reach the dask scheduler at {scheduler!r} within "
                          f"{SCHEDULER_TIMEOUT} ({type(err).__name__}); check the address and "
                          "that the scheduler is running") from None
+    except Exception as err:  # something answered there that is not a scheduler
+        raise InputError(f"{scheduler!r} answered, but not as a dask scheduler "
+                         f"({type(err).__name__}); check the address and port") from None
 
 
 def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
@@ -115,7 +119,8 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
         raised here, and the tasks not yet started are cancelled.
     """
     n = len(tasks)
-    if client is None and workers <= 1:
+    workers = positive_int(workers, "workers", fix="give the number of local processes (>= 1)")
+    if client is None and workers == 1:
         for k in range(n):
             yield k, fn(tasks[k])
         return

@@ -38,6 +38,7 @@ import numpy as np
 import tifffile
 from scipy import ndimage
 
+from tfminfer import _checks
 from tfminfer.errors import InputError
 from tfminfer.io._source import _check_declared, _check_npy
 from tfminfer.io.images import open_stack
@@ -245,11 +246,7 @@ def read_segmentation(
         raise InputError(f"kind must be one of {KINDS}; got {kind!r}")
     if not isinstance(trust, (bool, np.bool_)):
         raise InputError(f"trust must be True or False; got {trust!r}")
-    if not p.exists():
-        raise InputError(f"{p}: no such file; check the path (relative paths start from "
-                         f"{Path.cwd()})")
-    if not p.is_file():
-        raise InputError(f"{p}: not a file; pass the path of a TIFF, PNG, .npy or .npz file")
+    _checks.regular_file(p, "a segmentation: TIFF, PNG, .npy or .npz")
     if outline_value is not None and kind not in ("auto", "pytfm"):
         raise InputError(f"outline_value is the outline of a pyTFM mask's traction area; "
                          f"got it with kind={kind!r}: pass kind='pytfm' or leave it out")
@@ -319,6 +316,7 @@ def _read_file(p, kind, trust, key, frame=None):
 def tiff_frames(path) -> int:
     """Frames of a TIFF's first series from its header: 1 for one grey or RGB(A) image (the
     axes other than Y, X and samples count as frames)."""
+    _checks.regular_file(path, "labels")
     try:
         with tifffile.TiffFile(path) as tif:
             series = tif.series[0]

@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 import tifffile
 
+from tfminfer import _checks
 from tfminfer.errors import InputError
 from tfminfer.io._source import _check_declared
 
@@ -336,8 +337,7 @@ def open_stack(path, *, what, series=None, channel=None) -> ImageStack:
             raise InputError(f"{p}: series= and channel= select within one file; a folder or "
                              "glob of single-frame files has neither")
         return _open_files(p, what)
-    if not p.exists():
-        raise InputError(f"{p}: no such file ({what})")
+    p = _checks.regular_file(p, what)
     if p.suffix.lower() in _VENDOR_PLUGINS:
         return _open_bioio(p, what, series, channel)
     if p.suffix.lower() == ".png":

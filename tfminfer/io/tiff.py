@@ -242,28 +242,45 @@ def write_traction_tiff(
 # --------------------------------------------------------------------------------------
 
 
-def _checked_series(p: Path, tif: tifffile.TiffFile) -> tifffile.TiffPageSeries:
-    """The first series of ``tif``, once its declared size is known to be within the limits."""
-    series = tif.series[0]
-    if series.dtype is not None:
-        itemsize = np.dtype(series.dtype).itemsize
-        _check_declared(p, "a TIFF page", series.keyframe.shape, itemsize)
-        _check_declared(p, "the TIFF image series", series.shape, itemsize, total=True)
+def _checked_series(p: Path, tif: tifffile.TiffFile) -> list:
+    """The series of ``tif`` that make its image or stack, once their declared size is known
+    to be within the limits: one series, or several of one shape and dtype (a file written
+    a page at a time, read as their stack); pages of different shapes are an InputError,
+    not silently the first one's."""
+    series = list(tif.series)
+    first = series[0]
+    if any(s.shape != first.shape or s.dtype != first.dtype for s in series[1:]):
+        shapes = ", ".join(str(tuple(s.shape)) for s in series[:4])
+        raise InputError(
+            f"{p}: holds {len(series)} image series of shapes {shapes}"
+            f"{' ...' if len(series) > 4 else ''} (pages of different sizes, or several "
+            "positions): give one stack whose frames all have one shape, or one file per "
+            "series")
+    if first.dtype is not None:
+        itemsize = np.dtype(first.dtype).itemsize
+        _check_declared(p, "a TIFF page", first.keyframe.shape, itemsize)
+        _check_declared(p, "the TIFF image series", (len(series), *first.shape), itemsize,
+                        total=True)
     return series
 
 
 def _read_tiff_array(p) -> np.ndarray:
-    """What ``tifffile.imread(p)`` returns (the first series), with its size checked first."""
+    """What ``tifffile.imread(p)`` returns (the first series), or the stack of a file's
+    series of one shape, with its size checked first."""
     with tifffile.TiffFile(p) as tif:
-        return _checked_series(Path(p), tif).asarray()
+        series = _checked_series(Path(p), tif)
+        if len(series) == 1:
+            return series[0].asarray()
+        return np.stack([s.asarray() for s in series])
 
 
 def _read_tiff(p: Path) -> tuple[np.ndarray, dict]:
     """Array, axes and calibration of the first series of a TIFF."""
     with tifffile.TiffFile(p) as tif:
         series = _checked_series(p, tif)
-        data = series.asarray()
-        axes = series.axes
+        data = (series[0].asarray() if len(series) == 1
+                else np.stack([s.asarray() for s in series]))
+        axes = series[0].axes if len(series) == 1 else "I" + series[0].axes
         ij = tif.imagej_metadata or {}
         page = tif.pages.first
         xres = page.tags.get("XResolution")

@@ -514,6 +514,8 @@ def _load(path: str | os.PathLike, opts: _Options) -> _Source:
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file or folder; check the path.")
+    if not p.is_dir():
+        _checks.regular_file(p, "a traction or displacement file")
     fmt = opts.format
     if p.is_dir():
         if fmt not in ("auto", "npy", "tiff"):

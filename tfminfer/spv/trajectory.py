@@ -268,7 +268,12 @@ def _prepare_folder(path, overwrite):
         raise InputError(f"out {path} is a file; a trajectory is written into a folder: "
                          f"choose a folder name")
     if not path.exists():
-        path.mkdir(parents=True)
+        try:
+            path.mkdir(parents=True)
+        except OSError as err:
+            raise InputError(f"out {path}: cannot make the trajectory folder there "
+                             f"({err.strerror or err}); choose a folder you can write to"
+                             ) from None
         return
     if (path / _META).exists():
         if not overwrite:
