@@ -279,3 +279,33 @@ def test_a_worker_is_sent_its_own_frame_of_a_multi_frame_traction_file(inputs, t
     np.testing.assert_array_equal(mine.fields[1].tx, experiment.fields[1].tx)
     assert mine.fields[0] is None and mine.fields[2] is None
     assert len(pickle.dumps(mine)) < 0.5 * len(pickle.dumps(experiment))
+
+
+def test_chosen_frames_are_analysed_alone_and_one_label_image_goes_with_each(inputs, tmp_path,
+                                                                            capsys):
+    src, px = inputs
+    traction = [str(src / f"t{k}.csv") for k in range(3)]
+    base = ["--pixel-size", repr(px), "--psf", "0", "--no-figures", "--no-continuum",
+            "--quiet", "--workers", "1"]
+    assert main(["infer", "--labels", str(src / "labels.tif"), "--traction", *traction,
+                 "--frames", "1", *base, "--out", str(tmp_path / "one")]) == 0
+    cells = pd.read_csv(tmp_path / "one" / "cells.csv")
+    assert set(cells["frame"]) == {1}
+    whole = pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "all",
+                         options=Options(pixel_size=px, psf=0.0, figures=False,
+                                         continuum=False))
+    assert whole.frames[1]["sigma_n"] == pytest.approx(
+        pd.read_csv(tmp_path / "one" / "tissue.csv").filter(like="sigma_n").iloc[0, 0],
+        rel=1e-12)
+    # One label image with a three-frame traction series: --frame 2 pairs them.
+    single = tmp_path / "single.tif"
+    tifffile.imwrite(single, tifffile.imread(src / "labels.tif")[2])
+    assert main(["infer", "--labels", str(single), "--traction", *traction, *base,
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "--frames" in capsys.readouterr().err
+    assert main(["infer", "--labels", str(single), "--traction", *traction, "--frame", "2",
+                 *base, "--out", str(tmp_path / "two")]) == 0
+    assert set(pd.read_csv(tmp_path / "two" / "cells.csv")["frame"]) == {2}
+    assert main(["infer", "--labels", str(src / "labels.tif"), "--traction", *traction,
+                 "--frames", "5", *base, "--out", str(tmp_path / "bad")]) == 2
+    assert "0 to 2" in capsys.readouterr().err

@@ -111,7 +111,7 @@ def _pipeline(args) -> int:
         figures=not args.no_figures)
     common = {"options": options, "workers": args.workers, "scheduler": args.scheduler,
               "restart": args.restart, "skip_missing": args.skip_missing_frames,
-              "progress": not args.quiet}
+              "frames": args.frames, "progress": not args.quiet}
     if args.positions:
         table = pipeline.run_positions(_positions(args), out=args.out, **common)
         print(table.to_string(index=False))
@@ -386,6 +386,9 @@ def _inference_options(p):
                    help="skip the continuum (BISM) stress maps from the tractions and their "
                         "per-cell averages")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG stress maps")
+    p.add_argument("--frames", "--frame", type=int, nargs="+", default=None, metavar="K",
+                   help="analyse only these frames (0-based); a single label image then goes "
+                        "with each chosen frame of a traction series (default: every frame)")
     p.add_argument("--skip-missing-frames", action="store_true",
                    help="analyse the frames that have a traction file when numbered files "
                         "leave gaps (the gaps are recorded in metadata.json)")

@@ -45,7 +45,8 @@ from tfminfer.io.segmentations import tiff_frames
 from tfminfer.segment import segment
 from tfminfer.traction import TractionField
 
-__all__ = ["LabelFrames", "SegmentedFrames", "TractionFrames", "coarsen", "frame_numbers"]
+__all__ = ["LabelFrames", "RepeatedFrame", "SegmentedFrames", "TractionFrames", "coarsen",
+           "frame_numbers"]
 
 _TIFF = (".tif", ".tiff")
 
@@ -104,6 +105,22 @@ def _file_ids(seg):
     if ids.max() > np.iinfo(np.uint32).max or ids.min() < 0:
         return seg.labels
     return ids[seg.labels].astype(np.uint32)
+
+
+class RepeatedFrame(Sequence):
+    """One frame standing for every frame of a movie: a single label image (or boundary
+    image) analysed with each frame of a traction series, when only some are chosen."""
+
+    def __init__(self, frames, n):
+        self.frames = frames
+        self.shape = (n, *frames.shape[1:])
+
+    def __len__(self):
+        return self.shape[0]
+
+    def __getitem__(self, k):
+        _index(k, len(self), "the frames")
+        return self.frames[0]
 
 
 class SegmentedFrames(Sequence):
@@ -212,7 +229,8 @@ class TractionFrames(Sequence):
         if n_frames is not None and len(self._refs) != n_frames:
             raise InputError(
                 f"the image stack has {n_frames} frame(s) but the traction input has "
-                f"{len(self._refs)}; give one traction field per frame")
+                f"{len(self._refs)}; give one traction field per frame (or analyse chosen "
+                "frames with frames= / --frames, a single label image going with each)")
 
     def __len__(self):
         return len(self._refs)

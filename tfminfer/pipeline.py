@@ -48,7 +48,13 @@ from tfminfer._output_folder import check_replaceable, replacing_folder
 from tfminfer.continuum import StressMap, bism, cell_averages
 from tfminfer.errors import InputError
 from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
-from tfminfer.frames import LabelFrames, SegmentedFrames, TractionFrames, coarsen
+from tfminfer.frames import (
+    LabelFrames,
+    RepeatedFrame,
+    SegmentedFrames,
+    TractionFrames,
+    coarsen,
+)
 from tfminfer.fttc import FttcOptions
 from tfminfer.io import (
     file_sha256,
@@ -432,7 +438,7 @@ class RunReport:
 
 # ------------------------------------------------------------------------- loading
 def load_experiment(*, traction=None, options: Options, images=None, labels=None,
-                    displacements=None, skip_missing=False) -> Experiment:
+                    displacements=None, skip_missing=False, frames=None) -> Experiment:
     """Open the label stack (or the images to segment) and the traction fields.
 
     Frames are read (and segmented) when they are indexed, so that a movie is never
@@ -463,6 +469,9 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
     skip_missing : bool
         Frames missing from numbered traction (or displacement) files are skipped (and recorded)
         instead of an error.
+    frames : sequence of int, optional
+        Analyse these frames only (0-based; the others are listed in ``missing``). A single
+        label image then goes with each chosen frame of a traction series.
 
     Returns
     -------
@@ -490,10 +499,12 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
         raise InputError("tractions from displacements need the gel: options.fttc = "
                          "tfminfer.fttc.FttcOptions(young=..., poisson=..., thickness=...) "
                          "(--young, --poisson, --thickness)")
+    chosen = None if frames is None else _frame_list(frames)
     if traction is None and displacements is None:
         return Experiment(labels=stack, fields=[None] * len(stack), inputs=inputs,
                           segmented=images is not None, traction_pixel_size=None,
-                          coarsening_factor=None, area=area, images=raw)
+                          coarsening_factor=None, area=area, images=raw,
+                          missing=_not_chosen(chosen, len(stack), []))
     if displacements is not None:
         read = {"units": options.displacement_units,
                 "pixel_size": options.traction_pixel_size or options.pixel_size}
@@ -502,18 +513,47 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
                 "image_pixel_size": options.pixel_size, "sign": options.traction_sign}
     read.update(grid_step=options.traction_grid_step, image_shape=options.traction_image_shape,
                 variables=options.traction_variables)
+    single = chosen is not None and len(stack) == 1
     fields = TractionFrames(
-        traction if displacements is None else displacements, n_frames=len(stack),
-        offset=options.offset, grid=options.grid, skip_missing=skip_missing, read=read,
+        traction if displacements is None else displacements,
+        n_frames=None if single else len(stack), offset=options.offset, grid=options.grid,
+        skip_missing=skip_missing, read=read,
         fttc=None if displacements is None else options.fttc)
-    first = next(k for k in range(len(fields)) if k not in fields.missing)
+    if single and len(fields) > 1:
+        stack = RepeatedFrame(stack, len(fields))
+        raw = None if raw is None else RepeatedFrame(raw, len(fields))
+    missing = _not_chosen(chosen, len(fields), fields.missing)
+    first = next((k for k in range(len(fields)) if k not in missing), None)
+    if first is None:
+        raise InputError("no frame is left to analyse: every chosen frame lacks a traction "
+                         "file")
     field0 = fields[first]
     return Experiment(labels=stack, fields=fields, inputs=inputs + fields.inputs,
                       segmented=images is not None,
                       traction_pixel_size=field0.metadata.get("pixel_size_um"),
                       coarsening_factor=field0.metadata.get("coarsened_by", 1)
                       if options.grid is not None else None,
-                      area=area, images=raw, missing=list(fields.missing))
+                      area=area, images=raw, missing=missing)
+
+
+def _frame_list(frames):
+    try:
+        chosen = sorted({_checks.positive_int(k, "frames", minimum=0) for k in frames})
+    except TypeError:
+        raise InputError(f"frames: expected frame indices (0-based), got {frames!r}") from None
+    if not chosen:
+        raise InputError("frames: give at least one frame index (0-based)")
+    return chosen
+
+
+def _not_chosen(chosen, n, missing):
+    """The frames not analysed: those missing, and those not chosen."""
+    if chosen is None:
+        return list(missing)
+    if chosen[-1] >= n:
+        raise InputError(f"frames: the input has {n} frame(s) (0 to {n - 1}); got frame "
+                         f"{chosen[-1]}")
+    return sorted(set(missing) | (set(range(n)) - set(chosen)))
 
 
 class CalibrationWarning(UserWarning):
@@ -1104,7 +1144,7 @@ def _frame_summary(res, units):
 
 def run(*, traction=None, out, options: Options, images=None, labels=None,
         displacements=None, workers=1, scheduler=None, restart=False, skip_missing=False,
-        progress=False) -> RunReport:
+        frames=None, progress=False) -> RunReport:
     """Load, analyse and write a whole experiment, frames in parallel and resumable.
 
     The frames are analysed on ``workers`` local processes (or a Dask cluster),
@@ -1115,7 +1155,7 @@ def run(*, traction=None, out, options: Options, images=None, labels=None,
 
     Parameters
     ----------
-    traction, images, labels, displacements, skip_missing
+    traction, images, labels, displacements, skip_missing, frames
         As in :func:`load_experiment`.
     out : path
         Output folder.
@@ -1138,7 +1178,7 @@ def run(*, traction=None, out, options: Options, images=None, labels=None,
     check_replaceable(out, **RESULTS_FOLDER)
     experiment = load_experiment(traction=traction, options=options, images=images,
                                  labels=labels, displacements=displacements,
-                                 skip_missing=skip_missing)
+                                 skip_missing=skip_missing, frames=frames)
     return run_movie(experiment, out, options=options, workers=workers, scheduler=scheduler,
                      restart=restart, progress=progress)
 
@@ -1211,7 +1251,8 @@ POSITIONS_TABLE = "positions.csv"
 
 
 def run_positions(positions, *, out, options: Options, workers=1, scheduler=None,
-                  restart=False, skip_missing=False, progress=False) -> pd.DataFrame:
+                  restart=False, skip_missing=False, frames=None,
+                  progress=False) -> pd.DataFrame:
     """Run several experiments (positions of a dish) as one job: one output folder each
     and a table across them.
 
@@ -1226,7 +1267,7 @@ def run_positions(positions, *, out, options: Options, workers=1, scheduler=None
         mean normal stress over the frames with its standard deviation, and its folder.
     options : Options
         The same for every position.
-    workers, scheduler, restart, skip_missing, progress
+    workers, scheduler, restart, skip_missing, frames, progress
         As in :func:`run`, for each position in turn. A position whose results are
         already in ``out`` with the same options and the same inputs (by hash) is not
         run again, so a killed job resumes; ``restart`` runs every position again.
@@ -1248,7 +1289,8 @@ def run_positions(positions, *, out, options: Options, workers=1, scheduler=None
         folder = out / str(name)
         if restart or not _finished(folder, options, inputs):
             run(out=folder, options=options, workers=workers, scheduler=scheduler,
-                restart=restart, skip_missing=skip_missing, progress=progress, **inputs)
+                restart=restart, skip_missing=skip_missing, frames=frames, progress=progress,
+                **inputs)
         meta = json.loads((folder / "metadata.json").read_text())
         frames = meta["frames"]
         sigma = np.array([f["sigma_n"] for f in frames], dtype=float)
