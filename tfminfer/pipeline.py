@@ -1291,13 +1291,12 @@ def run_positions(positions, *, out, options: Options, workers=1, scheduler=None
             run(out=folder, options=options, workers=workers, scheduler=scheduler,
                 restart=restart, skip_missing=skip_missing, frames=frames, progress=progress,
                 **inputs)
-        meta = json.loads((folder / "metadata.json").read_text())
-        frames = meta["frames"]
-        sigma = np.array([f["sigma_n"] for f in frames], dtype=float)
-        rows.append({"position": str(name), "frames": len(frames),
-                     "mean_cells": float(np.mean([f["n_cells"] for f in frames])),
-                     f"sigma_n_mean_{_unit_suffix(frames)}": float(np.mean(sigma)),
-                     f"sigma_n_std_{_unit_suffix(frames)}": float(np.std(sigma)),
+        summaries = json.loads((folder / "metadata.json").read_text())["frames"]
+        sigma = np.array([f["sigma_n"] for f in summaries], dtype=float)
+        rows.append({"position": str(name), "frames": len(summaries),
+                     "mean_cells": float(np.mean([f["n_cells"] for f in summaries])),
+                     f"sigma_n_mean_{_unit_suffix(summaries)}": float(np.mean(sigma)),
+                     f"sigma_n_std_{_unit_suffix(summaries)}": float(np.std(sigma)),
                      "results": str(folder)})
     table = pd.DataFrame(rows)
     write_csv(out / POSITIONS_TABLE, table)
