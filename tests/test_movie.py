@@ -309,3 +309,26 @@ def test_chosen_frames_are_analysed_alone_and_one_label_image_goes_with_each(inp
     assert main(["infer", "--labels", str(src / "labels.tif"), "--traction", *traction,
                  "--frames", "5", *base, "--out", str(tmp_path / "bad")]) == 2
     assert "0 to 2" in capsys.readouterr().err
+
+
+def test_a_large_frame_estimates_the_point_spread_on_a_central_window(tmp_path, monkeypatch):
+    # The scan over widths on a whole 8192^2 frame (80 000 cells) took 11 GB: one blur holds
+    # for the whole field, so a window of cells gives it.
+    exp = ex.make_experiment(ex.load_case("ci", n_cells=250, n_frames=1, relax_steps=300,
+                                          traction_smoothing=0.25))
+    frame = exp.frames[0]
+    options = Options(pixel_size=exp.pixel_size)
+    network, _ = pipeline._extract_frame(frame.labels, frame.field, options, image=None,
+                                         source="frame")
+    whole = pipeline._estimate_psf(network, frame.field, None, options)
+    seen = []
+    real = pipeline._estimate_psf
+    monkeypatch.setattr(pipeline, "_estimate_psf",
+                        lambda net, *a: seen.append(net.n_cells) or real(net, *a))
+    monkeypatch.setattr(pipeline, "PSF_WINDOW_CELLS", 130)
+    part = pipeline._estimate_psf_of_frame(network, frame.labels, None, frame.field, None,
+                                           options, source="frame")
+    assert seen and seen[0] < 0.7 * network.n_cells
+    # The same blur from half the cells (true width 0.25 cell diameters = 0.282; measured
+    # 0.2855 whole, 0.2830 windowed): within 5 %.
+    assert part.psf == pytest.approx(whole.psf, rel=0.05)

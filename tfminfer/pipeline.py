@@ -78,7 +78,7 @@ from tfminfer.movie import (
     run_movie,
 )
 from tfminfer.network import CellNetwork, Outside, cell_areas
-from tfminfer.point_spread import PsfEstimate, estimate_psf
+from tfminfer.point_spread import PSF_MAX, PsfEstimate, estimate_psf
 from tfminfer.shape_inference import ShapeInference, infer_from_shape
 from tfminfer.tracking import iter_tracks
 from tfminfer.traction import TractionField
@@ -115,6 +115,8 @@ RESULTS_FOLDER = {"format": RESULTS_FORMAT, "what": "results",
                   "legacy_keys": ("tfminfer_version", "parameters", "frames")}
 #: ``metadata.json``'s ``format`` of a folder of tractions computed from displacements.
 TRACTIONS_FORMAT = "tfminfer-tractions/1"
+#: Frames with more cells estimate the point-spread width on a central window of this many.
+PSF_WINDOW_CELLS = 6000
 #: Largest relative difference between a pixel size or frame interval given and the file's
 #: own before a CalibrationWarning.
 CALIBRATION_RTOL = 0.01
@@ -690,7 +692,8 @@ def _frame_result(experiment, k, options, *, estimate_psf, bar=None, n=None):
     if estimate_psf:
         stage("point-spread width")
         _check_coverage(network, field, f"frame {k}")
-        estimate = _estimate_psf(network, field, experiment.area, options)
+        estimate = _estimate_psf_of_frame(network, labels, image, field, experiment.area,
+                                          options, source=f"frame {k}")
         options = dataclasses.replace(options, psf=estimate.psf)
         if bar is not None:
             bar.update(1)
@@ -781,6 +784,36 @@ def _tracked(records):
 
     for tracks in iter_tracks(labels()):
         yield held.pop(0), tracks
+
+
+def _estimate_psf_of_frame(network, labels, image, field, area, options, *, source):
+    """The point-spread width of a frame, on a central window of about
+    :data:`PSF_WINDOW_CELLS` cells when the frame has more: one blur holds for the whole
+    field, and the scan's systems grow with the cells times the width scanned (an 8192^2
+    frame of 80 000 cells took 11 GB). The window is cut from the label image, so its cells
+    on the cut see an unknown outside, as at any edge of a field of view."""
+    if network.n_cells <= PSF_WINDOW_CELLS:
+        return _estimate_psf(network, field, area, options)
+    ny, nx = labels.shape
+    side = int(np.sqrt(PSF_WINDOW_CELLS / network.n_cells * ny * nx))
+    r0, c0 = max(0, (ny - side) // 2), max(0, (nx - side) // 2)
+    crop = (slice(r0, r0 + side), slice(c0, c0 + side))
+    p = options.pixel_size
+    # The traction elements over the window and a margin as wide as the widest spread
+    # scanned, in the window's coordinates.
+    margin = PSF_MAX * field.element_size
+    keep_x = (field.x > c0 * p - margin) & (field.x < (c0 + side) * p + margin)
+    keep_y = (field.y > r0 * p - margin) & (field.y < (r0 + side) * p + margin)
+    rows, cols = np.ix_(keep_y, keep_x)
+    window = TractionField(
+        x=field.x[keep_x] - c0 * p, y=field.y[keep_y] - r0 * p, tx=field.tx[rows, cols],
+        ty=field.ty[rows, cols], element_size=field.element_size,
+        length_unit=field.length_unit, traction_unit=field.traction_unit,
+        mask=field.mask[rows, cols], coverage=field.coverage[rows, cols],
+        metadata={**field.metadata, "psf_window_px": [r0, c0, side]})
+    sub, _ = _extract_frame(labels[crop], window, options, source=f"{source} (psf window)",
+                            image=None if image is None else image[crop])
+    return _estimate_psf(sub, window, None if area is None else area[crop], options)
 
 
 def _estimate_psf(network, field, area, options):
