@@ -115,6 +115,9 @@ RESULTS_FOLDER = {"format": RESULTS_FORMAT, "what": "results",
                   "legacy_keys": ("tfminfer_version", "parameters", "frames")}
 #: ``metadata.json``'s ``format`` of a folder of tractions computed from displacements.
 TRACTIONS_FORMAT = "tfminfer-tractions/1"
+#: Largest traction grid [elements] whose continuum map uses the smoothness prior; larger
+#: grids use BISM's independent prior (memory: see _continuum).
+CONTINUUM_SMOOTH_MAX = 300 * 300
 #: Frames with more cells estimate the point-spread width on a central window of this many.
 PSF_WINDOW_CELLS = 6000
 #: Largest relative difference between a pixel size or frame interval given and the file's
@@ -936,8 +939,12 @@ def _continuum(network, field, options, area):
         cut = (network.edge_outside == Outside.UNKNOWN).any()
         outside = "unknown" if cut else "medium"
     tissue = _moment_area(area, field, options.pixel_size)
+    # The smoothness prior's factor grows faster than the grid (0.84 GB at 256^2, over 3 GB
+    # at 500^2, an 8192^2 frame's grid): above CONTINUUM_SMOOTH_MAX elements, BISM's own
+    # independent prior, whose dual system stays small.
+    prior = "smooth" if field.shape[0] * field.shape[1] <= CONTINUUM_SMOOTH_MAX else "ridge"
     return bism(field, boundary="free" if outside == "medium" else "unknown",
-                tissue=None if tissue is None or not tissue.any() else tissue)
+                tissue=None if tissue is None or not tissue.any() else tissue, prior=prior)
 
 
 def _check_cell_size(labels, pixel_size, source):
@@ -1167,6 +1174,8 @@ def _frame_summary(res, units):
     if isinstance(inf, ShapeInference):
         return row | {"rank_deficiency": inf.rank_deficiency,
                       "junctions_used": int(inf.trusted_junctions.sum())}
+    if res.continuum is not None:
+        row["continuum_prior"] = res.continuum.metadata["prior"]
     if res.field is not None and "weight_m_per_Pa" in res.field.metadata:  # FTTC, per frame
         row["fttc_weight_m_per_Pa"] = res.field.metadata["weight_m_per_Pa"]
     return row | {"rank": inf.rank, "unknowns": int(inf.system.shape[1]),
