@@ -65,7 +65,8 @@ done("segment")
 network, report = pipeline._extract_frame(labels, field, options, image=image, source="frame")
 done("extract")
 if sys.argv[3] == "scan":
-    estimate = pipeline._estimate_psf(network, field, None, options)
+    estimate = pipeline._estimate_psf_of_frame(network, labels, image, field, None, options,
+                                               source="frame")
     used = dataclasses.replace(options, psf=estimate.psf)
 else:
     estimate = None
