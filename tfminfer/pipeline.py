@@ -950,7 +950,9 @@ def _continuum(network, field, options, area):
 def _check_cell_size(labels, pixel_size, source):
     n = int(np.unique(labels[labels > 0]).size)
     if n == 0:
-        raise InputError(f"{source}: the label image has no cells")
+        raise InputError(f"{source}: the label image has no cells (every pixel is 0); check "
+                         "that the file holds labels (--label-kind names what it holds) or, for "
+                         "boundary images, --cell-diameter")
     diameter = np.sqrt(4.0 * np.count_nonzero(labels) / n / np.pi) * pixel_size
     lo, hi = CELL_DIAMETER_RANGE_UM
     if not lo <= diameter <= hi:

@@ -235,7 +235,8 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
     matrix, junctions = junction_system(network)
     if junctions.size == 0:
         raise InputError("the network has no trusted junction (every vertex touches an edge "
-                         "beyond the field of view); there is nothing to balance")
+                         "beyond the field of view); there is nothing to balance: give an image "
+                         "with cells away from its border, or tractions (--traction)")
     cmap = _tension_map(network, tension_model)
     a = (matrix @ cmap).tocsc()
     col = np.sqrt(np.asarray(a.multiply(a).sum(axis=0)).ravel())
