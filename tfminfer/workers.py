@@ -61,6 +61,16 @@ def _start_worker(parent: int) -> None:
         os._exit(1)
 
 
+def _single_threaded_call(fn, task):
+    """``fn(task)`` with one BLAS/OpenMP thread: a Dask worker process is not started by us,
+    so its thread pools are limited per task (two workers on two cores would otherwise
+    each run a pool of two threads)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return fn(task)
+
+
 def connect(scheduler: Any):
     """A ``distributed.Client`` for ``scheduler`` (an address or a client), checked now.
 
@@ -130,7 +140,7 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
         limit = in_flight or 2 * max(1, len(client.scheduler_info().get("workers", {})))
 
         def submit(k):
-            return client.submit(fn, tasks[k], pure=False)
+            return client.submit(_single_threaded_call, fn, tasks[k], pure=False)
 
         def wait_some(pending):
             return dask_wait(pending, return_when="FIRST_COMPLETED").done
