@@ -76,6 +76,23 @@ def test_write_csv_keeps_full_precision(tmp_path):
     assert back["x_um"][0] == 0.1 + 0.2
 
 
+def test_a_table_written_piece_by_piece_is_the_table_concatenated(tmp_path):
+    pd = pytest.importorskip("pandas")
+    rng = np.random.default_rng(4)
+    # Pieces as a movie's frames give them: same columns (here in another order in the
+    # second piece), ints, floats with NaN, booleans.
+    pieces = [pd.DataFrame({"frame": np.full(n, k), "x_um": rng.normal(size=n),
+                            "flag": rng.random(n) < 0.5}) for k, n in enumerate((3, 0, 5))]
+    pieces[1].loc[0] = [1, np.nan, False]
+    pieces[2] = pieces[2][["x_um", "flag", "frame"]]
+    whole = write_csv(tmp_path / "whole.csv", pd.concat(pieces))
+    streamed = write_csv(tmp_path / "streamed.csv", iter(pieces))
+    assert streamed.read_bytes() == whole.read_bytes()
+    with pytest.raises(ValueError, match="columns"):
+        write_csv(tmp_path / "bad.csv", iter([pieces[0], pieces[0].drop(columns="flag")]))
+    assert not (tmp_path / "bad.csv").exists()
+
+
 def test_folder_hash_covers_every_file_in_name_order(tmp_path):
     (tmp_path / "b.txt").write_bytes(b"2")
     (tmp_path / "a.txt").write_bytes(b"1")

@@ -670,7 +670,7 @@ def analyse(experiment: Experiment, *, options: Options, progress=False) -> Resu
         results.append(res)
         records.append(_record(res, options))
     bar.close()
-    tables = _tables(records, options)
+    tables = _tables(records)
     results = [dataclasses.replace(res, track_ids=ids)
                for res, ids in zip(results, tables.track_ids, strict=True)]
     return Results(frames=results, cells=tables.cells, edges=tables.edges,
@@ -758,21 +758,37 @@ class _Tables:
     track_ids: list
 
 
-def _tables(records, options):
+def _tables(records):
     """The tables of every frame, with the cells tracked across frames, from the records."""
-    cells, edges, tissue, summaries, track_ids = [], [], [], [], []
-    opened = (open_record(r) for r in records)
-    for rec, tracks in _tracked(opened):
+    track_ids = []
+    cells = list(_cell_tables(records, track_ids))
+    edges = [record_table(open_record(r), "edges") for r in records]
+    tissue, summaries = _frame_rows(records)
+    return _Tables(cells=pd.concat(cells), edges=pd.concat(edges), tissue=pd.DataFrame(tissue),
+                   summaries=summaries, track_ids=track_ids)
+
+
+def _cell_tables(records, track_ids=None):
+    """The cells table of each frame in turn, with its ``track_id`` column (the tracks
+    are followed on the input labels as the records come); each frame's ids are appended
+    to ``track_ids`` when given."""
+    for rec, tracks in _tracked(open_record(r) for r in records):
         table = record_table(rec, "cells")
         ids = np.array([tracks.get(int(c), -1) for c in rec["cell_ids"]], dtype=np.int64)
         table["track_id"] = ids
-        cells.append(table)
-        edges.append(record_table(rec, "edges"))
+        if track_ids is not None:
+            track_ids.append(ids)
+        yield table
+
+
+def _frame_rows(records):
+    """The tissue row and the summary of every frame (small: one dict each)."""
+    tissue, summaries = [], []
+    for r in records:
+        rec = open_record(r)
         tissue.append(json.loads(str(rec["tissue"])))
         summaries.append(json.loads(str(rec["summary"])))
-        track_ids.append(ids)
-    return _Tables(cells=pd.concat(cells), edges=pd.concat(edges), tissue=pd.DataFrame(tissue),
-                   summaries=summaries, track_ids=track_ids)
+    return tissue, summaries
 
 
 def _tracked(records):
@@ -1036,9 +1052,9 @@ def write_records_folder(records, out, *, experiment, options, psf, workers=1,
 
 
 def _write_files(records, out, *, experiment, options, psf, workers, progress):
-    tables = _tables(records, options)
+    tissue, summaries = _frame_rows(records)
     units = record_units(open_record(records[0]))
-    report = RunReport(out=out, frames=tables.summaries)
+    report = RunReport(out=out, frames=summaries)
     if options.figures:
         # One colour scale for every frame of a movie: the 98th percentile of |sigma_n|.
         normal = np.concatenate([open_record(r)["map/sigma_n"] for r in records])
@@ -1058,9 +1074,12 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
     report.files.append(write_label_tiff(
         out / "labels.tif", (open_record(r)["labels"] for r in records),
         pixel_size=options.pixel_size, unit=units.key, interval=options.frame_interval,
-        shape=shape, max_label=max(int(row["n_cells"]) for row in tables.summaries)))
-    for name, table in (("cells", tables.cells), ("edges", tables.edges),
-                        ("tissue", tables.tissue)):
+        shape=shape, max_label=max(int(row["n_cells"]) for row in summaries)))
+    # The cells and edges tables go out frame by frame too (50 frames of 5 000 cells are
+    # about 200 MB of table and as much again of CSV text).
+    for name, table in (("cells", _cell_tables(records)),
+                        ("edges", (record_table(open_record(r), "edges") for r in records)),
+                        ("tissue", pd.DataFrame(tissue))):
         report.files.append(write_csv(out / f"{name}.csv", table))
     quantity = {"pressure": "pressure", "tension": "tension", "sigma_n": "stress",
                 "sigma_s": "stress"}

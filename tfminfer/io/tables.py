@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tfminfer._atomic import atomic_write_text
+from tfminfer._atomic import atomic_path, atomic_write_text
 from tfminfer.errors import InputError
 from tfminfer.io._source import (
     _LENGTH_ALIASES,
@@ -401,18 +401,36 @@ def write_traction_csv(field: TractionField, path: str | os.PathLike) -> Path:
 
 
 def write_csv(path, table):
-    """Write a DataFrame as CSV, atomically, floats at full precision (``%.17g``).
+    """Write a DataFrame, or a sequence of them, as CSV, atomically, floats at full
+    precision (``%.17g``).
 
     Parameters
     ----------
     path : str or path-like
         Output file; missing folders are created.
-    table : pandas.DataFrame
-        Written without its index; units belong in the column names.
+    table : pandas.DataFrame or iterable of pandas.DataFrame
+        Written without its index; units belong in the column names. An iterable is
+        written piece by piece under one header (each piece with the columns of the
+        first, in any order), so a movie's table is never held whole; the file is that
+        of the pieces concatenated.
 
     Returns
     -------
     pathlib.Path
         The file written.
     """
-    return atomic_write_text(path, table.to_csv(index=False, float_format="%.17g"))
+    if hasattr(table, "to_csv"):  # one DataFrame
+        return atomic_write_text(path, table.to_csv(index=False, float_format="%.17g"))
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+        columns = None
+        for piece in table:
+            if columns is None:
+                columns = list(piece.columns)
+            elif set(piece.columns) != set(columns):
+                raise ValueError(f"{path}: a piece of the table has columns "
+                                 f"{sorted(piece.columns)}, the first had {sorted(columns)}")
+            piece[columns].to_csv(fh, index=False, header=fh.tell() == 0,
+                                  float_format="%.17g")
+        if columns is None:
+            raise ValueError(f"{path}: no table to write (no pieces given)")
+    return Path(path)
