@@ -147,3 +147,30 @@ def test_image_shape_and_variables_flags_reach_the_readers(tmp_path, capsys):
     assert main([*base, "--traction", str(tmp_path / "odd.npz"), "--variables", "tx",
                  "--out", str(tmp_path / "c")]) == 2
     assert "ROLE=NAME" in capsys.readouterr().err
+
+
+def test_mask_value_flags_reach_the_reader_and_no_message_names_python(tmp_path, capsys):
+    # A pyTFM-style mask drawn with 3 (outline) and 4 (borders): the reader's message
+    # named outline_value= and boundary_value=, which the command line had no flags for.
+    mask = np.zeros((60, 60), dtype=np.uint8)
+    mask[3, 3:57] = mask[56, 3:57] = mask[3:57, 3] = mask[3:57, 56] = 3
+    mask[8, 8:52] = mask[51, 8:52] = mask[8:52, 8] = mask[8:52, 51] = 4
+    mask[8:52, 30] = 4
+    tifffile.imwrite(tmp_path / "mask.tif", mask)
+    base = ["infer", "--labels", str(tmp_path / "mask.tif"), "--label-kind", "pytfm",
+            "--pixel-size", "1", "--no-figures", "--quiet", "--workers", "1"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "--outline-value V" in err and "--boundary-value V" in err and "_value=" not in err
+    assert main([*base, "--outline-value", "3", "--boundary-value", "4",
+                 "--out", str(tmp_path / "b")]) == 0, capsys.readouterr().err
+    cells = (tmp_path / "b" / "cells.csv").read_text().splitlines()
+    assert len(cells) == 3  # header and the two cells either side of the border
+    meta = (tmp_path / "b" / "metadata.json").read_text()
+    assert '"boundary_value": 4' in meta and '"outline_value": 3' in meta
+    # A binary file named .csv: the message says what to do on the command line.
+    (tmp_path / "t.csv").write_bytes(b"\x00\x01" * 100)
+    assert main([*base, "--outline-value", "3", "--boundary-value", "4", "--traction",
+                 str(tmp_path / "t.csv"), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "format=" not in err and "extension of its format" in err

@@ -104,7 +104,10 @@ def _pipeline(args) -> int:
         frame_interval=frame_interval, outside=args.outside,
         medium_reach=args.medium_reach, psf=psf, subpixel=args.subpixel,
         outline_tolerance=args.outline_tolerance, area_tolerance=args.area_tolerance,
-        label_kind=getattr(args, "label_kind", "auto"), tension_model=args.tension_model,
+        label_kind=getattr(args, "label_kind", "auto"),
+        boundary_value=getattr(args, "boundary_value", None),
+        outline_value=getattr(args, "outline_value", None),
+        max_gap=getattr(args, "max_gap", None), tension_model=args.tension_model,
         method=args.method, regularization=regularization, shape_prior=args.shape_prior,
         trust_pickle=args.trust_pickle, fttc=fttc,
         displacement_units=args.displacement_units, continuum=not args.no_continuum,
@@ -467,6 +470,14 @@ def _infer_options(p):
                    help="what the labels file holds (default: detected); pytfm: a pyTFM mask "
                         "(1 = traction-area outline, 2 = cell borders), whose area sets the "
                         "colony's traction balance")
+    p.add_argument("--boundary-value", type=int, default=None, metavar="V",
+                   help="pixel value of the cell boundaries in a skeleton, boundary image or "
+                        "pyTFM mask (default: the nonzero pixels; pyTFM: 2)")
+    p.add_argument("--outline-value", type=int, default=None, metavar="V",
+                   help="pixel value of a pyTFM mask's traction-area outline (default 1)")
+    p.add_argument("--max-gap", type=int, default=None, metavar="PX",
+                   help="close gaps of up to PX pixels in drawn boundaries (default 0; 3 for "
+                        "boundary images)")
     _inference_options(p)
 
 
@@ -576,7 +587,12 @@ def _parser(commands=None) -> argparse.ArgumentParser:
 _FLAGS = (("grid_step=", "--traction-grid-step "), ("units=", "--traction-units "),
           ("kind=", "--label-kind "), ("overwrite=True", "--overwrite"),
           ("trust=True", "--trust-pickle"), ("pixel_size=", "--traction-pixel-size "),
-          ("image_shape=", "--image-shape "), ("variables=", "--variables "))
+          ("image_shape=", "--image-shape "), ("variables=", "--variables "),
+          ("boundary_value=", "--boundary-value "), ("outline_value=", "--outline-value "),
+          ("max_gap=", "--max-gap "), ("frame=", "--frames "))
+_PLACEHOLDERS = {"kind=": "KIND", "units=": "UNIT", "grid_step=": "STEP", "pixel_size=": "SIZE",
+                 "image_shape=": "H W", "variables=": "ROLE=NAME", "boundary_value=": "V",
+                 "outline_value=": "V", "max_gap=": "PX", "frame=": "K"}
 # Where the files read are displacements, some keywords are other flags.
 _DISPLACEMENT_FLAGS = {"units=": "--displacement-units "}
 _TRACTION_COMMAND_FLAGS = {"grid_step=": "--grid-step ", "pixel_size=": "--pixel-size ",
@@ -589,6 +605,17 @@ _OPTION_FLAGS = ("pixel_size", "cell_diameter", "traction_pixel_size", "traction
                  "area_tolerance", "workers", "young", "poisson", "thickness", "filter_sigma")
 # Keyword arguments with a value written as Python, and the flags' way of writing it.
 _PYTHON_VALUES = ((r"variables=\{[^}]*\}", "--variables ROLE=NAME ..."),
+                  # The command line reads files by their extension and content.
+                  (r"Pass format= one of [^.]* if the extension is misleading",
+                   "Give the file the extension of its format if it is misleading"),
+                  (r"pass the right format= or the right file",
+                   "give the right file, or the file the extension of its format"),
+                  (r"or pass format=", "or give the file the extension of its format"),
+                  (r"weight=<", "--weight <"),
+                  (r"\(coordinates='px'\), or coordinates='um' if they are already micrometres "
+                   r"\(coordinates='sim' with units='sim' for simulations\)",
+                   "or --traction-pixel-size 1 if they are already micrometres"),
+                  (r"or raise (tfminfer\.io\._source\.MAX_\w+)", r"or, from Python, raise \1"),
                   (r"image_shape=\((\d+), (\d+)\)", r"--image-shape \1 \2"),
                   (r"thickness=None", "--thickness inf"),
                   (r"weight='(\w+)'", r"--weight \1"),
@@ -605,6 +632,10 @@ def _for_the_command_line(message: str, args=None) -> str:
     for pattern, flag in _PYTHON_VALUES:
         message = re.sub(rf"(?<![\w-]){pattern}", flag, message)
     for name, flag in flags.items():
+        # A keyword named without its value ("pass kind= ...") gets the flag's placeholder.
+        if name.endswith("="):
+            bare = flag.strip() + " " + _PLACEHOLDERS.get(name, "VALUE")
+            message = re.sub(rf"(?<![\w-]){re.escape(name)}(?=[\s,.;:)]|$)", bare, message)
         message = re.sub(rf"(?<![\w-]){re.escape(name)}", flag, message)
     for name in _OPTION_FLAGS:
         flag = "--" + name.replace("_", "-")

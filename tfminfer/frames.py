@@ -64,6 +64,9 @@ class LabelFrames(Sequence):
         the first frame and then used for every frame.
     trust : bool
         Allow Cellpose ``_seg.npy`` pickles.
+    boundary_value, outline_value, max_gap : int, optional
+        Pixel values of the boundaries and of a pyTFM mask's outline, and the gaps to
+        close [px] (``read_segmentation``'s).
 
     Attributes
     ----------
@@ -74,12 +77,15 @@ class LabelFrames(Sequence):
     shape : (T, Y, X)
     """
 
-    def __init__(self, path, *, kind="auto", trust=False):
+    def __init__(self, path, *, kind="auto", trust=False, boundary_value=None,
+                 outline_value=None, max_gap=None):
         self.path = Path(path)
-        self.trust = bool(trust)
+        self._read = {"trust": bool(trust), "boundary_value": boundary_value,
+                      "outline_value": outline_value, "max_gap": max_gap}
         # A TIFF stack is read page by page; one image (grey or RGB) whole, as before.
         paged = self.path.suffix.lower() in _TIFF and tiff_frames(self.path) > 1
-        first = read_segmentation(self.path, kind=kind, trust=trust, frame=0 if paged else None)
+        first = read_segmentation(self.path, kind=kind, frame=0 if paged else None,
+                                  **self._read)
         self.kind = first.kind
         self.area = first.area
         n = len(open_stack(self.path, what="labels")) if paged else (
@@ -95,7 +101,7 @@ class LabelFrames(Sequence):
         k = _index(k, len(self), f"{self.path} (labels)")
         if self._whole is not None:
             return self._whole[k] if self._whole.ndim == 3 else self._whole
-        seg = read_segmentation(self.path, kind=self.kind, trust=self.trust, frame=k)
+        seg = read_segmentation(self.path, kind=self.kind, frame=k, **self._read)
         return _file_ids(seg)
 
 

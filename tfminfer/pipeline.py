@@ -196,6 +196,13 @@ class Options:
         What a ``labels`` file holds (:func:`tfminfer.io.read_segmentation`
         kinds; "auto" detects it). A pyTFM mask ("pytfm") also gives the
         traction integration area, which then sets the first-moment rows.
+    boundary_value, outline_value : int, optional
+        Pixel values in a ``labels`` file of the cell boundaries (skeleton, boundary
+        image, pyTFM mask; default: the nonzero pixels, pyTFM's 2) and of a pyTFM mask's
+        traction-area outline (default 1) (:func:`tfminfer.io.read_segmentation`).
+    max_gap : int, optional
+        Gaps [px] in drawn boundaries to close (``read_segmentation``'s; default: 0, 3 for
+        boundary images).
     shape_prior : bool
         Fit the paper's shape model with per-cell deviations instead of the
         smoothness prior (:mod:`tfminfer.shape_prior`); excludes
@@ -245,6 +252,9 @@ class Options:
     outline_tolerance: float | None = None
     area_tolerance: float = DEFAULT_AREA_TOLERANCE
     label_kind: str = "auto"
+    boundary_value: int | None = None
+    outline_value: int | None = None
+    max_gap: int | None = None
     tension_model: str = "cell"
     method: str = "lsmr"
     regularization: object = "auto"
@@ -303,6 +313,10 @@ class Options:
         put(self, "area_tolerance", _checks.positive_float(self.area_tolerance,
                                                            "area_tolerance", unit="fraction"))
         _checks.choice(self.label_kind, "label_kind", SEGMENTATION_KINDS)
+        for name in ("boundary_value", "outline_value", "max_gap"):
+            value = getattr(self, name)
+            if value is not None:
+                put(self, name, _checks.positive_int(value, name, minimum=0))
         if self.subpixel is not None:
             _checks.flag(self.subpixel, "subpixel")
         _checks.flag(self.shape_prior, "shape_prior")
@@ -334,7 +348,8 @@ class Options:
             "psf_um": self.psf, "subpixel": self.subpixel,
             "outline_tolerance_px": self.outline_tolerance,
             "area_tolerance": self.area_tolerance, "label_kind": self.label_kind,
-            "tension_model": self.tension_model,
+            "boundary_value": self.boundary_value, "outline_value": self.outline_value,
+            "max_gap_px": self.max_gap, "tension_model": self.tension_model,
             "method": self.method, "regularization": self.regularization, "prior": self.prior,
             "shape_prior": self.shape_prior,
             "fttc": None if self.fttc is None else self.fttc.parameters(),
@@ -494,7 +509,9 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
         raw = open_stack(images, what="boundary images")
         stack = _segmented_frames(images, raw, options)
     else:
-        stack = LabelFrames(labels, kind=options.label_kind, trust=options.trust_pickle)
+        stack = LabelFrames(labels, kind=options.label_kind, trust=options.trust_pickle,
+                            boundary_value=options.boundary_value,
+                            outline_value=options.outline_value, max_gap=options.max_gap)
         area = stack.area
     # A folder or glob of frames is recorded as its files.
     inputs = list(raw.files) if images is not None else [Path(labels)]
