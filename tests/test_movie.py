@@ -258,6 +258,10 @@ def test_several_positions_run_as_one_job_with_a_table_across_them(inputs, tmp_p
     stamp = (tmp_path / "out" / "pos2" / "cells.csv").stat().st_mtime_ns
     assert main(args) == 0
     assert (tmp_path / "out" / "pos2" / "cells.csv").stat().st_mtime_ns == stamp
+    # Other frames are another job: the positions are analysed again.
+    assert main([*args, "--frames", "0", "2"]) == 0
+    table = pd.read_csv(tmp_path / "out" / "positions.csv")
+    assert list(table["frames"]) == [2, 2]
     assert main(["infer", "--positions", str(dish / "pos1"), "--labels",
                  str(src / "labels.tif"), "--traction", str(src / "t0.csv"), *options]) == 2
     assert "{position}" in capsys.readouterr().err

@@ -388,7 +388,12 @@ class Experiment:
         The boundary images the labels were segmented from
         (:func:`tfminfer.io.images.open_stack`).
     missing : list of int
-        Frames without a traction field (skipped with ``skip_missing``).
+        Frames not analysed: not chosen (``frames``), or without a traction field
+        (skipped with ``skip_missing``).
+    chosen : list of int or None
+        The frames asked for (None: all).
+    skip_missing : bool
+        Frames without a traction field may be skipped.
     """
 
     labels: object
@@ -400,6 +405,8 @@ class Experiment:
     area: np.ndarray | None = None
     images: object = None
     missing: list = field(default_factory=list)
+    chosen: list | None = None
+    skip_missing: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -526,7 +533,8 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
         return Experiment(labels=stack, fields=[None] * len(stack), inputs=inputs,
                           segmented=images is not None, traction_pixel_size=None,
                           coarsening_factor=None, area=area, images=raw,
-                          missing=_not_chosen(chosen, len(stack), []))
+                          missing=_not_chosen(chosen, len(stack), []), chosen=chosen,
+                          skip_missing=skip_missing)
     if displacements is not None:
         read = {"units": options.displacement_units,
                 "pixel_size": options.traction_pixel_size or options.pixel_size}
@@ -555,7 +563,8 @@ def load_experiment(*, traction=None, options: Options, images=None, labels=None
                       traction_pixel_size=field0.metadata.get("pixel_size_um"),
                       coarsening_factor=field0.metadata.get("coarsened_by", 1)
                       if options.grid is not None else None,
-                      area=area, images=raw, missing=missing)
+                      area=area, images=raw, missing=missing, chosen=chosen,
+                      skip_missing=skip_missing)
 
 
 def _frame_list(frames):
@@ -1110,6 +1119,7 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
     parameters = options.parameters() | {
         "traction_pixel_size": experiment.traction_pixel_size,
         "coarsening_factor": experiment.coarsening_factor, "segmented": experiment.segmented}
+    parameters |= {"frames_chosen": experiment.chosen, "skip_missing": experiment.skip_missing}
     if experiment.missing:
         parameters["skipped_frames"] = list(experiment.missing)
     if psf is not None:
@@ -1367,7 +1377,8 @@ def run_positions(positions, *, out, options: Options, workers=1, scheduler=None
             raise InputError(f"positions[{name!r}]: expected a dict of inputs (images or "
                              f"labels, traction or displacements); got {inputs!r}")
         folder = out / str(name)
-        if restart or not _finished(folder, options, inputs):
+        if restart or not _finished(folder, options, inputs, frames=frames,
+                                    skip_missing=skip_missing):
             run(out=folder, options=options, workers=workers, scheduler=scheduler,
                 restart=restart, skip_missing=skip_missing, frames=frames, progress=progress,
                 **inputs)
@@ -1387,15 +1398,18 @@ def _unit_suffix(frames):
     return "nN_per_um" if frames[0]["stress_unit"] == PHYSICAL.label("stress") else "sim"
 
 
-def _finished(folder, options, inputs):
-    """The results of ``inputs`` with ``options`` are already in ``folder``."""
+def _finished(folder, options, inputs, *, frames, skip_missing):
+    """The results of ``inputs`` with ``options`` (and the same frames) are already in
+    ``folder``."""
     try:
         meta = json.loads((folder / "metadata.json").read_text())
     except (OSError, ValueError):
         return False
     if not isinstance(meta, dict) or meta.get("format") != RESULTS_FORMAT:
         return False
-    given = options.parameters()
+    given = options.parameters() | {
+        "frames_chosen": None if frames is None else _frame_list(frames),
+        "skip_missing": bool(skip_missing)}
     recorded = meta.get("parameters", {})
     if any(recorded.get(k) != json.loads(json.dumps(v)) for k, v in given.items()):
         return False
