@@ -612,6 +612,7 @@ _PYTHON_VALUES = ((r"variables=\{[^}]*\}", "--variables ROLE=NAME ..."),
                    "give the right file, or the file the extension of its format"),
                   (r"or pass format=", "or give the file the extension of its format"),
                   (r"weight=<", "--weight <"),
+                  (r", variant=", ""),  # --variables names the variant's arrays
                   (r"\(coordinates='px'\), or coordinates='um' if they are already micrometres "
                    r"\(coordinates='sim' with units='sim' for simulations\)",
                    "or --traction-pixel-size 1 if they are already micrometres"),

@@ -18,7 +18,6 @@ import dataclasses
 import os
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -28,7 +27,9 @@ from tfminfer.io._source import _LENGTH_ALIASES, DISPLACEMENT, _frame_index, _Op
 from tfminfer.io.traction import (
     _canonical_unit,
     _check_options,
+    _components,
     _frame_grid,
+    _frame_metadata,
     _load,
 )
 
@@ -279,35 +280,14 @@ def _build(src: _Source, k: int, opts: _Options) -> DisplacementField:
     where = src.path
     d_unit, c_unit = _resolve_units(src, opts)
     px = opts.pixel_size
-    d_scale = px if d_unit == "px" else 1.0
-    ux = np.asarray(fr.tx, dtype=float) * d_scale
-    uy = np.asarray(fr.ty, dtype=float) * d_scale
-    if ux.shape != uy.shape:
-        raise InputError(
-            f"{where}: ux has shape {ux.shape} but uy has shape {uy.shape}; both components "
-            "must be on the same grid."
-        )
-    valid = np.isfinite(ux) & np.isfinite(uy)
-    if not valid.any():
-        raise InputError(
-            f"{where}: frame {k} has no valid displacement (every value is NaN or missing); "
-            "check the variables/columns read (variables=, variant=), or pick another frame."
-        )
-    meta: dict[str, Any] = {
-        "source": str(where),
-        "format": src.format,
+    ux, uy, valid = _components(src, k, px if d_unit == "px" else 1.0, ("ux", "uy"),
+                                "displacement", read="variables=, variant=")
+    meta = _frame_metadata(src, k, {
         "quantity": "substrate displacement",
-        "frame": k,
-        "n_frames": len(src.frames),
         "displacement_unit_in_file": d_unit,
         "coordinates_in_file": c_unit,
         "pixel_size_um": px if "px" in (d_unit, c_unit) else None,
-    }
-    if fr.label is not None:
-        meta["frame_label"] = fr.label
-    if src.files:
-        meta["files"] = list(src.files)
-    meta.update(src.info)
+    })
     if opts.variant is not None:
         meta["variant"] = opts.variant
     x, y, h = _frame_grid(src, fr, opts, c_unit, meta)

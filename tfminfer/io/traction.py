@@ -412,41 +412,54 @@ def _with_image_pixel_size(src: _Source, opts: _Options) -> _Options:
     return opts
 
 
+def _components(src: _Source, k: int, scale: float, names: tuple[str, str], quantity: str,
+                *, read="variables="):
+    """The two vector components of frame ``k`` times ``scale``, and where both are finite;
+    InputError when their grids differ or no value is finite."""
+    fr = src.frames[k]
+    a = np.asarray(fr.tx, dtype=float) * scale
+    b = np.asarray(fr.ty, dtype=float) * scale
+    if a.shape != b.shape:
+        raise InputError(
+            f"{src.path}: {names[0]} has shape {a.shape} but {names[1]} has shape {b.shape}; "
+            "both components must be on the same grid."
+        )
+    valid = np.isfinite(a) & np.isfinite(b)
+    if not valid.any():
+        raise InputError(
+            f"{src.path}: frame {k} has no valid {quantity} (every value is NaN or missing); "
+            f"check the variables/columns read ({read}), or pick another frame."
+        )
+    return a, b, valid
+
+
+def _frame_metadata(src: _Source, k: int, entries: dict) -> dict[str, Any]:
+    """A frame's metadata: where it was read, ``entries``, then the file's own."""
+    fr = src.frames[k]
+    meta: dict[str, Any] = {"source": str(src.path), "format": src.format, "frame": k,
+                            "n_frames": len(src.frames), **entries}
+    if fr.label is not None:
+        meta["frame_label"] = fr.label
+    if src.files:
+        meta["files"] = list(src.files)
+    meta.update(src.info)
+    return meta
+
+
 def _build(src: _Source, k: int, opts: _Options) -> TractionField:
     fr = src.frames[k]
     where = src.path
     t_unit, c_unit, pixel_size = _resolve_units(src, opts)
     factor = TRACTION_UNITS[t_unit] * opts.sign
-    tx = np.asarray(fr.tx, dtype=float) * factor
-    ty = np.asarray(fr.ty, dtype=float) * factor
-    if tx.shape != ty.shape:
-        raise InputError(
-            f"{where}: tx has shape {tx.shape} but ty has shape {ty.shape}; both components "
-            "must be on the same grid."
-        )
-    valid = np.isfinite(tx) & np.isfinite(ty)
-    if not valid.any():
-        raise InputError(
-            f"{where}: frame {k} has no valid traction (every value is NaN or missing); "
-            "check the variables/columns read, or pick another frame."
-        )
-    meta: dict[str, Any] = {
-        "source": str(where),
-        "format": src.format,
-        "frame": k,
-        "n_frames": len(src.frames),
+    tx, ty, valid = _components(src, k, factor, ("tx", "ty"), "traction")
+    meta = _frame_metadata(src, k, {
         "sign": int(opts.sign),
         "convention": "traction exerted by the tissue on the substrate",
         "traction_unit_in_file": t_unit,
         "traction_factor": TRACTION_UNITS[t_unit],
         "coordinates_in_file": c_unit,
         "pixel_size_um": pixel_size,
-    }
-    if fr.label is not None:
-        meta["frame_label"] = fr.label
-    if src.files:
-        meta["files"] = list(src.files)
-    meta.update(src.info)
+    })
     x, y, h = _frame_grid(src, fr, opts, c_unit, meta)
     scale = pixel_size if c_unit == "px" else 1.0
     length_unit = "sim" if c_unit == "sim" else "um"
