@@ -21,6 +21,30 @@ from tfminfer.grid import Grid
 SPACING_RTOL = 1e-6
 
 
+class OnGrid:
+    """The grid of a field with element centres ``x``, ``y`` spaced ``element_size``."""
+
+    x: np.ndarray
+    y: np.ndarray
+    element_size: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(ny, nx)``, the grid shape."""
+        return (self.y.size, self.x.size)
+
+    @property
+    def grid(self) -> Grid:
+        """The element grid (:class:`tfminfer.grid.Grid`) the field lives on."""
+        return Grid.from_centres(self.x, self.y, self.element_size)
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(xmin, xmax, ymin, ymax)`` of the element edges [``length_unit``]; see
+        :attr:`tfminfer.grid.Grid.extent`."""
+        return self.grid.extent
+
+
 def element_centres(values: Any, name: str, h: float, owner: str) -> np.ndarray:
     """``values`` as strictly increasing, finite element centres spaced ``h`` apart."""
     try:

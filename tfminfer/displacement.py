@@ -34,9 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tfminfer._vector_grid import checked_fields, freeze, grid_centres
+from tfminfer._vector_grid import OnGrid, checked_fields, freeze, grid_centres
 from tfminfer.errors import InputError
-from tfminfer.grid import Grid
 
 __all__ = ["DisplacementField"]
 
@@ -44,7 +43,7 @@ _LENGTH_UNITS = ("um", "sim")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class DisplacementField:
+class DisplacementField(OnGrid):
     """One frame of substrate displacement on a regular grid of square elements.
 
     Parameters
@@ -127,17 +126,3 @@ class DisplacementField:
         return cls(x=x, y=y, ux=ux, uy=uy, element_size=h, length_unit=length_unit,
                    mask=mask, metadata={} if metadata is None else metadata)
 
-    @property
-    def shape(self) -> tuple[int, int]:
-        """``(ny, nx)``, the grid shape."""
-        return (self.y.size, self.x.size)
-
-    @property
-    def grid(self) -> Grid:
-        """The element grid (:class:`tfminfer.grid.Grid`) the field lives on."""
-        return Grid.from_centres(self.x, self.y, self.element_size)
-
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """``(xmin, xmax, ymin, ymax)`` of the element edges [``length_unit``]."""
-        return self.grid.extent

@@ -53,9 +53,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tfminfer import _checks
-from tfminfer._vector_grid import SPACING_RTOL, checked_fields, freeze, grid_centres
+from tfminfer._vector_grid import SPACING_RTOL, OnGrid, checked_fields, freeze, grid_centres
 from tfminfer.errors import InputError
-from tfminfer.grid import Grid
 from tfminfer.units import PHYSICAL, SIMULATION
 
 __all__ = ["TractionField", "TractionWarning"]
@@ -77,7 +76,7 @@ class TractionWarning(UserWarning):
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class TractionField:
+class TractionField(OnGrid):
     """One frame of traction on a regular grid of square, cell-centred elements.
 
     Parameters
@@ -247,22 +246,6 @@ class TractionField:
             metadata=metadata,
             coverage=coverage,
         )
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """``(ny, nx)``, the grid shape."""
-        return (self.y.size, self.x.size)
-
-    @property
-    def grid(self) -> Grid:
-        """The element grid (:class:`tfminfer.grid.Grid`) the field lives on."""
-        return Grid.from_centres(self.x, self.y, self.element_size)
-
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """``(xmin, xmax, ymin, ymax)`` of the element edges [``length_unit``]; see
-        :attr:`tfminfer.grid.Grid.extent`."""
-        return self.grid.extent
 
     @property
     def element_area(self) -> float:
