@@ -21,6 +21,7 @@ from tests.test_pytfm_mask import write as write_mask
 from tests.test_traction import write_mat73
 from tfminfer import InputError, pipeline, rheology, timeseries
 from tfminfer.cli import main
+from tfminfer.continuum import cell_averages
 from tfminfer.demo import agreement
 from tfminfer.io import (
     read_traction,
@@ -564,7 +565,7 @@ def test_continuum_maps_and_their_cell_averages_are_written(physical_inputs, tmp
     exp, src, fields, px = physical_inputs
     traction = [src / f"t{k}.csv" for k in range(3)]
     pipeline.run(labels=src / "labels.tif", traction=traction, out=tmp_path / "on",
-                 options=Options(pixel_size=px, psf=0.0))
+                 options=Options(pixel_size=px, psf=0.0), workers=1)
     out = tmp_path / "on"
     sn = tifffile.imread(out / "continuum_sigma_n.tif")
     assert sn.shape == (3, *fields[0].shape) and sn.dtype == np.float32
@@ -576,11 +577,19 @@ def test_continuum_maps_and_their_cell_averages_are_written(physical_inputs, tmp
     cells = pd.read_csv(out / "cells.csv")
     col = "continuum_sigma_n_nN_per_um"
     assert col in cells and cells[col].notna().mean() > 0.9
-    # The per-cell average is the map's mean over the cell's pixels: a cell inside one
-    # element takes about that element's value; here only check that averages and map
-    # agree in range (the interpolation is tested in test_continuum).
-    assert np.nanmin(sn[0]) - 1e-6 <= cells.loc[cells.frame == 0, col].min()
-    assert cells.loc[cells.frame == 0, col].max() <= np.nanmax(sn[0]) + 1e-6
+    # Each frame's map and cell averages are those of BISM on that frame's field (the same
+    # experiment analysed in memory, frame by frame): float32 rounding in the TIFF, the
+    # CSV's 17 digits exact. BISM's accuracy itself is tested in test_continuum.
+    experiment = pipeline.load_experiment(labels=src / "labels.tif", traction=traction,
+                                          options=Options(pixel_size=px, psf=0.0))
+    results = pipeline.analyse(experiment, options=Options(pixel_size=px, psf=0.0))
+    for k, res in enumerate(results.frames):
+        np.testing.assert_allclose(sn[k], res.continuum.sn, rtol=1e-6,
+                                   atol=1e-6 * np.nanmax(np.abs(res.continuum.sn)))
+        avg = cell_averages(res.continuum, res.extraction.labels, pixel_size=px)
+        rows = cells.loc[cells.frame == k, col].to_numpy()  # network order
+        np.testing.assert_allclose(rows[avg.labels - 1], avg.sn, rtol=1e-12)
+    assert not np.allclose(sn[0], sn[1])  # the frames differ: a mix-up would show
     assert (out / "continuum_0002.png").exists()
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["parameters"]["continuum"] is True
