@@ -10,6 +10,7 @@ peak memory is the largest sum of the resident sizes of the process and its work
 full movie, then the first 10 frames for the memory comparison.
 
     python benchmarks/movie_speed.py [--frames 50] [--cells 5000] [--folder /tmp/movie]
+    python benchmarks/movie_speed.py --runs 10:local:1 50:local:1   # some rows only
 """
 
 from __future__ import annotations
@@ -108,15 +109,21 @@ def main(argv=None):
     p.add_argument("--frames", type=int, default=50)
     p.add_argument("--cells", type=int, default=5000)
     p.add_argument("--folder", type=Path, default=Path("/tmp/tfminfer_movie_benchmark"))
+    p.add_argument("--runs", nargs="+", metavar="FRAMES:RUNNER:WORKERS",
+                   help="rows to run (RUNNER local or dask; FRAMES the movie's or 10); default "
+                        "all: the movie on 1 and 2 local workers and 2 Dask workers, 10 frames "
+                        "on 1 and 2 local workers")
     args = p.parse_args(argv)
+    runs = ([(args.frames, "local", 1), (args.frames, "local", 2), (args.frames, "dask", 2),
+             (10, "local", 1), (10, "local", 2)] if args.runs is None else
+            [(int(n), kind, int(w)) for n, kind, w in (r.split(":") for r in args.runs)])
     meta = make_movie(args.folder, args.frames, args.cells)
     print(f"movie: {args.frames} frames of 2048 x 2048 px, {args.cells} cells "
           f"({meta['pixel_size']:.4g} per px)")
     print("| frames | runner | workers | wall s | frames/min | speed-up | peak MB |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     serial = None
-    for n, kind, workers in ((args.frames, "local", 1), (args.frames, "local", 2),
-                             (args.frames, "dask", 2), (10, "local", 1), (10, "local", 2)):
+    for n, kind, workers in runs:
         wall, peak = measure(args.folder, n, workers, kind)
         if n == args.frames and workers == 1:
             serial = wall
