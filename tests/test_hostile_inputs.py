@@ -107,6 +107,19 @@ def test_implausible_gels_and_fttc_results_are_named(tmp_path):
         traction_from_displacements(u, young=15e3, poisson=0.5, weight=0.0)
     with pytest.raises(InputError, match="not a gel"):
         traction_from_displacements(u, young=15e3, poisson=0.5, thickness=1e-30)
+    # Displacements 1e6 times too large (metres read as µm, say): strains far beyond
+    # linear elasticity. FTTC gave 7.5e15 Pa with a warning; now refused. A real field's
+    # 5 % strain passes.
+    rng = np.random.default_rng(2)
+    for scale, ok in ((0.05, True), (1e6, False)):
+        v = DisplacementField.from_grid(scale * rng.normal(size=(16, 16)),
+                                        scale * rng.normal(size=(16, 16)), element_size=1.0,
+                                        length_unit="um")
+        if ok:
+            traction_from_displacements(v, young=15e3, poisson=0.5, weight=0.0)
+        else:
+            with pytest.raises(InputError, match="unit mistake"):
+                traction_from_displacements(v, young=15e3, poisson=0.5, weight=0.0)
 
 
 def test_workers_must_be_a_positive_count(tmp_path):

@@ -73,6 +73,10 @@ _M_PER_UM = 1e-6
 MIN_THICKNESS_UM = 0.1
 #: Largest traction [Pa] FTTC gives without a TractionWarning (cells stay below ~1e4 Pa).
 PLAUSIBLE_PA = 1e6
+#: Largest median strain (displacement difference over the spacing of neighbouring grid
+#: points) accepted: FTTC is linear elasticity, for strains of a few percent; a median
+#: above 100 % is not a gel's deformation but a unit mistake.
+MAX_MEDIAN_STRAIN = 1.0
 _MARGIN_FRACTION = 0.1  # drift="margin": the outer 10 % of each side
 _N_BINS = 4096  # log-spaced compliance bins for the weight search
 _SEARCH_DECADES = 3.0  # the search spans [g_min / 10^3, g_max * 10^3]
@@ -567,6 +571,7 @@ def traction_from_displacements(
             f"field: a grid of {shape[0]} x {shape[1]} elements has no spatial frequencies to "
             "invert; FTTC needs at least 2 x 2 (in practice many more) grid points."
         )
+    _check_strain(field, mask)
     fft_shape = _check_pad(pad, shape)
     h = field.element_size
     mode, dx, dy = _drift(drift, field.ux, field.uy, mask)
@@ -621,6 +626,27 @@ def traction_from_displacements(
             "modulus (Pa) and thickness (µm).", TractionWarning, stacklevel=2)
     return TractionField(x=field.x, y=field.y, tx=tx, ty=ty, element_size=h,
                          length_unit="um", traction_unit="Pa", mask=mask, metadata=meta)
+
+
+def _check_strain(field, mask):
+    """InputError when the median strain between valid neighbours exceeds
+    :data:`MAX_MEDIAN_STRAIN`."""
+    steps = []
+    for axis in (0, 1):
+        both = np.logical_and(np.delete(mask, 0, axis), np.delete(mask, -1, axis))
+        step = np.hypot(np.diff(field.ux, axis=axis), np.diff(field.uy, axis=axis))
+        steps.append(step[both])
+    steps = np.concatenate(steps)
+    if steps.size == 0:
+        return
+    strain = float(np.median(steps)) / field.element_size
+    if strain > MAX_MEDIAN_STRAIN:
+        raise InputError(
+            f"{field.metadata.get('source', 'displacements')}: neighbouring displacements "
+            f"differ by {100 * strain:.3g} % of their spacing ({field.element_size:g} µm) in "
+            f"the median; FTTC is linear elasticity, for strains of a few percent, so this is "
+            "a unit mistake: check the displacements' unit (units='px' with pixel_size=, or "
+            "units='um') and the grid step")
 
 
 def _gaussian(tx, ty, mask, sigma):
