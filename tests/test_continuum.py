@@ -340,6 +340,59 @@ def _problem_arguments(field):
             1.0)
 
 
+def _superlu(matrix, supernodes, parents):
+    """The smooth prior's former factor: SuperLU without pivoting, same elimination order."""
+    return cm._Spd(matrix, np.concatenate(supernodes))
+
+
+@pytest.mark.parametrize("boundary", ["free", "unknown"])
+@pytest.mark.parametrize("masked", [False, True])
+def test_the_smooth_prior_map_matches_the_superlu_solve(boundary, masked, monkeypatch):
+    rng = np.random.default_rng(8)
+    shape = (13, 17)
+    field = TractionField.from_grid(rng.normal(size=shape), rng.normal(size=shape),
+                                    element_size=0.5, length_unit="um", traction_unit="Pa")
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    tissue = (yy - 6) ** 2 + (xx - 8) ** 2 < 30 if masked else None
+    for deviatoric in (1.0, 3.0):
+        new = cm.bism(field, boundary=boundary, tissue=tissue, deviatoric=deviatoric,
+                      posterior_std=False)
+        with monkeypatch.context() as patch:
+            patch.setattr(cm, "Cholesky", _superlu)
+            old = cm.bism(field, boundary=boundary, tissue=tissue, deviatoric=deviatoric,
+                          posterior_std=False)
+        # Two direct solves, apart by round-off times the condition number: measured at
+        # most 8.9e-11 of the largest stress, except with the unknown boundary and no
+        # mask, 4.0e-9, where a uniform stress is held only by w ε (condition ~1e10;
+        # both solves are 1-2e-9 from an extended-precision one, next test).
+        tolerance = 3e-8 if boundary == "unknown" and not masked else 1e-9
+        scale = max(np.nanmax(np.abs(getattr(old, c))) for c in ("sxx", "syy", "sxy"))
+        for c in ("sxx", "syy", "sxy"):
+            np.testing.assert_array_equal(np.isnan(getattr(new, c)), np.isnan(getattr(old, c)))
+            assert np.nanmax(np.abs(getattr(new, c) - getattr(old, c))) < tolerance * scale
+        assert new.metadata["n_unknowns"] == old.metadata["n_unknowns"]
+
+
+def test_the_smooth_prior_solve_is_as_accurate_as_its_condition_allows():
+    # Against the solution refined with residuals in extended precision (its corrections
+    # stall at 1e-12), on the worst-conditioned case of the previous test.
+    rng = np.random.default_rng(8)
+    shape = (13, 17)
+    free = cm._free_unknowns(shape, "unknown", None)
+    rows = np.ones(2 * shape[0] * shape[1], dtype=bool)
+    data = 5e-4 * rng.normal(size=rows.size)
+    problem = cm._Smooth(cm.divergence_operator(shape)[:, free], free, shape, rows, data, 1.0)
+    fit = problem.fit(1e-6)
+    k = (problem.gram + 1e-6 * problem.precision).tocsr()
+    k_long = sp.csr_matrix((k.data.astype(np.longdouble), k.indices, k.indptr), shape=k.shape)
+    exact = fit.nodal.copy()
+    for _ in range(3):
+        exact += fit.lu.solve((problem.rhs - k_long @ exact.astype(np.longdouble))
+                              .astype(float))
+    # Measured 1.3e-9 of the largest nodal stress (SuperLU's: 2.2e-9).
+    assert np.abs(fit.nodal - exact).max() < 1e-8 * np.abs(exact).max()
+
+
 def test_a_tissue_mask_sets_the_outside_to_nan_and_carries_no_stress_there():
     field = analytic_field(16, 16, SIDE / 16)
     tissue = np.zeros((16, 16), dtype=bool)

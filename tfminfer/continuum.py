@@ -98,6 +98,7 @@ import scipy.sparse.linalg as spl
 from scipy import optimize
 
 from tfminfer import _checks
+from tfminfer._multifrontal import Cholesky
 from tfminfer.errors import InputError
 from tfminfer.grid import Grid
 from tfminfer.traction import TractionField
@@ -412,39 +413,58 @@ PRIORS = ("ridge", "smooth")
 
 
 @lru_cache(maxsize=8)  # the frames of a series share their grid
-def _nested_dissection(shape, leaf=4):
-    """Cells of an ``(ny, nx)`` grid in nested-dissection order (C-order indices).
+def _dissection_tree(shape, leaf=4):
+    """A nested dissection of an ``(ny, nx)`` grid: its blocks and their tree.
 
     The dual matrix couples elements that share a node and the primal one nodes that
-    share an element, so one column (or row) of the grid separates the two halves;
+    share an element, so one column (or row) of the grid separates the two halves of a
+    rectangle; the halves are cut again until a block has at most ``leaf²`` cells.
     SuperLU's minimum-degree orderings fill about twice as much on these grids (48e6
     against 21e6 nonzeros for the dual on 256 x 256 elements, 8.5 s against 1.3 s).
+
+    Returns
+    -------
+    blocks : tuple of (k,) int ndarray
+        C-order cell indices of each block (a separator or a leaf rectangle), in
+        elimination order: both halves of a rectangle, then its separator.
+    parents : (B,) int ndarray
+        The block of the separator that cut each block's rectangle, -1 for the last.
     """
     ny, nx = shape
-    out = []
-    stack = [(0, ny, 0, nx)]
-    # Depth first, separators after both halves: an explicit stack of (rows, cols) blocks
-    # and separator markers.
-    while stack:
-        item = stack.pop()
-        if item[0] == "sep":
-            out.append(item[1])
-            continue
-        r0, r1, c0, c1 = item
+    blocks, parents = [], []
+
+    def dissect(r0, r1, c0, c1):
+        """Append the blocks of rows [r0, r1) x cols [c0, c1); the id of its root."""
         h, w = r1 - r0, c1 - c0
         if h <= 0 or w <= 0:
-            continue
+            return []
         if h * w <= leaf * leaf:
-            out.append(np.add.outer(np.arange(r0, r1) * nx, np.arange(c0, c1)).ravel())
+            halves = []
+            blocks.append(np.add.outer(np.arange(r0, r1) * nx, np.arange(c0, c1)).ravel())
         elif w >= h:
             m = c0 + w // 2
-            stack += [("sep", np.arange(r0, r1) * nx + m), (r0, r1, m + 1, c1), (r0, r1, c0, m)]
+            halves = dissect(r0, r1, c0, m) + dissect(r0, r1, m + 1, c1)
+            blocks.append(np.arange(r0, r1) * nx + m)
         else:
             m = r0 + h // 2
-            stack += [("sep", m * nx + np.arange(c0, c1)), (m + 1, r1, c0, c1), (r0, m, c0, c1)]
-    order = np.concatenate(out)
-    order.setflags(write=False)
-    return order
+            halves = dissect(r0, m, c0, c1) + dissect(m + 1, r1, c0, c1)
+            blocks.append(m * nx + np.arange(c0, c1))
+        parents.append(-1)
+        for half in halves:
+            parents[half] = len(blocks) - 1
+        return [len(blocks) - 1]
+
+    dissect(0, ny, 0, nx)
+    for block in blocks:
+        block.setflags(write=False)
+    parents = np.array(parents, dtype=np.int64)
+    parents.setflags(write=False)
+    return tuple(blocks), parents
+
+
+def _nested_dissection(shape, leaf=4):
+    """Cells of an ``(ny, nx)`` grid in nested-dissection order (C-order indices)."""
+    return np.concatenate(_dissection_tree(tuple(shape), leaf)[0])
 
 
 def _interleaved_order(order, blocks, size, keep):
@@ -455,6 +475,20 @@ def _interleaved_order(order, blocks, size, keep):
     both = np.stack([order + b * size for b in range(blocks)], axis=1).ravel()
     position = np.cumsum(keep) - 1
     return position[both[keep[both]]]
+
+
+def _interleaved_supernodes(tree, blocks, size, keep):
+    """A dissection tree's blocks of cells as supernodes of the kept unknowns.
+
+    Each block's kept unknowns in :func:`_interleaved_order`, with ``blocks`` unknowns
+    per cell; returns ``(supernodes, parents)`` for :class:`tfminfer._multifrontal.Cholesky`.
+    """
+    cells, parents = tree
+    order = np.concatenate(cells)
+    kept = keep.reshape(blocks, size)[:, order].sum(axis=0)
+    lengths = np.add.reduceat(kept, np.cumsum([0] + [c.size for c in cells[:-1]]))
+    positions = _interleaved_order(order, blocks, size, keep)
+    return np.split(positions, np.cumsum(lengths)[:-1]), parents
 
 
 class _Spd:
@@ -514,7 +548,7 @@ class _Fit:
     residual: np.ndarray  # (n,) d - D σ
     quad: float           # dᵀ M⁻¹ d, M = w I + D P⁻¹ Dᵀ (P the prior precision)
     prior_norm: float     # sqrt(σᵀ P σ)
-    lu: _Spd
+    lu: object            # the factor of M (ridge) or K (smooth): solve(b), logdet()
     deflation: tuple | None = None  # smooth prior's low-rank part of the covariance
 
 
@@ -558,11 +592,19 @@ class _Ridge:
         return -(self.scale @ (self.a.T @ fit.lu.solve(self.a @ scaled))) / fit.weight
 
 
+#: Leaf size of the smooth prior's dissection of the nodes: at most 6 x 6 nodes (108
+#: unknowns) per leaf. Smaller leaves mean more supernodes (Python overhead), larger
+#: ones more flops: 4, 6 and 8 took 1.37, 1.09 and 1.04 s (CPU) on 256².
+_SMOOTH_LEAF = 6
+
+
 class _Smooth:
     """The smoothness prior (:func:`smooth_precision`): the primal system ``K = DᵀD + w P``.
 
     ``P⁻¹`` is dense, so the dual form is out; ``K`` couples the nodes of one element
-    (three unknowns each) and is factorised in a nested-dissection order of the nodes.
+    (three unknowns each) and is factorised by the multifrontal Cholesky of
+    :mod:`tfminfer._multifrontal` over a nested dissection of the nodes (one supernode
+    per separator and per leaf of at most ``_SMOOTH_LEAF²`` nodes).
     ``det M = wⁿ det K / det(w P)`` and ``dᵀ M⁻¹ d = dᵀ (d - D σ) / w`` (Woodbury) give
     the evidence.
     """
@@ -573,8 +615,8 @@ class _Smooth:
         self.gram = (self.d.T @ self.d).tocsc()
         self.rhs = self.d.T @ data
         n_nodes = (shape[0] + 1) * (shape[1] + 1)
-        self.perm = _interleaved_order(_nested_dissection((shape[0] + 1, shape[1] + 1)), 3,
-                                       n_nodes, free)
+        self.supernodes, self.parents = _interleaved_supernodes(
+            _dissection_tree((shape[0] + 1, shape[1] + 1), _SMOOTH_LEAF), 3, n_nodes, free)
         self.data = data
         self._logdet_prior = None
         # cos(k π x / Lx) cos(l π y / Ly), k, l < 3, for each component.
@@ -588,7 +630,7 @@ class _Smooth:
         self.smooth_modes = modes.reshape(3 * n_nodes, 27)[free]
 
     def fit(self, weight):
-        lu = _Spd(self.gram + weight * self.precision, self.perm)
+        lu = Cholesky(self.gram + weight * self.precision, self.supernodes, self.parents)
         nodal = lu.solve(self.rhs)
         residual = self.data - self.d @ nodal
         return _Fit(weight, nodal, residual, float(self.data @ residual) / weight,
@@ -597,7 +639,8 @@ class _Smooth:
     def logdet(self, fit):
         """``log det M = (n - p) log w + log det K - log det P`` (``P`` factorised once)."""
         if self._logdet_prior is None:
-            self._logdet_prior = _Spd(self.precision, self.perm).logdet()
+            self._logdet_prior = Cholesky(self.precision, self.supernodes,
+                                          self.parents).logdet()
         n, p = self.data.size, fit.nodal.size
         return (n - p) * np.log(fit.weight) + fit.lu.logdet() - self._logdet_prior
 
