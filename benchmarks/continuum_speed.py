@@ -3,9 +3,11 @@
 The tractions are random (seeded) on square grids of n x n elements (the cost does
 not depend on their values). For each prior (``--priors``): the map at a fixed weight
 without standard deviations; with the probed standard deviations (default spacing 8:
-64 colours x 3 components, plus 27 low-rank solves for the smooth prior); the L-curve
-and the evidence weight rules (without std). Each the best of ``--repeats`` calls, one
-thread (SuperLU is single-threaded).
+64 colours x 3 components, 16 colours per solve, plus 27 low-rank solves for the smooth
+prior); the L-curve and the evidence weight rules (without std). Each the best of
+``--repeats`` calls (run it with ``OMP_NUM_THREADS=1``: the ridge prior's SuperLU is
+single-threaded and the smooth prior's multifrontal factor limits its BLAS to one
+thread).
 
     python benchmarks/continuum_speed.py
     python benchmarks/continuum_speed.py --sizes 64 128 256 --repeats 2 --rules

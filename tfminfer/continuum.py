@@ -68,10 +68,12 @@ Linear algebra is sparse throughout. Ridge: the dual system ``M = A Aᵀ + w I``
 the measured elements (``A`` the divergence times ``P^-1/2``, 2 x 2 blocks per node) is
 factorised by SuperLU without pivoting in a nested-dissection order of the elements;
 ``σ = P^-1/2 Aᵀ M⁻¹ d``. Smooth (``P⁻¹`` is dense): the primal system
-``K = DᵀD + w P`` over the free nodal unknowns, in a nested-dissection order of the
-nodes (three unknowns each); ``det M = wⁿ det K / det(w P)``. The evidence's
-log-determinants are read off the factors' diagonals. No dense matrix of the grid's
-size is formed.
+``K = DᵀD + w P`` over the free nodal unknowns (three per node) is factorised by a
+multifrontal Cholesky over the nested-dissection tree of the nodes
+(:mod:`tfminfer._multifrontal`: dense fronts in LAPACK, 2.5 times faster than SuperLU
+on 256², and many right-hand sides at once); ``det M = wⁿ det K / det(w P)``. The
+evidence's log-determinants are read off the factors' diagonals. No dense matrix of
+the grid's size is formed.
 
 Posterior standard deviations are the diagonal of the posterior covariance pushed to
 the element centres, computed by probing: the elements are coloured so that two
@@ -618,16 +620,8 @@ class _Smooth:
         self.supernodes, self.parents = _interleaved_supernodes(
             _dissection_tree((shape[0] + 1, shape[1] + 1), _SMOOTH_LEAF), 3, n_nodes, free)
         self.data = data
+        self.shape, self.free = shape, free
         self._logdet_prior = None
-        # cos(k π x / Lx) cos(l π y / Ly), k, l < 3, for each component.
-        y, x = np.meshgrid(np.linspace(0, np.pi, shape[0] + 1), np.linspace(0, np.pi, shape[1] + 1),
-                           indexing="ij")
-        waves = np.stack([np.cos(k * x) * np.cos(m * y) for k in range(3) for m in range(3)],
-                         axis=-1).reshape(n_nodes, 9)
-        modes = np.zeros((3, n_nodes, 27))
-        for c in range(3):
-            modes[c, :, 9 * c:9 * c + 9] = waves
-        self.smooth_modes = modes.reshape(3 * n_nodes, 27)[free]
 
     def fit(self, weight):
         lu = Cholesky(self.gram + weight * self.precision, self.supernodes, self.parents)
@@ -647,7 +641,7 @@ class _Smooth:
     def deflation(self, fit):
         """``K⁻¹ U`` and ``(Uᵀ K⁻¹ U)⁻¹`` for the smoothest modes ``U`` (1, x, y per component)."""
         if fit.deflation is None:
-            u = self.smooth_modes
+            u = _smooth_modes(self.shape, self.free)
             ku = fit.lu.solve(u)
             fit.deflation = (ku, np.linalg.inv(u.T @ ku))
         return fit.deflation
@@ -671,6 +665,20 @@ class _Smooth:
         """The probed part: ``(K⁻¹ - K⁻¹ U (Uᵀ K⁻¹ U)⁻¹ Uᵀ K⁻¹) columns``."""
         ku, inner = self.deflation(fit)
         return fit.lu.solve(columns) - ku @ (inner @ (ku.T @ columns))
+
+
+def _smooth_modes(shape, free):
+    """``cos(k π x / Lx) cos(l π y / Ly)``, ``k, l < 3``, for each component: ``(p, 27)``
+    over the free unknowns."""
+    n_nodes = (shape[0] + 1) * (shape[1] + 1)
+    y, x = np.meshgrid(np.linspace(0, np.pi, shape[0] + 1), np.linspace(0, np.pi, shape[1] + 1),
+                       indexing="ij")
+    waves = np.stack([np.cos(k * x) * np.cos(m * y) for k in range(3) for m in range(3)],
+                     axis=-1).reshape(n_nodes, 9)
+    modes = np.zeros((3, n_nodes, 27))
+    for c in range(3):
+        modes[c, :, 9 * c:9 * c + 9] = waves
+    return modes.reshape(3 * n_nodes, 27)[free]
 
 
 def _choose_weight(problem):
@@ -734,6 +742,12 @@ def _lcurve_weight(problem):
     return points[float(logw[k])][2]
 
 
+# Probing colours solved together: the multifrontal solve costs mostly per supernode
+# (256²: 0.29 s for 3 right-hand sides, 0.45 s for 27; SuperLU 0.15 s and 0.88 s), and
+# SuperLU's is the same per column either way; 16 colours are 48 columns, 75 MB on 256².
+_COLOURS_AT_ONCE = 16
+
+
 def _posterior_variances(problem, fit, variance, shape, free, spacing):
     """Probed covariances ``(3, 3, E)`` of the centre values of sxx, syy, sxy per element.
 
@@ -753,15 +767,15 @@ def _posterior_variances(problem, fit, variance, shape, free, spacing):
     iy, ix = np.divmod(np.arange(ny * nx), nx)
     colour = (iy % spacing) * spacing + ix % spacing
     cov = np.zeros((3, 3, ny * nx))
-    for k in range(spacing * spacing):
-        on = colour == k
-        if not on.any():
-            continue
-        z = on.astype(float)
-        y = problem.covariance_columns(fit, np.column_stack([qc.T @ z for qc in q]))
-        for c in range(3):
+    colours = [colour == k for k in range(spacing * spacing) if np.any(colour == k)]
+    for start in range(0, len(colours), _COLOURS_AT_ONCE):
+        group = colours[start:start + _COLOURS_AT_ONCE]
+        y = problem.covariance_columns(fit, np.column_stack(
+            [qc.T @ on.astype(float) for on in group for qc in q]))
+        for g, on in enumerate(group):
             for c2 in range(3):
-                cov[c2, c, on] = (q[c2] @ y[:, c])[on]
+                probed = q[c2] @ y[:, 3 * g:3 * g + 3]
+                cov[c2, :, on] = probed[on]
     for c, exact in enumerate(problem.exact_variance(q, fit)):
         cov[c, c] += exact
     return cov * variance
