@@ -1,0 +1,137 @@
+"""The errors-in-variables correction against exact answers.
+
+Ground truth: shape-based pressures and tensions of small periodic SPV tissues and
+their blurred tractions (``blurred_grid_tractions``, independent of the inference's
+point-spread model). The junction errors are Gaussian noise added to the true
+vertices with seeded generators.
+"""
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from tfminfer import InputError, spv
+from tfminfer import attenuation as at
+from tfminfer import inference as inf
+from tfminfer import stress as st
+from tfminfer.synthetic import tractions as tr
+
+D = np.sqrt(4 / np.pi)  # mean diameter of unit-area cells
+PSF = 0.25 * D
+
+
+def tissue(n, seed, p0=3.4, steps=800):
+    params = spv.Params(p0=p0, v0=0.5, dr=0.1)
+    state = spv.run(spv.init(n, params, rng=seed), params, steps)
+    net = spv.to_network(state)
+    truth = st.shape_stress(net, ka=1, kp=1, a0=1, p0=p0)
+    side = net.box[0]
+    h = side / round(side / (0.5 * D))
+    field = tr.blurred_grid_tractions(net, truth.pressure, truth.edge_tension, element_size=h,
+                                      psf=PSF, oversample=8)
+    return net, truth, field
+
+
+def jitter(net, std, rng):
+    return dataclasses.replace(net, vertices=net.vertices + rng.normal(scale=std,
+                                                                       size=net.vertices.shape))
+
+
+@pytest.fixture(scope="module")
+def solid():
+    return tissue(64, seed=3)
+
+
+def test_corrected_mean_tension_is_closer_to_the_truth(solid):
+    net, truth, field = solid
+    # 0.01 cell diameters: 0.2 px at 20 px per cell, where the plain fit loses 7-12 % of the
+    # mean tension on this small tissue; three noise draws so that one lucky draw cannot pass.
+    std = 0.01 * D
+    plain_err, corrected_err = [], []
+    for seed in range(3):
+        noisy = jitter(net, std, np.random.default_rng(seed))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", inf.InferenceWarning)
+            plain = inf.infer(noisy, field, psf=PSF, regularization="auto")
+            corrected = at.corrected_infer(noisy, field, junction_std=std, psf=PSF,
+                                           regularization="auto")
+        plain_err.append(plain.cell_tension.mean() / truth.tension.mean() - 1)
+        corrected_err.append(corrected.cell_tension.mean() / truth.tension.mean() - 1)
+        assert corrected.parameters["attenuation"]["gram_shrink"] == 1.0
+    plain_err, corrected_err = np.array(plain_err), np.array(corrected_err)
+    assert np.all(plain_err < -0.05)  # the attenuation is there to correct
+    # Measured: plain -0.10, -0.075, -0.116; corrected -0.029, 0.003, -0.046 (the draws'
+    # scatter on 64 cells). Every draw closer, and the mean error less than half.
+    assert np.all(np.abs(corrected_err) < np.abs(plain_err))
+    assert abs(corrected_err.mean()) < 0.5 * abs(plain_err.mean())
+
+
+def test_noise_gram_equals_a_monte_carlo_estimate():
+    net, _, field = tissue(16, seed=5, steps=300)
+    system = inf.grid_system(net, field, psf=PSF)
+    # Small errors, so that the first order (the Gram) is the whole story.
+    std = 1e-3 * D
+    gram = at.noise_gram(system, junction_std=std, psf=PSF).toarray()
+    # Sampled with the same fixed-quadrature operator, but all vertices moved together
+    # and no derivatives: checks the colouring, the column ownership and the first order.
+    build, rows_of = at._operator_builder(net, system.grid, PSF), at._system_rows(system)
+    base = rows_of(build(net.vertices)).toarray()
+    rng = np.random.default_rng(11)
+    samples = []
+    for _ in range(300):
+        err = rows_of(build(net.vertices + rng.normal(scale=std, size=net.vertices.shape)))
+        e = err.toarray() - base
+        samples.append(e.T @ e)
+    samples = np.array(samples)
+    mean = samples.mean(axis=0)
+    se = samples.std(axis=0, ddof=1) / np.sqrt(len(samples))
+    # The difference is the sampling error: its norm within 1.5 times the expected
+    # norm of the sampling error (a chi statistic over ~2000 entries: about 1 +- 0.02).
+    assert np.linalg.norm(gram - mean) < 1.5 * np.linalg.norm(se)
+    assert np.linalg.norm(se) < 0.1 * np.linalg.norm(gram)  # the test has power
+    # The quadratic form of the uniform tension, the mode the noise attenuates most.
+    u = np.where(system.column_kind == "tension", 1.0, 0.0)
+    forms = np.einsum("i,kij,j->k", u, samples, u)
+    assert abs(u @ gram @ u - forms.mean()) < 4 * forms.std(ddof=1) / np.sqrt(forms.size)
+
+
+def test_no_junction_error_gives_the_plain_estimate(solid):
+    net, _, field = solid
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", inf.InferenceWarning)
+        plain = inf.infer(net, field, psf=PSF, regularization="auto")
+        same = at.corrected_infer(net, field, junction_std=0.0, psf=PSF, regularization="auto")
+    np.testing.assert_array_equal(same.pressure, plain.pressure)
+    np.testing.assert_array_equal(same.cell_tension, plain.cell_tension)
+    np.testing.assert_array_equal(same.cell_stress, plain.cell_stress)
+
+
+@pytest.mark.parametrize("regularization", [None, "auto"])
+def test_corrected_solver_without_noise_is_the_plain_solver(solid, regularization):
+    # The corrected normal equations with C = 0 must be the plain fit's: same prior, weight,
+    # column set and gauge (LSMR stops at ~1e-9 relative).
+    net, _, field = solid
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", inf.InferenceWarning)
+        plain = inf.infer(net, field, psf=PSF, regularization=regularization)
+    n = plain.system.shape[1]
+    x, info = at._corrected_solution(plain, sp.csr_matrix((n, n)), "smooth")
+    ref = np.concatenate([plain.pressure, plain.cell_tension])
+    assert np.nanmax(np.abs(x - ref)) < 1e-7 * np.nanmax(np.abs(ref))
+    assert info["gram_shrink"] == 1.0
+
+
+def test_bad_inputs_are_clear(solid):
+    net, _, field = solid
+    with pytest.raises(InputError, match="junction_std"):
+        at.corrected_infer(net, field, junction_std=-0.1, psf=PSF)
+    with pytest.raises(InputError, match="junction_std"):
+        at.corrected_infer(net, field, junction_std=np.zeros(3), psf=PSF)
+    with pytest.raises(InputError, match="field"):
+        at.corrected_infer(net, None, junction_std=0.01)
+    system = inf.grid_system(net, field, psf=PSF)
+    with pytest.raises(InputError, match="psf the system was built with"):
+        at.noise_gram(system, junction_std=0.01, psf=2 * PSF)
