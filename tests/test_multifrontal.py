@@ -101,6 +101,8 @@ def test_bad_trees_and_indefinite_matrices_are_refused():
         Cholesky(a, [np.arange(15)], np.array([-1]))
     with pytest.raises(ValueError, match="partition"):
         Cholesky(a, [np.arange(15), np.array([3])], np.array([1, -1]))
+    with pytest.raises(ValueError, match="one per supernode"):
+        Cholesky(a, [np.arange(16)], np.array([-1, -1]))
     # Rows 0-1 and 2-3 are neighbours but neither is the other's ancestor.
     with pytest.raises(ValueError, match="ancestor"):
         Cholesky(a, [np.arange(0, 8), np.arange(8, 16)], np.array([-1, -1]))

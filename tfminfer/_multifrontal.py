@@ -61,10 +61,13 @@ class Cholesky:
     def __init__(self, matrix, supernodes, parents):
         matrix = sp.csr_matrix(matrix)
         n = matrix.shape[0]
-        supernodes, parents = _drop_empty(list(supernodes),
-                                          np.asarray(parents, dtype=np.int64))
-        self.order = (np.concatenate(supernodes).astype(np.int64) if supernodes
-                      else np.zeros(0, dtype=np.int64))
+        supernodes = [np.asarray(s, dtype=np.int64).ravel() for s in supernodes]
+        parents = np.asarray(parents, dtype=np.int64)
+        if parents.shape != (len(supernodes),):
+            raise ValueError(f"Cholesky parents: expected one per supernode "
+                             f"({len(supernodes)}), got shape {parents.shape}.")
+        supernodes, parents = _drop_empty(supernodes, parents)
+        self.order = np.concatenate([np.zeros(0, dtype=np.int64), *supernodes])
         if (self.order.size != n or (n and (self.order.min() < 0 or self.order.max() >= n))
                 or np.any(np.bincount(self.order, minlength=n) != 1)):
             raise ValueError(f"Cholesky supernodes: expected a partition of the {n} unknowns, "
@@ -249,16 +252,16 @@ def _structure(lower, starts, parents):
         for child in children[s]:
             later = bounds[child]
             if later.size and later[0] < lo:
-                raise ValueError(f"Cholesky parents: supernode {child} couples to unknown "
-                                 f"{later[0]}, which is not in an ancestor.")
+                raise ValueError(f"Cholesky parents: supernode {child} couples to the unknown "
+                                 f"eliminated {later[0]}th, which is not in an ancestor.")
             parts.append(later[np.searchsorted(later, hi):])
         # Sorting and dropping repeats: np.unique is several times slower on these.
         bound = np.sort(np.concatenate(parts))
         if bound.size:
             bound = bound[np.append(True, bound[1:] != bound[:-1])]
         if parents[s] < 0 and bound.size:
-            raise ValueError(f"Cholesky parents: root supernode {s} couples to unknown "
-                             f"{bound[0]}, which is not in an ancestor.")
+            raise ValueError(f"Cholesky parents: root supernode {s} couples to the unknown "
+                             f"eliminated {bound[0]}th, which is not in an ancestor.")
         lookup[bound] = np.arange(bound.size)
         p, column = hi - lo, cols[segment] - lo
         local.append(np.where(outside, p * p + lookup[mine] + column * bound.size,
@@ -275,7 +278,7 @@ def _child_runs(starts, bounds, parents, n):
     widths = np.array([b.size for b in bounds], dtype=np.int64)
     first = np.concatenate([[0], np.cumsum(widths)])
     child = np.repeat(np.arange(count), widths)
-    later = np.concatenate(bounds)
+    later = np.concatenate([np.zeros(0, dtype=np.int64), *bounds])
     keys = later + child * n
     parent = parents[child]
     lo, hi = starts[parent], starts[parent + 1]
