@@ -596,7 +596,8 @@ class _Ridge:
 
 #: Leaf size of the smooth prior's dissection of the nodes: at most 6 x 6 nodes (108
 #: unknowns) per leaf. Smaller leaves mean more supernodes (Python overhead), larger
-#: ones more flops: 4, 6 and 8 took 1.37, 1.09 and 1.04 s (CPU) on 256².
+#: ones more flops and memory: 4, 6 and 8 took 1.37, 1.09 and 1.04 s (CPU) to factorise
+#: 256², with factors of 237, 298 and 431 MB.
 _SMOOTH_LEAF = 6
 
 
