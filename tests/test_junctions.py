@@ -16,6 +16,7 @@ import pytest
 
 from tests.test_extract import check_invariants, on_outside, vertex_degrees
 from tfminfer import InputError, spv
+from tfminfer import _junctions as junctions
 from tfminfer._junctions import MAX_SHIFT
 from tfminfer.extract import extract_network
 from tfminfer.network import cell_areas, minimum_image
@@ -251,3 +252,50 @@ def test_area_mismatch_flags_a_cell_drawn_as_a_chord():
 def test_bad_area_tolerance(value):
     with pytest.raises(InputError, match="area_tolerance"):
         extract_network(np.ones((8, 8), dtype=int), pixel_size=1.0, area_tolerance=value)
+
+
+def test_tiled_conjugate_gradients_equal_the_whole_factor(tissue, monkeypatch):
+    """The solver of large networks (conjugate gradients preconditioned by tiles of
+    junctions), forced here on 100 cells (~400 unknowns, tiles of 4 x 8 vertex spacings),
+    gives the junctions of the whole sparse factor, which small networks use. Measured
+    agreement 4e-14 px; 1e-10 px allowed (the iterations stop at a relative residual of
+    1e-12; on the 2048^2-8192^2 frames, whose normal matrices hold nearly free modes that
+    only the fit's 1e-9 ridge ties down, the two agree to 3e-8 px, as closely as the whole
+    factor's own orderings agree with each other)."""
+    labels = label_image(tissue, pixel_size=H)
+    whole, _ = extract_network(labels, subpixel=True, pixel_size=H, periodic=True,
+                               length_unit="sim")
+    calls = {"cg": 0, "spsolve": 0}
+
+    def counted(name, fn):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return fn(*args, **kwargs)
+        return wrapper
+
+    monkeypatch.setattr(junctions, "_DIRECT", 10)
+    monkeypatch.setattr(junctions, "_TILE_LENGTH", 8.0)
+    monkeypatch.setattr(junctions, "cg", counted("cg", junctions.cg))
+    monkeypatch.setattr(junctions, "spsolve", counted("spsolve", junctions.spsolve))
+    tiled, _ = extract_network(labels, subpixel=True, pixel_size=H, periodic=True,
+                               length_unit="sim")
+    assert calls["cg"] >= 3 and calls["spsolve"] == 0  # every step iterated, none fell back
+    assert np.abs(tiled.vertices - whole.vertices).max() / H <= 1e-10
+
+
+def test_tile_order_covers_every_unknown_once():
+    """Each unknown appears once, tiles in non-decreasing order, a vertex's two together."""
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(0, 200, (500, 2))
+    col = np.full((500, 2), -1)
+    two = rng.random(500) < 0.8
+    one = ~two & (rng.random(500) < 0.5)
+    n_two, n_one = int(two.sum()), int(one.sum())
+    col[two] = np.arange(2 * n_two).reshape(-1, 2)
+    col[one, 0] = 2 * n_two + np.arange(n_one)
+    order, tiles = junctions._tile_order(pos, col)
+    assert np.array_equal(np.sort(order), np.arange(2 * n_two + n_one))
+    assert (np.diff(tiles) >= 0).all() and np.unique(tiles).size > 1
+    where = np.empty(order.size, dtype=int)
+    where[order] = np.arange(order.size)
+    assert (tiles[where[col[two, 0]]] == tiles[where[col[two, 1]]]).all()

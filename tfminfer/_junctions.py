@@ -30,13 +30,18 @@ normals within about 25 degrees of parallel, or less than ``MIN_INFORMATION``
 points' worth of pull), where it would move more than ``MAX_SHIFT``, or where a
 cell with it would not be a simple, positively oriented polygon; the fit is then
 redone without it.
+
+The normal equations of a large network are solved by conjugate gradients preconditioned
+with exact factors of tiles of junctions (``_solve_normal``): their cost grows with the
+number of junctions, where a sparse factor of the whole network grows as its 1.5th power.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import LinearOperator, cg, splu, spsolve
+from threadpoolctl import threadpool_limits
 
 from tfminfer._arc_fit import accept_arcs
 from tfminfer._cell_polygons import _invalid_cells
@@ -60,6 +65,16 @@ _STEPS = 3
 _MAX_REFITS = 10
 # Points whose work arrays are held at once (~200 bytes each).
 _CHUNK = 1 << 16
+# Systems up to this many unknowns are factorised whole; larger ones go to conjugate
+# gradients preconditioned by tiles of TILE_SPAN x TILE_LENGTH vertex spacings
+# (``_solve_normal``): 4 x 60 gave the least fill for 32-35 iterations on 2048^2-8192^2
+# frames (6-12 x 40-150 took as many).
+_DIRECT = 2000
+_TILE_SPAN = 4.0
+_TILE_LENGTH = 60.0
+# Relative residual the conjugate gradients stop at, and their most iterations.
+_RTOL = 1e-12
+_MAX_CG = 1000
 
 
 def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, periodic, gap=0.0):
@@ -112,7 +127,7 @@ def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, peri
     if kappa.any():
         pts = _onto_chords(pts, own, at, kappa)
     for _ in range(_MAX_REFITS):
-        shifts = _fit(at, vid, pts, own, free, directions, gap)
+        shifts = _fit(at, vid, pts, own, free, directions, gap, pos)
         far = np.hypot(shifts[:, 0], shifts[:, 1]) > MAX_SHIFT
         new = pos + shifts
         if box_px is not None:
@@ -199,8 +214,9 @@ def _well_determined(at, vid, pts, own, free, directions, n_v):
     return free & ok & (ptrace >= MIN_INFORMATION)
 
 
-def _fit(at, vid, pts, own, free, directions, gap):
-    """Gauss-Newton shifts ``(V, 2)`` of the ``free`` vertices along their directions."""
+def _fit(at, vid, pts, own, free, directions, gap, pos):
+    """Gauss-Newton shifts ``(V, 2)`` of the ``free`` vertices along their directions
+    (``pos (V, 2)`` [px] orders the unknowns into tiles for the solver)."""
     n_v = free.size
     rho = np.minimum(np.hypot(*(pts - at[own, 0]).T), np.hypot(*(pts - at[own, 1]).T))
     root_w = np.sqrt(np.clip((rho - gap) / RAMP, 0.0, 1.0))
@@ -215,6 +231,7 @@ def _fit(at, vid, pts, own, free, directions, gap):
     n_e = at.shape[0]
     chunks = _point_chunks(own)
     cols = np.stack([col[vid[:, end], k] for end in (0, 1) for k in (0, 1)], axis=1)
+    order, tiles = _tile_order(pos, col)
     for _ in range(_STEPS):
         block = np.zeros((n_e, 4, 4))
         grad = np.zeros((n_e, 4))
@@ -230,12 +247,67 @@ def _fit(at, vid, pts, own, free, directions, gap):
         ok = cols >= 0
         np.add.at(rhs, cols[ok], -grad[ok])
         scale = max(float(normal.diagonal().max()), 1.0)
-        step = spsolve(normal + sp.identity(n_u, format="csc") * (1e-9 * scale), rhs)
-        step = np.atleast_1d(step)
+        step = _solve_normal(normal + sp.identity(n_u, format="csc") * (1e-9 * scale), rhs,
+                             order, tiles)
         for k in (0, 1):
             sel = col[:, k] >= 0
             shifts[sel] += step[col[sel, k], None] * dirs[sel, k]
     return shifts
+
+
+def _tile_order(pos, col):
+    """The unknowns ``col (V, 2)`` (-1: none) of the vertices at ``pos (V, 2)`` [px] in tile
+    order, ``(U,)``, and the tile of each, ``(U,)`` (non-decreasing).
+
+    Tiles are ``_TILE_SPAN`` vertex spacings across y and ``_TILE_LENGTH`` along x
+    (about 2.5 by 37 cells, ~450 unknowns); within a tile, raster order.
+    """
+    u = np.concatenate([col[:, 0], col[:, 1]])
+    xy = np.concatenate([pos, pos])[u >= 0]
+    u = u[u >= 0]
+    if u.size == 0:
+        return u, u
+    lo = xy.min(axis=0)
+    spacing = np.sqrt(max(np.prod(xy.max(axis=0) - lo), 1.0) / u.size * 2.0)
+    band = np.floor((xy[:, 1] - lo[1]) / (_TILE_SPAN * spacing)).astype(np.int64)
+    run = np.floor((xy[:, 0] - lo[0]) / (_TILE_LENGTH * spacing)).astype(np.int64)
+    tile = band * (run.max() + 1) + run
+    rank = np.lexsort((xy[:, 0], xy[:, 1], tile))
+    return u[rank], tile[rank]
+
+
+def _solve_normal(normal, rhs, order, tiles):
+    """The solution ``(U,)`` of the fit's normal equations ``normal (U, U)`` (CSC, SPD).
+
+    Up to ``_DIRECT`` unknowns by a sparse LU; above, by conjugate gradients to a relative
+    residual of ``_RTOL``, preconditioned by the exact factors of the diagonal blocks of
+    tiles of junctions (``order`` and ``tiles`` from :func:`_tile_order`). A factor of the
+    whole planar coupling fills as ``U log U`` and takes ``U^1.5`` work (CPU s per solve:
+    0.10, 0.66 and 4.7 at 20 000, 79 000 and 316 000 unknowns, the 2048^2 to 8192^2
+    frames); the tiles hold the soft modes, which reach a few cells, so the iterations
+    stay at 30-35 at all three sizes and the cost grows with the unknowns (0.13, 0.50 and
+    2.2 s). The shifts agree with the whole factor's to ~1e-8 px, as its own orderings
+    do with each other. Should the iterations not converge, the whole factor gives the
+    same solution.
+    """
+    n = rhs.size
+    if n <= _DIRECT:
+        return np.atleast_1d(spsolve(normal, rhs))
+    tiled = normal.tocsr()[order][:, order].tocoo()
+    inside = tiles[tiled.row] == tiles[tiled.col]
+    blocks = sp.csc_matrix((tiled.data[inside], (tiled.row[inside], tiled.col[inside])),
+                           shape=(n, n))
+    tiled = tiled.tocsr()
+    with threadpool_limits(limits=1, user_api="blas"):
+        # One LU of the block-diagonal matrix: a factor per tile, no fill between them.
+        lu = splu(blocks)
+        y, info = cg(tiled, rhs[order], rtol=_RTOL, atol=0.0, maxiter=_MAX_CG,
+                     M=LinearOperator(tiled.shape, lu.solve))
+    if info != 0:
+        return np.atleast_1d(spsolve(normal, rhs))
+    x = np.empty(n)
+    x[order] = y
+    return x
 
 
 def _accumulate(block, grad, at, vid, pts, own, shifts, root_w, dirs):
