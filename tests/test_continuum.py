@@ -340,9 +340,11 @@ def _problem_arguments(field):
             1.0)
 
 
-def _superlu(matrix, supernodes, parents):
+def _superlu(matrix, supernodes, parents, *, analysis=None):
     """The smooth prior's former factor: SuperLU without pivoting, same elimination order."""
-    return cm._Spd(matrix, np.concatenate(supernodes))
+    factor = cm._Spd(matrix, np.concatenate(supernodes))
+    factor.analysis = None  # nothing symbolic to share
+    return factor
 
 
 @pytest.mark.parametrize("boundary", ["free", "unknown"])
@@ -518,3 +520,26 @@ def test_frames_of_one_grid_share_the_unit_covariances(prior, monkeypatch):
     # Another weight is another posterior.
     cm.bism(second, boundary="unknown", prior=prior, weight=1e-3)
     assert calls == [1]
+
+
+def test_frames_of_one_grid_share_the_smooth_factors_analysis(monkeypatch):
+    # The symbolic analysis depends on the grid, the data rows and the free unknowns: a
+    # second frame re-uses the first one's and gets exactly what it would alone.
+    first = analytic_field(12, 14, 1.5)
+    rng = np.random.default_rng(9)
+    second = TractionField.from_grid(first.tx + rng.normal(0, 5, first.shape),
+                                     first.ty + rng.normal(0, 5, first.shape),
+                                     element_size=first.element_size, length_unit="um",
+                                     traction_unit="Pa")
+    monkeypatch.setattr(cm, "_ANALYSES", {})
+    alone = cm.bism(second, posterior_std=False)
+    cm._ANALYSES.clear()
+    cm.bism(first, posterior_std=False)
+    (analysis,) = cm._ANALYSES.values()
+    shared = cm.bism(second, posterior_std=False)
+    assert list(cm._ANALYSES.values()) == [analysis]
+    for name in ("sxx", "syy", "sxy"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(alone, name))
+    # Another boundary is another pattern: a second entry.
+    cm.bism(second, boundary="unknown", posterior_std=False)
+    assert len(cm._ANALYSES) == 2

@@ -111,3 +111,27 @@ def test_bad_trees_and_indefinite_matrices_are_refused():
     indefinite = a - 2.0 * np.linalg.eigvalsh(a.toarray()).max() * sp.identity(16)
     with pytest.raises(np.linalg.LinAlgError, match="positive definite"):
         Cholesky(indefinite, [np.arange(16)], np.array([-1]))
+
+
+def test_an_analysis_is_reused_for_the_same_pattern_only():
+    rng = np.random.default_rng(5)
+    shape = (7, 8)
+    a, keep = grid_matrix(shape, 2, rng)
+    tree = dissection(shape, 2, keep, 2)
+    first = Cholesky(a, *tree)
+    # Same pattern, other values: the analysis is shared and the factor still exact.
+    b = a.copy()
+    b.data = b.data * rng.uniform(0.5, 1.5, b.data.size)
+    b = 0.5 * (b + b.T) + 0.5 * sp.identity(a.shape[0])
+    same = Cholesky(b, *tree, analysis=first.analysis)
+    assert same.analysis is first.analysis
+    x = rng.normal(size=a.shape[0])
+    np.testing.assert_allclose(same.solve(x), np.linalg.solve(b.toarray(), x), rtol=1e-10)
+    # Another pattern (a diagonal), or another tree, gets its own.
+    diagonal = sp.diags(np.arange(1.0, a.shape[0] + 1), format="csr")
+    other = Cholesky(diagonal, *tree, analysis=first.analysis)
+    assert other.analysis is not first.analysis
+    np.testing.assert_allclose(other.solve(x), x / np.arange(1.0, a.shape[0] + 1), rtol=1e-14)
+    single = Cholesky(a, [np.arange(a.shape[0])], np.array([-1]), analysis=first.analysis)
+    assert single.analysis is not first.analysis
+    assert single.logdet() == pytest.approx(first.logdet(), rel=1e-12)

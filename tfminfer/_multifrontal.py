@@ -32,7 +32,7 @@ import scipy.sparse as sp
 from scipy.linalg import blas, lapack
 from threadpoolctl import threadpool_limits
 
-__all__ = ["Cholesky"]
+__all__ = ["Analysis", "Cholesky"]
 
 
 class Cholesky:
@@ -51,6 +51,14 @@ class Cholesky:
         Parent supernode of each, -1 for a root. Every entry of ``matrix`` between
         two supernodes must couple a supernode to one of its ancestors (true of a
         nested dissection's tree); a ``ValueError`` says which does not.
+    analysis : Analysis, optional
+        The symbolic analysis of an earlier factor (its ``analysis``), reused if this
+        matrix has the same pattern and tree.
+
+    Attributes
+    ----------
+    analysis : Analysis
+        This factor's symbolic analysis.
 
     Raises
     ------
@@ -58,61 +66,49 @@ class Cholesky:
         If ``matrix`` is not numerically positive definite.
     """
 
-    def __init__(self, matrix, supernodes, parents):
+    def __init__(self, matrix, supernodes, parents, *, analysis=None):
         matrix = sp.csr_matrix(matrix)
-        n = matrix.shape[0]
-        supernodes = [np.asarray(s, dtype=np.int64).ravel() for s in supernodes]
-        parents = np.asarray(parents, dtype=np.int64)
-        if parents.shape != (len(supernodes),):
-            raise ValueError(f"Cholesky parents: expected one per supernode "
-                             f"({len(supernodes)}), got shape {parents.shape}.")
-        supernodes, parents = _drop_empty(supernodes, parents)
-        self.order = np.concatenate([np.zeros(0, dtype=np.int64), *supernodes])
-        if (self.order.size != n or (n and (self.order.min() < 0 or self.order.max() >= n))
-                or np.any(np.bincount(self.order, minlength=n) != 1)):
-            raise ValueError(f"Cholesky supernodes: expected a partition of the {n} unknowns, "
-                             f"got {self.order.size} indices.")
-        sizes = np.array([s.size for s in supernodes], dtype=np.int64)
-        self.starts = np.concatenate([[0], np.cumsum(sizes)])
-        lower = _permuted_lower(matrix, self.order)
-        self.bounds, self.children, local = _structure(lower, self.starts, parents)
-        widths = np.array([b.size for b in self.bounds], dtype=np.int64)
-        # Factor storage: L11 (p, p) then L21 (b, p) of each supernode, Fortran order.
-        self.offsets = np.concatenate([[0], np.cumsum(sizes * sizes + widths * sizes)])
-        self.storage = np.zeros(self.offsets[-1])
-        runs = _child_runs(self.starts, self.bounds, parents, n)
+        if not matrix.has_canonical_format:
+            matrix = matrix.copy()
+            matrix.sum_duplicates()
+        if analysis is None or not analysis.matches(matrix, supernodes, parents):
+            analysis = Analysis(matrix, supernodes, parents)
+        self.analysis = analysis
+        self.order, self.starts, self.bounds = analysis.order, analysis.starts, analysis.bounds
+        self.storage = np.zeros(analysis.offsets[-1])
         # Thousands of small BLAS calls: on a busy 2-core machine two BLAS threads made
         # the factorisation 5-25 times slower than one (as in tfminfer.inference).
         with threadpool_limits(limits=1, user_api="blas"):
-            self.factors = self._factor(lower, local, runs)
+            self.factors = self._factor(matrix.data[analysis.source])
 
-    def _factor(self, lower, local, runs):
+    def _factor(self, data):
         """Eliminate the supernodes in order: the storage becomes ``L``; returns the
         ``(L11, L21)`` views of each supernode.
 
-        ``local[s]``: positions of the supernode's lower-triangle entries in its block of
-        the storage; ``runs[c]``: how child ``c``'s update adds into its parent's front
-        (:func:`_child_runs`).
+        ``data``: the matrix's lower-triangle entries in the elimination order, column by
+        column.
         """
-        indptr, data = lower[0], lower[2]
+        analysis = self.analysis
+        indptr, local, runs, children = (analysis.column_starts, analysis.local, analysis.runs,
+                                         analysis.children)
         count = len(self.bounds)
         widths = [b.size for b in self.bounds]
         work = np.zeros(max([w * w for w in widths], default=0))
-        stack = np.zeros(_stack_size(self.children, widths))
+        stack = np.zeros(_stack_size(children, widths))
         places = [0] * count  # where each pending update starts on the stack
         top = 0
         factors = []
         for s in range(count):
             lo, hi = int(self.starts[s]), int(self.starts[s + 1])
             p, b = hi - lo, widths[s]
-            block = self.storage[self.offsets[s]:self.offsets[s + 1]]
+            block = self.storage[analysis.offsets[s]:analysis.offsets[s + 1]]
             block[local[s]] = data[indptr[lo]:indptr[hi]]
             f11 = block[:p * p].reshape((p, p), order="F")
             f21 = block[p * p:].reshape((b, p), order="F")
             f22 = work[:b * b].reshape((b, b), order="F")
             f22.fill(0.0)
             fronts = (f11, f21, f22)
-            for child in self.children[s]:
+            for child in children[s]:
                 width = widths[child]
                 u = stack[places[child]:places[child] + width * width].reshape(
                     (width, width), order="F")
@@ -120,8 +116,8 @@ class Cholesky:
                 for i, (bi, qi, ci, li) in enumerate(pieces):
                     for bj, qj, cj, lj in pieces[:i + 1]:
                         fronts[bi + bj][qi:qi + li, qj:qj + lj] += u[ci:ci + li, cj:cj + lj]
-            if self.children[s]:
-                top = places[self.children[s][0]]
+            if children[s]:
+                top = places[children[s][0]]
             _, info = lapack.dpotrf(f11, lower=1, clean=0, overwrite_a=1)
             if info != 0:
                 raise np.linalg.LinAlgError(f"Cholesky: the matrix is not positive definite "
@@ -186,6 +182,64 @@ class Cholesky:
         return out
 
 
+class Analysis:
+    """The symbolic part of a :class:`Cholesky` factorisation: what depends only on the
+    matrix's sparsity pattern and the tree (the fronts' structures, where the entries of
+    the matrix go, how the children's updates add in).
+
+    :class:`Cholesky` builds one; pass a factor's ``analysis`` to the factorisation of
+    another matrix to skip this part (a quarter of the time on a 256² BISM grid). It is
+    used only if the matrix's pattern and the tree are the same (checked), and rebuilt
+    otherwise.
+
+    Parameters
+    ----------
+    matrix : (n, n) scipy.sparse.csr_matrix
+        In canonical form (sorted indices, no duplicates).
+    supernodes, parents
+        As for :class:`Cholesky`.
+    """
+
+    def __init__(self, matrix, supernodes, parents):
+        n = matrix.shape[0]
+        supernodes = [np.asarray(s, dtype=np.int64).ravel() for s in supernodes]
+        parents = np.asarray(parents, dtype=np.int64)
+        if parents.shape != (len(supernodes),):
+            raise ValueError(f"Cholesky parents: expected one per supernode "
+                             f"({len(supernodes)}), got shape {parents.shape}.")
+        self.shape = matrix.shape
+        self.pattern = (matrix.indptr.copy(), matrix.indices.copy())
+        self.tree = (np.concatenate([np.zeros(0, dtype=np.int64), *supernodes]),
+                     np.array([s.size for s in supernodes], dtype=np.int64), parents.copy())
+        supernodes, parents = _drop_empty(supernodes, parents)
+        self.order = np.concatenate([np.zeros(0, dtype=np.int64), *supernodes])
+        if (self.order.size != n or (n and (self.order.min() < 0 or self.order.max() >= n))
+                or np.any(np.bincount(self.order, minlength=n) != 1)):
+            raise ValueError(f"Cholesky supernodes: expected a partition of the {n} unknowns, "
+                             f"got {self.order.size} indices.")
+        sizes = np.array([s.size for s in supernodes], dtype=np.int64)
+        self.starts = np.concatenate([[0], np.cumsum(sizes)])
+        lower = _permuted_lower(matrix, self.order)
+        self.column_starts, self.source = lower[0], lower[3]
+        self.bounds, self.children, self.local = _structure(lower, self.starts, parents)
+        widths = np.array([b.size for b in self.bounds], dtype=np.int64)
+        # Factor storage: L11 (p, p) then L21 (b, p) of each supernode, Fortran order.
+        self.offsets = np.concatenate([[0], np.cumsum(sizes * sizes + widths * sizes)])
+        self.runs = _child_runs(self.starts, self.bounds, parents, n)
+
+    def matches(self, matrix, supernodes, parents) -> bool:
+        """Whether this analysis is that of ``matrix`` (canonical CSR) over this tree."""
+        supernodes = list(supernodes)
+        order, sizes, kept_parents = self.tree
+        return (matrix.shape == self.shape
+                and np.array_equal(matrix.indptr, self.pattern[0])
+                and np.array_equal(matrix.indices, self.pattern[1])
+                and np.array_equal([np.size(s) for s in supernodes], sizes)
+                and np.array_equal(np.asarray(parents), kept_parents)
+                and np.array_equal(np.concatenate([np.zeros(0, dtype=np.int64),
+                                                   *map(np.ravel, supernodes)]), order))
+
+
 def _drop_empty(supernodes, parents):
     """Supernodes without unknowns removed, their children given to the nearest kept
     ancestor."""
@@ -204,25 +258,30 @@ def _drop_empty(supernodes, parents):
 
 
 def _permuted_lower(matrix, order):
-    """Lower triangle of ``matrix[order][:, order]`` in CSC: ``(indptr, rows, values,
-    columns)``, rows sorted in each column.
+    """Lower triangle of ``matrix[order][:, order]`` in CSC, rows sorted in each column:
+    ``(indptr, rows, columns, source)``, ``source`` the entries' positions in
+    ``matrix.data``.
 
     Read as the upper triangle in CSR (the same arrays for a symmetric matrix): the rows
-    are permuted, the columns renamed, and each row sorted, with no global sort.
+    are permuted, the columns renamed, and each row sorted by scipy with the positions
+    carried as its values (integers, exact in float64), with no global sort.
     """
     n = order.size
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
-    permuted = matrix[order]
-    cols = rank[permuted.indices]
-    rows = np.repeat(np.arange(n), np.diff(permuted.indptr))
+    counts = np.diff(matrix.indptr)[order]
+    first = np.concatenate([[0], np.cumsum(counts)])
+    source = np.arange(first[-1]) - np.repeat(first[:-1] - matrix.indptr[order], counts)
+    cols = rank[matrix.indices[source]]
+    rows = np.repeat(np.arange(n), counts)
     keep = cols >= rows
-    upper = sp.csr_matrix((permuted.data[keep], cols[keep],
+    upper = sp.csr_matrix((source[keep].astype(float), cols[keep],
                            np.concatenate([[0], np.cumsum(np.bincount(rows[keep],
                                                                       minlength=n))])),
                           shape=(n, n))
     upper.sort_indices()
-    return upper.indptr, upper.indices.astype(np.int64), upper.data, rows[keep]
+    return (upper.indptr, upper.indices.astype(np.int64), rows[keep],
+            upper.data.astype(np.int64))
 
 
 def _structure(lower, starts, parents):
@@ -232,7 +291,7 @@ def _structure(lower, starts, parents):
     A supernode's boundary is the union of the rows below it in its columns and of its
     children's boundaries past its own pivots.
     """
-    indptr, rows, _, cols = lower
+    indptr, rows, cols, _ = lower
     count = starts.size - 1
     children = [[] for _ in range(count)]
     for s, parent in enumerate(parents.tolist()):

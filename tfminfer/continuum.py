@@ -594,6 +594,22 @@ class _Ridge:
         return -(self.scale @ (self.a.T @ fit.lu.solve(self.a @ scaled))) / fit.weight
 
 
+# Symbolic analyses of the smooth prior's factor (a fifth of a 256² map): they depend on
+# the grid, the data rows and the free unknowns, so the weights of one rule and the frames
+# of a movie share one per process; Cholesky checks each against the matrix's pattern.
+# About 45 MB each on 256².
+_ANALYSES: dict = {}
+_ANALYSES_KEPT = 2
+
+
+def _keep(cache, key, value, kept):
+    """Store ``value`` under ``key``, dropping the oldest entries beyond ``kept``."""
+    cache.pop(key, None)
+    cache[key] = value
+    while len(cache) > kept:
+        cache.pop(next(iter(cache)))
+
+
 #: Leaf size of the smooth prior's dissection of the nodes: at most 6 x 6 nodes (108
 #: unknowns) per leaf. Smaller leaves mean more supernodes (Python overhead), larger
 #: ones more flops and memory: 4, 6 and 8 took 1.37, 1.09 and 1.04 s (CPU) to factorise
@@ -622,10 +638,14 @@ class _Smooth:
             _dissection_tree((shape[0] + 1, shape[1] + 1), _SMOOTH_LEAF), 3, n_nodes, free)
         self.data = data
         self.shape, self.free = shape, free
+        self.key = (tuple(shape), hashlib.sha256(np.packbits(rows).tobytes()
+                                                 + np.packbits(free).tobytes()).digest())
         self._logdet_prior = None
 
     def fit(self, weight):
-        lu = Cholesky(self.gram + weight * self.precision, self.supernodes, self.parents)
+        lu = Cholesky(self.gram + weight * self.precision, self.supernodes, self.parents,
+                      analysis=_ANALYSES.get(self.key))
+        _keep(_ANALYSES, self.key, lu.analysis, _ANALYSES_KEPT)
         nodal = lu.solve(self.rhs)
         residual = self.data - self.d @ nodal
         return _Fit(weight, nodal, residual, float(self.data @ residual) / weight,
