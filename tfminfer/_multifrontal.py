@@ -21,6 +21,8 @@ runs of consecutive positions (on a grid's nested dissection, the sides of the
 child's rectangle); numpy's two-axis fancy indexing costs about 15 ns per entry,
 a slice about 1. The updates live on one stack (children are eliminated just before
 their parent) and the factors in one array, so that the memory is touched once.
+The symbolic part (:class:`Analysis`: structures, positions, update maps) can be kept
+and re-used for other matrices of the same pattern.
 
 ``tests/test_multifrontal.py`` compares the factor with dense Cholesky.
 """

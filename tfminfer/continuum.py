@@ -594,7 +594,7 @@ class _Ridge:
         return -(self.scale @ (self.a.T @ fit.lu.solve(self.a @ scaled))) / fit.weight
 
 
-# Symbolic analyses of the smooth prior's factor (a fifth of a 256² map): they depend on
+# Symbolic analyses of the smooth prior's factor (a quarter of a 256² map): they depend on
 # the grid, the data rows and the free unknowns, so the weights of one rule and the frames
 # of a movie share one per process; Cholesky checks each against the matrix's pattern.
 # About 45 MB each on 256².
