@@ -11,6 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from scipy import ndimage
 
 from tests.networks import window_network
@@ -222,6 +223,63 @@ def test_prior_pinned_cells_have_posterior_errors_and_are_flagged(monkeypatch):
     assert np.abs(local.resolution - whole.resolution).max() < 0.05
     assert whole.prior_dominated.sum() > 20
     assert np.mean(local.prior_dominated == whole.prior_dominated) > 0.95
+
+
+def plain_local_posterior(system, a, prior_rows, weight):
+    """The local posterior by whole-network masks per block (the plain reference)."""
+    _, _, scale = inf._column_scale(sp.vstack([a, prior_rows]))
+    d = sp.diags(scale)
+    op, reg = (a @ d).tocsc(), (prior_rows @ d).tocsc()
+    data = (op.T @ op).tocsr()
+    normal = (data + weight**2 * (reg.T @ reg)).tocsr()
+    net, n = system.network, normal.shape[0]
+    owner = inf._column_cells(system)
+    centres = inf.cell_centroids(net)
+    side = np.sqrt(inf.POSTERIOR_BLOCK * inf.cell_areas(net).mean())
+    key = np.floor((centres - centres.min(axis=0)) / side).astype(np.int64)
+    block_of_cell = key[:, 0] * (key[:, 1].max() + 1) + key[:, 1]
+    ec = net.edge_cells[(net.edge_cells >= 0).all(axis=1)]
+    adjacency = sp.csr_matrix((np.ones(2 * len(ec)), (np.r_[ec[:, 0], ec[:, 1]],
+                                                       np.r_[ec[:, 1], ec[:, 0]])),
+                              shape=(net.n_cells, net.n_cells))
+    variance, resolution = np.zeros(n), np.zeros(n)
+    for b in np.unique(block_of_cell):
+        near = block_of_cell == b
+        for _ in range(inf.POSTERIOR_RINGS):
+            near = near | (adjacency @ near.astype(float) > 0)
+        block = np.flatnonzero(np.append(near, False)[owner].any(axis=1) & (scale > 0))
+        core = block_of_cell[owner[block, 0]] == b
+        if not core.any():
+            continue
+        nb = normal[block][:, block].toarray()
+        val, vec = np.linalg.eigh(nb)
+        keep = val > val.max() * nb.shape[0] * np.finfo(float).eps
+        inv = (vec[:, keep] / val[keep]) @ vec[:, keep].T
+        db = data[block][:, block].toarray()
+        variance[block[core]] = np.diag(inv)[core]
+        resolution[block[core]] = np.einsum("ij,ji->i", inv[core], db[:, core])
+    return variance * scale**2, np.clip(resolution, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("tension_model", ["cell", "edge"])
+def test_local_posterior_equals_the_plain_block_masks(monkeypatch, tension_model):
+    """Blocks gathered from index lists (cost per block: its own size) give the posterior of
+    whole-network masks per block, to round-off (1e-9 relative: the two eigen-solvers'
+    rounding on blocks of condition up to ~1e4)."""
+    net, truth = tissue(n=144, seed=4)
+    side = net.box[0]
+    h = side / round(side / (0.5 * D))
+    field = ex.add_traction_noise(
+        tr.blurred_grid_tractions(net, truth.pressure, truth.edge_tension, element_size=h,
+                                  psf=0.25 * D), snr=10, rng=np.random.default_rng(1))
+    monkeypatch.setattr(inf, "POSTERIOR_BLOCK", 25)
+    system = inf.grid_system(net, field, tension_model=tension_model, psf=0.25 * D)
+    prior_rows = inf._prior_matrix(system, "smooth")
+    variance, resolution = inf._local_posterior(system, system.matrix, prior_rows, 0.2)
+    ref_variance, ref_resolution = plain_local_posterior(system, system.matrix, prior_rows, 0.2)
+    assert len(list(inf._posterior_blocks(system, np.ones(system.shape[1], bool)))) > 4
+    assert np.abs(variance - ref_variance).max() <= 1e-9 * np.abs(ref_variance).max()
+    assert np.abs(resolution - ref_resolution).max() <= 1e-9
 
 
 def test_gcv_on_a_central_window_picks_the_whole_systems_weight(monkeypatch):

@@ -1169,20 +1169,44 @@ def _local_posterior(system, a, prior_rows, weight):
     normal = (data + weight**2 * (reg.T @ reg)).tocsr()
     n = normal.shape[0]
     variance, resolution = np.zeros(n), np.zeros(n)
-    for core, block in _posterior_blocks(system, scale > 0):
-        nb = normal[block][:, block].toarray()
-        with threadpool_limits(limits=1, user_api="blas"):
+    local = np.full(n, -1, dtype=np.int64)  # a block's local column numbers, -1 elsewhere
+    # One BLAS limit for all blocks: entering the context costs ~8 ms, per block 0.5 s of a
+    # 2048^2 frame's 64 blocks.
+    with threadpool_limits(limits=1, user_api="blas"):
+        for core, block in _posterior_blocks(system, scale > 0):
+            local[block] = np.arange(block.size)
+            nb = _dense_block(normal, block, local)
             val, vec = scipy.linalg.eigh(nb)
             keep = val > val.max(initial=0.0) * nb.shape[0] * np.finfo(float).eps
             inv = (vec[:, keep] / val[keep]) @ vec[:, keep].T
-        db = data[block][:, block].toarray()
-        variance[block[core]] = np.diag(inv)[core]
-        resolution[block[core]] = np.einsum("ij,ji->i", inv[core], db[:, core])
+            db = _dense_block(data, block, local)
+            local[block] = -1
+            variance[block[core]] = np.diag(inv)[core]
+            resolution[block[core]] = np.einsum("ij,ji->i", inv[core], db[:, core])
     return variance * scale**2, np.clip(resolution, 0.0, 1.0)
 
 
+def _dense_block(matrix, block, local):
+    """``matrix[block][:, block]`` dense, for a CSR ``matrix``; ``local (n,)`` numbers the
+    columns of ``block`` 0.. and is -1 elsewhere. Reads only the block's rows: scipy's
+    column selection allocates an array over all columns, per block (quadratic in blocks).
+    """
+    rows = matrix[block]
+    row = np.repeat(np.arange(block.size), np.diff(rows.indptr))
+    col = local[rows.indices]
+    inside = col >= 0
+    out = np.zeros((block.size, block.size))
+    np.add.at(out, (row[inside], col[inside]), rows.data[inside])
+    return out
+
+
 def _posterior_blocks(system, live):
-    """Unknown blocks for :func:`_local_posterior`: ``(core mask within block, columns)``."""
+    """Unknown blocks for :func:`_local_posterior`: ``(core mask within block, columns)``.
+
+    Each block's cells, their rings of neighbours and their unknowns are gathered from
+    index lists (cells by block, neighbours by cell, unknowns by cell), so a block costs
+    its own size, not the network's.
+    """
     net = system.network
     owner = _column_cells(system)  # (n, 2) cells of each unknown, -1 padded
     centres = cell_centroids(net)
@@ -1194,14 +1218,18 @@ def _posterior_blocks(system, live):
     adjacency = sp.csr_matrix((np.ones(2 * len(ec)), (np.r_[ec[:, 0], ec[:, 1]],
                                                        np.r_[ec[:, 1], ec[:, 0]])),
                               shape=(net.n_cells, net.n_cells))
+    # Unknowns by cell (an edge tension under both its cells), live ones only.
+    unknown, slot = np.nonzero((owner >= 0) & live[:, None])
+    cell_unknowns = sp.csr_matrix((np.ones(unknown.size), (owner[unknown, slot], unknown)),
+                                  shape=(net.n_cells, owner.shape[0]))
     first = owner[:, 0]
-    for b in np.unique(block_of_cell):
-        near = block_of_cell == b
+    by_block = np.argsort(block_of_cell, kind="stable")
+    blocks, starts = np.unique(block_of_cell[by_block], return_index=True)
+    for b, cells in zip(blocks, np.split(by_block, starts[1:]), strict=True):
+        near = cells
         for _ in range(POSTERIOR_RINGS):
-            near = near | (adjacency @ near.astype(float) > 0)
-        near_ext = np.append(near, False)
-        in_block = near_ext[owner].any(axis=1) & live
-        block = np.flatnonzero(in_block)
+            near = np.union1d(near, adjacency[near].indices)
+        block = np.unique(cell_unknowns[near].indices)
         core = block_of_cell[first[block]] == b
         if core.any():
             yield core, block
