@@ -259,6 +259,21 @@ def test_probed_smooth_prior_standard_deviations_match_the_dense_posterior(bound
             > 1.5 * np.abs(m.sxx_std - exact[0]).max())
 
 
+@pytest.mark.parametrize(("shape", "boundary"), [((1, 1), "unknown"), ((2, 2), "free"),
+                                                 ((1, 7), "free"), ((2, 3), "unknown")])
+def test_smooth_prior_std_on_grids_of_a_few_nodes(shape, boundary):
+    # Some of the 27 smooth modes coincide on so few (free) nodes: the deflation's inverse
+    # was singular (numpy LinAlgError). The grid is smaller than the probe spacing, so every
+    # element has its own colour and the probed std is the dense one to round-off.
+    rng = np.random.default_rng(1)
+    field = TractionField.from_grid(rng.normal(size=shape), rng.normal(size=shape),
+                                    element_size=1.0, length_unit="um", traction_unit="Pa")
+    exact = dense_smooth(field, boundary, 1e-3)
+    m = cm.bism(field, boundary=boundary, weight=1e-3, prior="smooth")
+    for got, want in zip((m.sxx_std, m.syy_std, m.sxy_std), exact, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-9 * want.max())
+
+
 def test_smooth_prior_precision_integrates_the_squared_gradient():
     # A linear nodal field x + 2y on 5 x 7 elements of side 1: ∫ |∇σ|² dA = 5 * 7 * 5
     # exactly by the trapezoid rule, and the amplitude term is ε Σ a_k σ_k² (ε = 1/7²).

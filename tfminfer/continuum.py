@@ -95,6 +95,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 from scipy import optimize
@@ -689,8 +690,8 @@ class _Smooth:
 
 
 def _smooth_modes(shape, free):
-    """``cos(k π x / Lx) cos(l π y / Ly)``, ``k, l < 3``, for each component: ``(p, 27)``
-    over the free unknowns."""
+    """``cos(k π x / Lx) cos(l π y / Ly)``, ``k, l < 3``, for each component, over the
+    free unknowns: ``(p, m)``, ``m = 27`` but on tiny grids (the independent ones)."""
     n_nodes = (shape[0] + 1) * (shape[1] + 1)
     y, x = np.meshgrid(np.linspace(0, np.pi, shape[0] + 1), np.linspace(0, np.pi, shape[1] + 1),
                        indexing="ij")
@@ -699,7 +700,13 @@ def _smooth_modes(shape, free):
     modes = np.zeros((3, n_nodes, 27))
     for c in range(3):
         modes[c, :, 9 * c:9 * c + 9] = waves
-    return modes.reshape(3 * n_nodes, 27)[free]
+    modes = modes.reshape(3 * n_nodes, 27)[free]
+    # On a grid of a few nodes (or few free ones) some modes coincide there: keep a
+    # linearly independent subset (pivoted QR), or (Uᵀ K⁻¹ U) is singular.
+    _, r, order = scipy.linalg.qr(modes, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(r))
+    rank = int(np.sum(diag > 1e-10 * diag[0])) if diag.size and diag[0] > 0 else 0
+    return modes[:, np.sort(order[:rank])]
 
 
 def _choose_weight(problem):
