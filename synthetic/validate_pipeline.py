@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from tfminfer import stress as st
+from tfminfer.attenuation import JUNCTION_STD_PX, corrected_infer
 from tfminfer.io import read_segmentation, read_traction
 from tfminfer.metrics import r_squared
 from tfminfer.network import Outside, cell_areas
@@ -53,6 +54,10 @@ VARIANTS = {
     "no psf model": {"psf": 0.0},
     "pixel corners": {"subpixel": False},
 }
+#: Variants computed from the default's results: its networks, fields and point spread,
+#: re-inferred with the errors-in-variables correction (tfminfer.attenuation) for the
+#: junction error given in px per coordinate.
+CORRECTED = {"attenuation corrected": JUNCTION_STD_PX}
 RULES = {
     "gcv smooth (default)": {},
     "gcv ridge": {"prior": "ridge"},
@@ -137,7 +142,7 @@ def scores(exp, results):
     }
 
 
-def run_case(spec, variants):
+def run_case(spec, variants, corrected=None):
     exp = experiment(*spec)
     data = pipeline_input(exp)
     base = Options(pixel_size=exp.pixel_size, cell_diameter=exp.case.diameter, figures=False)
@@ -157,7 +162,33 @@ def run_case(spec, variants):
         out[name] = scores(exp, results) | {"seconds": time.perf_counter() - t0}
         print(spec, name, {k: round(v, 3) if isinstance(v, float) else v
                            for k, v in out[name].items() if k != "points"}, flush=True)
+        if name == "default":
+            for fix, std_px in (corrected or {}).items():
+                if std_px == "measured":
+                    # The reference: the extracted junctions' true error per coordinate.
+                    std_px = out["default"]["junction_rms_px"] / np.sqrt(2.0)
+                t0 = time.perf_counter()
+                fixed = corrected_results(results, options, psf, std_px * exp.pixel_size)
+                out[fix] = scores(exp, fixed) | {"seconds": time.perf_counter() - t0}
+                print(spec, fix, {k: round(v, 3) if isinstance(v, float) else v
+                                  for k, v in out[fix].items() if k != "points"}, flush=True)
     return exp, out
+
+
+def corrected_results(results, options, psf, junction_std):
+    """The default's frames re-inferred with the attenuation correction
+    (:func:`tfminfer.attenuation.corrected_infer`, as the pipeline would call it)."""
+    frames = []
+    for frame in results.frames:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fixed = corrected_infer(
+                frame.network, frame.field, junction_std=junction_std, psf=psf,
+                tension_model=options.tension_model, regularization=options.regularization,
+                prior=options.prior, medium_reach=options.medium_reach,
+                outside=None if options.outside == "auto" else options.outside)
+        frames.append(dataclasses.replace(frame, inference=fixed))
+    return dataclasses.replace(results, frames=frames)
 
 
 def colony(samples):
@@ -267,13 +298,32 @@ def label(spec):
     return f"{phase} σ {sigma} SNR {'∞' if snr is None else int(snr)} {int(px)} px"
 
 
+def attenuation_table(specs):
+    """The 20 px cases with and without the attenuation correction, as markdown rows."""
+    rows = []
+    corrected = CORRECTED | {"corrected, true junction error": "measured"}
+    for spec in specs:
+        _, out = run_case(spec, {"default": {}}, corrected)
+        out.pop("psf")
+        rows += [(label(spec), name, s) for name, s in out.items()]
+    keys = [("σn R²", "sn_r2"), ("σn slope", "sn_slope"), ("T R²", "t_r2"),
+            ("T slope", "t_slope"), ("RMS T error / RMS T", "t_rms"),
+            ("tissue σn error", "tissue_error"), ("junction RMS [px]", "junction_rms_px"),
+            ("s", "seconds")]
+    print("\n".join(table(rows, keys)))
+    return 0
+
+
 def main(args):
+    if args.attenuation:
+        specs = [s for s in GRID if args.attenuation == "all" or s[0] == args.attenuation]
+        return attenuation_table(specs)
     grid = GRID[:2] if args.quick else GRID
     resolution = [] if args.quick else RESOLUTION
     rows, psf_rows, rule_rows, scatter = [], [], [], {}
     for spec in grid + resolution:
         variants = VARIANTS if spec in grid else {"default": {}}
-        exp, out = run_case(spec, variants)
+        exp, out = run_case(spec, variants, CORRECTED if spec in grid else None)
         psf_est, psf_table = out.pop("psf")
         psf_rows.append((label(spec), spec[1], psf_est, len(psf_table)))
         for name, s in out.items():
@@ -408,4 +458,7 @@ if __name__ == "__main__":
     parser.add_argument("--quick", action="store_true",
                         help="two cases, printed instead of written")
     parser.add_argument("--samples", default=None, help="folder of the shared real samples")
+    parser.add_argument("--attenuation", choices=("all", "liquid", "solid"), default=None,
+                        help="only the 20 px cases with and without the attenuation "
+                             "correction, printed as a table")
     sys.exit(main(parser.parse_args()))

@@ -11,7 +11,6 @@ import warnings
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from tfminfer import InputError, spv
 from tfminfer import attenuation as at
@@ -47,26 +46,28 @@ def solid():
 
 def test_corrected_mean_tension_is_closer_to_the_truth(solid):
     net, truth, field = solid
-    # 0.01 cell diameters: 0.2 px at 20 px per cell, where the plain fit loses 7-12 % of the
-    # mean tension on this small tissue; three noise draws so that one lucky draw cannot pass.
+    # 0.01 cell diameters: 0.2 px at 20 px per cell, where the plain fit loses 5-10 % of the
+    # mean tension on this small tissue; four noise draws so that one lucky draw cannot
+    # pass. A fixed weight: GCV raises it with the junction noise, and a larger weight of
+    # the smoothness prior lowers the mean tension too (not an error in the variables).
     std = 0.01 * D
     plain_err, corrected_err = [], []
-    for seed in range(3):
+    for seed in range(4):
         noisy = jitter(net, std, np.random.default_rng(seed))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", inf.InferenceWarning)
-            plain = inf.infer(noisy, field, psf=PSF, regularization="auto")
+            plain = inf.infer(noisy, field, psf=PSF, regularization=0.03)
             corrected = at.corrected_infer(noisy, field, junction_std=std, psf=PSF,
-                                           regularization="auto")
+                                           regularization=0.03)
         plain_err.append(plain.cell_tension.mean() / truth.tension.mean() - 1)
         corrected_err.append(corrected.cell_tension.mean() / truth.tension.mean() - 1)
-        assert corrected.parameters["attenuation"]["gram_shrink"] == 1.0
     plain_err, corrected_err = np.array(plain_err), np.array(corrected_err)
-    assert np.all(plain_err < -0.05)  # the attenuation is there to correct
-    # Measured: plain -0.10, -0.075, -0.116; corrected -0.029, 0.003, -0.046 (the draws'
-    # scatter on 64 cells). Every draw closer, and the mean error less than half.
+    assert np.all(plain_err < -0.04)  # the attenuation is there to correct
+    # Measured: plain -0.087, -0.057, -0.099, -0.047; corrected -0.038, -0.003, -0.050,
+    # +0.013 (the draws' scatter on 64 cells). Every draw closer, the mean error below 0.4
+    # of the plain one's.
     assert np.all(np.abs(corrected_err) < np.abs(plain_err))
-    assert abs(corrected_err.mean()) < 0.5 * abs(plain_err.mean())
+    assert abs(corrected_err.mean()) < 0.4 * abs(plain_err.mean())
 
 
 def test_noise_gram_equals_a_monte_carlo_estimate():
@@ -74,7 +75,7 @@ def test_noise_gram_equals_a_monte_carlo_estimate():
     system = inf.grid_system(net, field, psf=PSF)
     # Small errors, so that the first order (the Gram) is the whole story.
     std = 1e-3 * D
-    gram = at.noise_gram(system, junction_std=std, psf=PSF).toarray()
+    gram = at.operator_noise(system, junction_std=std, psf=PSF).gram.toarray()
     # Sampled with the same fixed-quadrature operator, but all vertices moved together
     # and no derivatives: checks the colouring, the column ownership and the first order.
     build, rows_of = at._operator_builder(net, system.grid, PSF), at._system_rows(system)
@@ -109,19 +110,50 @@ def test_no_junction_error_gives_the_plain_estimate(solid):
     np.testing.assert_array_equal(same.cell_stress, plain.cell_stress)
 
 
-@pytest.mark.parametrize("regularization", [None, "auto"])
-def test_corrected_solver_without_noise_is_the_plain_solver(solid, regularization):
-    # The corrected normal equations with C = 0 must be the plain fit's: same prior, weight,
-    # column set and gauge (LSMR stops at ~1e-9 relative).
+def test_mean_operator_error_equals_a_monte_carlo_estimate():
+    net, _, field = tissue(16, seed=5, steps=300)
+    system = inf.grid_system(net, field, psf=PSF)
+    std = 0.01 * D
+    mean = at.operator_noise(system, junction_std=std, psf=PSF).mean.toarray()
+    build, rows_of = at._operator_builder(net, system.grid, PSF), at._system_rows(system)
+    base = rows_of(build(net.vertices)).toarray()
+    rng = np.random.default_rng(12)
+    # Antithetic pairs cancel the linear term exactly, leaving the second order (the mean)
+    # with a sampling error of fourth order.
+    samples = []
+    for _ in range(100):
+        dx = rng.normal(scale=std, size=net.vertices.shape)
+        up, down = rows_of(build(net.vertices + dx)), rows_of(build(net.vertices - dx))
+        samples.append(0.5 * (up + down).toarray() - base)
+    samples = np.array(samples)
+    se = samples.std(axis=0, ddof=1) / np.sqrt(len(samples))
+    diff = np.linalg.norm(mean - samples.mean(axis=0))
+    # Within 1.5 times the expected norm of the sampling error, which is itself small.
+    assert diff < 1.5 * np.linalg.norm(se) + 0.03 * np.linalg.norm(mean)
+    assert np.linalg.norm(se) < 0.2 * np.linalg.norm(mean)
+
+
+def test_predicted_bias_equals_the_monte_carlo_bias(solid):
+    # The leading-order bias of the estimate, at a fixed weight, against the mean change of
+    # the mean tension over noise draws (the attenuation itself).
     net, _, field = solid
+    std = 0.005 * D
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", inf.InferenceWarning)
-        plain = inf.infer(net, field, psf=PSF, regularization=regularization)
-    n = plain.system.shape[1]
-    x, info = at._corrected_solution(plain, sp.csr_matrix((n, n)), "smooth")
-    ref = np.concatenate([plain.pressure, plain.cell_tension])
-    assert np.nanmax(np.abs(x - ref)) < 1e-7 * np.nanmax(np.abs(ref))
-    assert info["gram_shrink"] == 1.0
+        plain = inf.infer(net, field, psf=PSF, regularization=0.03)
+        rng = np.random.default_rng(21)
+        draws = [inf.infer(jitter(net, std, rng), field, psf=PSF, regularization=0.03)
+                 for _ in range(8)]
+    c = net.n_cells
+    x = np.concatenate([plain.pressure, plain.cell_tension])
+    solve = at._smooth_solver(plain, "smooth")
+    bias = -solve(at._bias_gradient(plain.system, np.full(net.n_vertices, std), PSF, x,
+                                    solve)[:, None])[:, 0]
+    t = plain.cell_tension.mean()
+    changes = np.array([d.cell_tension.mean() - t for d in draws]) / t
+    predicted = bias[c:].mean() / t
+    assert predicted < -0.01  # there is an attenuation to predict
+    assert abs(predicted - changes.mean()) < 3 * changes.std(ddof=1) / np.sqrt(changes.size)
 
 
 def test_bad_inputs_are_clear(solid):
@@ -134,4 +166,4 @@ def test_bad_inputs_are_clear(solid):
         at.corrected_infer(net, None, junction_std=0.01)
     system = inf.grid_system(net, field, psf=PSF)
     with pytest.raises(InputError, match="psf the system was built with"):
-        at.noise_gram(system, junction_std=0.01, psf=2 * PSF)
+        at.operator_noise(system, junction_std=0.01, psf=2 * PSF)

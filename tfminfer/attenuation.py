@@ -2,41 +2,51 @@
 
 The traction inference fits ``A(x) theta = t``, the force-balance operator
 ``A`` (:func:`tfminfer.inference.grid_system`) built from the junction
-positions ``x``. On a segmented image ``x`` is off by a fraction of a pixel;
-then ``A = A_true + E`` with ``E`` random, and the least-squares estimate
+positions ``x``, by penalised least squares,
 
-``theta_hat = (A'A + w^2 L'L)^-1 A' t``
+``theta_hat = (A'A + W)^-1 A' t``
 
-is biased towards zero (regression dilution): on average ``A'A`` is
-``A_true'A_true + E[E'E]`` while ``A't`` stays ``A_true'A_true theta``. The
-damage is largest where ``A_true'A_true`` is small: the uniform-tension mode is
-nearly a null mode of ``A`` (a junction whose tensions balance exerts no
-force), so the tissue's mean tension, and with it its mean stress, comes out
-low by several percent at 0.1-0.2 px of junction error (20 px per cell).
+(``W = w^2 L'L`` for the smoothness prior, the shape prior's penalty for
+:mod:`tfminfer.shape_prior`). On a segmented image ``x`` is off by a fraction
+of a pixel; then ``A = A_true + E`` with ``E`` random, and ``theta_hat`` is
+biased towards zero (regression dilution): on average ``A'A`` grows by
+``E[E'E]`` while ``A't`` does not. The damage is largest where ``A_true'A_true``
+is small: the uniform-tension mode is nearly a null mode of ``A`` (a junction
+whose tensions balance exerts no force), so the tissue's mean tension, and
+with it its mean stress, comes out low by several percent at 0.1-0.2 px of
+junction error (20 px per cell).
 
-:func:`noise_gram` computes the expected noise Gram matrix to first order,
+:func:`operator_noise` computes ``E[E'E] = sum_v s_v^2 sum_k J_vk' J_vk`` and
+``E[E]`` to leading order, ``s_v`` the standard deviation of each coordinate
+of vertex ``v``, ``J_vk = dA/dx_vk`` by central finite differences. Moving a
+vertex changes only the columns of the cells around it, so the vertices are
+coloured (no two of one colour share a cell) and all vertices of a colour are
+moved at once: the cost is a few dozen operator builds whatever the size of
+the tissue.
 
-``C = sum_v s_v^2 sum_k (dA/dx_vk)' (dA/dx_vk)``,
+:func:`corrected_infer` removes the estimate's leading-order bias. Expanding
+``theta_hat(E)`` to second order in ``E`` about the observed operator (``M =
+A'A + W``, ``r = t - A theta_hat``),
 
-``s_v`` the standard deviation of each coordinate of vertex ``v``, with the
-derivatives by central finite differences of the operator. Moving a vertex
-changes only the columns of the cells around it, so the vertices are coloured
-(no two of one colour share a cell) and all vertices of a colour are moved at
-once: the cost is a few dozen operator builds whatever the size of the tissue.
-:func:`corrected_infer` solves the corrected normal equations
-``(A'A - C + w^2 L'L) theta = A' t`` with the plain fit's prior and weight,
-shrinking ``C`` if needed so that the corrected matrix stays positive definite
-(no mode amplified more than :data:`MAX_AMPLIFICATION` times).
+``E[theta_hat] - theta ~ -M^-1 (C theta + T - E[E]'r + A'E[E] theta)``,
 
-The correction is first order in the junction error and assumes independent,
-isotropic errors of known size; the second-order bias of ``A`` itself
-(``E[E] != 0``) is not corrected. See ``docs/validation/attenuation.md`` for
-the measurements and the default junction error.
+``C theta = E[E'E] theta`` (the classical attenuation) and ``T = E[(A'E + E'A)
+M^-1 (E'r - A'E theta)]``, the part of the noise the fit absorbs into its other
+unknowns (errors along the columns of ``A`` do not attenuate). ``T`` takes one
+solve with ``M`` per vertex coordinate. Subtracting only ``C`` (corrected
+normal equations, ``(A'A - C + W)^-1 A't``) over-corrects wherever ``T``
+matters: by a factor of about 5 on the liquid tissue (docs/validation/attenuation.md).
+
+Assumptions: independent, isotropic Gaussian junction errors of known size
+(:data:`JUNCTION_STD_PX` by default), small enough for the expansion (below
+about a tenth of the shortest edges that matter); the penalty weight is held
+at the plain fit's.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -49,27 +59,27 @@ from tfminfer import stress as st
 from tfminfer.errors import InputError
 from tfminfer.forcebalance import ForcePoints, force_points, grid_operator, spread_kernel
 from tfminfer.inference import ForceBalanceSystem, Inference
-from tfminfer.network import CellNetwork, cell_areas, edge_vectors
+from tfminfer.network import CellNetwork, cell_areas, cell_perimeters, edge_vectors
 from tfminfer.traction import TractionField
 
-__all__ = ["JUNCTION_STD_PX", "MAX_AMPLIFICATION", "corrected_infer", "noise_gram"]
+__all__ = ["JUNCTION_STD_PX", "OperatorNoise", "corrected_infer", "operator_noise"]
 
 #: Default standard deviation of each coordinate of a junction extracted with sub-pixel
 #: refinement on membrane images at about 20 px per cell [px]: the RMS distance of the
 #: extracted junctions to the true vertices on the synthetic experiments is 0.12-0.19 px
 #: (docs/validation/pipeline.md), sqrt(2) times the per-coordinate value.
 JUNCTION_STD_PX = 0.11
-#: Largest factor by which the correction may enlarge any mode of the fit: the noise
-#: Gram is shrunk uniformly when ``A'A + w^2 L'L - C`` would have an eigenvalue below
-#: ``1 / MAX_AMPLIFICATION`` of the plain matrix's (a mode the noise could wholly
-#: explain is not determined by the data, and subtracting it would invert noise).
-MAX_AMPLIFICATION = 4.0
-#: Finite-difference step of the derivatives, relative to the point spread (or to the
-#: element size without one): small against every length the operator varies on.
-FD_STEP = 1e-4
-#: Largest number of determined unknowns for which the positive-definiteness check
-#: uses a dense generalised eigen-decomposition (above: the largest eigenvalue by ARPACK).
-DENSE_CHECK = 2500
+#: Smallest finite-difference step, relative to the point spread (or to the element size
+#: without one). The step is otherwise the junction error itself: what matters is the
+#: operator's change averaged over the errors, and the operator has kinks on smaller
+#: scales (the point spread is cut at 3 standard deviations), where a step of 1e-3 psf
+#: gave second differences 30 % off the Monte-Carlo mean at 0.003 cell diameters.
+FD_STEP = 1e-3
+#: Largest number of unknowns for which the shape prior's correction is computed (its
+#: penalty is dense: the shape law ties every cell to the fitted parameters).
+SHAPE_DENSE_LIMIT = 2500
+# Vertices whose bias terms are computed together (work arrays of rows x this many).
+_VERTEX_BATCH = 64
 
 
 def _junction_stds(network, junction_std):
@@ -195,42 +205,45 @@ def _colours(vertex_cell):
     return colour
 
 
-def noise_gram(system: ForceBalanceSystem, *, junction_std, psf=0.0, step=None) -> sp.csr_matrix:
-    """Expected Gram matrix ``E[E'E]`` of the operator's error from junction-position errors.
+class OperatorNoise(NamedTuple):
+    """What junction-position errors do to the force-balance operator, to second order.
 
-    ``E = A(x + dx) - A(x)`` for independent Gaussian errors ``dx`` of standard deviation
-    ``junction_std`` in each coordinate of each vertex, to first order:
-    ``C = sum_v s_v^2 sum_k J_vk' J_vk``, ``J_vk = dA/dx_vk`` by central differences.
-
-    Parameters
+    Attributes
     ----------
-    system : ForceBalanceSystem
-        A grid system (:func:`tfminfer.inference.grid_system`), ``(m, n)``.
-    junction_std : float or (V,) array_like
-        Standard deviation of each coordinate of each vertex [length].
-    psf : float
-        The point spread the system was built with [length] (as given to ``grid_system``).
-    step : float, optional
-        Finite-difference step [length]; default :data:`FD_STEP` times the point spread
-        (times the element size without one).
-
-    Returns
-    -------
-    (n, n) scipy.sparse.csr_matrix
-        Symmetric positive semi-definite, in the units of ``system.matrix``'s square;
-        nonzero only between unknowns of cells that share a vertex.
+    gram : (n, n) scipy.sparse.csr_matrix
+        ``E[E'E]`` to leading order, ``sum_v s_v^2 sum_k J_vk' J_vk``: symmetric positive
+        semi-definite, in the units of ``system.matrix``'s square; nonzero only between
+        unknowns of cells that share a vertex.
+    mean : (m, n) scipy.sparse.csr_matrix
+        ``E[E]`` to leading order, ``(1/2) sum_v s_v^2 sum_k d^2 A / dx_vk^2``: the bias of
+        the operator itself (e.g. a noisy short edge's direction is on average shortened).
     """
+
+    gram: sp.csr_matrix
+    mean: sp.csr_matrix
+
+
+def _check_system(system):
     if not isinstance(system, ForceBalanceSystem) or system.row_kind != "element":
         raise InputError("system must be a grid ForceBalanceSystem (tfminfer.inference."
                          f"grid_system); got {type(system).__name__}"
                          + (f" of {system.row_kind} rows" if isinstance(
                              system, ForceBalanceSystem) else ""))
+
+
+def _moves(system, stds, psf, step):
+    """The operator around each colour group's vertices moved along each axis.
+
+    Yields ``(owner, s_col, base, up, down, h)``: the group's vertex owning each unknown
+    (``(n,)``, -1 for none; each unknown has at most one, by the colouring, so the moves
+    separate by columns and their cross second derivatives vanish), the owner's junction
+    error per unknown ``(n,)``, and the system matrix at the vertices, with the group moved
+    by ``+h`` and ``-h`` along the axis.
+    """
     net, grid = system.network, system.grid
-    stds = _junction_stds(net, junction_std)
-    psf = float(psf)
     if psf < inference.MIN_PSF * grid.spacing:
         psf = 0.0  # as grid_system models it
-    h = FD_STEP * (psf if psf > 0 else grid.spacing) if step is None else float(step)
+    floor = FD_STEP * (psf if psf > 0 else grid.spacing)
     build, rows_of = _operator_builder(net, grid, psf), _system_rows(system)
     base = rows_of(build(net.vertices))
     mismatch = abs(base - system.matrix).max() if base.shape == system.shape else np.inf
@@ -241,90 +254,205 @@ def noise_gram(system: ForceBalanceSystem, *, junction_std, psf=0.0, step=None) 
     n = system.shape[1]
     owners, vertex_cell = _column_owners(system)
     colour = _colours(vertex_cell)
-    gram = sp.csr_matrix((n, n))
     for k in range(colour.max(initial=-1) + 1):
         group = np.flatnonzero((colour == k) & (stds > 0))
         if group.size == 0:
             continue
-        # Each unknown is owned by at most one vertex of the group (the colouring).
         incidence = owners[group].tocoo()
         owner = np.full(n, -1, dtype=np.int64)
         owner[incidence.col] = incidence.row
-        scale = sp.diags(np.where(owner >= 0, stds[group][np.maximum(owner, 0)], 0.0))
+        s_col = np.where(owner >= 0, stds[group][np.maximum(owner, 0)], 0.0)
+        h = max(floor, float(np.median(stds[group]))) if step is None else float(step)
         for axis in (0, 1):
             plus, minus = net.vertices.copy(), net.vertices.copy()
             plus[group, axis] += h
             minus[group, axis] -= h
-            deriv = (rows_of(build(plus)) - rows_of(build(minus))) / (2 * h)
-            g = (deriv @ scale).T @ (deriv @ scale)
-            g = g.tocoo()
-            same = (owner[g.row] == owner[g.col]) & (owner[g.row] >= 0)
-            gram = gram + sp.csr_matrix((g.data[same], (g.row[same], g.col[same])),
-                                        shape=(n, n))
-    return ((gram + gram.T) * 0.5).tocsr()
+            yield owner, s_col, base, rows_of(build(plus)), rows_of(build(minus)), h
 
 
-def _largest_ratio(gram, normal):
-    """Largest generalised eigenvalue ``mu`` of ``gram v = mu normal v`` (``normal`` > 0)."""
-    n = normal.shape[0]
-    with threadpool_limits(limits=1, user_api="blas"):
-        if n <= DENSE_CHECK:
-            return float(scipy.linalg.eigh(gram.toarray(), normal.toarray(),
-                                           eigvals_only=True, subset_by_index=[n - 1, n - 1])[0])
-        lu = spla.splu(normal.tocsc())
-        minv = spla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
-        return float(spla.eigsh(gram, k=1, M=normal, Minv=minv, which="LA",
-                                return_eigenvectors=False)[0])
+def operator_noise(system: ForceBalanceSystem, *, junction_std, psf=0.0,
+                   step=None) -> OperatorNoise:
+    """Expected error ``E = A(x + dx) - A(x)`` of a grid operator from junction-position errors.
+
+    For independent Gaussian errors ``dx`` of standard deviation ``junction_std`` in each
+    coordinate of each vertex: the Gram matrix ``E[E'E]`` and the mean ``E[E]``, each to
+    leading order (``s^2``), with the derivatives ``J_vk = dA/dx_vk`` and the second
+    derivatives by central differences.
+
+    Parameters
+    ----------
+    system : ForceBalanceSystem
+        A grid system (:func:`tfminfer.inference.grid_system`), ``(m, n)``.
+    junction_std : float or (V,) array_like
+        Standard deviation of each coordinate of each vertex [length].
+    psf : float
+        The point spread the system was built with [length] (as given to ``grid_system``).
+    step : float, optional
+        Finite-difference step [length]; default the median junction error of the vertices
+        moved together, at least :data:`FD_STEP` times the point spread (times the element
+        size without one).
+
+    Returns
+    -------
+    OperatorNoise
+    """
+    _check_system(system)
+    stds = _junction_stds(system.network, junction_std)
+    n = system.shape[1]
+    gram = sp.csr_matrix((n, n))
+    mean = sp.csr_matrix(system.shape)
+    for owner, s_col, base, up, down, h in _moves(system, stds, float(psf), step):
+        deriv = (up - down) / (2 * h) @ sp.diags(s_col)
+        mean = mean + 0.5 * ((up - 2 * base + down) / h**2) @ sp.diags(s_col**2)
+        g = (deriv.T @ deriv).tocoo()
+        same = (owner[g.row] == owner[g.col]) & (owner[g.row] >= 0)
+        gram = gram + sp.csr_matrix((g.data[same], (g.row[same], g.col[same])), shape=(n, n))
+    return OperatorNoise(gram=((gram + gram.T) * 0.5).tocsr(), mean=mean.tocsr())
 
 
-def _corrected_solution(plain, gram, prior):
-    """``(A'A - C + w^2 L'L)^-1 A'b`` over the determined unknowns, gauge as ``solve``'s."""
+def _bias_gradient(system, stds, psf, x, solve, step=None):
+    """``g = C x + T - E[E]'r + A'E[E] x`` (module docstring), so that the leading-order bias
+    of the penalised estimate ``x`` is ``-M^-1 g``; ``solve(R)`` applies ``M^-1`` to the
+    columns of ``R (n, k)``."""
+    a = system.matrix.tocsr()
+    at = a.T.tocsr()
+    r = system.rhs - a @ x
+    n = a.shape[1]
+    g = np.zeros(n)
+    mean_x = np.zeros(a.shape[0])
+    for owner, s_col, base, up, down, h in _moves(system, stds, psf, step):
+        deriv = ((up - down) / (2 * h)).tocsc()
+        curv = ((up - 2 * base + down) / h**2) @ sp.diags(0.5 * s_col**2)
+        g -= curv.T @ r
+        mean_x += curv @ x
+        s2 = s_col**2
+        jtr = deriv.T @ r
+        owned_all = np.flatnonzero(owner >= 0)
+        verts = np.unique(owner[owned_all])
+        # The group's vertices a few dozen at a time: the work arrays are (rows, vertices).
+        for lo in range(0, verts.size, _VERTEX_BATCH):
+            chunk = verts[lo:lo + _VERTEX_BATCH]
+            owned = owned_all[np.isin(owner[owned_all], chunk)]
+            slot = np.searchsorted(chunk, owner[owned])
+            pick = sp.csr_matrix((np.ones(owned.size), (owned, slot)), shape=(n, chunk.size))
+            # Column j of jx is J_v x for the j-th vertex v of the chunk.
+            jx = (deriv @ sp.diags(x) @ pick).toarray()
+            back = deriv.T @ jx
+            g[owned] += s2[owned] * back[owned, slot]
+            # z_v = M^-1 (J_v' r - A' J_v x), one column per vertex.
+            rhs = -(at @ jx)
+            rhs[owned, slot] += jtr[owned]
+            z = solve(rhs)
+            zw = np.zeros(n)
+            zw[owned] = s2[owned] * z[owned, slot]
+            g += at @ (deriv @ zw)
+            back = deriv.T @ (a @ z)
+            g[owned] += s2[owned] * back[owned, slot]
+    return g + at @ mean_x
+
+
+def _smooth_solver(plain, prior):
+    """``R -> M^-1 R`` for ``M = A'A + w^2 L'L`` over the determined unknowns (sparse LU)."""
     system = plain.system
-    a, b = system.matrix, system.rhs
+    a = system.matrix
     live = np.asarray(plain.determined, dtype=bool)
     idx = np.flatnonzero(live)
     weight = float(plain.regularization.get("weight", 0.0)) if plain.regularization else 0.0
     prior_rows = inference._prior_matrix(system, prior) if weight > 0 else None
     stacked = a if prior_rows is None else sp.vstack([a, prior_rows])
     norms = np.sqrt(np.asarray(stacked.multiply(stacked).sum(axis=0)).ravel())[idx]
-    d = sp.diags(1.0 / norms)
-    op = (a[:, idx] @ d).tocsc()
-    normal = (op.T @ op).tocsc()
+    d = 1.0 / norms
+    op = (a[:, idx] @ sp.diags(d)).tocsc()
+    normal = op.T @ op
     if prior_rows is not None:
-        reg = (prior_rows[:, idx] @ d).tocsc()
+        reg = (prior_rows[:, idx] @ sp.diags(d)).tocsc()
         normal = normal + weight**2 * (reg.T @ reg)
-    noise = (d @ gram[idx][:, idx] @ d).tocsc()
-    # A uniform pressure exerts no force at any junction positions: A and C share that null
-    # mode; a tiny ridge keeps the factor regular and the gauge projection removes it.
-    ridge = 1e-12 * normal.diagonal().max() * sp.identity(idx.size, format="csc")
-    mu = _largest_ratio(noise, normal + ridge) if noise.nnz else 0.0
-    limit = 1.0 - 1.0 / MAX_AMPLIFICATION
-    shrink = min(1.0, limit / mu) if mu > 0 else 1.0
-    corrected = (normal - shrink * noise).tocsc()
-    lu = spla.splu((corrected + ridge).tocsc())
-    rhs = op.T @ b
-    y = lu.solve(rhs)
-    for _ in range(2):
-        y = y + lu.solve(rhs - corrected @ y)
-    x = np.full(a.shape[1], np.nan)
-    x[idx] = d @ y
-    gauge = (system.column_kind == "pressure") & live
-    if plain.gauge.startswith("zero mean pressure"):
-        x[gauge] -= x[gauge].mean()
-    return x, {"largest_noise_ratio": float(mu), "gram_shrink": float(shrink),
-               "weight": weight}
+    # The uniform pressure exerts no force at any junction positions: the gradient has no
+    # component along it, and a tiny ridge keeps the factor regular.
+    normal = normal + 1e-12 * normal.diagonal().max() * sp.identity(idx.size)
+    lu = spla.splu(normal.tocsc())
+
+    def solve(rhs):
+        out = np.zeros_like(rhs)
+        out[idx] = d[:, None] * lu.solve(np.ascontiguousarray(d[:, None] * rhs[idx]))
+        return out
+    return solve
+
+
+def _shape_penalty(system, fit):
+    """The shape prior's penalty on the unknowns, ``W = w^2 (S - S B (B'SB)^-1 B'S)`` (dense),
+    ``S`` the squared kind scales, ``B`` the shape basis (cell tension model); ``P =
+    (B'SB)^-1 B'S``, which maps unknowns to the shape-law coefficients they imply (both over
+    the live columns ``idx``); and ``B (n, 4)``."""
+    a = system.matrix
+    col_norm = np.sqrt(np.asarray(a.multiply(a).sum(axis=0)).ravel())
+    live = col_norm > 1e-12 * col_norm.max(initial=0.0)
+    is_p = system.column_kind == "pressure"
+    scale2 = np.ones(col_norm.size)
+    for kind in (is_p, ~is_p):
+        if (kind & live).any():
+            scale2[kind] = np.mean(col_norm[kind & live] ** 2)
+    net = system.network
+    basis = np.zeros((col_norm.size, 4))
+    index = system.column_index
+    basis[is_p, 0] = cell_areas(net)[index[is_p]]
+    basis[is_p, 1] = 1.0
+    basis[~is_p, 2] = cell_perimeters(net)[index[~is_p]]
+    basis[~is_p, 3] = 1.0
+    idx = np.flatnonzero(live)
+    b, s2 = basis[idx], scale2[idx]
+    proj = np.linalg.pinv(b.T @ (s2[:, None] * b)) @ (b.T * s2)
+    penalty = fit.weight**2 * (np.diag(s2) - (s2[:, None] * b) @ proj)
+    return idx, penalty, proj, basis
+
+
+def _shape_solver(system, idx, penalty):
+    """``R -> M^-1 R`` for ``M = A'A + W`` (dense, pseudo-inverse over the live columns)."""
+    a = system.matrix[:, idx]
+    normal = (a.T @ a).toarray() + penalty
+    d = 1.0 / np.sqrt(np.diag(normal))
+    with threadpool_limits(limits=1, user_api="blas"):
+        val, vec = scipy.linalg.eigh(d[:, None] * normal * d[None, :])
+    keep = val > val.max() * idx.size * np.finfo(float).eps
+    inv = (vec[:, keep] / val[keep]) @ vec[:, keep].T
+
+    def solve(rhs):
+        out = np.zeros_like(rhs)
+        out[idx] = d[:, None] * (inv @ (d[:, None] * rhs[idx]))
+        return out
+    return solve
+
+
+def _shape_parameters(theta):
+    a, b, c, d = theta
+    return {"ka": -a / 2.0, "a0": -b / a, "kp": c / 2.0, "p0": -d / c}
+
+
+def _corrected_shape_fit(plain, x):
+    """The plain shape fit with the estimates the corrected unknowns ``x`` imply; its
+    standard errors, noise and explained shares stay the plain fit's."""
+    fit = plain.parameters["shape_model"]
+    system = plain.system
+    idx, _, proj, basis = _shape_penalty(system, fit)
+    theta = np.where(np.isfinite(fit.theta), proj @ x[idx], np.nan)
+    predicted = basis @ np.nan_to_num(theta)
+    is_p = system.column_kind == "pressure"
+    if np.isnan(theta[1]):
+        # The pressure gauge, as the fit reports it.
+        predicted[is_p] -= predicted[np.intersect1d(idx, np.flatnonzero(is_p))].mean()
+    return dataclasses.replace(fit, x=x, theta=theta, parameters=_shape_parameters(theta),
+                               predicted=predicted, deviations=x - predicted)
 
 
 def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std, psf=0.0,
                     tension_model="cell", outside=None, medium_reach=None, moment_weight=10.0,
                     moment_area=None, regularization="auto", prior="smooth",
-                    uncertainty="auto") -> Inference:
-    """Traction inference with the attenuation by junction-position errors corrected.
+                    shape_prior=False, uncertainty="auto") -> Inference:
+    """Traction inference with the attenuation by junction-position errors removed.
 
-    Runs :func:`tfminfer.inference.infer` (its system, prior and regularisation
-    weight), then solves the corrected normal equations
-    ``(A'A - C + w^2 L'L) theta = A' t`` with ``C`` the expected noise Gram matrix
-    (:func:`noise_gram`).
+    Runs :func:`tfminfer.inference.infer`, then subtracts the estimate's leading-order
+    bias from junction errors of the given size (module docstring), holding the plain
+    fit's prior and weight.
 
     Parameters
     ----------
@@ -335,12 +463,16 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
     junction_std : float or (V,) array_like
         Standard deviation of each coordinate of each junction position [length], e.g.
         ``JUNCTION_STD_PX * pixel_size`` for sub-pixel junctions at about 20 px per cell.
-        0 gives the plain estimate (up to the solver's tolerance).
+        0 gives the plain estimate exactly.
     psf, tension_model, outside, medium_reach, moment_weight, moment_area
         As in :func:`tfminfer.inference.grid_system`.
     regularization, prior, uncertainty
-        As in :func:`tfminfer.inference.solve`; the correction keeps the plain fit's
-        weight.
+        As in :func:`tfminfer.inference.solve`.
+    shape_prior : bool, "evidence", "gcv" or float
+        As in :func:`tfminfer.inference.infer` (then ``regularization`` must be None);
+        ``parameters["shape_model"]`` then holds the corrected estimates (``theta``,
+        ``parameters`` such as ``"kp"``) with the plain fit's standard errors. Up to
+        :data:`SHAPE_DENSE_LIMIT` unknowns.
 
     Returns
     -------
@@ -348,9 +480,8 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
         The plain fit's result with corrected ``pressure``, ``cell_tension``,
         ``edge_tension``, ``cell_stress``, ``tissue_stress`` and ``residual``; the
         standard errors, resolution and rank are the plain fit's.
-        ``parameters["attenuation"]`` holds ``junction_std``, the largest ratio of a
-        mode's noise to its data (``largest_noise_ratio``) and the factor the noise Gram
-        was shrunk by to keep the matrix positive definite (``gram_shrink``, 1 when not).
+        ``parameters["attenuation"]`` holds ``junction_std`` and ``relative_change``, the
+        norm of the correction over that of the estimate.
     """
     if not isinstance(field, TractionField):
         raise InputError(f"field must be a TractionField (the correction needs tractions); got "
@@ -359,14 +490,42 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
     plain = inference.infer(network, field, tension_model=tension_model, outside=outside,
                             psf=psf, medium_reach=medium_reach, moment_weight=moment_weight,
                             moment_area=moment_area, regularization=regularization,
-                            prior=prior, uncertainty=uncertainty)
+                            prior=prior, shape_prior=shape_prior, uncertainty=uncertainty)
+    info = {"junction_std": float(stds.max()) if np.ptp(stds) == 0 else "per vertex"}
     if not stds.any():
         # No junction error: nothing to correct, and the plain values exactly.
-        return dataclasses.replace(plain, parameters=plain.parameters | {"attenuation": {
-            "junction_std": 0.0, "largest_noise_ratio": 0.0, "gram_shrink": 1.0}})
-    gram = noise_gram(plain.system, junction_std=stds, psf=psf)
-    x, info = _corrected_solution(plain, gram, prior)
+        return dataclasses.replace(plain, parameters=plain.parameters | {
+            "attenuation": info | {"relative_change": 0.0}})
+    system = plain.system
     c = network.n_cells
+    x_hat = np.concatenate([plain.pressure, plain.cell_tension if tension_model == "cell"
+                            else plain.edge_tension])
+    live = np.isfinite(x_hat)
+    parameters = dict(plain.parameters)
+    if shape_prior is not False:
+        if tension_model != "cell":
+            raise InputError("corrected_infer with shape_prior needs tension_model='cell' (the "
+                             f"shape law per cell); got {tension_model!r}")
+        if system.shape[1] > SHAPE_DENSE_LIMIT:
+            raise InputError(f"corrected_infer with shape_prior handles up to "
+                             f"{SHAPE_DENSE_LIMIT} unknowns; this system has "
+                             f"{system.shape[1]}: use the smoothness prior (shape_prior=False) "
+                             "for large tissues")
+        idx, penalty, _, _ = _shape_penalty(system, plain.parameters["shape_model"])
+        solve = _shape_solver(system, idx, penalty)
+    else:
+        solve = _smooth_solver(plain, prior)
+    x0 = np.where(live, x_hat, 0.0)
+    gradient = _bias_gradient(system, stds, float(psf), x0, solve)
+    x = x0 + solve(gradient[:, None])[:, 0]
+    if plain.gauge.startswith("zero mean pressure"):
+        gauge = (system.column_kind == "pressure") & live
+        x[gauge] -= x[gauge].mean()
+    x = np.where(live, x, np.nan)
+    info["relative_change"] = float(np.linalg.norm(x[live] - x_hat[live])
+                                    / np.linalg.norm(x_hat[live]))
+    if shape_prior is not False:
+        parameters["shape_model"] = _corrected_shape_fit(plain, x)
     pressure, tension = x[:c], x[c:]
     if tension_model == "cell":
         edge_tension = st.edge_tensions_from_cells(network, np.nan_to_num(tension))
@@ -378,9 +537,8 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
     areas = cell_areas(network)
     tissue = st.tissue_stress(network, np.where(known[:, None, None], cell_stress, 0.0),
                               total_area=float(areas[known].sum()))
-    info["junction_std"] = float(stds.max()) if np.ptp(stds) == 0 else "per vertex"
     return dataclasses.replace(
         plain, pressure=pressure, cell_tension=tension if tension_model == "cell" else None,
         edge_tension=edge_tension, cell_stress=cell_stress, tissue_stress=tissue,
-        residual=plain.system.matrix @ np.nan_to_num(x) - plain.system.rhs,
-        parameters=plain.parameters | {"attenuation": info})
+        residual=system.matrix @ np.nan_to_num(x) - system.rhs,
+        parameters=parameters | {"attenuation": info})
