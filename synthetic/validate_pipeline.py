@@ -54,10 +54,11 @@ VARIANTS = {
     "no psf model": {"psf": 0.0},
     "pixel corners": {"subpixel": False},
 }
-#: Variants computed from the default's results: its networks, fields and point spread,
-#: re-inferred with the errors-in-variables correction (tfminfer.attenuation) for the
-#: junction error given in px per coordinate.
-CORRECTED = {"attenuation corrected": JUNCTION_STD_PX}
+#: Variants computed from another variant's results (its networks, fields and point
+#: spread), re-inferred with the errors-in-variables correction (tfminfer.attenuation) for
+#: the junction error given in px per coordinate.
+CORRECTED = {"default": {"attenuation corrected": JUNCTION_STD_PX},
+             "shape prior": {"shape prior, corrected": JUNCTION_STD_PX}}
 RULES = {
     "gcv smooth (default)": {},
     "gcv ridge": {"prior": "ridge"},
@@ -162,16 +163,15 @@ def run_case(spec, variants, corrected=None):
         out[name] = scores(exp, results) | {"seconds": time.perf_counter() - t0}
         print(spec, name, {k: round(v, 3) if isinstance(v, float) else v
                            for k, v in out[name].items() if k != "points"}, flush=True)
-        if name == "default":
-            for fix, std_px in (corrected or {}).items():
-                if std_px == "measured":
-                    # The reference: the extracted junctions' true error per coordinate.
-                    std_px = out["default"]["junction_rms_px"] / np.sqrt(2.0)
-                t0 = time.perf_counter()
-                fixed = corrected_results(results, options, psf, std_px * exp.pixel_size)
-                out[fix] = scores(exp, fixed) | {"seconds": time.perf_counter() - t0}
-                print(spec, fix, {k: round(v, 3) if isinstance(v, float) else v
-                                  for k, v in out[fix].items() if k != "points"}, flush=True)
+        for fix, std_px in (corrected or {}).get(name, {}).items():
+            if std_px == "measured":
+                # The reference: the extracted junctions' true error per coordinate.
+                std_px = out[name]["junction_rms_px"] / np.sqrt(2.0)
+            t0 = time.perf_counter()
+            fixed = corrected_results(results, options, psf, std_px * exp.pixel_size)
+            out[fix] = scores(exp, fixed) | {"seconds": time.perf_counter() - t0}
+            print(spec, fix, {k: round(v, 3) if isinstance(v, float) else v
+                              for k, v in out[fix].items() if k != "points"}, flush=True)
     return exp, out
 
 
@@ -185,7 +185,8 @@ def corrected_results(results, options, psf, junction_std):
             fixed = corrected_infer(
                 frame.network, frame.field, junction_std=junction_std, psf=psf,
                 tension_model=options.tension_model, regularization=options.regularization,
-                prior=options.prior, medium_reach=options.medium_reach,
+                prior=options.prior, shape_prior=options.shape_prior,
+                medium_reach=options.medium_reach,
                 outside=None if options.outside == "auto" else options.outside)
         frames.append(dataclasses.replace(frame, inference=fixed))
     return dataclasses.replace(results, frames=frames)
@@ -301,9 +302,11 @@ def label(spec):
 def attenuation_table(specs):
     """The 20 px cases with and without the attenuation correction, as markdown rows."""
     rows = []
-    corrected = CORRECTED | {"corrected, true junction error": "measured"}
+    corrected = {"default": CORRECTED["default"] | {"corrected, true junction error": "measured"},
+                 "shape prior": CORRECTED["shape prior"]}
+    variants = {name: VARIANTS[name] for name in ("default", "shape prior")}
     for spec in specs:
-        _, out = run_case(spec, {"default": {}}, corrected)
+        _, out = run_case(spec, variants, corrected)
         out.pop("psf")
         rows += [(label(spec), name, s) for name, s in out.items()]
     keys = [("σn R²", "sn_r2"), ("σn slope", "sn_slope"), ("T R²", "t_r2"),

@@ -70,6 +70,27 @@ def test_corrected_mean_tension_is_closer_to_the_truth(solid):
     assert abs(corrected_err.mean()) < 0.4 * abs(plain_err.mean())
 
 
+def test_shape_prior_correction_moves_kp_and_the_mean_tension_towards_the_truth(solid):
+    net, truth, field = solid
+    std = 0.01 * D
+    for seed in range(3):
+        noisy = jitter(net, std, np.random.default_rng(seed))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", inf.InferenceWarning)
+            plain = inf.infer(noisy, field, psf=PSF, shape_prior=True)
+            corrected = at.corrected_infer(noisy, field, junction_std=std, psf=PSF,
+                                           regularization=None, shape_prior=True)
+        kp_plain = plain.parameters["shape_model"].parameters["kp"]
+        kp_corrected = corrected.parameters["shape_model"].parameters["kp"]
+        # Measured (true kp 1): 0.865 -> 0.893, 0.871 -> 0.905, 0.823 -> 0.850. Only part
+        # of kp's loss: the shape law's perimeters are noisy too, which is not corrected.
+        assert kp_plain < kp_corrected < 1.0
+        assert kp_corrected - kp_plain > 0.015
+        err = [r.cell_tension.mean() / truth.tension.mean() - 1 for r in (plain, corrected)]
+        # Measured: -0.075 -> -0.029, -0.045 -> +0.005, -0.093 -> -0.049.
+        assert abs(err[1]) < abs(err[0]) - 0.02
+
+
 def test_noise_gram_equals_a_monte_carlo_estimate():
     net, _, field = tissue(16, seed=5, steps=300)
     system = inf.grid_system(net, field, psf=PSF)

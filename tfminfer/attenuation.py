@@ -37,10 +37,13 @@ solve with ``M`` per vertex coordinate. Subtracting only ``C`` (corrected
 normal equations, ``(A'A - C + W)^-1 A't``) over-corrects wherever ``T``
 matters: by a factor of about 5 on the liquid tissue (docs/validation/attenuation.md).
 
-Assumptions: independent, isotropic Gaussian junction errors of known size
-(:data:`JUNCTION_STD_PX` by default), small enough for the expansion (below
-about a tenth of the shortest edges that matter); the penalty weight is held
-at the plain fit's.
+Assumptions and limits: independent, isotropic Gaussian junction errors of
+known size (:data:`JUNCTION_STD_PX` by default), small enough for the
+expansion; the penalty weight is held at the plain fit's (GCV raises it with
+the junction noise, and a larger smoothness weight lowers the mean tension
+too: that part is not undone). With the shape prior only the operator's noise
+is corrected, not that of the areas and perimeters of the shape law itself,
+so ``kp`` keeps part of its attenuation.
 """
 
 from __future__ import annotations
