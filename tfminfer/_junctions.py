@@ -66,7 +66,7 @@ _MAX_REFITS = 10
 # Points whose work arrays are held at once (~200 bytes each).
 _CHUNK = 1 << 16
 # Systems up to this many unknowns are factorised whole; larger ones go to conjugate
-# gradients preconditioned by tiles of TILE_SPAN x TILE_LENGTH vertex spacings
+# gradients preconditioned by tiles of _TILE_SPAN x _TILE_LENGTH vertex spacings
 # (``_solve_normal``): 4 x 60 gave the least fill for 32-35 iterations on 2048^2-8192^2
 # frames (6-12 x 40-150 took as many).
 _DIRECT = 2000
