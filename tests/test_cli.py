@@ -174,3 +174,13 @@ def test_mask_value_flags_reach_the_reader_and_no_message_names_python(tmp_path,
                  str(tmp_path / "t.csv"), "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert "format=" not in err and "extension of its format" in err
+
+
+def test_a_usage_error_is_two_lines_not_the_whole_usage_block(capsys):
+    # The usage block of `infer` runs to 30 lines before the one that says what is wrong.
+    with pytest.raises(SystemExit) as exit_:
+        main(["infer", "--labels", "x.tif"])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2
+    assert err.splitlines() == ["tfminfer infer: error: the following arguments are required: "
+                                "--out", "(tfminfer infer --help lists the options)"]

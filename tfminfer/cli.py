@@ -568,9 +568,18 @@ COMMANDS = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors said in two lines, not after the whole usage block (the
+    commands have dozens of options)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n({self.prog} --help lists the "
+                     "options)\n")
+
+
 def _parser(commands=None) -> argparse.ArgumentParser:
     """The parser, with the options of ``commands`` (default: every command)."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="tfminfer",
         description="Traction-based mechanical inference for epithelial monolayers.",
     )
