@@ -32,6 +32,7 @@ from scipy.spatial import cKDTree
 
 from tfminfer import stress as st
 from tfminfer.attenuation import JUNCTION_STD_PX, corrected_infer
+from tfminfer.inference import infer
 from tfminfer.io import read_segmentation, read_traction
 from tfminfer.metrics import r_squared
 from tfminfer.network import Outside, cell_areas
@@ -317,7 +318,54 @@ def attenuation_table(specs):
     return 0
 
 
+def vertex_noise_table(phase, sigma=0.25, snr=10.0, noise_px=(0.0, 0.1, 0.2, 0.4),
+                       seeds=(1, 2)):
+    """The true network with Gaussian vertex noise (px per coordinate): the attenuation and
+    its correction without segmentation, with the GCV weight and at the weight GCV picks
+    without noise, as markdown rows averaged over the seeds."""
+    exp = experiment(phase, sigma, snr, 20.0)
+    frame = exp.frames[0]
+    net, field, truth = frame.network, frame.field, frame.truth
+    psf, px = sigma * exp.case.diameter, exp.pixel_size
+    areas = cell_areas(net)
+    sn_true = st.stress_components(truth.stress)[0] + truth.pressure.mean()
+
+    def score(inf):
+        sn = st.stress_components(inf.cell_stress)[0] + inf.pressure.mean()
+        return (float(np.polyfit(truth.tension, inf.cell_tension, 1)[0]),
+                r_squared(inf.cell_tension, truth.tension), r_squared(sn, sn_true),
+                float(np.sum(areas * sn) / np.sum(areas * sn_true) - 1.0))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        still = infer(net, field, psf=psf, regularization="auto").regularization["weight"]
+        lines = [f"{label((phase, sigma, snr, 20.0))}, true network (GCV weight without noise "
+                 f"{still:.3g})", "",
+                 "| vertex noise [px] | weight | fit | T slope | T R² | σn R² | tissue σn error |",
+                 "| --- | --- | --- | --- | --- | --- | --- |"]
+        for s_px in noise_px:
+            for weight in ("auto", still):
+                got = {"plain": [], "corrected": []}
+                for seed in seeds:
+                    rng = np.random.default_rng([seed, int(1000 * s_px)])
+                    noisy = dataclasses.replace(net, vertices=net.vertices + rng.normal(
+                        scale=s_px * px, size=net.vertices.shape))
+                    got["plain"].append(score(infer(noisy, field, psf=psf,
+                                                    regularization=weight)))
+                    got["corrected"].append(score(corrected_infer(
+                        noisy, field, junction_std=s_px * px, psf=psf,
+                        regularization=weight)))
+                for fit, values in got.items():
+                    mean = np.mean(values, axis=0)
+                    lines.append(f"| {s_px} | {'GCV' if weight == 'auto' else 'fixed'} | {fit} | "
+                                 + " | ".join(f"{v:.3f}" for v in mean) + " |")
+    print("\n".join(lines), flush=True)
+    return 0
+
+
 def main(args):
+    if args.vertex_noise:
+        return vertex_noise_table(args.vertex_noise)
     if args.attenuation:
         specs = [s for s in GRID if args.attenuation == "all" or s[0] == args.attenuation]
         return attenuation_table(specs)
@@ -464,4 +512,7 @@ if __name__ == "__main__":
     parser.add_argument("--attenuation", choices=("all", "liquid", "solid"), default=None,
                         help="only the 20 px cases with and without the attenuation "
                              "correction, printed as a table")
+    parser.add_argument("--vertex-noise", choices=("liquid", "solid"), default=None,
+                        help="the true network of the psf 0.25, SNR 10 case with Gaussian "
+                             "vertex noise, with and without the attenuation correction")
     sys.exit(main(parser.parse_args()))

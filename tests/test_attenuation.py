@@ -11,11 +11,13 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from tfminfer import InputError, spv
 from tfminfer import attenuation as at
 from tfminfer import inference as inf
 from tfminfer import stress as st
+from tfminfer.synthetic import experiment as ex
 from tfminfer.synthetic import tractions as tr
 
 D = np.sqrt(4 / np.pi)  # mean diameter of unit-area cells
@@ -89,6 +91,27 @@ def test_shape_prior_correction_moves_kp_and_the_mean_tension_towards_the_truth(
         err = [r.cell_tension.mean() / truth.tension.mean() - 1 for r in (plain, corrected)]
         # Measured: -0.075 -> -0.029, -0.045 -> +0.005, -0.093 -> -0.049.
         assert abs(err[1]) < abs(err[0]) - 0.02
+
+
+def test_deflated_gcv_weight_undoes_the_rise_from_junction_noise():
+    net, _, field = tissue(100, seed=3)
+    field = ex.add_traction_noise(field, snr=10, rng=4)
+    std = 0.005 * D
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", inf.InferenceWarning)
+        still = inf.infer(net, field, psf=PSF, regularization="auto").regularization["weight"]
+        for seed in (1, 2):
+            plain = inf.infer(jitter(net, std, np.random.default_rng(seed)), field, psf=PSF,
+                              regularization="auto")
+            n = plain.system.shape[1]
+            # No junction noise: exactly GCV's own choice (the residuals and the traces of
+            # the hat matrix recovered from its scores agree with its decomposition).
+            assert at._deflated_weight(plain.system, sp.csr_matrix((n, n)), "smooth") == (
+                plain.regularization["weight"])
+            gram = at.operator_noise(plain.system, junction_std=std, psf=PSF).gram
+            # Measured: GCV 0.0631 with the noise, 0.0398 without and deflated.
+            assert plain.regularization["weight"] > still
+            assert at._deflated_weight(plain.system, gram, "smooth") == still
 
 
 def test_noise_gram_equals_a_monte_carlo_estimate():

@@ -382,6 +382,45 @@ def _smooth_solver(plain, prior):
     return solve
 
 
+def _deflated_weight(system, gram, prior):
+    """The GCV weight with the junction noise's expected share of the residual taken out.
+
+    GCV reads the residual the junction errors cause (``E x``, about ``x'Cx`` for unknowns
+    ``x``) as traction noise and raises the weight with it; a larger smoothness weight
+    lowers the fitted mean tension too. The score of each weight ``w`` of
+    :data:`tfminfer.inference.GCV_WEIGHTS` becomes ``m (|r_w|^2 - (1 - tr H_w / m) x_w'C
+    x_w) / (m - tr H_w)^2``, ``tr H_w`` recovered from the plain score. On the same
+    central window as the plain rule for large systems.
+    """
+    a, b = system.matrix.tocsr(), system.rhs
+    prior_rows = inference._prior_matrix(system, prior)
+    if a.shape[1] > inference.GCV_WINDOW:
+        rows, cols = inference._central_window(system, prior_rows, inference.GCV_WINDOW)
+        a, b, gram = a[rows][:, cols], b[rows], gram[cols][:, cols]
+        outside = np.ones(prior_rows.shape[1], dtype=bool)
+        outside[cols] = False
+        inside = np.asarray(abs(prior_rows) @ outside.astype(float)).ravel() == 0
+        prior_rows = prior_rows[inside][:, cols]
+        prior_rows = prior_rows[np.diff(prior_rows.indptr) > 0]
+    weights = inference.GCV_WEIGHTS
+    scores = inference._gcv_scores(a, b, prior_rows, weights)
+    m, n = a.shape
+    stacked = sp.vstack([a, prior_rows])
+    norms = np.sqrt(np.asarray(stacked.multiply(stacked).sum(axis=0)).ravel())
+    d = sp.diags(np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0))
+    data = (d @ (a.T @ a) @ d).tocsc()
+    smooth = (d @ (prior_rows.T @ prior_rows) @ d).tocsc()
+    rhs = d @ (a.T @ b)
+    ridge = 1e-12 * data.diagonal().max() * sp.identity(n)
+    adjusted = []
+    for w, score in zip(weights, scores, strict=True):
+        x = d @ spla.splu((data + w**2 * smooth + ridge).tocsc()).solve(rhs)
+        r2 = float(np.sum((a @ x - b) ** 2))
+        trace = m - np.sqrt(m * r2 / score)
+        adjusted.append(m * (r2 - (1.0 - trace / m) * float(x @ (gram @ x))) / (m - trace) ** 2)
+    return float(weights[int(np.argmin(adjusted))])
+
+
 def _shape_penalty(system, fit):
     """The shape prior's penalty on the unknowns, ``W = w^2 (S - S B (B'SB)^-1 B'S)`` (dense),
     ``S`` the squared kind scales, ``B`` the shape basis (cell tension model); ``P =
@@ -450,12 +489,12 @@ def _corrected_shape_fit(plain, x):
 def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std, psf=0.0,
                     tension_model="cell", outside=None, medium_reach=None, moment_weight=10.0,
                     moment_area=None, regularization="auto", prior="smooth",
-                    shape_prior=False, uncertainty="auto") -> Inference:
+                    shape_prior=False, reweight=True, uncertainty="auto") -> Inference:
     """Traction inference with the attenuation by junction-position errors removed.
 
     Runs :func:`tfminfer.inference.infer`, then subtracts the estimate's leading-order
-    bias from junction errors of the given size (module docstring), holding the plain
-    fit's prior and weight.
+    bias from junction errors of the given size (module docstring), with the plain fit's
+    prior and (unless ``reweight``) weight.
 
     Parameters
     ----------
@@ -471,6 +510,11 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
         As in :func:`tfminfer.inference.grid_system`.
     regularization, prior, uncertainty
         As in :func:`tfminfer.inference.solve`.
+    reweight : bool
+        With a GCV-chosen weight (``regularization`` "gcv" or "auto"): choose it again
+        with the junction noise's expected share of the residual taken out
+        (:func:`_deflated_weight`), and refit at it before correcting. Otherwise the weight
+        is the plain fit's.
     shape_prior : bool, "evidence", "gcv" or float
         As in :func:`tfminfer.inference.infer` (then ``regularization`` must be None);
         ``parameters["shape_model"]`` then holds the corrected estimates (``theta``,
@@ -483,8 +527,9 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
         The plain fit's result with corrected ``pressure``, ``cell_tension``,
         ``edge_tension``, ``cell_stress``, ``tissue_stress`` and ``residual``; the
         standard errors, resolution and rank are the plain fit's.
-        ``parameters["attenuation"]`` holds ``junction_std`` and ``relative_change``, the
-        norm of the correction over that of the estimate.
+        ``parameters["attenuation"]`` holds ``junction_std``, ``relative_change`` (the
+        norm of the correction over that of the estimate) and, when reweighted, the plain
+        GCV weight (``gcv_weight``) and the one used (``weight``).
     """
     if not isinstance(field, TractionField):
         raise InputError(f"field must be a TractionField (the correction needs tractions); got "
@@ -499,6 +544,16 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
         # No junction error: nothing to correct, and the plain values exactly.
         return dataclasses.replace(plain, parameters=plain.parameters | {
             "attenuation": info | {"relative_change": 0.0}})
+    if reweight and shape_prior is False and plain.regularization.get("rule") == "gcv":
+        gram = operator_noise(plain.system, junction_std=stds, psf=psf).gram
+        weight = _deflated_weight(plain.system, gram, prior)
+        info |= {"gcv_weight": plain.regularization["weight"], "weight": weight}
+        if weight != plain.regularization["weight"]:
+            plain = inference.infer(network, field, tension_model=tension_model,
+                                    outside=outside, psf=psf, medium_reach=medium_reach,
+                                    moment_weight=moment_weight, moment_area=moment_area,
+                                    regularization=weight, prior=prior,
+                                    uncertainty=uncertainty)
     system = plain.system
     c = network.n_cells
     x_hat = np.concatenate([plain.pressure, plain.cell_tension if tension_model == "cell"
