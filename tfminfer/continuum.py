@@ -770,9 +770,11 @@ def _lcurve_weight(problem):
     return points[float(logw[k])][2]
 
 
-# Probing colours solved together: the multifrontal solve costs mostly per supernode
-# (256²: 0.29 s for 3 right-hand sides, 0.45 s for 27; SuperLU 0.15 s and 0.88 s), and
-# SuperLU's is the same per column either way; 16 colours are 48 columns, 75 MB on 256².
+# Probing colours solved together with the smooth prior: the multifrontal solve costs
+# mostly per supernode (256²: 0.29 s for 3 right-hand sides, 0.45 s for 27), while
+# SuperLU's (the ridge prior's) is the same per column either way (0.15 s and 0.88 s), so
+# the ridge prior solves one colour at a time: 48 columns of its 500² grid (an 8192²
+# frame) and their temporaries took the frame's peak from 2.6 to 3.9 GB.
 _COLOURS_AT_ONCE = 16
 
 
@@ -796,8 +798,9 @@ def _posterior_variances(problem, fit, variance, shape, free, spacing):
     colour = (iy % spacing) * spacing + ix % spacing
     cov = np.zeros((3, 3, ny * nx))
     colours = [colour == k for k in range(spacing * spacing) if np.any(colour == k)]
-    for start in range(0, len(colours), _COLOURS_AT_ONCE):
-        group = colours[start:start + _COLOURS_AT_ONCE]
+    at_once = _COLOURS_AT_ONCE if isinstance(problem, _Smooth) else 1
+    for start in range(0, len(colours), at_once):
+        group = colours[start:start + at_once]
         y = problem.covariance_columns(fit, np.column_stack(
             [qc.T @ on.astype(float) for on in group for qc in q]))
         for g, on in enumerate(group):
