@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from tests.networks import window_network
 from tfminfer import InputError, spv
 from tfminfer import attenuation as at
 from tfminfer import inference as inf
@@ -198,6 +199,41 @@ def test_predicted_bias_equals_the_monte_carlo_bias(solid):
     predicted = bias[c:].mean() / t
     assert predicted < -0.01  # there is an attenuation to predict
     assert abs(predicted - changes.mean()) < 3 * changes.std(ddof=1) / np.sqrt(changes.size)
+
+
+def test_a_free_colony_with_first_moment_rows_is_corrected():
+    # The moment rows of a free colony are part of the operator and are differentiated too
+    # (operator_noise refuses a system it cannot rebuild to round-off).
+    net, truth, _ = tissue(64, seed=3)
+    sub, _ = window_network(net, 1.0, net.box[0] - 1.0)
+    truth = st.shape_stress(sub, ka=1, kp=1, a0=1, p0=3.4)
+    origin = sub.vertices.min(axis=0) - 3.0
+    shape = tuple(int(s) for s in np.ceil((sub.vertices.max(axis=0) - origin + 3.0) / 0.5))
+    field = ex.smooth_tractions(
+        tr.grid_tractions(sub, truth.pressure, truth.edge_tension, element_size=0.5,
+                          origin=origin, shape=shape[::-1]), sigma=PSF, periodic=False)
+    std = 0.01 * D
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", inf.InferenceWarning)
+        exact = inf.infer(sub, field, outside="medium", psf=PSF, regularization=0.03)
+        for seed in (0, 1):
+            noisy = jitter(sub, std, np.random.default_rng(seed))
+            plain = inf.infer(noisy, field, outside="medium", psf=PSF, regularization=0.03)
+            noise = at.operator_noise(plain.system, junction_std=std, psf=PSF)
+            fixed = at.corrected_infer(noisy, field, junction_std=std, psf=PSF,
+                                       outside="medium", regularization=0.03)
+            assert "moment_rows" in plain.system.diagnostics
+            assert abs(noise.mean[plain.system.row_index < 0]).max() > 0
+            eig = np.linalg.eigvalsh(noise.gram.toarray())
+            assert eig.min() > -1e-9 * eig.max()
+            # Against the fit of the exact geometry (this 24-cell colony's own bias, +11 %
+            # on the mean tension, is not the junctions'). Measured: the noise moves the
+            # mean tension by -2.8 and -3.6 % of the truth, the corrected one by -0.2, -1.0.
+            t = truth.tension.mean()
+            moved = [abs(r.cell_tension.mean() - exact.cell_tension.mean()) / t
+                     for r in (plain, fixed)]
+            assert moved[0] > 0.02
+            assert moved[1] < 0.5 * moved[0]
 
 
 def test_bad_inputs_are_clear(solid):

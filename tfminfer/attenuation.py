@@ -488,7 +488,7 @@ def _corrected_shape_fit(plain, x):
 
 def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std, psf=0.0,
                     tension_model="cell", outside=None, medium_reach=None, moment_weight=10.0,
-                    moment_area=None, regularization="auto", prior="smooth",
+                    moment_area=None, method="lsmr", regularization="auto", prior="smooth",
                     shape_prior=False, reweight=True, uncertainty="auto") -> Inference:
     """Traction inference with the attenuation by junction-position errors removed.
 
@@ -508,8 +508,9 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
         0 gives the plain estimate exactly.
     psf, tension_model, outside, medium_reach, moment_weight, moment_area
         As in :func:`tfminfer.inference.grid_system`.
-    regularization, prior, uncertainty
-        As in :func:`tfminfer.inference.solve`.
+    method, regularization, prior, uncertainty
+        As in :func:`tfminfer.inference.solve` (``method`` for the plain fits; the
+        correction itself is a sparse direct solve).
     reweight : bool
         With a GCV-chosen weight (``regularization`` "gcv" or "auto"): choose it again
         with the junction noise's expected share of the residual taken out
@@ -537,8 +538,9 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
     stds = _junction_stds(network, junction_std) if isinstance(network, CellNetwork) else None
     plain = inference.infer(network, field, tension_model=tension_model, outside=outside,
                             psf=psf, medium_reach=medium_reach, moment_weight=moment_weight,
-                            moment_area=moment_area, regularization=regularization,
-                            prior=prior, shape_prior=shape_prior, uncertainty=uncertainty)
+                            moment_area=moment_area, method=method,
+                            regularization=regularization, prior=prior,
+                            shape_prior=shape_prior, uncertainty=uncertainty)
     info = {"junction_std": float(stds.max()) if np.ptp(stds) == 0 else "per vertex"}
     if not stds.any():
         # No junction error: nothing to correct, and the plain values exactly.
@@ -552,7 +554,7 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
             plain = inference.infer(network, field, tension_model=tension_model,
                                     outside=outside, psf=psf, medium_reach=medium_reach,
                                     moment_weight=moment_weight, moment_area=moment_area,
-                                    regularization=weight, prior=prior,
+                                    method=method, regularization=weight, prior=prior,
                                     uncertainty=uncertainty)
     system = plain.system
     c = network.n_cells
