@@ -33,17 +33,22 @@ A'A + W``, ``r = t - A theta_hat``),
 ``C theta = E[E'E] theta`` (the classical attenuation) and ``T = E[(A'E + E'A)
 M^-1 (E'r - A'E theta)]``, the part of the noise the fit absorbs into its other
 unknowns (errors along the columns of ``A`` do not attenuate). ``T`` takes one
-solve with ``M`` per vertex coordinate. Subtracting only ``C`` (corrected
-normal equations, ``(A'A - C + W)^-1 A't``) over-corrects wherever ``T``
-matters: by a factor of about 5 on the liquid tissue (docs/validation/attenuation.md).
+solve with ``M`` per vertex coordinate, which makes the cost grow faster than the
+tissue (3 s for 400 cells, 25 s for 1 600 on a loaded machine, half of it in
+those solves). Subtracting only ``C`` (corrected normal equations, ``(A'A - C +
+W)^-1 A't``) over-corrects wherever ``T`` matters: by a factor of about 5 on the
+liquid tissue (docs/validation/attenuation.md).
+
+GCV reads the residual the junction errors cause as traction noise and raises
+the smoothness weight, and a larger weight lowers the fitted mean tension too;
+a GCV weight is therefore chosen again with that share of the residual taken
+out (``reweight``). The shape prior keeps its plain (evidence) weight.
 
 Assumptions and limits: independent, isotropic Gaussian junction errors of
 known size (:data:`JUNCTION_STD_PX` by default), small enough for the
-expansion; the penalty weight is held at the plain fit's (GCV raises it with
-the junction noise, and a larger smoothness weight lowers the mean tension
-too: that part is not undone). With the shape prior only the operator's noise
-is corrected, not that of the areas and perimeters of the shape law itself,
-so ``kp`` keeps part of its attenuation.
+expansion. With the shape prior only the operator's noise is corrected, not
+that of the areas and perimeters of the shape law itself, so ``kp`` keeps part
+of its attenuation.
 """
 
 from __future__ import annotations
@@ -513,9 +518,9 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
         correction itself is a sparse direct solve).
     reweight : bool
         With a GCV-chosen weight (``regularization`` "gcv" or "auto"): choose it again
-        with the junction noise's expected share of the residual taken out
-        (:func:`_deflated_weight`), and refit at it before correcting. Otherwise the weight
-        is the plain fit's.
+        with the junction noise's expected share of the residual taken out (module
+        docstring), and refit at it before correcting. Otherwise the weight is the plain
+        fit's.
     shape_prior : bool, "evidence", "gcv" or float
         As in :func:`tfminfer.inference.infer` (then ``regularization`` must be None);
         ``parameters["shape_model"]`` then holds the corrected estimates (``theta``,
@@ -531,6 +536,16 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
         ``parameters["attenuation"]`` holds ``junction_std``, ``relative_change`` (the
         norm of the correction over that of the estimate) and, when reweighted, the plain
         GCV weight (``gcv_weight``) and the one used (``weight``).
+
+    Examples
+    --------
+    A network extracted with sub-pixel junctions at about 20 px per cell, in µm::
+
+        from tfminfer.attenuation import JUNCTION_STD_PX, corrected_infer
+
+        result = corrected_infer(network, field, psf=psf,
+                                 junction_std=JUNCTION_STD_PX * pixel_size)
+        result.tissue_stress.normal, result.parameters["attenuation"]
     """
     if not isinstance(field, TractionField):
         raise InputError(f"field must be a TractionField (the correction needs tractions); got "
