@@ -34,10 +34,10 @@ A'A + W``, ``r = t - A theta_hat``),
 M^-1 (E'r - A'E theta)]``, the part of the noise the fit absorbs into its other
 unknowns (errors along the columns of ``A`` do not attenuate). ``T`` takes one
 solve with ``M`` per vertex coordinate, which makes the cost grow faster than the
-tissue (3 s for 400 cells, 25 s for 1 600 on a loaded machine, half of it in
-those solves). Subtracting only ``C`` (corrected normal equations, ``(A'A - C +
-W)^-1 A't``) over-corrects wherever ``T`` matters: by a factor of about 5 on the
-liquid tissue (docs/validation/attenuation.md).
+tissue (3, 25 and 103 s for 400, 1 600 and 3 200 cells on a loaded machine,
+half of it or more in those solves). Subtracting only ``C`` (corrected normal
+equations, ``(A'A - C + W)^-1 A't``) over-corrects wherever ``T`` matters: by a
+factor of about 5 on the liquid tissue (docs/validation/attenuation.md).
 
 GCV reads the residual the junction errors cause as traction noise and raises
 the smoothness weight, and a larger weight lowers the fitted mean tension too;
@@ -532,7 +532,8 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
     Inference
         The plain fit's result with corrected ``pressure``, ``cell_tension``,
         ``edge_tension``, ``cell_stress``, ``tissue_stress`` and ``residual``; the
-        standard errors, resolution and rank are the plain fit's.
+        standard errors, resolution and rank are the plain fit's (at the re-chosen
+        weight when reweighted).
         ``parameters["attenuation"]`` holds ``junction_std``, ``relative_change`` (the
         norm of the correction over that of the estimate) and, when reweighted, the plain
         GCV weight (``gcv_weight``) and the one used (``weight``).
