@@ -260,11 +260,14 @@ def table(rows, keys):
 
 
 def target_lines(rows):
-    """The targets at 20 px per cell, each with the measured figure and whether it is met."""
+    """The targets at 20 px per cell, each with the measured figure and whether it is met
+    (of the cases run: ``--quick`` runs two)."""
     got = {(case, variant): sc for case, variant, sc in rows}
     checks = []
     for phase in ("liquid", "solid"):
         case = label((phase, 0.25, 10.0, 20.0))
+        if (case, "default") not in got:
+            continue
         sc = got[(case, "default")]
         checks.append((case, "σn R² ≥ 0.95", sc["sn_r2"], sc["sn_r2"] >= 0.95))
         if phase == "liquid":
@@ -273,6 +276,8 @@ def target_lines(rows):
                        sc["t_rms"] <= 0.25))
         for sigma in (0.25, 0.5):
             case = label((phase, sigma, 10.0, 20.0))
+            if (case, "shape prior") not in got:
+                continue
             sc = got[(case, "shape prior")]
             checks.append((case, "shape prior: σn R² ≥ 0.95", sc["sn_r2"], sc["sn_r2"] >= 0.95))
             checks.append((case, "shape prior: tension R² ≥ 0.95", sc["t_r2"],
