@@ -5,6 +5,7 @@ a user would: from its label stack or membrane images and its traction field in
 each supported file format. Every format must give the same answer as the CSV.
 """
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -597,3 +598,40 @@ def test_continuum_maps_and_their_cell_averages_are_written(physical_inputs, tmp
                  options=Options(pixel_size=px, psf=0.0, continuum=False, figures=False))
     assert not list((tmp_path / "off").glob("continuum*"))
     assert col not in pd.read_csv(tmp_path / "off" / "cells.csv")
+
+
+def test_the_junction_error_correction_is_the_attenuation_modules(physical_inputs, tmp_path,
+                                                                  monkeypatch):
+    # Options.junction_error hands the frame to attenuation.corrected_infer (validated in
+    # test_attenuation and docs/validation/attenuation.md): here only that the pipeline
+    # passes the error in µm and the inference options through, and that 0 px is the
+    # plain inference exactly.
+    from tfminfer.attenuation import corrected_infer
+
+    exp, src, fields, px = physical_inputs
+    labels = exp.frames[0].labels
+    opts = Options(pixel_size=px, psf=0.0, continuum=False, junction_error=0.11)
+    res = pipeline.analyse_frame(labels, fields[0], options=opts)
+    want = corrected_infer(res.network, fields[0], junction_std=0.11 * px, psf=0.0)
+    np.testing.assert_array_equal(res.inference.cell_tension, want.cell_tension)
+    plain = pipeline.analyse_frame(labels, fields[0], options=Options(
+        pixel_size=px, psf=0.0, continuum=False)).inference
+    assert not np.allclose(res.inference.cell_tension, plain.cell_tension, rtol=1e-6)
+    zero = pipeline.analyse_frame(labels, fields[0], options=dataclasses.replace(
+        opts, junction_error=0.0)).inference
+    np.testing.assert_array_equal(zero.cell_tension, plain.cell_tension)
+    with pytest.raises(InputError, match="sub-pixel"):
+        Options(pixel_size=px, junction_error=0.1, subpixel=False)
+    monkeypatch.setattr(pipeline, "ATTENUATION_MAX_CELLS", 10)
+    with pytest.warns(UserWarning, match="without the junction-error correction"):
+        big = pipeline.analyse_frame(labels, fields[0], options=opts).inference
+    np.testing.assert_array_equal(big.cell_tension, plain.cell_tension)
+    monkeypatch.undo()
+    assert main(["infer", "--labels", str(src / "labels.tif"), "--traction",
+                 *[str(src / f"t{k}.csv") for k in range(3)], "--pixel-size", repr(px),
+                 "--psf", "0", "--no-continuum", "--no-figures",
+                 "--quiet", "--workers", "1", "--correct-junction-error", "--frames", "0",
+                 "--out", str(tmp_path / "cli")]) == 0
+    meta = json.loads((tmp_path / "cli" / "metadata.json").read_text())
+    assert meta["parameters"]["junction_error_px"] == 0.11
+    assert meta["frames"][0]["junction_error_correction"] > 0

@@ -109,6 +109,7 @@ def _pipeline(args) -> int:
         outline_value=getattr(args, "outline_value", None),
         max_gap=getattr(args, "max_gap", None), tension_model=args.tension_model,
         method=args.method, regularization=regularization, shape_prior=args.shape_prior,
+        junction_error=args.correct_junction_error,
         trust_pickle=args.trust_pickle, fttc=fttc,
         displacement_units=args.displacement_units, continuum=not args.no_continuum,
         figures=not args.no_figures)
@@ -308,6 +309,7 @@ def _calibration(args):
 
 def _inference_options(p):
     from tfminfer import inference, pipeline
+    from tfminfer.attenuation import JUNCTION_STD_PX
 
     def default(name):
         return pipeline.Options.__dataclass_fields__[name].default
@@ -368,6 +370,12 @@ def _inference_options(p):
     p.add_argument("--shape-prior", action="store_true",
                    help="fit the vertex model's shape law (K_A, A_0, K_P, P_0) with per-cell "
                         "deviations instead of the smoothness prior")
+    p.add_argument("--correct-junction-error", type=float, nargs="?", default=None,
+                   const=JUNCTION_STD_PX, metavar="PX",
+                   help="correct the attenuation of tensions by junction-position errors of "
+                        f"PX per coordinate (default {JUNCTION_STD_PX:g} px, measured for "
+                        "sub-pixel junctions at ~20 px per cell); frames of up to "
+                        f"{pipeline.ATTENUATION_MAX_CELLS} cells")
     p.add_argument("--tension-model", choices=list(inference.TENSION_MODELS),
                    default=default("tension_model"),
                    help="cell: one cortical tension per cell, an edge's tension the sum of its "

@@ -45,6 +45,7 @@ from tqdm.auto import tqdm
 from tfminfer import _checks, export, inference
 from tfminfer._atomic import atomic_write_bytes
 from tfminfer._output_folder import check_replaceable, replacing_folder
+from tfminfer.attenuation import corrected_infer
 from tfminfer.continuum import StressMap, bism, cell_averages
 from tfminfer.errors import InputError
 from tfminfer.extract import DEFAULT_AREA_TOLERANCE, ExtractionReport, extract_network
@@ -120,6 +121,10 @@ TRACTIONS_FORMAT = "tfminfer-tractions/1"
 CONTINUUM_SMOOTH_MAX = 300 * 300
 #: Frames with more cells estimate the point-spread width on a central window of this many.
 PSF_WINDOW_CELLS = 6000
+#: Most cells of a frame whose inference is corrected for junction-position errors
+#: (``Options.junction_error``): the correction's cost grows faster than the tissue (3, 25
+#: and 103 s for 400, 1 600 and 3 200 cells, docs/validation/attenuation.md).
+ATTENUATION_MAX_CELLS = 2000
 #: Largest relative difference between a pixel size or frame interval given and the file's
 #: own before a CalibrationWarning.
 CALIBRATION_RTOL = 0.01
@@ -207,6 +212,15 @@ class Options:
         Fit the paper's shape model with per-cell deviations instead of the
         smoothness prior (:mod:`tfminfer.shape_prior`); excludes
         ``regularization``.
+    junction_error : float, optional
+        Standard deviation [px] of each coordinate of the junctions found: given, the
+        attenuation of tensions and stresses by these errors is corrected
+        (:func:`tfminfer.attenuation.corrected_infer`; 0.11 px,
+        ``attenuation.JUNCTION_STD_PX``, was measured for sub-pixel junctions at about
+        20 px per cell). Off by default; it needs sub-pixel junctions, and frames of
+        more than :data:`ATTENUATION_MAX_CELLS` cells are inferred without it, with a
+        warning. Validated in ``docs/validation/attenuation.md`` (the solid tissue's mean
+        stress from 4-7 % to 0.5-3.5 % low at SNR 10 and above).
     tension_model, method, prior
         Passed to :func:`tfminfer.inference.infer`.
     regularization : None, float, "gcv", "lcurve" or "auto"
@@ -260,6 +274,7 @@ class Options:
     regularization: object = "auto"
     prior: str = "smooth"
     shape_prior: bool = False
+    junction_error: float | None = None
     trust_pickle: bool = False
     fttc: FttcOptions | None = None
     displacement_units: str | None = None
@@ -323,6 +338,13 @@ class Options:
         if self.shape_prior and self.regularization is not None:
             raise InputError("shape_prior replaces the regularisation; set regularization=None "
                              "(--regularization none) with it")
+        if self.junction_error is not None:
+            put(self, "junction_error", _checks.nonnegative_float(
+                self.junction_error, "junction_error", unit="px"))
+            if self.subpixel is False:
+                raise InputError("junction_error: the correction is for sub-pixel junctions "
+                                 "(pixel corners are off by 0.5-0.8 px, beyond its range); "
+                                 "drop subpixel=False (--no-subpixel) or junction_error")
         _checks.flag(self.trust_pickle, "trust_pickle")
         if self.fttc is not None and not isinstance(self.fttc, FttcOptions):
             raise InputError(f"fttc must be a tfminfer.fttc.FttcOptions (the gel); got "
@@ -351,7 +373,7 @@ class Options:
             "boundary_value": self.boundary_value, "outline_value": self.outline_value,
             "max_gap_px": self.max_gap, "tension_model": self.tension_model,
             "method": self.method, "regularization": self.regularization, "prior": self.prior,
-            "shape_prior": self.shape_prior,
+            "shape_prior": self.shape_prior, "junction_error_px": self.junction_error,
             "fttc": None if self.fttc is None else self.fttc.parameters(),
             "displacement_units": self.displacement_units, "continuum": self.continuum,
         }
@@ -961,13 +983,25 @@ def _infer_frame(network, report, labels, field, *, options, frame, tracks, sour
         result = infer_from_shape(network, tension_model=options.tension_model)
         return FrameResult(frame, np.asarray(labels), network, report, None, result, ids)
     _check_coverage(network, field, source)
-    result = inference.infer(network, field,
-                             outside=None if options.outside == "auto" else options.outside,
-                             tension_model=options.tension_model, method=options.method,
-                             regularization=options.regularization, prior=options.prior,
-                             psf=options.psf, medium_reach=options.medium_reach,
-                             moment_area=_moment_area(area, field, options.pixel_size),
-                             shape_prior=options.shape_prior)
+    kwargs = {"outside": None if options.outside == "auto" else options.outside,
+              "tension_model": options.tension_model, "method": options.method,
+              "regularization": options.regularization, "prior": options.prior,
+              "psf": options.psf, "medium_reach": options.medium_reach,
+              "moment_area": _moment_area(area, field, options.pixel_size),
+              "shape_prior": options.shape_prior}
+    correct = options.junction_error is not None
+    if correct and network.n_cells > ATTENUATION_MAX_CELLS:
+        warnings.warn(f"{network.n_cells} cells, more than ATTENUATION_MAX_CELLS = "
+                      f"{ATTENUATION_MAX_CELLS}: inferred without the junction-error "
+                      "correction (its cost grows faster than the tissue)", UserWarning,
+                      stacklevel=2)
+        correct = False
+    if correct:
+        result = corrected_infer(network, field,
+                                 junction_std=options.junction_error * options.pixel_size,
+                                 **kwargs)
+    else:
+        result = inference.infer(network, field, **kwargs)
     stress_map = _continuum(network, field, options, area) if options.continuum else None
     return FrameResult(frame, np.asarray(labels), network, report, field, result, ids,
                        stress_map)
@@ -1226,6 +1260,8 @@ def _frame_summary(res, units):
         row["continuum_prior"] = res.continuum.metadata["prior"]
     if res.field is not None and "weight_m_per_Pa" in res.field.metadata:  # FTTC, per frame
         row["fttc_weight_m_per_Pa"] = res.field.metadata["weight_m_per_Pa"]
+    if "attenuation" in inf.parameters:
+        row["junction_error_correction"] = inf.parameters["attenuation"]["relative_change"]
     return row | {"rank": inf.rank, "unknowns": int(inf.system.shape[1]),
                   "elements_used": inf.system.diagnostics.get("elements_used"),
                   "undetermined_cells": int((~np.isfinite(inf.pressure)).sum()),
