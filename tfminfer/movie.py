@@ -25,6 +25,7 @@ same whatever the number of workers, and after any number of kills and resumes.
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import shutil
@@ -35,7 +36,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from tfminfer._atomic import atomic_savez, atomic_write_json
+from tfminfer._atomic import atomic_write_bytes, atomic_write_json
 from tfminfer.errors import InputError
 from tfminfer.network import CellNetwork
 from tfminfer.point_spread import PsfEstimate
@@ -197,16 +198,20 @@ def record_field(rec) -> TractionField | None:
 
 # ---------------------------------------------------------------------- the run
 def _analyse_task(task, bar=None):
-    """Worker: analyse one frame; its record, its point-spread estimate (or None) and the
-    warnings it raised, to be re-issued by the caller. ``bar`` (in this process) shows the
-    frame's stages."""
+    """Worker: analyse one frame; its record as the bytes of its compressed ``.npz``, its
+    point-spread estimate (or None) and the warnings it raised, to be re-issued by the
+    caller. ``bar`` (in this process) shows the frame's stages. The worker compresses:
+    the record travels a tenth of its size (4 MB for a 2048² frame), and the caller,
+    which receives every frame, only writes it."""
     from tfminfer.pipeline import _analyse_one
 
     experiment, k, options, estimate = task
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         record, psf = _analyse_one(experiment, k, options, estimate_psf=estimate, bar=bar)
-    return record, psf, [(str(w.message), w.category) for w in caught]
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **record)
+    return buf.getvalue(), psf, [(str(w.message), w.category) for w in caught]
 
 
 def _describe(experiment, options, n_frames):
@@ -365,7 +370,7 @@ def _psf_stage(experiment, work, first, options, bar):
 def _save(work, k, record, caught):
     for message, category in caught:  # say which frame a warning is about
         warnings.warn(f"frame {k}: {message}", category, stacklevel=3)
-    atomic_savez(work / _RECORD.format(k), compressed=True, **record)
+    atomic_write_bytes(work / _RECORD.format(k), record)
 
 
 def open_record(source):
