@@ -431,3 +431,90 @@ def test_bad_inputs_are_clear():
         inf.infer(net, field, method="magic")
     with pytest.raises(InputError, match="either"):
         inf.infer(net, field, vertex_tractions=np.zeros((net.n_vertices, 2)))
+
+
+def blurred_system(n, seed, tension_model="cell", steps=1000):
+    """A tissue's grid system: tractions at half a diameter blurred by a quarter, SNR 10."""
+    net, truth = tissue(n=n, seed=seed, steps=steps)
+    side = net.box[0]
+    h = side / round(side / (0.5 * D))
+    field = ex.add_traction_noise(
+        tr.blurred_grid_tractions(net, truth.pressure, truth.edge_tension, element_size=h,
+                                  psf=0.25 * D), snr=10, rng=np.random.default_rng(seed))
+    return inf.grid_system(net, field, tension_model=tension_model, psf=0.25 * D)
+
+
+@pytest.mark.parametrize(("tension_model", "prior"),
+                         [("cell", "smooth"), ("edge", "smooth"), ("cell", "ridge")])
+def test_two_level_cg_finds_the_lsmr_and_direct_minimiser(monkeypatch, tension_model, prior):
+    """Conjugate gradients with the tile + aggregate preconditioner solve the same
+    regularised least squares as LSMR and the sparse direct solve. 1e-8 relative to the
+    largest unknown: LSMR stops at a relative change of 1e-12, the conjugate gradients at a
+    relative residual of 1e-11 of the scaled normal equations (measured 2e-10 to 5e-9 from
+    LSMR at 5 000-20 000 cells), the direct solve is refined to round-off."""
+    system = blurred_system(144, 4, tension_model)
+    monkeypatch.setattr(inf, "TILE_CELLS", 8)
+    monkeypatch.setattr(inf, "AGGREGATE_CELLS", 30)
+    kwargs = {"regularization": 0.2, "prior": prior, "uncertainty": "none"}
+    lsmr, lsmr_info = inf.solve(system, **kwargs)
+    direct, _ = inf.solve(system, method="direct", **kwargs)
+    monkeypatch.setattr(inf, "TWO_LEVEL_MIN", 0)
+    cg, cg_info = inf.solve(system, **kwargs)
+    assert lsmr_info["solver"] == "LSMR" and cg_info["solver"] == "two-level CG"
+    assert cg_info["stop"] == 0 and cg_info["coarse_unknowns"] > 12
+    assert np.isfinite(cg).all()
+    scale = np.abs(direct).max()
+    assert np.abs(cg - direct).max() <= 1e-8 * scale
+    assert np.abs(cg - lsmr).max() <= 1e-8 * scale
+    # The periodic tissue's pressures keep the zero-mean gauge (a ridge prior fixes the
+    # mean itself, and the projection then removes it, as after LSMR).
+    c = system.network.n_cells
+    assert abs(cg[:c].mean()) <= 1e-12 * scale
+
+
+def test_two_level_cg_on_a_free_colony_and_without_a_prior(monkeypatch):
+    """A free colony (medium pressure 0: no gauge) gives the direct solve's answer; without
+    regularisation the system may be singular beyond its gauge and keeps LSMR."""
+    sub, truth, field = colony()
+    monkeypatch.setattr(inf, "TWO_LEVEL_MIN", 0)
+    monkeypatch.setattr(inf, "AGGREGATE_CELLS", 30)
+    system = inf.grid_system(sub, ex.add_traction_noise(field, snr=10,
+                                                        rng=np.random.default_rng(5)))
+    cg, info = inf.solve(system, regularization=0.1, uncertainty="none")
+    direct, _ = inf.solve(system, method="direct", regularization=0.1, uncertainty="none")
+    assert info["solver"] == "two-level CG"
+    assert np.abs(cg - direct).max() <= 1e-8 * np.abs(direct).max()
+    _, plain = inf.solve(system, uncertainty="none")
+    assert plain["solver"] == "LSMR"
+
+
+def test_two_level_cg_leaves_a_mode_no_prior_fixes_to_lsmr(monkeypatch):
+    """On a regular honeycomb a uniform tension exerts no force and the smoothness prior
+    does not see it either: the coarse system is singular and the minimum-norm LSMR
+    answers (the invisible uniform tension 0)."""
+    pos, box = spv.hexagonal_lattice(12, 12, cell_area=1.2)
+    net = spv.to_network(spv.from_positions(pos, box))
+    truth = st.shape_stress(net, ka=1, kp=1, a0=1, p0=3.5)
+    field = tr.grid_tractions(net, truth.pressure, truth.edge_tension, element_size=box[0] / 48)
+    monkeypatch.setattr(inf, "TWO_LEVEL_MIN", 0)
+    x, info = inf.solve(inf.grid_system(net, field), regularization=0.1, uncertainty="none")
+    assert info["solver"] == "LSMR"
+    assert abs(x[net.n_cells:].mean()) < 1e-9
+
+
+def test_two_level_cg_iterations_do_not_grow_with_the_tissue(monkeypatch):
+    """The coarse level carries the long-wavelength modes that made LSMR's iterations grow
+    as sqrt(C) (326 / 598 / ~1 250 at 5 000 / 20 000 / 80 000 cells): from 200 to 3 000
+    cells the conjugate gradients' count stays within a quarter (42 and 48; 48-50 at 5 000 and
+    20 000 cells), while LSMR's grows by half at least."""
+    monkeypatch.setattr(inf, "TWO_LEVEL_MIN", 0)
+    counts = {}
+    for n in (200, 3000):
+        system = blurred_system(n, 1, steps=200)
+        _, cg = inf.solve(system, regularization=0.2, uncertainty="none")
+        x, lsmr = inf._lsmr(system.matrix, system.rhs,
+                            damp_rows=inf._prior_matrix(system, "smooth"), weight=0.2,
+                            cell_pairs=n)
+        counts[n] = cg["iterations"], lsmr["iterations"]
+    assert counts[3000][0] <= 1.25 * counts[200][0]
+    assert counts[3000][1] >= 1.5 * counts[200][1]

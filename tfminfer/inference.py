@@ -102,6 +102,21 @@ UNKNOWN_SHARE = 0.1
 #: standard errors of large regularised systems (see ``_posterior``).
 POSTERIOR_BLOCK = 100
 POSTERIOR_RINGS = 2
+#: Regularised systems with at least this many unknowns are solved by conjugate gradients
+#: on the normal equations with a two-level preconditioner (``_two_level_cg``) instead of
+#: LSMR, whose iterations grow as the square root of the cells (soft long-wavelength
+#: pressure and tension modes); below it LSMR costs as little (0.06 s at 1 000 cells).
+TWO_LEVEL_MIN = 8000
+#: Cells per tile of the fine level (exact inverse of the tile's block of the normal
+#: matrix) and per aggregate of the coarse level (constant and linear pressure and
+#: tension): 16 and 100 took 48-50 iterations at 5 000-20 000 cells; aggregates of 50
+#: saved 8 iterations for a coarse factor twice as dear.
+TILE_CELLS = 16
+AGGREGATE_CELLS = 100
+#: Relative residual of the scaled normal equations at which the conjugate gradients
+#: stop, and their most iterations: unknowns within ~5e-9 relative of LSMR's.
+CG_RTOL = 1e-11
+CG_MAXITER = 2000
 
 
 class InferenceWarning(UserWarning):
@@ -821,6 +836,218 @@ def _lsmr(a, b, *, damp_rows=None, weight=0.0, cell_pairs=None):
                    float(conda)}
 
 
+def _scaled_normal(a, prior_rows, weight):
+    """Column scaling of ``[a; L]`` and the scaled data and regularised normal matrices.
+
+    Returns
+    -------
+    scale : (n,) ndarray
+        ``1 / column norm`` of ``[a; L]``, 0 for columns below round-off.
+    data : (n, n) scipy.sparse.csr_matrix
+        ``D a' a D`` with ``D = diag(scale)``.
+    normal : (n, n) scipy.sparse.csr_matrix
+        ``D (a' a + weight^2 L' L) D``.
+    """
+    _, _, scale = _column_scale(sp.vstack([a, prior_rows]))
+    d = sp.diags(scale)
+    op, reg = (a @ d).tocsc(), (prior_rows @ d).tocsc()
+    data = (op.T @ op).tocsr()
+    normal = (data + weight**2 * (reg.T @ reg)).tocsr()
+    return scale, data, normal
+
+
+def _cell_groups(network, size):
+    """Spatial groups of about ``size`` cells (squares of their centroids), ``(C,)`` ids 0.."""
+    centres = cell_centroids(network)
+    side = np.sqrt(size * cell_areas(network).mean())
+    key = np.floor((centres - centres.min(axis=0)) / side).astype(np.int64)
+    return np.unique(key[:, 0] * (key[:, 1].max() + 1) + key[:, 1], return_inverse=True)[1]
+
+
+def _tile_inverse(normal, tiles, gauge):
+    """Block-diagonal ``(n, n)`` CSR matrix of the (pseudo-)inverses of ``normal``'s diagonal
+    blocks over ``tiles (n,)``, with ``gauge`` (a rank-one ``g g'``, or None) added.
+
+    Pseudo-inverses (eigenvalues below round-off dropped) keep a block of unknowns
+    without data or prior (zero rows) from breaking the preconditioner.
+    """
+    n = tiles.size
+    order = np.argsort(tiles, kind="stable")
+    counts = np.bincount(tiles)
+    start = np.concatenate([[0], np.cumsum(counts)])
+    pos = np.empty(n, dtype=np.int64)
+    pos[order] = np.arange(n) - start[tiles[order]]
+    coo = normal.tocoo()
+    same = tiles[coo.row] == tiles[coo.col]
+    row, col, val = coo.row[same], coo.col[same], coo.data[same]
+    # Entries grouped by the size of their tile, once (not one pass over them per size).
+    by_size = np.argsort(counts[tiles[row]], kind="stable")
+    row, col, val = row[by_size], col[by_size], val[by_size]
+    sizes, first = np.unique(counts[tiles[row]], return_index=True)
+    out_rows, out_cols, out_vals = [], [], []
+    slot = np.zeros(counts.size, dtype=np.int64)
+    # Tiles of one size are inverted together (batched LAPACK), without padding.
+    for size, part in zip(sizes, np.split(np.arange(row.size), first[1:]), strict=True):
+        members = np.flatnonzero(counts == size)
+        slot[members] = np.arange(members.size)
+        blocks = np.zeros((members.size, size, size))
+        r = row[part]
+        blocks[slot[tiles[r]], pos[r], pos[col[part]]] = val[part]
+        cols = order[start[members][:, None] + np.arange(size)]  # (tiles, size) unknowns
+        if gauge is not None:
+            g = gauge[cols]
+            blocks += g[:, :, None] * g[:, None, :]
+        lam, vec = np.linalg.eigh(blocks)
+        good = lam > lam.max(axis=1, keepdims=True) * size * np.finfo(float).eps
+        inv = (vec * np.where(good, 1.0 / np.where(good, lam, 1.0), 0.0)[:, None, :]
+               ) @ vec.transpose(0, 2, 1)
+        out_rows.append(np.repeat(cols, size, axis=1).ravel())
+        out_cols.append(np.tile(cols, (1, size)).ravel())
+        out_vals.append(inv.ravel())
+    return sp.csr_matrix((np.concatenate(out_vals), (np.concatenate(out_rows),
+                                                     np.concatenate(out_cols))), shape=(n, n))
+
+
+def _coarse_basis(system, live, scale, aggregates):
+    """Coarse space ``(n, k)`` CSR: per aggregate of cells, constant and linear pressure and
+    (separately) tension, in the scaled unknowns, orthonormal per aggregate and kind.
+
+    Constant and linear fields over ~100 cells are the long-wavelength modes that neither
+    the tractions nor the smoothness prior pin down well, and that the tile inverses
+    cannot see beyond a tile.
+    """
+    centres = cell_centroids(system.network)[_column_cells(system)[:, 0]]
+    group = np.where(live, 2 * aggregates + (system.column_kind == "tension"), -1)
+    unknowns = np.flatnonzero(live)
+    group, centres, s = group[unknowns], centres[unknowns], scale[unknowns]
+    n_groups = int(group.max(initial=-1)) + 1
+    size = np.bincount(group, minlength=n_groups)
+    mean = np.stack([np.bincount(group, centres[:, k], n_groups) for k in (0, 1)], axis=1)
+    mean /= np.maximum(size, 1)[:, None]
+    rel = centres - mean[group]
+    # x = D y: a field f(x) on the unknowns is f / scale in the scaled ones.
+    columns = [1.0 / s, rel[:, 0] / s, rel[:, 1] / s]
+    basis = []
+    for f in columns:
+        start = np.sqrt(np.bincount(group, f * f, n_groups))
+        for q in basis:
+            f = f - np.bincount(group, f * q, n_groups)[group] * q
+        norm = np.sqrt(np.bincount(group, f * f, n_groups))
+        # A column that is (nearly) a combination of the others: an aggregate of one cell,
+        # or of cells in a line, has no (independent) linear mode.
+        keep = norm > 1e-8 * np.maximum(start, 1e-300)
+        basis.append(np.where(keep[group], f / np.where(keep, norm, 1.0)[group], 0.0))
+    kept = np.stack([np.bincount(group, q * q, n_groups) > 0.5 for q in basis], axis=1)
+    number = np.cumsum(kept.ravel()).reshape(kept.shape) - 1
+    rows, cols, vals = [], [], []
+    for k, q in enumerate(basis):
+        on = kept[group, k]
+        rows.append(unknowns[on])
+        cols.append(number[group[on], k])
+        vals.append(q[on])
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(scale.size, int(kept.sum())))
+
+
+def _two_level_cg(system, a, b, scaled, gauge_u):
+    """Conjugate gradients on the regularised normal equations with a two-level
+    preconditioner; the minimiser LSMR finds, at a cost linear in the cells.
+
+    ``N = D (A'A + w^2 L'L) D`` (``scaled``, :func:`_scaled_normal`) and the
+    preconditioner ``M^-1 = B + Z (Z'NZ)^-1 Z'``: ``B`` the exact inverses of ``N``'s
+    diagonal blocks over tiles of :data:`TILE_CELLS` cells (a cell's pressure and
+    tension, and its neighbours', are strongly coupled), ``Z`` constant and linear
+    pressure and tension over aggregates of :data:`AGGREGATE_CELLS` cells
+    (:func:`_coarse_basis`), the long-wavelength modes whose slow convergence made
+    LSMR's iterations grow as ``sqrt(C)``. A uniform pressure that neither the data
+    nor the prior see (``gauge_u``, null in ``N``) is given an eigenvalue of ``N``'s
+    largest diagonal entry, so the solution has none of it, as after the gauge projection.
+
+    Returns
+    -------
+    x : (n,) ndarray or None
+        None when the coarse system is singular beyond the gauge (a mode neither the
+        data nor the prior fix, e.g. a uniform tension on a regular honeycomb with a
+        smooth prior): the caller's LSMR returns the minimum-norm solution then.
+    info : dict
+        ``iterations``, ``stop`` (0 converged), ``condition_estimate``, ``solver``.
+    """
+    scale, _, normal = scaled
+    live = scale > 0
+    rhs = scale * (a.T @ b)
+    net = system.network
+    cells = _column_cells(system)[:, 0]
+    diag_max = normal.diagonal().max(initial=0.0)
+    gauge = None
+    if gauge_u is not None:
+        g = np.where(live, gauge_u * np.where(live, 1.0 / np.where(live, scale, 1.0), 0.0), 0.0)
+        g /= np.linalg.norm(g)
+        # Only a null mode of the regularised system is a gauge (a ridge prior fixes it).
+        if np.linalg.norm(normal @ g) <= 1e-10 * diag_max:
+            gauge = g * np.sqrt(diag_max)
+    with threadpool_limits(limits=1, user_api="blas"):
+        fine = _tile_inverse(normal, _cell_groups(net, TILE_CELLS)[cells], gauge)
+        z = _coarse_basis(system, live, scale, _cell_groups(net, AGGREGATE_CELLS)[cells])
+        coarse = (z.T @ (normal @ z)).tocsc()
+        k = coarse.shape[0]
+        pin = None
+        if gauge is not None:
+            # The gauge's coarse image c = Z'g covers every aggregate's pressure, and E + c c'
+            # would fill the factor densely there (3.4 s of 5 000 coarse unknowns at 80 000
+            # cells): factor E with one pressure pinned instead and restore E + c c' by the
+            # rank-two Woodbury identity.
+            c = z.T @ gauge
+            j = int(np.argmax(np.abs(c)))
+            beta = coarse.diagonal().max()
+            pin = np.zeros((k, 2))
+            pin[:, 0], pin[j, 1] = c, 1.0
+            coarse = (coarse + sp.csc_matrix(([beta], ([j], [j])), shape=(k, k))).tocsc()
+        try:
+            lu = spla.splu(coarse, permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError:
+            return None, {}
+        coarse_solve = lu.solve
+        if pin is not None:
+            k_pin = lu.solve(pin)
+            capacitance = np.linalg.inv(np.diag([1.0, -1.0 / beta]) + pin.T @ k_pin)
+
+            def coarse_solve(r):
+                kr = lu.solve(r)
+                return kr - k_pin @ (capacitance @ (pin.T @ kr))
+
+        def matvec(y):
+            out = normal @ y
+            return out if gauge is None else out + gauge * (gauge @ y)
+
+        n = rhs.size
+        op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
+        inv_coarse = spla.LinearOperator((k, k), matvec=coarse_solve, dtype=float)
+        # The smallest eigenvalue of the coarse system bounds that of N from above, and
+        # is where N's softest modes live: sqrt(largest / it) is a lower bound on the
+        # condition of the scaled system, as LSMR's estimate is.
+        low = 1.0 / abs(spla.eigsh(inv_coarse, k=1, which="LM", tol=1e-3,
+                                   return_eigenvectors=False)[0])
+        if low <= 1e-12 * diag_max:
+            return None, {}
+        high = abs(spla.eigsh(op, k=1, which="LA", tol=1e-2, return_eigenvectors=False)[0])
+        precond = spla.LinearOperator((n, n), dtype=float,
+                                      matvec=lambda r: fine @ r + z @ coarse_solve(z.T @ r))
+        count = [0]
+
+        def step(_):
+            count[0] += 1
+
+        y, stop = spla.cg(op, rhs, rtol=CG_RTOL, atol=0.0, maxiter=CG_MAXITER, M=precond,
+                          callback=step)
+    if stop:
+        warnings.warn(f"the two-level conjugate gradients stopped after {count[0]} iterations "
+                      f"short of their tolerance {CG_RTOL:g}; the solution is approximate",
+                      InferenceWarning, stacklevel=3)
+    return scale * y, {"iterations": count[0], "stop": int(stop),
+                       "condition_estimate": float(np.sqrt(high / low)),
+                       "solver": "two-level CG", "coarse_unknowns": k}
+
+
 def _direct(a, b, *, damp_rows=None, weight=0.0):
     """Normal equations by sparse LU, with two steps of refinement (corrected semi-normal)."""
     _, _, scale = _column_scale(a)
@@ -1046,10 +1273,17 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
                          f"got {uncertainty!r}")
     if method == "pinv" or want_exact:
         dense = _dense_analysis(a, damp_rows=prior_rows, weight=weight)
+    scaled = None
     if method == "lsmr":
-        pairs = system.network.n_cells if system.tension_model == "cell" else None
-        x, extra = _lsmr(a, b, damp_rows=prior_rows, weight=weight, cell_pairs=pairs)
-        info.update(extra)
+        x = None
+        if weight > 0 and n >= TWO_LEVEL_MIN:
+            scaled = _scaled_normal(a, prior_rows, weight)
+            x, extra = _two_level_cg(system, a, b, scaled, gauge_u)
+            info.update(extra)
+        if x is None:
+            pairs = system.network.n_cells if system.tension_model == "cell" else None
+            x, extra = _lsmr(a, b, damp_rows=prior_rows, weight=weight, cell_pairs=pairs)
+            info.update(extra, solver="LSMR")
     elif method == "direct":
         x, _ = _direct(a, b, damp_rows=prior_rows, weight=weight)
     else:
@@ -1073,7 +1307,7 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
     if weight > 0 and uncertainty in ("auto", "exact"):
         # The dense decomposition already holds the posterior; large systems take blocks.
         posterior = (_dense_posterior(dense, m) if dense is not None
-                     else _local_posterior(system, a, prior_rows, weight))
+                     else _local_posterior(system, a, prior_rows, weight, scaled=scaled))
         resolution = np.where(determined, posterior[1], 0.0)
     elif weight > 0:
         # Not computed: the share from the data is unknown, not 1.
@@ -1148,7 +1382,7 @@ def _dense_posterior(dense, m):
     return np.diag(inv) * scale**2, np.clip(resolution, 0.0, 1.0)
 
 
-def _local_posterior(system, a, prior_rows, weight):
+def _local_posterior(system, a, prior_rows, weight, *, scaled=None):
     """:func:`_dense_posterior` for systems too large to decompose whole.
 
     The tissue is cut into blocks of about :data:`POSTERIOR_BLOCK` cells, each
@@ -1156,17 +1390,15 @@ def _local_posterior(system, a, prior_rows, weight):
     around it: the posterior of a block hardly depends on unknowns farther away
     (conditioning on them makes the variances slightly low).
 
+    ``scaled``: :func:`_scaled_normal`'s matrices when the solve has built them.
+
     Returns
     -------
     variance : (n,) ndarray
         ``diag(N^-1)`` in the unknowns' units (multiply by the noise variance).
     resolution : (n,) ndarray
     """
-    _, _, scale = _column_scale(sp.vstack([a, prior_rows]))
-    d = sp.diags(scale)
-    op, reg = (a @ d).tocsc(), (prior_rows @ d).tocsc()
-    data = (op.T @ op).tocsr()
-    normal = (data + weight**2 * (reg.T @ reg)).tocsr()
+    scale, data, normal = scaled or _scaled_normal(a, prior_rows, weight)
     n = normal.shape[0]
     variance, resolution = np.zeros(n), np.zeros(n)
     local = np.full(n, -1, dtype=np.int64)  # a block's local column numbers, -1 elsewhere
