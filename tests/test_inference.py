@@ -518,3 +518,26 @@ def test_two_level_cg_iterations_do_not_grow_with_the_tissue(monkeypatch):
         counts[n] = cg["iterations"], lsmr["iterations"]
     assert counts[3000][0] <= 1.25 * counts[200][0]
     assert counts[3000][1] >= 1.5 * counts[200][1]
+
+
+def test_pressures_only_the_prior_reaches_share_the_gauge(monkeypatch):
+    """Elements of 1.5 diameters leave six cells to the smoothness prior alone; the
+    uniform pressure over all determined cells is then the null mode, and the zero-mean
+    gauge over all of them makes LSMR and the two-level solve agree (1e-8, their tolerances
+    as above); with the gauge over the data's cells only they differed by 0.26 of the largest
+    value on a 2048^2 frame, through an offset of the prior's cells that depends on the
+    solver's scaling."""
+    net, truth = tissue(n=100, seed=4)
+    field = ex.add_traction_noise(exact_field(net, truth, 1.5), snr=10,
+                                  rng=np.random.default_rng(1))
+    system = inf.grid_system(net, field)
+    prior_only = inf._column_scale(system.matrix)[1] == 0
+    assert prior_only[:net.n_cells].any()
+    monkeypatch.setattr(inf, "AGGREGATE_CELLS", 30)
+    lsmr, _ = inf.solve(system, regularization=0.05, uncertainty="none")
+    monkeypatch.setattr(inf, "TWO_LEVEL_MIN", 0)
+    cg, info = inf.solve(system, regularization=0.05, uncertainty="none")
+    assert info["solver"] == "two-level CG"
+    scale = np.abs(lsmr).max()
+    assert np.abs(cg - lsmr).max() <= 1e-8 * scale
+    assert abs(lsmr[:net.n_cells].mean()) <= 1e-12 * scale

@@ -949,7 +949,7 @@ def _coarse_basis(system, live, scale, aggregates):
                          shape=(scale.size, int(kept.sum())))
 
 
-def _two_level_cg(system, a, b, scaled, gauge_u):
+def _two_level_cg(system, a, b, scaled):
     """Conjugate gradients on the regularised normal equations with a two-level
     preconditioner; the minimiser LSMR finds, at a cost linear in the cells.
 
@@ -960,7 +960,7 @@ def _two_level_cg(system, a, b, scaled, gauge_u):
     pressure and tension over aggregates of :data:`AGGREGATE_CELLS` cells
     (:func:`_coarse_basis`), the long-wavelength modes whose slow convergence made
     LSMR's iterations grow as ``sqrt(C)``. A uniform pressure that neither the data
-    nor the prior see (``gauge_u``, null in ``N``) is given an eigenvalue of ``N``'s
+    nor the prior see (null in ``N``) is given an eigenvalue of ``N``'s
     largest diagonal entry, so the solution has none of it, as after the gauge projection.
 
     Returns
@@ -979,10 +979,13 @@ def _two_level_cg(system, a, b, scaled, gauge_u):
     cells = _column_cells(system)[:, 0]
     diag_max = normal.diagonal().max(initial=0.0)
     gauge = None
-    if gauge_u is not None:
-        g = np.where(live, gauge_u * np.where(live, 1.0 / np.where(live, scale, 1.0), 0.0), 0.0)
+    # A uniform pressure over every unknown the data or the prior reach (the gauge of
+    # ``solve`` counts only those the data reach), if it is null in the regularised system
+    # (a ridge prior or a medium fixes it).
+    u = (system.column_kind == "pressure") & live
+    if u.any():
+        g = np.where(u, 1.0 / np.where(live, scale, 1.0), 0.0)
         g /= np.linalg.norm(g)
-        # Only a null mode of the regularised system is a gauge (a ridge prior fixes it).
         if np.linalg.norm(normal @ g) <= 1e-10 * diag_max:
             gauge = g * np.sqrt(diag_max)
     with threadpool_limits(limits=1, user_api="blas"):
@@ -1263,8 +1266,12 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
             reg_info = {"rule": "fixed"}
         reg_info.update({"weight": weight, "prior": prior})
         if weight > 0:
-            # The prior ties unknowns without equations of their own to their neighbours.
+            # The prior ties unknowns without equations of their own to their neighbours,
+            # and their pressures join the gauge: a uniform pressure over the data's cells
+            # alone is not a null mode then, and the zero-mean projection would leave the
+            # prior's cells at an offset that depends on the solver's scaling.
             _, determined, _ = _column_scale(sp.vstack([a, prior_rows]))
+            gauge_u = _gauge_vector(system, determined)
     info = {"method": method}
     dense = None
     want_exact = uncertainty == "exact" or (uncertainty == "auto" and n <= DENSE_LIMIT)
@@ -1278,7 +1285,7 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
         x = None
         if weight > 0 and n >= TWO_LEVEL_MIN:
             scaled = _scaled_normal(a, prior_rows, weight)
-            x, extra = _two_level_cg(system, a, b, scaled, gauge_u)
+            x, extra = _two_level_cg(system, a, b, scaled)
             info.update(extra)
         if x is None:
             pairs = system.network.n_cells if system.tension_model == "cell" else None
