@@ -197,7 +197,12 @@ def test_a_local_dask_cluster_writes_the_serial_run_byte_for_byte(inputs, tmp_pa
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
         _run(src, px, tmp_path / "dask", options=options, scheduler=cluster.scheduler_address)
+        with distributed.Client(cluster) as client:
+            # The workers' statistical profiler, which slowed the frames by 70 %, is off.
+            callbacks = client.run(lambda dask_worker: set(dask_worker.periodic_callbacks))
     assert _files(tmp_path / "dask") == _files(tmp_path / "serial")
+    assert callbacks and all("profile" not in c and "heartbeat" in c
+                             for c in callbacks.values())
 
 
 def _sleep_task(seconds):

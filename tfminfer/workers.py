@@ -71,6 +71,20 @@ def _single_threaded_call(fn, task):
         return fn(task)
 
 
+def _stop_profiler(dask_worker) -> None:
+    """Stop a Dask worker's statistical profiler (run on each worker by ``client.run``).
+
+    It samples the stacks of the running tasks every 10 ms on the worker's event loop,
+    which must take the GIL from tasks that spend much of their time in Python: a
+    10-frame movie took 247 s on a 2-worker LocalCluster with it and 145 s without. The
+    dashboard's profile page stays empty for these workers.
+    """
+    for name in ("profile", "profile-cycle"):
+        callback = dask_worker.periodic_callbacks.pop(name, None)
+        if callback is not None:
+            callback.stop()
+
+
 def connect(scheduler: Any):
     """A ``distributed.Client`` for ``scheduler`` (an address or a client), checked now.
 
@@ -138,6 +152,10 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
         from distributed import wait as dask_wait
 
         limit = in_flight or 2 * max(1, len(client.scheduler_info().get("workers", {})))
+        try:
+            client.run(_stop_profiler)
+        except Exception:  # noqa: BLE001 - a cluster may refuse; the tasks run either way
+            pass
 
         def submit(k):
             return client.submit(_single_threaded_call, fn, tasks[k], pure=False)
