@@ -8,7 +8,8 @@ balance in the vertex model" and "... on the coarse-grained grid"):
 - :func:`vertex_system`: two rows per vertex, ``F_a(Pi, T) = t_a``;
 - :func:`grid_system`: two rows per grid element, the interaction force through
   the element boundary ``F_S(Pi, T) = ∫_S t dA`` (what TFM measures);
-- :func:`solve`: sparse least squares (LSMR, default), a sparse direct solve of
+- :func:`solve`: sparse least squares (LSMR, default; large regularised systems by
+  conjugate gradients with a two-level preconditioner), a sparse direct solve of
   the normal equations with refinement, or a dense pseudo-inverse, optionally
   Tikhonov-regularised with the weight chosen by generalised cross-validation
   or the L-curve;
@@ -660,7 +661,8 @@ class Inference:
     rank : int or None
         Numerical rank (dense systems), None when not computed.
     condition : float
-        Condition number of the column-scaled system (exact or LSMR estimate).
+        Condition number of the column-scaled system (exact, or an iterative
+        solver's lower-bound estimate).
     gauge : str
         How the pressure constant was fixed.
     determined : (n,) ndarray of bool
@@ -1028,11 +1030,13 @@ def _two_level_cg(system, a, b, scaled):
         # The smallest eigenvalue of the coarse system bounds that of N from above, and
         # is where N's softest modes live: sqrt(largest / it) is a lower bound on the
         # condition of the scaled system, as LSMR's estimate is.
-        low = 1.0 / abs(spla.eigsh(inv_coarse, k=1, which="LM", tol=1e-3,
+        # (Fixed starting vectors: ARPACK's default one is random.)
+        low = 1.0 / abs(spla.eigsh(inv_coarse, k=1, which="LM", tol=1e-3, v0=np.ones(k),
                                    return_eigenvectors=False)[0])
         if low <= 1e-12 * diag_max:
             return None, {}
-        high = abs(spla.eigsh(op, k=1, which="LA", tol=1e-2, return_eigenvectors=False)[0])
+        high = abs(spla.eigsh(op, k=1, which="LA", tol=1e-2, v0=np.where(live, 1.0, 0.0),
+                              return_eigenvectors=False)[0])
         precond = spla.LinearOperator((n, n), dtype=float,
                                       matvec=lambda r: fine @ r + z @ coarse_solve(z.T @ r))
         count = [0]
@@ -1216,6 +1220,11 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
         Sparse iterative LSMR (default; memory linear in the size), a sparse
         LU of the normal equations with refinement (faster for mid-size
         systems), or the dense Moore-Penrose pseudo-inverse (small systems).
+        With a prior (weight > 0) and at least :data:`TWO_LEVEL_MIN` unknowns,
+        "lsmr" finds the same minimiser by conjugate gradients on the normal
+        equations with a two-level preconditioner, whose iterations do not grow
+        with the tissue (``info["solver"]`` says which ran; a system singular
+        beyond its gauge stays on LSMR).
     regularization : None, float, "gcv", "lcurve" or "auto"
         Tikhonov weight on ``|L x|`` relative to the column-scaled system, or
         the rule that picks it: generalised cross-validation ("gcv", or
@@ -1241,7 +1250,8 @@ def solve(system: ForceBalanceSystem, *, method="lsmr", regularization=None, pri
     x : (n,) ndarray
     info : dict
         ``residual``, ``rank``, ``condition``, ``stderr``, ``stderr_method``,
-        ``gauge``, ``determined``, ``regularization``, solver details.
+        ``gauge``, ``determined``, ``regularization``, solver details
+        (``solver``, ``iterations``).
     """
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}; got {method!r}")
