@@ -526,7 +526,7 @@ def test_pressures_only_the_prior_reaches_share_the_gauge(monkeypatch):
     gauge over all of them makes LSMR and the two-level solve agree (1e-8, their tolerances
     as above); with the gauge over the data's cells only they differed by 0.26 of the largest
     value on a 2048^2 frame, through an offset of the prior's cells that depends on the
-    solver's scaling."""
+    solver's scaling; the direct solve agrees too."""
     net, truth = tissue(n=100, seed=4)
     field = ex.add_traction_noise(exact_field(net, truth, 1.5), snr=10,
                                   rng=np.random.default_rng(1))
@@ -541,3 +541,7 @@ def test_pressures_only_the_prior_reaches_share_the_gauge(monkeypatch):
     scale = np.abs(lsmr).max()
     assert np.abs(cg - lsmr).max() <= 1e-8 * scale
     assert abs(lsmr[:net.n_cells].mean()) <= 1e-12 * scale
+    # The direct solve scales by the regularised columns too (by the data's alone it set
+    # the prior's cells to 0).
+    direct, _ = inf.solve(system, method="direct", regularization=0.05, uncertainty="none")
+    assert np.abs(direct - lsmr).max() <= 1e-8 * scale

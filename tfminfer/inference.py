@@ -1057,11 +1057,14 @@ def _two_level_cg(system, a, b, scaled):
 
 def _direct(a, b, *, damp_rows=None, weight=0.0):
     """Normal equations by sparse LU, with two steps of refinement (corrected semi-normal)."""
-    _, _, scale = _column_scale(a)
+    damped = damp_rows is not None and weight > 0
+    # Scaled by the regularised columns: an unknown only the prior reaches keeps its column
+    # (by the data's alone it got scale 0 and the value 0 instead of its prior's).
+    _, _, scale = _column_scale(sp.vstack([a, damp_rows]) if damped else a)
     d = sp.diags(scale)
     op = (a @ d).tocsc()
     normal = (op.T @ op).tocsc()
-    if damp_rows is not None and weight > 0:
+    if damped:
         reg = damp_rows @ d
         normal = normal + weight**2 * (reg.T @ reg)
     # A tiny ridge keeps the gauge null modes from making the factor singular;
@@ -1072,7 +1075,7 @@ def _direct(a, b, *, damp_rows=None, weight=0.0):
     for _ in range(2):
         r = b - op @ y
         g = op.T @ r
-        if damp_rows is not None and weight > 0:
+        if damped:
             g = g - weight**2 * ((damp_rows @ d).T @ ((damp_rows @ d) @ y))
         y = y + lu.solve(g)
     return scale * y, {}
