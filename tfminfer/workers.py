@@ -71,18 +71,35 @@ def _single_threaded_call(fn, task):
         return fn(task)
 
 
-def _stop_profiler(dask_worker) -> None:
-    """Stop a Dask worker's statistical profiler (run on each worker by ``client.run``).
+def _tune_dask_worker(dask_worker) -> None:
+    """Make a Dask worker fit for the frames (run on each worker by ``client.run``).
 
-    It samples the stacks of the running tasks every 10 ms on the worker's event loop,
-    which must take the GIL from tasks that spend much of their time in Python: a
-    10-frame movie took 247 s on a 2-worker LocalCluster with it and 145 s without. The
-    dashboard's profile page stays empty for these workers.
+    - Its statistical profiler is stopped: it samples the running tasks every 10 ms on
+      the worker's event loop, which must take the GIL from tasks that spend much of
+      their time in Python (a 10-frame movie on a 2-worker LocalCluster: 247 s with it,
+      145 s without, under load). The dashboard's profile page stays empty.
+    - glibc's allocator gets back its large thresholds: Dask's nanny starts workers
+      with ``MALLOC_TRIM_THRESHOLD_=65536``, which also fixes the mmap threshold at its
+      128 kB floor, so that every array of a frame is mapped and unmapped afresh (one
+      2048² frame: 16-18 s against 11 s; with the thresholds below, 10.4-11 s). The
+      values are glibc's own dynamic maximum (32 MB) and twice it.
     """
     for name in ("profile", "profile-cycle"):
         callback = dask_worker.periodic_callbacks.pop(name, None)
         if callback is not None:
             callback.stop()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL("libc.so.6")
+            libc.mallopt(_M_MMAP_THRESHOLD, 32 * 2**20)
+            libc.mallopt(_M_TRIM_THRESHOLD, 64 * 2**20)
+        except (OSError, AttributeError):  # not glibc: nothing to undo
+            pass
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters
 
 
 def connect(scheduler: Any):
@@ -153,7 +170,7 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
 
         limit = in_flight or 2 * max(1, len(client.scheduler_info().get("workers", {})))
         try:
-            client.run(_stop_profiler)
+            client.run(_tune_dask_worker)
         except Exception:  # noqa: BLE001 - a cluster may refuse; the tasks run either way
             pass
 
