@@ -65,9 +65,14 @@ from threadpoolctl import threadpool_limits
 from tfminfer import inference
 from tfminfer import stress as st
 from tfminfer.errors import InputError
-from tfminfer.forcebalance import ForcePoints, force_points, grid_operator, spread_kernel
+from tfminfer.forcebalance import (
+    force_points,
+    force_points_in_parts,
+    grid_operator,
+    spread_kernel,
+)
 from tfminfer.inference import ForceBalanceSystem, Inference
-from tfminfer.network import CellNetwork, cell_areas, cell_perimeters, edge_vectors
+from tfminfer.network import CellNetwork, cell_areas, cell_perimeters
 from tfminfer.traction import TractionField
 
 __all__ = ["JUNCTION_STD_PX", "OperatorNoise", "corrected_infer", "operator_noise"]
@@ -103,29 +108,6 @@ def _junction_stds(network, junction_std):
     return s
 
 
-def _points_with_parts(network, parts):
-    """:func:`tfminfer.forcebalance.force_points` with a fixed number of parts per edge.
-
-    The operator of a moved network must sample each edge as the base network's does:
-    a part more or less where a length crosses a multiple of the spacing is a jump of
-    the quadrature, which a finite difference would read as a huge derivative.
-    """
-    vec = edge_vectors(network)
-    length = np.hypot(vec[:, 0], vec[:, 1])
-    edge = np.repeat(np.arange(network.n_edges), parts)
-    first = np.concatenate([[0], np.cumsum(parts)[:-1]])
-    t = (np.arange(edge.size) - np.repeat(first, parts) + 0.5) / parts[edge]
-    samples = network.vertices[network.edges[edge, 0]] + t[:, None] * vec[edge]
-    positions = np.vstack([network.vertices, samples])
-    if network.box is not None:
-        positions = np.mod(positions, np.asarray(network.box, dtype=float))
-    return ForcePoints(positions=positions,
-                       edge=np.concatenate([np.full(network.n_vertices, -1), edge]),
-                       length=np.concatenate([np.zeros(network.n_vertices),
-                                              (length / parts)[edge]]),
-                       n_vertices=network.n_vertices)
-
-
 def _operator_builder(network, grid, psf):
     """A function from vertex positions ``(V, 2)`` to the raw ``(2 n_el, C + E)`` operator."""
     if psf == 0:
@@ -133,12 +115,15 @@ def _operator_builder(network, grid, psf):
             moved = dataclasses.replace(network, vertices=vertices)
             return grid_operator(moved, grid)[0]
         return build
+    # A moved network samples each edge as the base network does: a part more or less
+    # where a length crosses a multiple of the spacing is a jump of the quadrature, which
+    # a finite difference would read as a huge derivative.
     base = force_points(network, spacing=psf / 2)
     parts = np.bincount(base.edge[base.n_vertices:], minlength=network.n_edges)
 
     def build(vertices):
         moved = dataclasses.replace(network, vertices=vertices)
-        points = _points_with_parts(moved, parts)
+        points = force_points_in_parts(moved, parts)
         kernel = spread_kernel(points.positions, grid, psf)
         return grid_operator(moved, grid, psf=psf, points=points, kernel=kernel)[0]
     return build

@@ -331,7 +331,14 @@ def force_points(network: CellNetwork, *, spacing) -> ForcePoints:
     h = _checks.positive_float(spacing, "spacing", unit="length")
     vec = edge_vectors(network)
     length = np.hypot(vec[:, 0], vec[:, 1])
-    parts = np.maximum(np.ceil(length / h).astype(np.int64), 1)
+    return force_points_in_parts(network, np.maximum(np.ceil(length / h).astype(np.int64), 1))
+
+
+def force_points_in_parts(network: CellNetwork, parts) -> ForcePoints:
+    """The vertices, and the midpoints of ``parts[e]`` equal parts of every edge ``e``'s
+    chord (:func:`force_points` with the parts given, e.g. those of another network)."""
+    vec = edge_vectors(network)
+    length = np.hypot(vec[:, 0], vec[:, 1])
     edge = np.repeat(np.arange(network.n_edges), parts)
     first = np.concatenate([[0], np.cumsum(parts)[:-1]])
     t = (np.arange(edge.size) - np.repeat(first, parts) + 0.5) / parts[edge]
