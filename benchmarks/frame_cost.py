@@ -23,12 +23,10 @@ import argparse
 import json
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
-import psutil
+from _timing import PeakMemory
 
 STAGES = r"""
 import dataclasses, json, sys, threading, time, warnings
@@ -134,27 +132,11 @@ def measure(folder: Path, psf=None):
     proc = subprocess.Popen([sys.executable, "-c", STAGES, str(folder), str(out),
                              "scan" if psf is None else repr(psf)],
                             stdout=subprocess.PIPE, text=True)
-    peak = 0.0
-    done = threading.Event()
-
-    def sample():
-        nonlocal peak
-        p = psutil.Process(proc.pid)
-        while not done.is_set():
-            try:
-                peak = max(peak, p.memory_info().rss / 2**20)
-            except psutil.Error:
-                pass
-            time.sleep(0.1)
-
-    thread = threading.Thread(target=sample, daemon=True)
-    thread.start()
-    text, _ = proc.communicate()
-    done.set()
-    thread.join()
+    with PeakMemory(proc.pid) as memory:
+        text, _ = proc.communicate()
     if proc.returncode:
         raise SystemExit(f"the analysis of {folder} failed ({proc.returncode})")
-    return json.loads(text.strip().splitlines()[-1]), peak
+    return json.loads(text.strip().splitlines()[-1]), memory.peak
 
 
 def main(argv=None):

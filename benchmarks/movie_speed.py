@@ -19,12 +19,11 @@ import argparse
 import json
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
-import psutil
+from _timing import PeakMemory
 
 RUN = """
 import sys, json, pathlib, warnings
@@ -80,28 +79,11 @@ def measure(folder: Path, n: int, workers: int, kind: str) -> tuple[float, float
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-c", RUN, str(folder), str(out), str(n),
                              str(workers), kind])
-    peak = 0.0
-    done = threading.Event()
-
-    def sample():
-        nonlocal peak
-        root = psutil.Process(proc.pid)
-        while not done.is_set():
-            try:
-                tree = [root, *root.children(recursive=True)]
-                peak = max(peak, sum(p.memory_info().rss for p in tree) / 2**20)
-            except psutil.Error:
-                pass
-            time.sleep(0.1)
-
-    thread = threading.Thread(target=sample, daemon=True)
-    thread.start()
-    code = proc.wait()
-    done.set()
-    thread.join()
+    with PeakMemory(proc.pid) as memory:
+        code = proc.wait()
     if code:
         raise SystemExit(f"the run with {workers} worker(s) failed ({code})")
-    return time.perf_counter() - t0, peak
+    return time.perf_counter() - t0, memory.peak
 
 
 def main(argv=None):
