@@ -63,7 +63,6 @@ import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
 from tfminfer import inference
-from tfminfer import stress as st
 from tfminfer.errors import InputError
 from tfminfer.forcebalance import (
     force_points,
@@ -558,7 +557,6 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
                                     method=method, regularization=weight, prior=prior,
                                     uncertainty=uncertainty)
     system = plain.system
-    c = network.n_cells
     x_hat = np.concatenate([plain.pressure, plain.cell_tension if tension_model == "cell"
                             else plain.edge_tension])
     live = np.isfinite(x_hat)
@@ -587,19 +585,10 @@ def corrected_infer(network: CellNetwork, field: TractionField, *, junction_std,
                                     / np.linalg.norm(x_hat[live]))
     if shape_prior is not False:
         parameters["shape_model"] = _corrected_shape_fit(plain, x)
-    pressure, tension = x[:c], x[c:]
-    if tension_model == "cell":
-        edge_tension = st.edge_tensions_from_cells(network, np.nan_to_num(tension))
-    else:
-        edge_tension = tension.copy()
-    cell_stress = st.cell_stress(network, np.nan_to_num(pressure), np.nan_to_num(edge_tension))
-    known = np.isfinite(pressure)
-    cell_stress[~known] = np.nan
-    areas = cell_areas(network)
-    tissue = st.tissue_stress(network, np.where(known[:, None, None], cell_stress, 0.0),
-                              total_area=float(areas[known].sum()))
+    pressure, tension, edge_tension, cell_stress, tissue = inference._stresses(
+        network, x, tension_model)
     return dataclasses.replace(
-        plain, pressure=pressure, cell_tension=tension if tension_model == "cell" else None,
+        plain, pressure=pressure, cell_tension=tension,
         edge_tension=edge_tension, cell_stress=cell_stress, tissue_stress=tissue,
         residual=system.matrix @ np.nan_to_num(x) - system.rhs,
         parameters=parameters | {"attenuation": info})

@@ -1547,6 +1547,26 @@ def _normalise_equilibrium(system):
                "stderr_method": "none", "regularization": {}, "method": "kkt"}
 
 
+def _stresses(network, x, tension_model):
+    """The stresses of a solution ``x`` (pressures, then cell or edge tensions): pressures,
+    cell tensions (None in the edge model), edge tensions, cell stresses (NaN where the
+    pressure is undetermined) and the tissue stress over the determined cells."""
+    c = network.n_cells
+    pressure, tension = x[:c], x[c:]
+    if tension_model == "cell":
+        edge_tension = st.edge_tensions_from_cells(network, np.nan_to_num(tension))
+    else:
+        edge_tension = tension.copy()
+    cell_stress = st.cell_stress(network, np.nan_to_num(pressure), np.nan_to_num(edge_tension))
+    known = np.isfinite(pressure)
+    cell_stress[~known] = np.nan
+    areas = cell_areas(network)
+    tissue = st.tissue_stress(network, np.where(known[:, None, None], cell_stress, 0.0),
+                              total_area=float(areas[known].sum()) if known.any() else np.nan)
+    return (pressure, tension if tension_model == "cell" else None, edge_tension, cell_stress,
+            tissue)
+
+
 def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tractions=None,
           tension_model="cell", outside=None, psf=0.0, medium_reach=None, moment_weight=10.0,
           moment_area=None, method="lsmr", regularization=None, prior="smooth",
@@ -1611,27 +1631,17 @@ def infer(network: CellNetwork, field: TractionField | None = None, *, vertex_tr
         x, info = solve(system, method=method, regularization=regularization, prior=prior,
                         uncertainty=uncertainty)
     c = network.n_cells
-    pressure, tension = x[:c], x[c:]
     stderr = info["stderr"]
-    if tension_model == "cell":
-        edge_tension = st.edge_tensions_from_cells(network, np.nan_to_num(tension))
-    else:
-        edge_tension = tension.copy()
-    cell_stress = st.cell_stress(network, np.nan_to_num(pressure), np.nan_to_num(edge_tension))
-    known = np.isfinite(pressure)
-    if not known.any() and not equilibrium:
+    if not np.isfinite(x[:c]).any() and not equilibrium:
         raise InputError(
             f"the tractions determine no cell: every pressure is undetermined "
             f"({system.diagnostics.get('elements_used', system.shape[0] // 2)} elements used, "
             "none of them over a whole cell edge); check the traction file's coverage of the "
             "tissue and its alignment, or use a finer traction grid")
-    cell_stress[~known] = np.nan
-    areas = cell_areas(network)
-    tissue = st.tissue_stress(network, np.where(known[:, None, None], cell_stress, 0.0),
-                              total_area=float(areas[known].sum()) if known.any() else np.nan)
+    pressure, tension, edge_tension, cell_stress, tissue = _stresses(network, x, tension_model)
     cell_model = tension_model == "cell"
     return Inference(
-        pressure=pressure, cell_tension=tension if cell_model else None,
+        pressure=pressure, cell_tension=tension,
         edge_tension=edge_tension, cell_stress=cell_stress, tissue_stress=tissue,
         residual=info["residual"], pressure_stderr=stderr[:c],
         cell_tension_stderr=stderr[c:] if cell_model else None,
