@@ -30,6 +30,10 @@ MIN_RMS_GAIN = 1.3
 #: ... and when the edge has at least this many traced points (fewer cannot tell an arc
 #: from a line with two free parameters).
 MIN_POINTS = 8
+#: Points on membrane ridges (``tfminfer._ridge``, within ~0.05 px of the membrane) fit an
+#: arc through their edge's two ends wherever there are at least this many of them on a
+#: minor arc: one parameter, and three points left to show the residual.
+MIN_RIDGE_POINTS = 4
 
 
 def stretch_points(path_i, path_j, loop_off, side_loop, side_start, side_steps):
@@ -69,5 +73,20 @@ def accept_arcs(fit):
     keep = (fit.minor & (fit.points >= MIN_POINTS) & (np.abs(fit.sagittas) >= MIN_SAGITTA)
             & (MIN_RMS_GAIN * fit.residuals <= np.minimum(fit.chord_residuals,
                                                           fit.line_residuals)))
+    return (np.where(keep, fit.curvatures, 0.0),
+            np.where(keep, fit.residuals, fit.chord_residuals))
+
+
+def accept_ridge_arcs(fit):
+    """Curvatures and residuals of the arcs fitted to ridge points: every minor arc of at
+    least ``MIN_RIDGE_POINTS`` points, however small its sagitta.
+
+    On the pixel-corner criterion (``accept_arcs``) most interfaces of a foam at 20 px per
+    cell, with sagittas of 0.1-0.5 px, stay chords, whose end tangents are then off by
+    ``4 s / L`` (5 degrees for 0.2 px on a 10 px edge): junction balance turned that into
+    tension errors of 10-20 %. Ridge points locate the sagitta to a few hundredths of a
+    pixel, and a fitted curvature is unbiased where a chord is not.
+    """
+    keep = fit.minor & (fit.points >= MIN_RIDGE_POINTS)
     return (np.where(keep, fit.curvatures, 0.0),
             np.where(keep, fit.residuals, fit.chord_residuals))

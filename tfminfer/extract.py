@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tfminfer import _checks
-from tfminfer._arc_fit import accept_arcs, stretch_points
+from tfminfer._arc_fit import accept_arcs, accept_ridge_arcs, stretch_points
 from tfminfer._cell_polygons import PendingRepairs, build_polygons
 from tfminfer._cell_polygons import outline_tolerance as default_outline_tolerance
 from tfminfer._crack_trace import BORDER, trace_loops
@@ -524,23 +524,32 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
     if repairs["subpixel"] or repairs["fit_arcs"]:
         ends, traced, owner, forward, origins = _edge_traces(net, built.vertices, loops, sides,
                                                              box_px)
+    on_ridges = repairs["subpixel"] and image is not None
     if repairs["subpixel"]:
         fit_points, fit_owner, gap = traced, owner, 0.0
-        if image is not None:
+        if on_ridges:
             fit_points, fit_owner, fwhm = _onto_ridges(image, traced, owner, origins,
                                                        border_edges, periodic, repairs)
             gap = junction_gap(fwhm)
         vertices_px, shift, moved = refine_junctions(
             built.vertices, ends, fit_points, fit_owner, ~built.added, (offsets, corners),
-            shape=(ny, nx), periodic=periodic, gap=gap)
+            shape=(ny, nx), periodic=periodic, gap=gap,
+            arcs_from_points=on_ridges and repairs["fit_arcs"])
         net = dataclasses.replace(net, vertices=vertices_px * h)
         vid = ends[:, :, 0].astype(np.int64)
         ends[:, :, 1:] += shift[vid]
         repairs["junctions_refined"] = int(moved.sum())
         repairs["junctions_kept"] = int((~built.added & ~moved).sum())
     if repairs["fit_arcs"]:
-        fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], traced, owner)
-        curvatures, residuals = accept_arcs(fit)
+        if on_ridges:
+            # The arcs through the fitted junctions, fitted to the ridge points away from
+            # the ends (where the other edges' ridges bend them).
+            far = ~_near_ends(fit_points, fit_owner, ends, gap)
+            fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], fit_points[far], fit_owner[far])
+            curvatures, residuals = accept_ridge_arcs(fit)
+        else:
+            fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], traced, owner)
+            curvatures, residuals = accept_arcs(fit)
         kappa = np.where(forward, curvatures, -curvatures) / h
         residuals, points = residuals * h, fit.points
         net = dataclasses.replace(net, edge_curvatures=kappa)
@@ -617,3 +626,10 @@ def _onto_ridges(image, traced, owner, origins, border_edges, periodic, repairs)
     repairs["ridge_rejected"] = int((~found).sum())
     repairs["ridge_fwhm_px"] = None if np.isnan(fwhm) else float(fwhm)
     return points[keep], owner[keep], 0.0 if np.isnan(fwhm) else fwhm
+
+
+def _near_ends(points, owner, ends, gap):
+    """Which ``points (P, 2)`` lie within ``gap`` [px] of an end of their edge (same frame
+    as ``ends (E, 2, 3)``)."""
+    return np.minimum(np.hypot(*(points - ends[owner, 0, 1:]).T),
+                      np.hypot(*(points - ends[owner, 1, 1:]).T)) < gap

@@ -1,0 +1,179 @@
+"""Junctions and arcs fitted together to membrane ridge points (``tfminfer._junctions``,
+``arcs_from_points=True``; ``extract_network(fit_arcs=True, subpixel=True, image=...)``).
+
+Truth: Surface Evolver foams (``tests/data/evolver_foams/``, made by the real program), whose
+interfaces are circular arcs in equilibrium with known tensions.
+
+Tolerances. On points placed exactly on the true arcs with 0.04 px of noise (the ridge
+points' measured RMS error on the foams' membrane images), junctions moved 0.3 px per
+coordinate off are recovered to 0.046 px RMS jointly; chords through the same points leave
+them at 0.38 px (the foams' sagittas of 0.1-0.5 px pull them) and arcs and junctions fitted
+in turn stall at 0.27 px. The tests allow 0.08 px and require the other two above 0.2 px.
+Through a membrane image (20 px per cell, default blur and camera noise) the uniform-tension
+foam's median tension error was 3.1 % (9.8 % at the pixel corners with arcs on their criterion);
+the test allows 5 % and requires the old path to stay above 7 %.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tfminfer import CellNetwork
+from tfminfer import _junctions as junctions
+from tfminfer._arc_fit import accept_ridge_arcs
+from tfminfer.arcs import _distances, fit_arcs
+from tfminfer.extract import extract_network
+from tfminfer.io import read_surface_evolver
+from tfminfer.network import cell_areas
+from tfminfer.raster import label_image
+from tfminfer.segment import segment
+from tfminfer.shape_inference import infer_from_shape
+from tfminfer.synthetic.images import membrane_image
+
+FOAMS = Path(__file__).parent / "data" / "evolver_foams"
+PX_PER_DIAMETER = 20.0
+
+
+def foam_in_pixels(name):
+    """The foam's arcs with its vertices in pixels at 20 px per mean cell diameter."""
+    net = read_surface_evolver(FOAMS / name).network
+    scale = np.sqrt(4 * np.mean(cell_areas(net)) / np.pi) / PX_PER_DIAMETER
+    vertices = (net.vertices - net.vertices.min(axis=0)) / scale + 10.0
+    return net, vertices, net.edge_curvatures * scale
+
+
+def arc_points(vertices, edges, kappa, rng, *, spacing=0.7, noise=0.04):
+    """Points every ``spacing`` px along each arc (curvature > 0 bulges right), with noise."""
+    pts, own = [], []
+    for e, (i, j) in enumerate(edges):
+        a, b = vertices[i], vertices[j]
+        chord = np.hypot(*(b - a))
+        t = (b - a) / chord
+        u = np.linspace(-chord / 2, chord / 2, max(int(chord / spacing), 2) + 2)[1:-1]
+        if kappa[e] != 0:
+            radius = 1 / abs(kappa[e])
+            off = np.sign(kappa[e]) * (np.sqrt(radius**2 - u**2)
+                                       - np.sqrt(radius**2 - chord**2 / 4))
+        else:
+            off = np.zeros_like(u)
+        p = (a + b) / 2 + u[:, None] * t + off[:, None] * np.array([t[1], -t[0]])
+        pts.append(p + rng.normal(0.0, noise, p.shape))
+        own += [e] * len(p)
+    return np.concatenate(pts), np.array(own)
+
+
+def refined_error(name, arcs_from_points, *, seed=1):
+    """RMS error [px] of the refined junctions of a foam from exact arc points."""
+    net, truth, kappa = foam_in_pixels(name)
+    rng = np.random.default_rng(seed)
+    movable = np.bincount(net.edges.ravel(), minlength=net.n_vertices) >= 3
+    start = truth + movable[:, None] * rng.normal(0.0, 0.3, truth.shape)
+    pts, own = arc_points(truth, net.edges, kappa, rng)
+    ends = np.stack([np.column_stack([net.edges[:, k], start[net.edges[:, k]]])
+                     for k in (0, 1)], axis=1)
+    shape = tuple(int(s) for s in truth.max(axis=0)[::-1] + 20)
+    new, _, moved = junctions.refine_junctions(
+        start, ends, pts, own, movable, (net.cell_offsets, net.cell_vertices), shape=shape,
+        periodic=False, gap=0.2, arcs_from_points=arcs_from_points)
+    assert moved[movable].all()
+    return float(np.sqrt(np.mean(np.sum((new - truth)[movable] ** 2, axis=1))))
+
+
+def test_joint_fit_recovers_junctions_between_arcs():
+    assert refined_error("disc60_curved_h02.dmp", True) < 0.08
+    # Chords through curved membranes stay where the bulges pull them.
+    assert refined_error("disc60_curved_h02.dmp", False) > 0.2
+
+
+def test_arcs_fitted_in_turn_with_the_junctions_stall(monkeypatch):
+    """The reason for the joint fit: an arc through a misplaced end absorbs its error."""
+    real = junctions._fit
+
+    def in_turn(at, vid, pts, own, free, directions, gap, pos, *, arcs=False):
+        shifts = np.zeros(pos.shape)
+        for _ in range(6):
+            moved = at + shifts[vid]
+            kappa, _ = accept_ridge_arcs(fit_arcs(moved[:, 0], moved[:, 1], pts, own))
+            on_chords = junctions._onto_chords(pts, own, moved, kappa)
+            shifts = real(at, vid, on_chords, own, free, directions, gap, pos)
+        return shifts
+
+    monkeypatch.setattr(junctions, "_fit", in_turn)
+    assert refined_error("disc60_curved_h02.dmp", True) > 0.2
+
+
+def test_arc_gradients_match_the_analytic_pencil_derivative():
+    rng = np.random.default_rng(3)
+    at = np.stack([rng.uniform(0, 10, (5, 2)), rng.uniform(10, 20, (5, 2))], axis=1)
+    vid = np.arange(10).reshape(5, 2)
+    own = np.repeat(np.arange(5), 4)
+    pts = 0.5 * (at[own, 0] + at[own, 1]) + rng.normal(0, 1.0, (20, 2))
+    pencil = rng.uniform(-0.1, 0.1, 5)
+    r, ga, gb, gw = junctions._arc_gradients(at, vid, pts, own, np.zeros((10, 2)), pencil)
+    # d r / d w of the distance to the pencil's circle (as in tfminfer.arcs._fit_pencil).
+    a, b = at[own, 0], at[own, 1]
+    d = b - a
+    length = np.hypot(*d.T)
+    t = d / length[:, None]
+    q = pts - 0.5 * (a + b)
+    u = np.einsum("pi,pi->p", q, t)
+    v = q[:, 1] * t[:, 0] - q[:, 0] * t[:, 1]
+    hh = 0.25 * length**2
+    w = pencil[own]
+    np.testing.assert_allclose(r, _distances(w, u, v, hh), rtol=0, atol=1e-12)
+    root = np.sqrt(w * w * u * u + (w * v - 1) ** 2)
+    rh = np.sqrt(w * w * hh + 1)
+    g = root + rh
+    dg = (w * u * u + (w * v - 1) * v) / root + w * hh / rh
+    # Central differences of 1e-6: truncation ~1e-12, rounding ~1e-10 of these sizes.
+    np.testing.assert_allclose(gw, (u * u + v * v - hh - r * dg) / g, rtol=1e-6, atol=1e-8)
+    # Moving both ends and the points together moves nothing.
+    np.testing.assert_allclose(ga + gb, -_point_gradient(a, b, w, pts), atol=1e-6)
+
+
+def _point_gradient(a, b, w, pts, step=1e-6):
+    out = np.empty_like(pts)
+    for k in (0, 1):
+        e = np.zeros(2)
+        e[k] = step
+        out[:, k] = (junctions._arc_distance(a, b, w, pts + e)
+                     - junctions._arc_distance(a, b, w, pts - e)) / (2 * step)
+    return out
+
+
+def _membrane_foam(name, rng):
+    """A foam's membrane image drawn from its exact pieces, and its segmentation."""
+    pieces = read_surface_evolver(FOAMS / name, chords=False).network
+    diameter = float(np.sqrt(4 * np.mean(cell_areas(pieces)) / np.pi))
+    h = diameter / PX_PER_DIAMETER
+    lo = pieces.vertices.min(axis=0) - 2 * diameter
+    shifted = CellNetwork(pieces.vertices - lo, pieces.edges, pieces.edge_cells,
+                          pieces.cell_offsets, pieces.cell_vertices, pieces.cell_edges,
+                          cell_ids=pieces.cell_ids, edge_outside=pieces.edge_outside)
+    span = pieces.vertices.max(axis=0) - lo + 2 * diameter
+    shape = tuple(int(s) for s in np.ceil(span[::-1] / h))
+    truth = label_image(shifted, pixel_size=h, shape=shape)
+    image = membrane_image(truth, pixel_size=h, rng=rng, network=shifted)
+    labels = segment(image, pixel_size=h, cell_diameter=diameter, detect_outside=True)
+    return image, labels, h
+
+
+@pytest.mark.filterwarnings("ignore::tfminfer.shape_inference.ShapeWarning")
+def test_uniform_foam_tensions_through_its_membrane_image():
+    image, labels, h = _membrane_foam("disc30_curved_h0.dmp", np.random.default_rng(2017))
+
+    def median_error(**options):
+        net, report = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium",
+                                      **options)
+        t = infer_from_shape(net).edge_tension
+        t = t[np.isfinite(t)]
+        return float(np.median(np.abs(t / np.mean(t) - 1))), net, report
+
+    err, net, report = median_error(subpixel=True, image=image)
+    assert err < 0.05
+    # Nearly every interface is an arc now (its sagitta is measured, not rounded to 0).
+    assert np.count_nonzero(net.edge_curvatures) >= 0.9 * net.n_edges
+    assert report.repairs["junctions_refined"] > 0
+    old, _, _ = median_error(subpixel=False)
+    assert old > 0.07
