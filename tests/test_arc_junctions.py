@@ -90,20 +90,20 @@ def test_arcs_fitted_in_turn_with_the_junctions_stall(monkeypatch):
     """The reason for the joint fit: an arc through a misplaced end absorbs its error."""
     real = junctions._fit
 
-    def in_turn(at, vid, pts, own, free, directions, gap, pos, *, arcs=False):
+    def in_turn(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=None):
         shifts = np.zeros(pos.shape)
         for _ in range(6):
             moved = at + shifts[vid]
             kappa, _ = accept_ridge_arcs(fit_arcs(moved[:, 0], moved[:, 1], pts, own))
             on_chords = junctions._onto_chords(pts, own, moved, kappa)
             shifts = real(at, vid, on_chords, own, free, directions, gap, pos)
-        return shifts
+        return shifts, None
 
     monkeypatch.setattr(junctions, "_fit", in_turn)
     assert refined_error("disc60_curved_h02.dmp", True) > 0.2
 
 
-def test_arc_gradients_match_the_analytic_pencil_derivative():
+def test_arc_gradients_match_central_differences():
     rng = np.random.default_rng(3)
     at = np.stack([rng.uniform(0, 10, (5, 2)), rng.uniform(10, 20, (5, 2))], axis=1)
     vid = np.arange(10).reshape(5, 2)
@@ -111,35 +111,31 @@ def test_arc_gradients_match_the_analytic_pencil_derivative():
     pts = 0.5 * (at[own, 0] + at[own, 1]) + rng.normal(0, 1.0, (20, 2))
     pencil = rng.uniform(-0.1, 0.1, 5)
     r, ga, gb, gw = junctions._arc_gradients(at, vid, pts, own, np.zeros((10, 2)), pencil)
-    # d r / d w of the distance to the pencil's circle (as in tfminfer.arcs._fit_pencil).
-    a, b = at[own, 0], at[own, 1]
+    a, b, w = at[own, 0], at[own, 1], pencil[own]
+    # The distance in the chord frame, computed apart (tfminfer.arcs).
     d = b - a
-    length = np.hypot(*d.T)
-    t = d / length[:, None]
+    t = d / np.hypot(*d.T)[:, None]
     q = pts - 0.5 * (a + b)
-    u = np.einsum("pi,pi->p", q, t)
-    v = q[:, 1] * t[:, 0] - q[:, 0] * t[:, 1]
-    hh = 0.25 * length**2
-    w = pencil[own]
-    np.testing.assert_allclose(r, _distances(w, u, v, hh), rtol=0, atol=1e-12)
-    root = np.sqrt(w * w * u * u + (w * v - 1) ** 2)
-    rh = np.sqrt(w * w * hh + 1)
-    g = root + rh
-    dg = (w * u * u + (w * v - 1) * v) / root + w * hh / rh
-    # Central differences of 1e-6: truncation ~1e-12, rounding ~1e-10 of these sizes.
-    np.testing.assert_allclose(gw, (u * u + v * v - hh - r * dg) / g, rtol=1e-6, atol=1e-8)
+    u, v = np.einsum("pi,pi->p", q, t), q[:, 1] * t[:, 0] - q[:, 0] * t[:, 1]
+    np.testing.assert_allclose(r, _distances(w, u, v, 0.25 * np.sum(d * d, axis=1)),
+                               rtol=0, atol=1e-12)
+
+    def central(f, x, step=1e-6):
+        out = np.empty_like(x)
+        for k in range(x.shape[1]):
+            e = np.zeros(x.shape[1])
+            e[k] = step
+            out[:, k] = (f(x + e) - f(x - e)) / (2 * step)
+        return out
+
+    dist = junctions._arc_distance
+    # Central differences of 1e-6 px on distances of ~1 px: errors ~1e-9.
+    np.testing.assert_allclose(ga, central(lambda x: dist(x, b, w, pts), a), atol=1e-7)
+    np.testing.assert_allclose(gb, central(lambda x: dist(a, x, w, pts), b), atol=1e-7)
+    np.testing.assert_allclose(gw, central(lambda x: dist(a, b, x[:, 0], pts), w[:, None])[:, 0],
+                               atol=1e-7)
     # Moving both ends and the points together moves nothing.
-    np.testing.assert_allclose(ga + gb, -_point_gradient(a, b, w, pts), atol=1e-6)
-
-
-def _point_gradient(a, b, w, pts, step=1e-6):
-    out = np.empty_like(pts)
-    for k in (0, 1):
-        e = np.zeros(2)
-        e[k] = step
-        out[:, k] = (junctions._arc_distance(a, b, w, pts + e)
-                     - junctions._arc_distance(a, b, w, pts - e)) / (2 * step)
-    return out
+    np.testing.assert_allclose(ga + gb, -central(lambda x: dist(a, b, w, x), pts), atol=1e-7)
 
 
 def _membrane_foam(name, rng):

@@ -50,7 +50,7 @@ from threadpoolctl import threadpool_limits
 
 from tfminfer._arc_fit import accept_arcs
 from tfminfer._cell_polygons import _invalid_cells
-from tfminfer.arcs import _distances, fit_arcs
+from tfminfer.arcs import fit_arcs
 
 #: Points nearer than this to an end of their edge count less, in proportion to their
 #: distance to it [px]: there the digital corner (and a segmentation's blob at the
@@ -80,10 +80,12 @@ _TILE_LENGTH = 60.0
 # Relative residual the conjugate gradients stop at, and their most iterations.
 _RTOL = 1e-12
 _MAX_CG = 1000
-# Gauss-Newton steps of the joint fit of junctions and arcs (from chords through the pixel
-# corners), and the step of its central differences [px, and 1/px for the arcs].
-_ARC_STEPS = 6
-_DIFF = 1e-6
+# Gauss-Newton steps of the joint fit of junctions and arcs: from chords through the pixel
+# corners, and continuing a fit after junctions were dropped.
+_ARC_STEPS = 4
+_ARC_REFIT_STEPS = 2
+# Relative residual of the conjugate gradients in the joint fit's steps before its last.
+_EARLY_RTOL = 1e-6
 
 
 def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, periodic, gap=0.0,
@@ -143,8 +145,16 @@ def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, peri
         kappa, _ = accept_arcs(fit_arcs(at[:, 0], at[:, 1], pts, own))
         if kappa.any():
             pts = _onto_chords(pts, own, at, kappa)
+    start = None
     for _ in range(_MAX_REFITS):
-        shifts = _fit(at, vid, pts, own, free, directions, gap, pos, arcs=arcs_from_points)
+        if arcs_from_points:
+            shifts, pencil = _fit(at, vid, pts, own, free, directions, gap, pos, arcs=True,
+                                  start=start)
+            # A refit after dropping junctions continues from this fit (the dropped ones
+            # back at their corners).
+            start = (shifts, pencil)
+        else:
+            shifts = _fit(at, vid, pts, own, free, directions, gap, pos)
         far = np.hypot(shifts[:, 0], shifts[:, 1]) > MAX_SHIFT
         new = pos + shifts
         if box_px is not None:
@@ -156,6 +166,8 @@ def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, peri
         if not drop.any():
             return new, shifts, free & (shifts != 0).any(axis=1)
         free &= ~drop
+        if start is not None:
+            start = (np.where(free[:, None], start[0], 0.0), start[1])
     zero = np.zeros(pos.shape)
     return pos.copy(), zero, np.zeros(pos.shape[0], dtype=bool)
 
@@ -231,7 +243,7 @@ def _well_determined(at, vid, pts, own, free, directions, n_v):
     return free & ok & (ptrace >= MIN_INFORMATION)
 
 
-def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False):
+def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=None):
     """Gauss-Newton shifts ``(V, 2)`` of the ``free`` vertices along their directions
     (``pos (V, 2)`` [px] orders the unknowns into tiles for the solver).
 
@@ -241,7 +253,8 @@ def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False):
     edge (Schur complement) before the junctions' system is solved. Fitting the arcs
     through fixed ends and the ends to fixed arcs in turn stalls: an arc through a
     misplaced end absorbs the error as curvature (0.39 -> 0.27 px RMS on exact arc
-    points, against 0.02 px jointly)."""
+    points, against 0.05 px jointly). Returns the shifts and, with ``arcs``, the pencils
+    ``(E,)``; ``start``: the shifts and pencils of an earlier fit to continue from."""
     n_v = free.size
     rho = np.minimum(np.hypot(*(pts - at[own, 0]).T), np.hypot(*(pts - at[own, 1]).T))
     root_w = np.sqrt(np.clip((rho - gap) / RAMP, 0.0, 1.0))
@@ -250,16 +263,17 @@ def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False):
     has = dirs.any(axis=2)
     col[has] = np.arange(int(has.sum()))
     n_u = int(has.sum())
-    shifts = np.zeros((n_v, 2))
-    if n_u == 0:
-        return shifts
     n_e = at.shape[0]
+    shifts = np.zeros((n_v, 2)) if start is None else start[0].copy()
+    pencil = (np.zeros(n_e) if start is None else start[1].copy()) if arcs else None
+    if n_u == 0:
+        return (shifts, pencil) if arcs else shifts
     chunks = _point_chunks(own)
     cols = np.stack([col[vid[:, end], k] for end in (0, 1) for k in (0, 1)], axis=1)
     order, tiles = _tile_order(pos, col)
     size = 5 if arcs else 4
-    pencil = np.zeros(n_e) if arcs else None
-    for _ in range(_ARC_STEPS if arcs else _STEPS):
+    steps = _STEPS if not arcs else _ARC_STEPS if start is None else _ARC_REFIT_STEPS
+    for step_no in range(steps):
         block = np.zeros((n_e, size, size))
         grad = np.zeros((n_e, size))
         # In chunks of points: the per-point work arrays of a 8192^2 frame (~4e6 points)
@@ -287,15 +301,23 @@ def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False):
         ok = cols >= 0
         np.add.at(rhs, cols[ok], -red_grad[ok])
         scale = max(float(normal.diagonal().max()), 1.0)
+        # The joint fit's steps before its last need no more than a few digits.
+        rtol = _EARLY_RTOL if arcs and step_no < steps - 1 else _RTOL
         step = _solve_normal(normal + sp.identity(n_u, format="csc") * (1e-9 * scale), rhs,
-                             order, tiles)
+                             order, tiles, rtol=rtol)
         for k in (0, 1):
             sel = col[:, k] >= 0
             shifts[sel] += step[col[sel, k], None] * dirs[sel, k]
         if arcs:
             ends_step = np.where(cols >= 0, step[np.maximum(cols, 0)], 0.0)
             pencil -= inv * (grad[:, 4] + np.einsum("ei,ei->e", coupling, ends_step))
-    return shifts
+            # A junction still beyond MAX_SHIFT after the first step (which may overshoot
+            # from the corners) keeps its corner from here on, so that the fit need not be
+            # redone for it: the refits cascaded, 5 of them for 2 500 cells.
+            far = (np.hypot(shifts[:, 0], shifts[:, 1]) > MAX_SHIFT) & (step_no > 0)
+            shifts[far] = 0.0
+            dirs[far] = 0.0
+    return (shifts, pencil) if arcs else shifts
 
 
 def _tile_order(pos, col):
@@ -319,11 +341,11 @@ def _tile_order(pos, col):
     return u[rank], tile[rank]
 
 
-def _solve_normal(normal, rhs, order, tiles):
+def _solve_normal(normal, rhs, order, tiles, *, rtol=_RTOL):
     """The solution ``(U,)`` of the fit's normal equations ``normal (U, U)`` (CSC, SPD).
 
     Up to ``_DIRECT`` unknowns by a sparse LU; above, by conjugate gradients to a relative
-    residual of ``_RTOL``, preconditioned by the exact factors of the diagonal blocks of
+    residual of ``rtol``, preconditioned by the exact factors of the diagonal blocks of
     tiles of junctions (``order`` and ``tiles`` from :func:`_tile_order`). A factor of the
     whole planar coupling fills as ``U log U`` and takes ``U^1.5`` work (CPU s per solve:
     0.10, 0.66 and 4.7 at 20 000, 79 000 and 316 000 unknowns, the 2048^2 to 8192^2
@@ -344,7 +366,7 @@ def _solve_normal(normal, rhs, order, tiles):
     with threadpool_limits(limits=1, user_api="blas"):
         # One LU of the block-diagonal matrix: a factor per tile, no fill between them.
         lu = splu(blocks)
-        y, info = cg(tiled, rhs[order], rtol=_RTOL, atol=0.0, maxiter=_MAX_CG,
+        y, info = cg(tiled, rhs[order], rtol=rtol, atol=0.0, maxiter=_MAX_CG,
                      M=LinearOperator(tiled.shape, lu.solve))
     if info != 0:
         return np.atleast_1d(spsolve(normal, rhs))
@@ -383,33 +405,48 @@ def _accumulate(block, grad, at, vid, pts, own, shifts, root_w, dirs, pencil=Non
 
 def _arc_distance(a, b, w, p):
     """Signed distance of points ``p (P, 2)`` to the arcs ``w (P,)`` through ``a``, ``b``."""
+    return _arc_terms(a, b, w, p)[0]
+
+
+def _arc_terms(a, b, w, p):
+    """The distance of ``_arc_distance``, the chord frame ``u, v, hh`` of the points (along
+    the chord from its midpoint, along its left normal, half chord squared), the chord's
+    length, unit vector and left normal, and the distance's derivatives in ``u, v, hh, w``
+    (those of ``tfminfer.arcs._distances``)."""
     d = b - a
     length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
-    tx, ty = d[:, 0] / length, d[:, 1] / length
-    qx, qy = p[:, 0] - 0.5 * (a[:, 0] + b[:, 0]), p[:, 1] - 0.5 * (a[:, 1] + b[:, 1])
-    return _distances(w, qx * tx + qy * ty, qy * tx - qx * ty, 0.25 * length**2)
+    t = d / length[:, None]
+    n = np.column_stack([-t[:, 1], t[:, 0]])
+    q = p - 0.5 * (a + b)
+    u = np.einsum("pi,pi->p", q, t)
+    v = np.einsum("pi,pi->p", q, n)
+    hh = 0.25 * length**2
+    r1 = np.maximum(np.sqrt(w * w * u * u + (w * v - 1.0) ** 2), 1e-300)
+    r2 = np.sqrt(w * w * hh + 1.0)
+    g = r1 + r2
+    r = (w * (u * u + v * v - hh) - 2.0 * v) / g
+    du = (2.0 * w * u - r * w * w * u / r1) / g
+    dv = (2.0 * w * v - 2.0 - r * w * (w * v - 1.0) / r1) / g
+    dhh = (-w - r * w * w / (2.0 * r2)) / g
+    dw = (u * u + v * v - hh - r * ((w * u * u + (w * v - 1.0) * v) / r1 + w * hh / r2)) / g
+    return r, u, v, length, t, n, du, dv, dhh, dw
 
 
 def _arc_gradients(at, vid, pts, own, shifts, pencil):
     """Distances of the points to their arcs and their gradients in both ends and in the
-    arc's pencil parameter, by central differences (``_DIFF`` px, ``_DIFF`` / px)."""
+    arc's pencil parameter (chain rule through the chord frame: moving the last end ``b``
+    turns the chord's unit vector by ``n n^T / L`` and its normal by ``-t n^T / L``)."""
     a = at[own, 0] + shifts[vid[own, 0]]
     b = at[own, 1] + shifts[vid[own, 1]]
-    w = pencil[own]
-    r = _arc_distance(a, b, w, pts)
-    grads = []
-    for end in (a, b):
-        g = np.empty((pts.shape[0], 2))
-        for k in (0, 1):
-            end[:, k] += _DIFF
-            plus = _arc_distance(a, b, w, pts)
-            end[:, k] -= 2 * _DIFF
-            minus = _arc_distance(a, b, w, pts)
-            end[:, k] += _DIFF
-            g[:, k] = (plus - minus) / (2 * _DIFF)
-        grads.append(g)
-    gw = (_arc_distance(a, b, w + _DIFF, pts) - _arc_distance(a, b, w - _DIFF, pts)) / (2 * _DIFF)
-    return r, grads[0], grads[1], gw
+    r, u, v, length, t, n, du, dv, dhh, dw = _arc_terms(a, b, pencil[own], pts)
+    # d u / d b = -t / 2 + n v / L, d v / d b = -n / 2 - n u / L, d hh / d b = t L / 2;
+    # for ``a`` the turning terms change sign and d hh / d a = -t L / 2.
+    half_t = (-0.5 * du + 0.5 * length * dhh)[:, None] * t
+    half_a = (-0.5 * du - 0.5 * length * dhh)[:, None] * t
+    turn = ((du * v - dv * u) / length)[:, None] * n
+    gb = half_t - 0.5 * dv[:, None] * n + turn
+    ga = half_a - 0.5 * dv[:, None] * n - turn
+    return r, ga, gb, dw
 
 
 def _onto_chords(pts, own, at, kappa):
