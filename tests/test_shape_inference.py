@@ -56,6 +56,22 @@ def test_sparse_and_dense_solvers_agree(monkeypatch):
     assert np.isnan(sparse.edge_tension_stderr).all()  # no covariance without the SVD
 
 
+def test_sparse_young_laplace_equals_the_dense_pressures(monkeypatch):
+    """Curved edges beside a medium (absolute gauge): the factorised normal equations give
+    the pseudo-inverse's pressures (to the 1e-12 ridge's ~1e-9)."""
+    from tfminfer.io import read_surface_evolver
+
+    net = read_surface_evolver(Path(__file__).parent / "data" / "evolver_foams"
+                               / "disc60_curved_h02.dmp").network
+    tension = np.ones(net.n_edges)
+    dense = si._young_laplace(net, tension)
+    monkeypatch.setattr(si, "DENSE_LIMIT", 10)
+    sparse = si._young_laplace(net, tension)
+    assert "absolute" in dense[3] and np.ptp(dense[0]) > 0
+    np.testing.assert_allclose(sparse[0], dense[0], rtol=0, atol=1e-8 * np.abs(dense[0]).max())
+    np.testing.assert_allclose(sparse[2], dense[2], rtol=0, atol=1e-8 * np.abs(dense[0]).max())
+
+
 def test_standard_errors_follow_the_scatter_of_noisy_vertices():
     net, centres = voronoi_tissue(40, seed=2)
     rng = np.random.default_rng(5)
