@@ -9,7 +9,8 @@ the fit costs the same whatever it finds). The project targets are segment +
 extract + infer a 2048 x 2048 frame with ~5 000 cells in < 15 s, extraction well
 under 5 s of that, and the geometry-only path (extraction with arc fits, then the
 shape-only solve, tfminfer.shape_inference) for 10 000 cells in < 5 s: ``--solve`` times that on a
-2896 x 2896 image (~10 000 cells).
+2896 x 2896 image (~10 000 cells), from the labels alone and with their membrane image
+(``membrane_image``, its drawing not timed): junctions and arcs on the membranes' ridges.
 
 Run: ``python benchmarks/extract_speed.py [--sizes 512 1024 2048] [--repeats 3]
 [--solve]``. Times are wall-clock, best of the repeats, after one warm-up call
@@ -26,6 +27,7 @@ from scipy import ndimage
 
 from tfminfer.extract import extract_network
 from tfminfer.shape_inference import infer_from_shape
+from tfminfer.synthetic.images import membrane_image
 
 PIXELS_PER_CELL = 840
 
@@ -58,12 +60,14 @@ def best_time(labels, repeats, *, fit_arcs=False):
     return best, net, report
 
 
-def geometry_only_time(labels, repeats):
-    """Best times of extraction with arcs and of the shape-only solve that follows it."""
+def geometry_only_time(labels, repeats, image=None):
+    """Best times of extraction with arcs (on the ridges of ``image`` if given: sub-pixel
+    junctions and arcs fitted together) and of the shape-only solve that follows it."""
     best_extract = best_solve = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        net, _ = extract_network(labels, pixel_size=0.3, fit_arcs=True)
+        net, _ = extract_network(labels, pixel_size=0.3, fit_arcs=True,
+                                 subpixel=image is not None, image=image)
         t1 = time.perf_counter()
         infer_from_shape(net)
         best_extract = min(best_extract, t1 - t0)
@@ -95,10 +99,12 @@ def main(argv=None) -> int:
     if args.solve:
         size = 2896  # ~10 000 cells of PIXELS_PER_CELL
         labels, _ = voronoi_labels(size, 1)
-        extract_s, solve_s, net = geometry_only_time(labels, args.repeats)
-        print(f"geometry-only, {size}x{size}, {net.n_cells} cells: extraction with arcs "
-              f"{extract_s:.2f} s + shape-only solve {solve_s:.2f} s = "
-              f"{extract_s + solve_s:.2f} s")
+        image = membrane_image(labels, pixel_size=0.3, rng=0)
+        for source, im in (("labels", None), ("membrane image", image)):
+            extract_s, solve_s, net = geometry_only_time(labels, args.repeats, im)
+            print(f"geometry-only from the {source}, {size}x{size}, {net.n_cells} cells: "
+                  f"extraction with arcs {extract_s:.2f} s + shape-only solve {solve_s:.2f} s "
+                  f"= {extract_s + solve_s:.2f} s")
     return 0
 
 
