@@ -173,3 +173,16 @@ def test_uniform_foam_tensions_through_its_membrane_image():
     assert report.repairs["junctions_refined"] > 0
     old, _, _ = median_error(subpixel=False)
     assert old > 0.07
+
+
+def test_edges_of_junctions_left_on_their_corners_keep_the_corner_criterion(monkeypatch):
+    """With every junction kept on its corner (no move allowed), the ridge arcs are not
+    used: an arc through a misplaced end bends to reach it."""
+    image, labels, h = _membrane_foam("disc30_curved_h0.dmp", np.random.default_rng(5))
+    corners, _ = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium")
+    monkeypatch.setattr(junctions, "MAX_SHIFT", 0.0)
+    kept, report = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium",
+                                   subpixel=True, image=image)
+    assert report.repairs["junctions_refined"] == 0 and report.repairs["ridge_arcs"] == 0
+    np.testing.assert_array_equal(kept.vertices, corners.vertices)
+    np.testing.assert_array_equal(kept.edge_curvatures, corners.edge_curvatures)

@@ -829,7 +829,7 @@ REPAIR_KEYS = {  # docs/extract.md, "The report"
     "invalid_repaired", "parallel_edges_split", "vertices_added", "outline_vertices",
     "raw_vertices", "vertices_merged", "medium_holes", "passes", "curved_edges",
     "subpixel", "area_tolerance", "junctions_refined", "junctions_kept", "misshapen_cells",
-    "image", "ridge_points", "ridge_rejected", "ridge_fwhm_px",
+    "image", "ridge_points", "ridge_rejected", "ridge_fwhm_px", "ridge_arcs",
 }
 
 

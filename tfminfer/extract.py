@@ -400,6 +400,7 @@ def _new_repairs(shape, h, length_unit, periodic, border, merge_px, min_area, cl
         "ridge_points": 0,
         "ridge_rejected": 0,
         "ridge_fwhm_px": None,
+        "ridge_arcs": 0,
         "misshapen_cells": 0,
     }
 
@@ -541,17 +542,24 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
         repairs["junctions_refined"] = int(moved.sum())
         repairs["junctions_kept"] = int((~built.added & ~moved).sum())
     if repairs["fit_arcs"]:
+        fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], traced, owner)
+        curvatures, residuals = accept_arcs(fit)
+        points = fit.points
         if on_ridges:
             # The arcs through the fitted junctions, fitted to the ridge points away from
-            # the ends (where the other edges' ridges bend them).
+            # the ends (where the other edges' ridges bend them); an edge with a junction
+            # the fit left on its pixel corner keeps the corners' criterion, since an arc
+            # through a misplaced end bends to reach it.
             far = ~_near_ends(fit_points, fit_owner, ends, gap)
-            fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], fit_points[far], fit_owner[far])
-            curvatures, residuals = accept_ridge_arcs(fit)
-        else:
-            fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], traced, owner)
-            curvatures, residuals = accept_arcs(fit)
+            ridge = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], fit_points[far], fit_owner[far])
+            ridge_curvatures, ridge_residuals = accept_ridge_arcs(ridge)
+            settled = ~(~built.added & ~moved)[vid].any(axis=1)
+            curvatures = np.where(settled, ridge_curvatures, curvatures)
+            residuals = np.where(settled, ridge_residuals, residuals)
+            points = np.where(settled, ridge.points, points)
+            repairs["ridge_arcs"] = int(settled.sum())
         kappa = np.where(forward, curvatures, -curvatures) / h
-        residuals, points = residuals * h, fit.points
+        residuals = residuals * h
         net = dataclasses.replace(net, edge_curvatures=kappa)
         repairs["curved_edges"] = int(np.count_nonzero(kappa))
     # The report's label image only now, after the ridge fit's spline coefficients are gone.
