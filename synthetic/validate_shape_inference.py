@@ -9,17 +9,19 @@ the real Surface Evolver, exact tensions and pressures) and, with
    then :func:`tfminfer.shape_inference.infer_from_shape`; against the file's
    tensions (Pearson r, median relative error after the common scale) and
    pressure differences across edges (Pearson r); the same with straight chords.
-2. **Through images**: the foam's pieces rasterised at about 20 px per cell
-   diameter, drawn as a membrane image (optical blur, camera noise),
-   segmented, extracted with ``fit_arcs=True``, inferred; cells matched to the
-   truth by overlap (IoU >= 0.5) and edges by the cells on their two sides.
-
+2. **Through images**: the foam's pieces drawn at about 20 px per cell
+   diameter as a membrane image from their exact positions (optical blur,
+   camera noise), segmented, extracted with ``fit_arcs=True`` twice (junctions
+   and arcs on the image's ridges; pixel corners), inferred; cells matched to
+   the truth by overlap (IoU >= 0.5) and edges by the cells on their two sides.
 3. **Real label images** given with ``--labels PATH`` (EpiTools, a ForSys
-   skeleton, ...; pixel size 1, the relative tensions do not depend on it): the
-   share of positive interior tensions, their spread against their standard
-   errors, and how the outline compares (sanity checks; no truth).
+   skeleton, ...; pixel size 1, the relative tensions do not depend on it), with
+   their membrane image where ``--image PATH`` gives one: the share of positive
+   interior tensions, their spread against their standard errors, and how the
+   outline compares (sanity checks; no truth).
 
-    python synthetic/validate_shape_inference.py [--evolver step_0.dmp] [--labels L.tif] [--quick]
+    python synthetic/validate_shape_inference.py [--evolver step_0.dmp]
+        [--labels L.tif [--image I.tif]] [--quick]
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ import numpy as np  # noqa: E402
 from tfminfer import CellNetwork  # noqa: E402
 from tfminfer import plot as tp  # noqa: E402
 from tfminfer.extract import extract_network  # noqa: E402
-from tfminfer.io import read_segmentation, read_surface_evolver  # noqa: E402
+from tfminfer.io import open_stack, read_segmentation, read_surface_evolver  # noqa: E402
 from tfminfer.network import Outside, cell_areas  # noqa: E402
 from tfminfer.raster import label_image  # noqa: E402
 from tfminfer.segment import segment  # noqa: E402
@@ -92,8 +94,13 @@ def from_dump(path, arcs):
     }
 
 
-def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER, subpixel=True):
-    """Render the foam's pieces, segment, extract with arcs, infer; match to the truth."""
+def render_foam(path, rng, px_per_diameter=PX_PER_DIAMETER):
+    """The foam's pieces drawn at ``px_per_diameter`` px per mean cell diameter.
+
+    Returns the dump's tissue (arcs fitted to its chains), the label image of the pieces,
+    the membrane image drawn from the pieces themselves (their exact positions, optical
+    blur, camera noise; ``membrane_image(network=)``) and the pixel size.
+    """
     pieces = read_surface_evolver(path, chords=False).network
     tissue = read_surface_evolver(path)
     diameter = float(np.sqrt(4 * np.mean(cell_areas(pieces)) / np.pi))
@@ -103,33 +110,57 @@ def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER, subpixel=True):
     span = pieces.vertices.max(axis=0) - lo + 2 * diameter
     shape = tuple(int(s) for s in np.ceil(span[::-1] / h))
     truth_labels = label_image(shifted, pixel_size=h, shape=shape)
-    image = membrane_image(truth_labels, pixel_size=h, rng=rng)
-    labels = segment(image, pixel_size=h, cell_diameter=diameter, detect_outside=True)
-    net, report = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium",
-                                  subpixel=subpixel)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        r = infer_from_shape(net)
-    pairs, _ = match_labels(truth_labels, report.labels, min_iou=0.5)
+    image = membrane_image(truth_labels, pixel_size=h, rng=rng, network=shifted)
+    return tissue, truth_labels, image, h, diameter
+
+
+def matched_tensions(tissue, truth_labels, net, labels, tension):
+    """Inferred and true tensions of the edges matched to the truth: cells by overlap
+    (IoU >= 0.5), edges by the cells on their two sides (the medium counts as a side)."""
+    pairs, _ = match_labels(truth_labels, labels, min_iou=0.5)
     cell_of = {int(b) - 1: int(a) - 1 for a, b in pairs}  # extracted cell -> true cell
     true_t = {}
     for (a, b), t in zip(map(tuple, tissue.network.edge_cells), tissue.edge_tension,
                          strict=True):
         true_t.setdefault(frozenset((a, b)), []).append(t)
     found, truth = [], []
-    for (a, b), t in zip(map(tuple, net.edge_cells), r.edge_tension, strict=True):
+    for (a, b), t in zip(map(tuple, net.edge_cells), tension, strict=True):
         key = frozenset((cell_of.get(a, -2) if a >= 0 else -1,
                          cell_of.get(b, -2) if b >= 0 else -1))
         if -2 in key or key not in true_t or len(true_t[key]) != 1 or not np.isfinite(t):
             continue
         found.append(t)
         truth.append(true_t[key][0])
-    found, truth = np.array(found), np.array(truth)
-    return {"matched_cells": len(pairs), "matched_edges": len(found),
-            "r_tension": pearson(found, truth),
-            "err_tension": scaled_error(found, truth) if len(found) else np.nan,
-            "curved": int((net.edge_curvatures != 0).sum()),
-            "outside_edges": int((net.edge_outside != Outside.INTERIOR).sum())}
+    return np.array(found), np.array(truth), len(pairs)
+
+
+def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER):
+    """Render the foam, segment, extract with arcs, infer; match to the truth.
+
+    Two extractions of the same segmentation: junctions and arcs fitted together to the
+    membrane image's ridges (``subpixel=True, image=...``, the default of the pipeline's
+    shape-only path) and pixel-corner junctions with arcs on their own criterion
+    (``subpixel=False``, before).
+    """
+    tissue, truth_labels, image, h, diameter = render_foam(path, rng, px_per_diameter)
+    labels = segment(image, pixel_size=h, cell_diameter=diameter, detect_outside=True)
+    out = {}
+    for key, options in (("ridge", {"subpixel": True, "image": image}),
+                         ("corners", {"subpixel": False})):
+        t0 = time.perf_counter()
+        net, report = extract_network(labels, pixel_size=h, fit_arcs=True, border="medium",
+                                      **options)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = infer_from_shape(net)
+        seconds = time.perf_counter() - t0
+        found, truth, n_cells = matched_tensions(tissue, truth_labels, net, report.labels,
+                                                 r.edge_tension)
+        out[key] = {"matched_cells": n_cells, "matched_edges": len(found),
+                    "r_tension": pearson(found, truth),
+                    "err_tension": scaled_error(found, truth) if len(found) else np.nan,
+                    "curved": int((net.edge_curvatures != 0).sum()), "seconds": seconds}
+    return out
 
 
 def _translated(network, offset):
@@ -145,9 +176,10 @@ def main():
                         help="another Surface Evolver dump to include (e.g. step_0.dmp)")
     parser.add_argument("--labels", type=Path, action="append", default=[],
                         help="a real label image or skeleton to run as a sanity check")
+    parser.add_argument("--image", type=Path, action="append", default=[],
+                        help="the membrane image of the --labels of the same position (in "
+                             "order; give none for labels without one)")
     parser.add_argument("--quick", action="store_true", help="skip the images")
-    parser.add_argument("--subpixel", action="store_true",
-                        help="sub-pixel junctions in the image path (subpixel=True)")
     args = parser.parse_args()
     dumps = sorted(FOAMS.glob("*.dmp")) + args.evolver
     if not dumps:
@@ -157,24 +189,30 @@ def main():
     rows, scatter = [], []
     for path in dumps:
         arcs, chords = from_dump(path, True), from_dump(path, False)
-        image = None if args.quick else through_images(path, rng, subpixel=args.subpixel)
+        image = None if args.quick else through_images(path, rng)
         rows.append((path.name, arcs, chords, image))
         scatter.append((path.name, arcs["found"], arcs["truth"]))
         print(path.name, {k: v for k, v in arcs.items() if k not in ("found", "truth")},
               image, flush=True)
     resolution = [] if args.quick else [
-        (px, through_images(FOAMS / RESOLUTION_FOAM, rng, px, args.subpixel))
-        for px in (20, 40, 80)]
-    real = [(path.name, real_labels(path, args.subpixel)) for path in args.labels]
+        (px, through_images(FOAMS / RESOLUTION_FOAM, rng, px)) for px in (20, 40, 80)]
+    images = args.image + [None] * (len(args.labels) - len(args.image))
+    real = [(path.name, image is not None, real_labels(path, image))
+            for path, image in zip(args.labels, images, strict=True)]
     _figure(scatter)
-    _report(rows, args.quick, resolution, real, args.subpixel)
+    _report(rows, args.quick, resolution, real)
     return 0
 
 
-def real_labels(path, subpixel=True):
-    """Shape-only inference on a real segmentation: interior tensions away from the border."""
+def real_labels(path, image_path=None):
+    """Shape-only inference on a real segmentation: interior tensions away from the border
+    (junctions and arcs on the membrane image's ridges when it is given)."""
     labels = read_segmentation(path).labels
-    net, _ = extract_network(labels, pixel_size=1.0, fit_arcs=True, subpixel=subpixel)
+    options = {"subpixel": False}
+    if image_path is not None:
+        image = open_stack(image_path, what="membrane image")[0]
+        options = {"subpixel": True, "image": image}
+    net, _ = extract_network(labels, pixel_size=1.0, fit_arcs=True, **options)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = infer_from_shape(net)
@@ -202,7 +240,7 @@ def _figure(scatter):
     plt.close(fig)
 
 
-def _report(rows, quick, resolution, real, subpixel):
+def _report(rows, quick, resolution, real):
     def f(x, digits=3):
         return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
@@ -230,55 +268,71 @@ def _report(rows, quick, resolution, real, subpixel):
               "![inferred against true tensions](figures/shape_inference_foams.png)", ""]
     if not quick:
         lines += ["## Through images", "",
-                  f"Pieces rasterised at {PX_PER_DIAMETER:.0f} px per mean cell diameter, "
-                  "membrane image with the default optical blur and camera noise, "
-                  "`segment(detect_outside=True)`, `extract_network(fit_arcs=True, "
-                  f"border=\"medium\", subpixel={subpixel})`, `infer_from_shape`.", "",
-                  "| foam | cells matched | edges matched | curved edges | tension r | error |",
-                  "|---|---|---|---|---|---|"]
+                  f"The foam's pieces drawn at {PX_PER_DIAMETER:.0f} px per mean cell diameter "
+                  "as a membrane image from their exact positions (`membrane_image(network=)`, "
+                  "the default optical blur and camera noise), `segment(detect_outside=True)`, "
+                  "`extract_network(fit_arcs=True, border=\"medium\")` and `infer_from_shape`. "
+                  "Two extractions of each segmentation: junctions and arcs fitted together to "
+                  "the membrane image's ridges (`subpixel=True, image=...`, the pipeline's "
+                  "default for shape-only inference) and, as before, junctions on pixel corners "
+                  "with arcs kept where their sagitta reaches 1 px (`subpixel=False`). Cells "
+                  "are matched to the truth by overlap (IoU ≥ 0.5), edges by the cells on their "
+                  "two sides. Time: extraction and solve.", "",
+                  "| foam | cells matched | edges matched | curved edges | tension r | error | "
+                  "time [s] | tension r (corners) | error (corners) |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for name, _, _, im in rows:
-            lines.append(f"| {name} | {im['matched_cells']} | {im['matched_edges']} | "
-                         f"{im['curved']} | {f(im['r_tension'])} | "
-                         f"{f(100 * im['err_tension'], 1)} % |")
-        lines += ["", "Median tension r through images: "
-                  f"{f(float(np.nanmedian([r[3]['r_tension'] for r in rows])))} "
-                  "(issue target ≥ 0.9; not met).", "",
+            ridge, corners = im["ridge"], im["corners"]
+            lines.append(f"| {name} | {ridge['matched_cells']} | {ridge['matched_edges']} | "
+                         f"{ridge['curved']} | {f(ridge['r_tension'])} | "
+                         f"{f(100 * ridge['err_tension'], 1)} % | {f(ridge['seconds'], 2)} | "
+                         f"{f(corners['r_tension'])} | {f(100 * corners['err_tension'], 1)} % |")
+        med = {key: (float(np.nanmedian([r[3][key]["r_tension"] for r in rows])),
+                     float(np.nanmedian([r[3][key]["err_tension"] for r in rows])))
+               for key in ("ridge", "corners")}
+        lines += ["", f"Medians over the foams with unequal tensions (r) and over all (error): "
+                  f"tension r {f(med['ridge'][0])}, error {f(100 * med['ridge'][1], 1)} % on "
+                  f"the ridges; {f(med['corners'][0])} and {f(100 * med['corners'][1], 1)} % "
+                  "at the pixel corners (issue target: r ≥ 0.9"
+                  f"{'' if med['ridge'][0] >= 0.9 else '; not met'}).", "",
                   f"The same foam ({RESOLUTION_FOAM}) at three resolutions:", "",
-                  "| px per cell diameter | curved edges | tension r | error |",
-                  "|---|---|---|---|"]
+                  "| px per cell diameter | curved edges | tension r | error | "
+                  "tension r (corners) | error (corners) |", "|---|---|---|---|---|---|"]
         for px, im in resolution:
-            lines.append(f"| {px} | {im['curved']} | {f(im['r_tension'])} | "
-                         f"{f(100 * im['err_tension'], 1)} % |")
-        lines += ["", "What limits the image path: the junctions. Extraction puts them on "
-                  "pixel corners (within about 0.7 px of the truth) and keeps an arc only "
-                  "where its sagitta reaches 1 px, so at 20 px per cell most interfaces "
-                  "of these foams (sagittas well below a pixel) stay chords whose "
-                  "directions are off by a few degrees at each end; junction balance "
-                  "turns those angle errors into tension errors of 10-20 %. The dumps "
-                  "themselves, with exact junctions and fitted arcs, give 0.1 %.", "",
-                  "Sub-pixel junctions (`--subpixel`, `extract_network(subpixel=True)`: "
-                  "junction RMS error 0.81 -> 0.36 px on segmented membrane images at 20 px "
-                  "per cell, `docs/extract.md`) do not lift it: measured with this script, "
-                  "median tension r through images 0.345 (range 0.22-0.67) against 0.387 "
-                  "(0.20-0.63) at the pixel corners, errors 6-18 % except square60_curved_h05 "
-                  "(42 %); the resolution foam 0.42 / 0.56 / 0.73 at 20 / 40 / 80 px. Why is "
-                  "not established yet: the remaining junction error (0.36 px, about 2 % "
-                  "of a cell, degrees of angle on 10 px edges) and the interfaces that "
-                  "stay chords are the candidates.", ""]
+            ridge, corners = im["ridge"], im["corners"]
+            lines.append(f"| {px} | {ridge['curved']} | {f(ridge['r_tension'])} | "
+                         f"{f(100 * ridge['err_tension'], 1)} % | {f(corners['r_tension'])} | "
+                         f"{f(100 * corners['err_tension'], 1)} % |")
+        lines += ["", "What changed: most interfaces of these foams have sagittas of 0.1-0.5 px "
+                  "at 20 px per cell. On pixel corners they stayed chords, whose end tangents "
+                  "are then off by 4s/L (5 degrees for 0.2 px on a 10 px edge), and junction "
+                  "balance turned that into tension errors of 10-20 %. On the ridges (points "
+                  "within ~0.05 px of the membrane) every interface keeps its fitted arc, and "
+                  "the junctions are fitted together with the arcs (`docs/extract.md`): on "
+                  "disc60_curved_h02 junction RMS 0.08 px, end tangents within 0.6 degrees "
+                  "(median).", "",
+                  "What still limits it (measured on these foams): the tangents of short edges "
+                  "(median error 2.3 degrees below 6 px against 0.4 above 15 px), and in the "
+                  "h05 foams 13-15 four-fold vertices and edges shorter than 3 px, which the "
+                  "segmentation at 20 px per cell splits or merges (junctions up to several px "
+                  "from the truth). Segmenting with the true labels instead changed the "
+                  "median r by less than 0.01, and a noise-free image by as little: the "
+                  "limit is the geometry near junctions, not the noise.", ""]
     if real:
         lines += ["## Real segmentations (sanity checks, no truth)", "",
                   "Interior edges away from cells on the field of view's edge; tensions "
                   "relative (mean interior tension 1).", "",
                   "| image | cells | edges | curved | positive | median | IQR | median "
                   "std. error | outline median |", "|---|---|---|---|---|---|---|---|---|"]
-        for name, q in real:
+        for name, with_image, q in real:
+            name = f"{name} (with its membrane image)" if with_image else name
             lines.append(f"| {name} | {q['cells']} | {q['edges']} | {q['curved']} | "
                          f"{f(100 * q['positive'], 1)} % | {f(q['median'], 2)} | "
                          f"{f(q['iqr'][0], 2)}-{f(q['iqr'][1], 2)} | {f(q['stderr'], 2)} | "
                          f"{f(q['outline'], 2)} |")
-        lines += ["", "Nearly all interior tensions come out positive, but their spread is "
-                  "as wide as their standard errors: junctions at pixel corners limit real "
-                  "images as they limit the synthetic ones above.", ""]
+        lines += ["", "Labels alone put the junctions on pixel corners (the label fit measured "
+                  "worse on the foams); with the membrane image the junctions and arcs sit "
+                  "on its ridges.", ""]
     (OUT / "shape_inference.md").write_text("\n".join(lines))
     print(f"wrote {OUT / 'shape_inference.md'}")
 
