@@ -147,3 +147,26 @@ def test_image_bad_input():
     image[3, 3] = np.nan
     with pytest.raises(InputError, match="image must be finite"):
         extract_network(labels, pixel_size=1.0, subpixel=True, image=image)
+
+
+@pytest.mark.parametrize("mode", ["mirror", "grid-wrap"])
+def test_compiled_spline_samples_equal_map_coordinates(mode):
+    """The compiled kernel against scipy's own cubic spline, inside the image, near its
+    border and beyond it (where map_coordinates takes over): equal to rounding (the two
+    sum the same 16 products in different orders)."""
+    from scipy import ndimage
+
+    from tfminfer._ridge import spline_samples
+
+    rng = np.random.default_rng(0)
+    coeffs = ndimage.spline_filter(rng.normal(size=(60, 80)), order=3, output=np.float64,
+                                   mode=mode)
+    points = np.column_stack([rng.uniform(-3, 83, 500), rng.uniform(-3, 63, 500)])
+    normals = rng.normal(size=(500, 2))
+    normals /= np.hypot(*normals.T)[:, None]
+    offsets = rng.uniform(-3, 3, (500, 9))
+    xy = points[:, None, :] + offsets[:, :, None] * normals[:, None, :]
+    expected = ndimage.map_coordinates(coeffs, [xy[..., 1] - 0.5, xy[..., 0] - 0.5], order=3,
+                                       mode=mode, prefilter=False)
+    found = spline_samples(coeffs, points, normals, offsets, mode=mode)
+    np.testing.assert_allclose(found, expected, rtol=0, atol=1e-13 * np.abs(expected).max())

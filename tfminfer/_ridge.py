@@ -40,6 +40,7 @@ moves a located point along the ridge, not across it.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 #: Least half-length of the profile sampled across the membrane [px].
@@ -106,9 +107,7 @@ def ridge_points(image, points, owner, *, periodic):
     def sample(offsets, which):
         """Image at ``points[which] + offsets * normals[which]``, ``offsets (P', K)`` [px]
         -> ``(P', K)``."""
-        xy = points[which, None, :] + offsets[:, :, None] * normals[which, None, :]
-        return ndimage.map_coordinates(coeffs, [xy[..., 1] - 0.5, xy[..., 0] - 0.5], order=3,
-                                       mode=mode, prefilter=False)
+        return spline_samples(coeffs, points[which], normals[which], offsets, mode=mode)
 
     fwhm = _ridge_width(sample, n_p)
     # Wide ridges (strong blur, fine pixels) are sampled in proportion to their width.
@@ -157,6 +156,64 @@ def _ridge_centres(sample, n, grid, window):
         centre = centre + move
         peak = values.mean(axis=1) - b2 * np.mean(window**2) - b1**2 / (4.0 * b2)
     return centre, peak - profile.min(axis=1), ok
+
+
+def spline_samples(coeffs, points, normals, offsets, *, mode):
+    """The cubic spline of ``coeffs`` at ``points + offsets * normals`` [px, corner lattice].
+
+    ``points, normals (P, 2)``, ``offsets (P, K)`` -> ``(P, K)``: what
+    ``ndimage.map_coordinates(coeffs, ..., order=3, mode=mode, prefilter=False)`` gives (to
+    rounding), by a compiled kernel wherever the sample's 4 x 4 coefficients lie inside the
+    image, and by ``map_coordinates`` itself for the few near its border (whose mirrored or
+    wrapped coefficients it handles). ``map_coordinates`` spent 1.6 of the 6.2 s that the
+    extraction of 10 000 cells from their membrane image took.
+    """
+    offsets = np.ascontiguousarray(offsets, dtype=np.float64)
+    out = np.empty(offsets.shape)
+    border = np.zeros(offsets.shape, dtype=np.bool_)
+    _interior_spline(coeffs, np.ascontiguousarray(points, dtype=np.float64),
+                     np.ascontiguousarray(normals, dtype=np.float64), offsets, out, border)
+    if border.any():
+        rows, cols = np.nonzero(border)
+        xy = points[rows] + offsets[rows, cols, None] * normals[rows]
+        out[rows, cols] = ndimage.map_coordinates(coeffs, [xy[:, 1] - 0.5, xy[:, 0] - 0.5],
+                                                  order=3, mode=mode, prefilter=False)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _interior_spline(coeffs, points, normals, offsets, out, border):  # pragma: no cover
+    """Cubic B-spline samples (``spline_samples``) of the samples away from the border;
+    ``border`` marks the others (``out`` unset there)."""
+    ny, nx = coeffs.shape
+    for i in range(offsets.shape[0]):
+        for k in range(offsets.shape[1]):
+            col = points[i, 0] + offsets[i, k] * normals[i, 0] - 0.5
+            row = points[i, 1] + offsets[i, k] * normals[i, 1] - 0.5
+            c0 = int(np.floor(col))
+            r0 = int(np.floor(row))
+            if c0 < 1 or r0 < 1 or c0 + 2 > nx - 1 or r0 + 2 > ny - 1:
+                border[i, k] = True
+                continue
+            tc = col - c0
+            tr = row - r0
+            wc0, wc1, wc2, wc3 = _cubic_weights(tc)
+            wr0, wr1, wr2, wr3 = _cubic_weights(tr)
+            acc = 0.0
+            for j, wr in ((0, wr0), (1, wr1), (2, wr2), (3, wr3)):
+                line = coeffs[r0 - 1 + j]
+                acc += wr * (wc0 * line[c0 - 1] + wc1 * line[c0] + wc2 * line[c0 + 1]
+                             + wc3 * line[c0 + 2])
+            out[i, k] = acc
+
+
+@njit(cache=True, inline="always")
+def _cubic_weights(t):  # pragma: no cover
+    """The four cubic B-spline weights of the coefficients at ``floor - 1 .. floor + 2``."""
+    u = 1.0 - t
+    t2 = t * t
+    return (u * u * u / 6.0, (3.0 * t2 * t - 6.0 * t2 + 4.0) / 6.0,
+            (-3.0 * t2 * t + 3.0 * t2 + 3.0 * t + 1.0) / 6.0, t2 * t / 6.0)
 
 
 def junction_gap(fwhm):
