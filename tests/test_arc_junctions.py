@@ -103,39 +103,69 @@ def test_arcs_fitted_in_turn_with_the_junctions_stall(monkeypatch):
     assert refined_error("disc60_curved_h02.dmp", True) > 0.2
 
 
-def test_arc_gradients_match_central_differences():
-    rng = np.random.default_rng(3)
-    at = np.stack([rng.uniform(0, 10, (5, 2)), rng.uniform(10, 20, (5, 2))], axis=1)
-    vid = np.arange(10).reshape(5, 2)
-    own = np.repeat(np.arange(5), 4)
-    pts = 0.5 * (at[own, 0] + at[own, 1]) + rng.normal(0, 1.0, (20, 2))
-    pencil = rng.uniform(-0.1, 0.1, 5)
-    r, ga, gb, gw = junctions._arc_gradients(at, vid, pts, own, np.zeros((10, 2)), pencil)
-    a, b, w = at[own, 0], at[own, 1], pencil[own]
-    # The distance in the chord frame, computed apart (tfminfer.arcs).
+def arc_distance(a, b, w, p):
+    """Signed distance of points ``p (P, 2)`` to the arcs ``w (P,)`` through ``a``, ``b``
+    (``tfminfer.arcs._distances`` in the chord frame)."""
     d = b - a
-    t = d / np.hypot(*d.T)[:, None]
-    q = pts - 0.5 * (a + b)
+    length = np.hypot(*d.T)
+    t = d / length[:, None]
+    q = p - 0.5 * (a + b)
     u, v = np.einsum("pi,pi->p", q, t), q[:, 1] * t[:, 0] - q[:, 0] * t[:, 1]
-    np.testing.assert_allclose(r, _distances(w, u, v, 0.25 * np.sum(d * d, axis=1)),
-                               rtol=0, atol=1e-12)
+    return _distances(w, u, v, 0.25 * length**2)
 
-    def central(f, x, step=1e-6):
-        out = np.empty_like(x)
-        for k in range(x.shape[1]):
-            e = np.zeros(x.shape[1])
-            e[k] = step
-            out[:, k] = (f(x + e) - f(x - e)) / (2 * step)
-        return out
 
-    dist = junctions._arc_distance
+def central(f, x, step=1e-6):
+    """Central differences of ``f`` in each column of ``x``."""
+    out = np.empty_like(x)
+    for k in range(x.shape[1]):
+        e = np.zeros(x.shape[1])
+        e[k] = step
+        out[:, k] = (f(x + e) - f(x - e)) / (2 * step)
+    return out
+
+
+def reference_blocks(at, vid, pts, own, shifts, root_w, dirs, pencil):
+    """The normal blocks and gradients of ``_accumulate_arcs`` in plain numpy, with the
+    derivatives by central differences of the distance."""
+    a = at[own, 0] + shifts[vid[own, 0]]
+    b = at[own, 1] + shifts[vid[own, 1]]
+    w = pencil[own]
+    r = arc_distance(a, b, w, pts)
+    ga = central(lambda x: arc_distance(x, b, w, pts), a)
+    gb = central(lambda x: arc_distance(a, x, w, pts), b)
+    gw = central(lambda x: arc_distance(a, b, x[:, 0], pts), w[:, None])[:, 0]
+    jac = np.stack([np.einsum("pi,pi->p", g, dirs[vid[own, end], k])
+                    for end, g in ((0, ga), (1, gb)) for k in (0, 1)] + [gw], axis=1)
+    jac *= root_w[:, None]
+    n_e = at.shape[0]
+    block = np.zeros((n_e, 5, 5))
+    np.add.at(block, own, jac[:, :, None] * jac[:, None, :])
+    grad = np.zeros((n_e, 5))
+    np.add.at(grad, own, jac * (root_w * r)[:, None])
+    return block, grad
+
+
+def test_compiled_arc_blocks_equal_the_numpy_reference():
+    rng = np.random.default_rng(3)
+    n_e = 6
+    at = np.stack([rng.uniform(0, 10, (n_e, 2)), rng.uniform(10, 20, (n_e, 2))], axis=1)
+    vid = rng.permutation(2 * n_e).reshape(n_e, 2)
+    own = np.repeat(np.arange(n_e), 5)
+    pts = 0.5 * (at[own, 0] + at[own, 1]) + rng.normal(0, 1.0, (own.size, 2))
+    shifts = rng.normal(0, 0.3, (2 * n_e, 2))
+    dirs = np.zeros((2 * n_e, 2, 2))
+    dirs[:, 0, 0] = dirs[:, 1, 1] = 1.0
+    dirs[0] = 0.0  # a vertex that may not move
+    dirs[1, 1] = 0.0  # one on the image border: along x only
+    root_w = rng.uniform(0, 1, own.size)
+    pencil = rng.uniform(-0.1, 0.1, n_e)
+    block, grad = np.zeros((n_e, 5, 5)), np.zeros((n_e, 5))
+    junctions._accumulate_arcs(block, grad, at, vid, pts, own, shifts, root_w, dirs, pencil)
+    ref_block, ref_grad = reference_blocks(at, vid, pts, own, shifts, root_w, dirs, pencil)
     # Central differences of 1e-6 px on distances of ~1 px: errors ~1e-9.
-    np.testing.assert_allclose(ga, central(lambda x: dist(x, b, w, pts), a), atol=1e-7)
-    np.testing.assert_allclose(gb, central(lambda x: dist(a, x, w, pts), b), atol=1e-7)
-    np.testing.assert_allclose(gw, central(lambda x: dist(a, b, x[:, 0], pts), w[:, None])[:, 0],
-                               atol=1e-7)
-    # Moving both ends and the points together moves nothing.
-    np.testing.assert_allclose(ga + gb, -central(lambda x: dist(a, b, w, x), pts), atol=1e-7)
+    np.testing.assert_allclose(block, ref_block, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(grad, ref_grad, rtol=0, atol=1e-7)
+    assert block[:, 4, 4].min() > 0  # every edge has points: its arc is determined
 
 
 def _membrane_foam(name, rng):

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from scipy.sparse.linalg import LinearOperator, cg, splu, spsolve
 from threadpoolctl import threadpool_limits
 
@@ -278,9 +279,12 @@ def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=Non
         grad = np.zeros((n_e, size))
         # In chunks of points: the per-point work arrays of a 8192^2 frame (~4e6 points)
         # whole took ~1.4 GB.
-        for part in chunks:
-            _accumulate(block, grad, at, vid, pts[part], own[part], shifts, root_w[part], dirs,
-                        pencil)
+        if arcs:
+            _accumulate_arcs(block, grad, at, vid, pts, own, shifts, root_w, dirs, pencil)
+        else:
+            for part in chunks:
+                _accumulate(block, grad, at, vid, pts[part], own[part], shifts, root_w[part],
+                            dirs)
         if arcs:
             # The arc's row eliminated: what is left is the junctions' system of the arcs
             # that fit best for every position of the ends.
@@ -375,78 +379,82 @@ def _solve_normal(normal, rhs, order, tiles, *, rtol=_RTOL):
     return x
 
 
-def _accumulate(block, grad, at, vid, pts, own, shifts, root_w, dirs, pencil=None):
+def _accumulate(block, grad, at, vid, pts, own, shifts, root_w, dirs):
     """Add the points' terms to the normal blocks ``(E, 4, 4)`` and gradients ``(E, 4)``
-    of their edges (``own`` the edges of ``pts``, a run of whole edges); with the arcs'
-    ``pencil (E,)`` parameters ``(E, 5, 5)`` and ``(E, 5)``, the arc's last."""
-    if pencil is None:
-        r, ga, gb = _gradients(at, vid, pts, own, shifts)
-        extra = []
-    else:
-        r, ga, gb, gw = _arc_gradients(at, vid, pts, own, shifts, pencil)
-        extra = [gw * root_w]
+    of their edges (``own`` the edges of ``pts``, a run of whole edges)."""
+    r, ga, gb = _gradients(at, vid, pts, own, shifts)
     r, ga, gb = r * root_w, ga * root_w[:, None], gb * root_w[:, None]
-    # Per point the Jacobian entries of the unknown slots (two per end, then the arc's).
+    # Per point the Jacobian entries of the four unknown slots (two per end).
     jac = np.stack([np.einsum("pi,pi->p", g, dirs[vid[own, end], k])
-                    for end, g in ((0, ga), (1, gb)) for k in (0, 1)] + extra, axis=1)
+                    for end, g in ((0, ga), (1, gb)) for k in (0, 1)], axis=1)
     # Over the chunk's own edges only: all edges per chunk made the assembly quadratic.
     lo, hi = int(own.min()), int(own.max()) + 1
     local = own - lo
-    size = jac.shape[1]
-    for i in range(size):
-        for j in range(i, size):
+    for i in range(4):
+        for j in range(i, 4):
             sums = np.bincount(local, weights=jac[:, i] * jac[:, j], minlength=hi - lo)
             block[lo:hi, i, j] += sums
             if j != i:
                 block[lo:hi, j, i] += sums
-    for i in range(size):
+    for i in range(4):
         grad[lo:hi, i] += np.bincount(local, weights=jac[:, i] * r, minlength=hi - lo)
 
 
-def _arc_distance(a, b, w, p):
-    """Signed distance of points ``p (P, 2)`` to the arcs ``w (P,)`` through ``a``, ``b``."""
-    return _arc_terms(a, b, w, p)[0]
+@njit(cache=True, nogil=True)
+def _accumulate_arcs(block, grad, at, vid, pts, own, shifts, root_w, dirs,
+                     pencil):  # pragma: no cover
+    """Add every point's terms to the normal blocks ``(E, 5, 5)`` and gradients ``(E, 5)``
+    of its edge's arc: unknowns the two slots of each end (``dirs``), then the pencil.
 
-
-def _arc_terms(a, b, w, p):
-    """The distance of ``_arc_distance``, the chord frame ``u, v, hh`` of the points (along
-    the chord from its midpoint, along its left normal, half chord squared), the chord's
-    length, unit vector and left normal, and the distance's derivatives in ``u, v, hh, w``
-    (those of ``tfminfer.arcs._distances``)."""
-    d = b - a
-    length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
-    t = d / length[:, None]
-    n = np.column_stack([-t[:, 1], t[:, 0]])
-    q = p - 0.5 * (a + b)
-    u = np.einsum("pi,pi->p", q, t)
-    v = np.einsum("pi,pi->p", q, n)
-    hh = 0.25 * length**2
-    r1 = np.maximum(np.sqrt(w * w * u * u + (w * v - 1.0) ** 2), 1e-300)
-    r2 = np.sqrt(w * w * hh + 1.0)
-    g = r1 + r2
-    r = (w * (u * u + v * v - hh) - 2.0 * v) / g
-    du = (2.0 * w * u - r * w * w * u / r1) / g
-    dv = (2.0 * w * v - 2.0 - r * w * (w * v - 1.0) / r1) / g
-    dhh = (-w - r * w * w / (2.0 * r2)) / g
-    dw = (u * u + v * v - hh - r * ((w * u * u + (w * v - 1.0) * v) / r1 + w * hh / r2)) / g
-    return r, u, v, length, t, n, du, dv, dhh, dw
-
-
-def _arc_gradients(at, vid, pts, own, shifts, pencil):
-    """Distances of the points to their arcs and their gradients in both ends and in the
-    arc's pencil parameter (chain rule through the chord frame: moving the last end ``b``
-    turns the chord's unit vector by ``n n^T / L`` and its normal by ``-t n^T / L``)."""
-    a = at[own, 0] + shifts[vid[own, 0]]
-    b = at[own, 1] + shifts[vid[own, 1]]
-    r, u, v, length, t, n, du, dv, dhh, dw = _arc_terms(a, b, pencil[own], pts)
-    # d u / d b = -t / 2 + n v / L, d v / d b = -n / 2 - n u / L, d hh / d b = t L / 2;
-    # for ``a`` the turning terms change sign and d hh / d a = -t L / 2.
-    half_t = (-0.5 * du + 0.5 * length * dhh)[:, None] * t
-    half_a = (-0.5 * du - 0.5 * length * dhh)[:, None] * t
-    turn = ((du * v - dv * u) / length)[:, None] * n
-    gb = half_t - 0.5 * dv[:, None] * n + turn
-    ga = half_a - 0.5 * dv[:, None] * n - turn
-    return r, ga, gb, dw
+    Per point, the signed distance ``r`` to the arc ``w`` through the ends ``a, b`` (that of
+    ``tfminfer.arcs._distances`` in the chord frame ``u, v, hh``) and its derivatives by the
+    chain rule: moving ``b`` moves the midpoint by half, turns the chord's unit vector ``t``
+    by ``n n^T / L`` and its left normal ``n`` by ``-t n^T / L`` and lengthens the half
+    chord by ``t / 2``; for ``a`` the turns change sign. Compiled: the same in numpy (the
+    tests' reference) took 1.3 of the 4.8 s of extracting 10 000 cells from their image.
+    """
+    jac = np.empty(5)
+    for p in range(pts.shape[0]):
+        e = own[p]
+        ia, ib = vid[e, 0], vid[e, 1]
+        ax, ay = at[e, 0, 0] + shifts[ia, 0], at[e, 0, 1] + shifts[ia, 1]
+        bx, by = at[e, 1, 0] + shifts[ib, 0], at[e, 1, 1] + shifts[ib, 1]
+        dx, dy = bx - ax, by - ay
+        length = max(np.sqrt(dx * dx + dy * dy), 1e-12)
+        tx, ty = dx / length, dy / length
+        nx, ny = -ty, tx
+        qx, qy = pts[p, 0] - 0.5 * (ax + bx), pts[p, 1] - 0.5 * (ay + by)
+        u = qx * tx + qy * ty
+        v = qx * nx + qy * ny
+        hh = 0.25 * length * length
+        w = pencil[e]
+        r1 = max(np.sqrt(w * w * u * u + (w * v - 1.0) ** 2), 1e-300)
+        r2 = np.sqrt(w * w * hh + 1.0)
+        g = r1 + r2
+        r = (w * (u * u + v * v - hh) - 2.0 * v) / g
+        du = (2.0 * w * u - r * w * w * u / r1) / g
+        dv = (2.0 * w * v - 2.0 - r * w * (w * v - 1.0) / r1) / g
+        dhh = (-w - r * w * w / (2.0 * r2)) / g
+        dw = (u * u + v * v - hh - r * ((w * u * u + (w * v - 1.0) * v) / r1
+                                        + w * hh / r2)) / g
+        turn = (du * v - dv * u) / length
+        along_b = -0.5 * du + 0.5 * length * dhh
+        along_a = -0.5 * du - 0.5 * length * dhh
+        gbx = along_b * tx - 0.5 * dv * nx + turn * nx
+        gby = along_b * ty - 0.5 * dv * ny + turn * ny
+        gax = along_a * tx - 0.5 * dv * nx - turn * nx
+        gay = along_a * ty - 0.5 * dv * ny - turn * ny
+        sw = root_w[p]
+        jac[0] = sw * (gax * dirs[ia, 0, 0] + gay * dirs[ia, 0, 1])
+        jac[1] = sw * (gax * dirs[ia, 1, 0] + gay * dirs[ia, 1, 1])
+        jac[2] = sw * (gbx * dirs[ib, 0, 0] + gby * dirs[ib, 0, 1])
+        jac[3] = sw * (gbx * dirs[ib, 1, 0] + gby * dirs[ib, 1, 1])
+        jac[4] = sw * dw
+        rw = sw * r
+        for i in range(5):
+            grad[e, i] += jac[i] * rw
+            for j in range(5):
+                block[e, i, j] += jac[i] * jac[j]
 
 
 def _onto_chords(pts, own, at, kappa):
