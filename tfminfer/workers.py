@@ -47,6 +47,7 @@ def _start_worker(parent: int) -> None:
     """
     from threadpoolctl import threadpool_limits
 
+    _load_blas()
     threadpool_limits(1)
     if sys.platform.startswith("linux"):
         import ctypes
@@ -61,12 +62,22 @@ def _start_worker(parent: int) -> None:
         os._exit(1)
 
 
+def _load_blas():
+    """Load numpy's and scipy's BLAS libraries: a thread limit reaches only the libraries
+    loaded when it is set (scipy's OpenBLAS, loaded by the first task, ran two threads in
+    the local workers of a parent that had not loaded it, and in a Dask worker's first
+    task)."""
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
+
+
 def _single_threaded_call(fn, task):
     """``fn(task)`` with one BLAS/OpenMP thread: a Dask worker process is not started by us,
     so its thread pools are limited per task (two workers on two cores would otherwise
     each run a pool of two threads)."""
     from threadpoolctl import threadpool_limits
 
+    _load_blas()
     with threadpool_limits(1):
         return fn(task)
 
