@@ -341,3 +341,166 @@ def test_a_large_frame_estimates_the_point_spread_on_a_central_window(tmp_path, 
     # The same blur from half the cells (true width 0.25 cell diameters = 0.282; measured
     # 0.2855 whole, 0.2830 windowed): within 5 %.
     assert part.psf == pytest.approx(whole.psf, rel=0.05)
+
+
+def _records(inputs, folder, options):
+    """The experiment, the records of its frames (saved nowhere yet) and the outputs
+    written from them at the end, file by file."""
+    src, px = inputs
+    experiment = pipeline.load_experiment(labels=src / "labels.tif",
+                                          traction=[src / f"t{k}.csv" for k in range(3)],
+                                          options=options)
+    results = pipeline.analyse(experiment, options=options)
+    report = pipeline.write_results(results, folder / "end", experiment=experiment,
+                                    options=options)
+    return experiment, results, _files(folder / "end"), [f.name for f in report.files]
+
+
+def _save_record(path, rec):
+    np.savez_compressed(path, **rec)
+
+
+def test_outputs_written_while_the_frames_arrive_out_of_order_are_those_written_at_the_end(
+        inputs, tmp_path, monkeypatch):
+    options = Options(pixel_size=inputs[1], figures=False)
+    experiment, results, expected, names = _records(inputs, tmp_path, options)
+    paths = [tmp_path / f"frame_{k}.npz" for k in range(3)]
+    read = []  # (map, frame) as the map writers take the frames
+    real = pipeline._cell_map
+    monkeypatch.setattr(pipeline, "_cell_map",
+                        lambda rec, name: read.append((name, int(rec["frame"]))) or real(rec, name))
+
+    def produce(arrived):
+        for k in (2, 0):
+            _save_record(paths[k], results.records[k])
+            arrived(k)
+        # Frame 0 is written while frame 1 is still being made; frame 2, there already,
+        # waits for frame 1.
+        deadline = time.monotonic() + 60
+        while len(read) < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert sorted(read) == [(name, 0) for name in sorted(pipeline._MAPS)]
+        _save_record(paths[1], results.records[1])
+        arrived(1)
+
+    report = pipeline.write_records_folder(paths, tmp_path / "streamed", experiment=experiment,
+                                           options=options, psf=results.psf, produce=produce)
+    assert _files(tmp_path / "streamed") == expected
+    assert [f.name for f in report.files] == names
+    assert [k for name, k in read if name == "pressure"] == [0, 1, 2]
+
+
+def test_a_frame_the_writers_cannot_read_stops_the_run_and_leaves_no_output(inputs, tmp_path):
+    options = Options(pixel_size=inputs[1], figures=False)
+    experiment, results, *_ = _records(inputs, tmp_path, options)
+    paths = [tmp_path / f"frame_{k}.npz" for k in range(3)]
+    announced = []
+
+    def produce(arrived):
+        paths[0].write_bytes(b"not a record")
+        for k in range(3):
+            if k:
+                _save_record(paths[k], results.records[k])
+            time.sleep(0.5)  # the writers read frame 0 meanwhile
+            arrived(k)
+            announced.append(k)
+
+    with pytest.raises(ValueError, match="pickled"):
+        pipeline.write_records_folder(paths, tmp_path / "out", experiment=experiment,
+                                      options=options, psf=results.psf, produce=produce)
+    assert announced[:1] == [0] and announced != [0, 1, 2]  # stopped by the writers' error
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".out")) == []
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_interrupted_run_stops_its_writers_and_leaves_no_output(inputs, tmp_path):
+    import threading
+
+    options = Options(pixel_size=inputs[1], figures=False)
+    experiment, results, *_ = _records(inputs, tmp_path, options)
+    paths = [tmp_path / f"frame_{k}.npz" for k in range(3)]
+
+    def produce(arrived):
+        _save_record(paths[0], results.records[0])
+        arrived(0)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        pipeline.write_records_folder(paths, tmp_path / "out", experiment=experiment,
+                                      options=options, psf=results.psf, produce=produce)
+    assert not any(t.name.startswith("tfminfer-writer") for t in threading.enumerate())
+    assert not (tmp_path / "out").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_labels_of_more_frames_than_a_uint16_stack_holds_are_written_at_the_end(
+        inputs, tmp_path, monkeypatch):
+    # 65 535 cells in a frame cannot be made here: a lower limit takes the same path.
+    options = Options(pixel_size=inputs[1], figures=False, continuum=False)
+    experiment, results, expected, _ = _records(inputs, tmp_path, options)
+    monkeypatch.setattr(pipeline, "_UINT16_MAX", 10)
+    monkeypatch.setattr(pipeline, "write_label_tiff", _counting(pipeline.write_label_tiff))
+    pipeline.write_results(results, tmp_path / "late", experiment=experiment, options=options)
+    assert pipeline.write_label_tiff.calls == 2  # given up after the first frame, then again
+    assert _files(tmp_path / "late") == expected
+
+
+def _counting(fn):
+    def counted(*args, **kwargs):
+        counted.calls += 1
+        return fn(*args, **kwargs)
+
+    counted.calls = 0
+    return counted
+
+
+def test_a_two_worker_run_killed_while_writing_resumes_to_the_same_files(inputs, tmp_path):
+    src, px = inputs
+    out = tmp_path / "killed"
+    script = (
+        "import sys, pathlib; from tfminfer import pipeline; "
+        "src = pathlib.Path(sys.argv[1]); "
+        "pipeline.run(labels=src / 'labels.tif', "
+        "traction=[src / f't{k}.csv' for k in range(3)], out=sys.argv[2], workers=2, "
+        "options=pipeline.Options(pixel_size=float(sys.argv[3]), figures=False))"
+    )
+    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", script, str(src), str(out),
+                             repr(px)])
+    work = tmp_path / ".killed.run"
+    deadline = time.monotonic() + 120
+    # Killed once a frame is recorded: the outputs are being written from it.
+    while (not list(work.glob("frame_*.npz")) and proc.poll() is None
+           and time.monotonic() < deadline):
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+    assert list(work.glob("frame_*.npz")) and partial and not out.exists()
+    options = Options(pixel_size=px, figures=False)
+    _run(src, px, out, options=options, workers=2)
+    _run(src, px, tmp_path / "whole", options=options)
+    assert _files(out) == _files(tmp_path / "whole")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["killed", "whole"]
+
+
+def _blas_threads(_):
+    import scipy.linalg  # noqa: F401 - as a frame's task loads it
+    from threadpoolctl import threadpool_info
+
+    return sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+
+
+def test_local_and_dask_tasks_run_one_blas_thread_even_in_a_fresh_process(tmp_path):
+    # A limit reaches only the libraries loaded when it is set: scipy's OpenBLAS, loaded by
+    # the first task, ran two threads. A fresh interpreter has loaded neither BLAS.
+    script = (
+        "import sys; from tfminfer import workers; from tests.test_movie import _blas_threads; "
+        "local = [r for _, r in workers.run_tasks(_blas_threads, [0, 1], workers=2)]; "
+        "dask = workers._single_threaded_call(_blas_threads, 0); "
+        "print(local, dask)"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=Path(__file__).parent.parent,
+                          capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "2"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["[[1],", "[1]]", "[1]"]

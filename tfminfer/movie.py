@@ -10,12 +10,17 @@
    only the frames that are not there; a command with other options or inputs is
    refused, saying what differs (``restart=True`` starts over).
 2. The point-spread width, when ``psf="auto"``, is estimated on the first frame (and
-   recorded, so a resumed run uses the same); then the other frames run on local
-   worker processes or a Dask cluster (:func:`tfminfer.workers.run_tasks`), each
+   recorded, so a resumed run uses the same) in this process; then every frame runs on
+   local worker processes or a Dask cluster (:func:`tfminfer.workers.run_tasks`), each
    worker reading its own frame from the files (:mod:`tfminfer.frames`), so memory
-   does not grow with the number of frames.
-3. The outputs are written from the frame records (:func:`write_records`), frame by
-   frame, into a fresh folder swapped in at the end; then the work folder is removed.
+   does not grow with the number of frames. The first frame's task carries the
+   extraction made for the scan, so only its inference is left to do.
+3. The outputs are written from the frame records into a fresh folder swapped in at the
+   end (:func:`tfminfer.pipeline.write_records_folder`); then the work folder is
+   removed. With workers, the files made frame by frame (tables, label and map stacks)
+   are written while the frames run, each taking the records in frame order as they
+   come; the rest after the last frame. On one worker everything is written after the
+   frames, which run in this process.
 
 Every frame's analysis is deterministic and independent of the others (cells are
 tracked afterwards, from the recorded labels), so the outputs are byte for byte the
@@ -28,8 +33,11 @@ import dataclasses
 import io
 import json
 import os
+import pickle
+import re
 import shutil
 import warnings
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -200,15 +208,20 @@ def record_field(rec) -> TractionField | None:
 def _analyse_task(task, bar=None):
     """Worker: analyse one frame; its record as the bytes of its compressed ``.npz``, its
     point-spread estimate (or None) and the warnings it raised, to be re-issued by the
-    caller. ``bar`` (in this process) shows the frame's stages. The worker compresses:
-    the record travels a tenth of its size (4 MB for a 2048² frame), and the caller,
-    which receives every frame, only writes it."""
+    caller. ``bar`` (in this process) shows the frame's stages. The task's ``extracted``,
+    when given, is the frame's extraction made already for the point-spread scan
+    (pickled and compressed). The worker compresses the record: it travels a tenth of
+    its size (4 MB for a 2048² frame), and the caller, which receives every frame, only
+    writes it."""
     from tfminfer.pipeline import _analyse_one
 
-    experiment, k, options, estimate = task
+    experiment, k, options, estimate, extracted = task
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        record, psf = _analyse_one(experiment, k, options, estimate_psf=estimate, bar=bar)
+        if extracted is not None:
+            extracted = pickle.loads(zlib.decompress(extracted))
+        record, psf = _analyse_one(experiment, k, options, estimate_psf=estimate, bar=bar,
+                                   extracted=extracted)
     buf = io.BytesIO()
     np.savez_compressed(buf, **record)
     return buf.getvalue(), psf, [(str(w.message), w.category) for w in caught]
@@ -301,6 +314,7 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
     work = None
     try:
         work = _work_folder(out, _describe(experiment, options, n), restart=restart)
+        _remove_abandoned_outputs(out)
         frames = [k for k in range(n) if k not in experiment.missing]
         if not frames:
             raise InputError("no frame has a traction field: nothing to analyse")
@@ -308,27 +322,41 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
         # in this process shows its stages, one in a worker both steps when it is done.
         psf_scan = options.psf == "auto" and experiment.fields[frames[0]] is not None
         bar = tqdm(total=2 * len(frames) + psf_scan, disable=not progress, unit="step")
-        estimate = _psf_stage(experiment, work, frames[0], options, bar)
+        estimate, head = _psf_stage(experiment, work, frames[0], options, bar)
         # The frames use the estimate; the outputs record the options as given.
         used = options if estimate is None else dataclasses.replace(options, psf=estimate.psf)
         todo = [k for k in frames if not (work / _RECORD.format(k)).exists()]
-        bar.update(2 * (len(frames) - len(todo)) + psf_scan - bar.n)
-        tasks = [(_one_frame(experiment, k), k, used, False) for k in todo]
+        bar.update(2 * (len(frames) - len(todo)) + psf_scan + (head is not None) - bar.n)
+        # The first frame's extraction, made for the scan, goes with its task: the frame
+        # is finished on a worker while the others start, not here with a core idle.
+        tasks = [(_one_frame(experiment, k), k, used, False, head if k == frames[0] else None)
+                 for k in todo]
         workers = min(workers, max(1, len(tasks)))
+        records = [work / _RECORD.format(k) for k in frames]
+        produce = None
         if client is None and workers == 1:
             for k, task in zip(todo, tasks, strict=True):
                 record, _, caught = _analyse_task(task, bar=bar)
                 _save(work, k, record, caught)
+            bar.close()
         else:
-            bar.set_description(f"frames on {'the cluster' if client else f'{workers} workers'}")
-            for i, (record, _, caught) in run_tasks(_analyse_task, tasks, workers=workers,
-                                                    client=client):
-                _save(work, todo[i], record, caught)
-                bar.update(2)
-        bar.close()
-        records = [work / _RECORD.format(k) for k in frames]
+            position = {k: i for i, k in enumerate(frames)}
+
+            def produce(arrived):
+                # Here this process only collects the frames: the outputs are written
+                # from the records meanwhile, in threads (write_records_folder).
+                bar.set_description(
+                    f"frames on {'the cluster' if client else f'{workers} workers'}")
+                for i, (record, _, caught) in run_tasks(_analyse_task, tasks,
+                                                        workers=workers, client=client):
+                    _save(work, todo[i], record, caught)
+                    bar.update(1 if tasks[i][4] is not None else 2)
+                    arrived(position[todo[i]])
+                bar.close()
+
         report = write_records_folder(records, out, experiment=experiment, options=options,
-                                      psf=estimate, workers=workers, progress=progress)
+                                      psf=estimate, workers=workers, progress=progress,
+                                      produce=produce)
     except BaseException:
         if work is not None and not any(work.glob("frame_*.npz")):
             shutil.rmtree(work, ignore_errors=True)  # nothing to resume
@@ -338,6 +366,31 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
             client.close()
     shutil.rmtree(work, ignore_errors=True)
     return report
+
+
+def _remove_abandoned_outputs(out):
+    """Remove the half-written output folders of killed runs of ``out``.
+
+    The outputs are written into ``.NAME.PID.HEX.partial`` beside ``out`` while the frames
+    are analysed (:func:`tfminfer._output_folder.replacing_folder`); a run killed with
+    SIGKILL leaves its folder, as large as the outputs, behind. Those of processes that
+    are gone are removed; those of a live process (another run of ``out``) are kept.
+    """
+    pattern = re.compile(rf"\.{re.escape(out.name)}\.(\d+)\.[0-9a-f]{{8}}\.partial")
+    for path in out.parent.iterdir():
+        found = pattern.fullmatch(path.name)
+        if found and path.is_dir() and not _alive(int(found.group(1))):
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process (PermissionError), or no such call
+        return True
+    return True
 
 
 def _one_frame(experiment, k):
@@ -350,21 +403,33 @@ def _one_frame(experiment, k):
 
 
 def _psf_stage(experiment, work, first, options, bar):
-    """The point-spread estimate of the first frame, from the work folder or made now."""
+    """The point-spread estimate of the first frame, from the work folder or made now, and
+    the first frame's extraction when it was made for it (else None)."""
+    from tfminfer.pipeline import _estimate_psf_of_extracted, _extracted_frame
+
     if options.psf != "auto" or experiment.fields[first] is None:
-        return None
+        return None, None
     saved = work / "psf.json"
-    if saved.exists():
-        d = json.loads(saved.read_text())
-        return PsfEstimate(psf=d["psf_um"], weight=d["weight"], at_bound=d["at_bound"],
-                           table=pd.DataFrame(d["scan"]))
-    record, estimate, caught = _analyse_task((experiment, first, options, True), bar=bar)
-    atomic_write_json(saved, {"psf_um": estimate.psf, "weight": estimate.weight,
-                              "at_bound": estimate.at_bound,
-                              "scan": estimate.table.to_dict(orient="list")})
-    _save(work, first, record, caught)
-    return PsfEstimate(psf=estimate.psf, weight=estimate.weight, at_bound=estimate.at_bound,
-                       table=pd.DataFrame(estimate.table.to_dict(orient="list")))
+    if not saved.exists():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            extracted = _extracted_frame(experiment, first, options, bar=bar,
+                                         n=len(experiment.labels))
+            estimate = _estimate_psf_of_extracted(experiment, first, options, extracted,
+                                                  bar=bar)
+        for w in caught:  # say which frame a warning is about
+            warnings.warn(f"frame {first}: {w.message}", w.category, stacklevel=3)
+        atomic_write_json(saved, {"psf_um": estimate.psf, "weight": estimate.weight,
+                                  "at_bound": estimate.at_bound,
+                                  "scan": estimate.table.to_dict(orient="list")})
+        # Pickled and compressed: 27 MB for a 2048² frame (two label images), 2 MB so.
+        extracted = zlib.compress(pickle.dumps(extracted, protocol=pickle.HIGHEST_PROTOCOL), 1)
+    else:
+        extracted = None
+    # As recorded, so that a resumed run uses the same numbers (JSON round-trips floats).
+    d = json.loads(saved.read_text())
+    return PsfEstimate(psf=d["psf_um"], weight=d["weight"], at_bound=d["at_bound"],
+                       table=pd.DataFrame(d["scan"])), extracted
 
 
 def _save(work, k, record, caught):

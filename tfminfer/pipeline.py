@@ -33,13 +33,16 @@ from __future__ import annotations
 import dataclasses
 import glob
 import io
+import itertools
 import json
+import threading
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from tfminfer import _checks, export, inference
@@ -725,30 +728,20 @@ def analyse(experiment: Experiment, *, options: Options, progress=False) -> Resu
                    tissue=tables.tissue, psf=estimate, records=records)
 
 
-def _frame_result(experiment, k, options, *, estimate_psf, bar=None, n=None):
+def _frame_result(experiment, k, options, *, estimate_psf, bar=None, n=None,
+                  extracted=None):
     """Frame ``k`` analysed (track ids not yet known), and the point-spread estimate made
-    on it when ``estimate_psf``."""
-    def stage(text):
-        if bar is not None:
-            bar.set_description(text)
-
-    labels = experiment.labels[k]
-    field = experiment.fields[k]
-    image = None if experiment.images is None else experiment.images[k]
-    stage(f"frame {k + 1}/{n}: extract")
-    network, report = _extract_frame(labels, field, options, source=f"frame {k}", image=image)
-    if bar is not None:
-        bar.update(1)
+    on it when ``estimate_psf``; ``extracted`` is the frame's :func:`_extracted_frame`
+    when it was made already (by the process that estimated the point spread on it)."""
     estimate = None
-    if estimate_psf:
-        stage("point-spread width")
-        _check_coverage(network, field, f"frame {k}")
-        estimate = _estimate_psf_of_frame(network, labels, image, field, experiment.area,
-                                          options, source=f"frame {k}")
-        options = dataclasses.replace(options, psf=estimate.psf)
-        if bar is not None:
-            bar.update(1)
-    stage(f"frame {k + 1}/{n}: infer")
+    if extracted is None:
+        extracted = _extracted_frame(experiment, k, options, bar=bar, n=n)
+        if estimate_psf:
+            estimate = _estimate_psf_of_extracted(experiment, k, options, extracted, bar=bar)
+            options = dataclasses.replace(options, psf=estimate.psf)
+    labels, field, network, report = extracted
+    if bar is not None:
+        bar.set_description(f"frame {k + 1}/{n}: infer")
     res = _infer_frame(network, report, labels, field, options=options, frame=k, tracks=None,
                        source=f"frame {k}", area=experiment.area)
     if bar is not None:
@@ -756,12 +749,40 @@ def _frame_result(experiment, k, options, *, estimate_psf, bar=None, n=None):
     return res, estimate
 
 
-def _analyse_one(experiment, k, options, *, estimate_psf, bar=None):
+def _extracted_frame(experiment, k, options, *, bar=None, n=None):
+    """Frame ``k``'s labels, traction field, network and extraction report: the part of
+    its analysis that does not depend on the point-spread width."""
+    if bar is not None:
+        bar.set_description(f"frame {k + 1}/{n}: extract")
+    labels = experiment.labels[k]
+    field = experiment.fields[k]
+    image = None if experiment.images is None else experiment.images[k]
+    network, report = _extract_frame(labels, field, options, source=f"frame {k}", image=image)
+    if bar is not None:
+        bar.update(1)
+    return labels, field, network, report
+
+
+def _estimate_psf_of_extracted(experiment, k, options, extracted, *, bar=None):
+    """The point-spread estimate of frame ``k`` from its :func:`_extracted_frame`."""
+    if bar is not None:
+        bar.set_description("point-spread width")
+    labels, field, network, _ = extracted
+    _check_coverage(network, field, f"frame {k}")
+    image = None if experiment.images is None else experiment.images[k]
+    estimate = _estimate_psf_of_frame(network, labels, image, field, experiment.area, options,
+                                      source=f"frame {k}")
+    if bar is not None:
+        bar.update(1)
+    return estimate
+
+
+def _analyse_one(experiment, k, options, *, estimate_psf, bar=None, extracted=None):
     """Frame ``k`` as a record (:func:`tfminfer.movie.frame_record`) and the point-spread
     estimate made on it when ``estimate_psf``: the task of one worker (``bar``, in this
-    process only, shows its stages)."""
+    process only, shows its stages; ``extracted`` as in :func:`_frame_result`)."""
     res, estimate = _frame_result(experiment, k, options, estimate_psf=estimate_psf, bar=bar,
-                                  n=len(experiment.labels))
+                                  n=len(experiment.labels), extracted=extracted)
     if estimate is not None:
         options = dataclasses.replace(options, psf=estimate.psf)
     return _record(res, options), estimate
@@ -1019,8 +1040,13 @@ def _continuum(network, field, options, area):
     # at 500^2, an 8192^2 frame's grid): above CONTINUUM_SMOOTH_MAX elements, BISM's own
     # independent prior, whose dual system stays small.
     prior = "smooth" if field.shape[0] * field.shape[1] <= CONTINUUM_SMOOTH_MAX else "ridge"
-    return bism(field, boundary="free" if outside == "medium" else "unknown",
-                tissue=None if tissue is None or not tissue.any() else tissue, prior=prior)
+    # One BLAS thread: the posterior std's probing rounds differently with more (1e-15 of
+    # the std in the cells' averages), and each process caches it from the first frame it
+    # maps, so a frame's bytes would depend on the process that ran it. One thread is also
+    # no slower (2048^2 frame: 1.2 s against 1.3-1.5 s on two).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return bism(field, boundary="free" if outside == "medium" else "unknown",
+                    tissue=None if tissue is None or not tissue.any() else tissue, prior=prior)
 
 
 def _check_cell_size(labels, pixel_size, source):
@@ -1098,20 +1124,190 @@ def write_results(results: Results, out, *, experiment: Experiment,
 
 
 def write_records_folder(records, out, *, experiment, options, psf, workers=1,
-                         progress=False) -> RunReport:
-    """Write the outputs of frame records (dicts, or ``.npz`` paths read one at a time)
-    into ``out``, replaced whole (see :func:`write_results`); figures are drawn on
-    ``workers`` local processes."""
+                         progress=False, produce=None) -> RunReport:
+    """Write the outputs of frame records into ``out``, replaced whole (see
+    :func:`write_results`).
+
+    Parameters
+    ----------
+    records : sequence of dict or path
+        The frame records in frame order: dicts, or ``.npz`` paths read one at a time.
+    out : path
+    experiment, options
+        As in :func:`write_results`.
+    psf : tfminfer.point_spread.PsfEstimate or None
+        The point-spread estimate the frames used, recorded in ``metadata.json``.
+    workers : int
+        Local processes drawing the figures.
+    produce : callable, optional
+        Makes the records (paths) while the outputs are written: called in this thread
+        as ``produce(arrived)``, it calls ``arrived(i)`` when ``records[i]`` exists
+        (the files there before need not be announced), in any order. Meanwhile the
+        outputs made frame by frame (``labels.tif``, ``cells.csv``, ``edges.csv``, the
+        per-cell map stacks) are written in other threads, each taking the frames in
+        order as soon as they exist; ``arrived`` raises their error, if any, so that
+        ``produce`` stops. The rest (figures, ``tissue.csv``, the continuum maps,
+        ``metadata.json``) needs every frame and is written when ``produce`` returns.
+        The files are those written from the finished records, byte for byte.
+
+    Returns
+    -------
+    RunReport
+    """
     out = Path(out)
     with replacing_folder(out, **RESULTS_FOLDER) as folder:
-        report = _write_files(records, folder, experiment=experiment, options=options,
-                              psf=psf, workers=workers, progress=progress)
+        if produce is None:
+            streamed = [write(records) for write in _streamed_writers(records, folder, options)]
+        else:
+            streamed = _write_while_producing(records, folder, options, produce)
+        report = _write_files(records, folder, streamed, experiment=experiment,
+                              options=options, psf=psf, workers=workers, progress=progress)
     report.out = out
     report.files = [out / Path(f).name for f in report.files]
     return report
 
 
-def _write_files(records, out, *, experiment, options, psf, workers, progress):
+class _Stopped(Exception):
+    """The records stopped coming: the run that made them failed or was interrupted."""
+
+
+class _Arrivals:
+    """Which records exist, for writers that take them in frame order as they come."""
+
+    def __init__(self, records):
+        self._records = records
+        self._waiting = {i for i, r in enumerate(records) if not Path(r).exists()}
+        self._changed = threading.Condition()
+        self.stopped = False
+        self.error = None
+
+    def arrived(self, i):
+        with self._changed:
+            self._waiting.discard(i)
+            self._changed.notify_all()
+        if self.error is not None:
+            raise self.error
+
+    def stop(self, error=None):
+        with self._changed:
+            self.stopped = True
+            if self.error is None and error is not None:
+                self.error = error
+            self._changed.notify_all()
+
+    def close(self):
+        """The producer is done: every record must exist now."""
+        with self._changed:
+            self._waiting = {i for i in self._waiting if not Path(self._records[i]).exists()}
+        if self._waiting:
+            self.stop(RuntimeError(f"frame records {sorted(self._waiting)} were never made"))
+
+    def in_order(self, records):
+        """``records`` one by one, each once it exists."""
+        for i, r in enumerate(records):
+            with self._changed:
+                while i in self._waiting and not self.stopped:
+                    self._changed.wait()
+                if self.stopped:
+                    raise _Stopped
+            yield r
+
+
+def _write_while_producing(records, out, options, produce):
+    """The streamed outputs (:func:`_streamed_writers`), each written in its own thread
+    while ``produce`` makes the records here (see :func:`write_records_folder`)."""
+    arrivals = _Arrivals(records)
+    results = {}
+
+    def write(i, writer):
+        try:
+            results[i] = writer(arrivals.in_order(records))
+        except _Stopped:
+            pass
+        except BaseException as err:  # noqa: BLE001 - handed to produce and raised there
+            arrivals.stop(err)
+
+    threads = [threading.Thread(target=write, args=(i, writer), daemon=True,
+                                name=f"tfminfer-writer-{i}")
+               for i, writer in enumerate(_streamed_writers(records, out, options))]
+    for t in threads:
+        t.start()
+    try:
+        produce(arrivals.arrived)
+        arrivals.close()
+    except BaseException:
+        arrivals.stop()
+        raise
+    finally:
+        for t in threads:
+            t.join()
+    if arrivals.error is not None:
+        raise arrivals.error
+    return [results[i] for i in range(len(threads))]
+
+
+class _MoreLabels(Exception):
+    """A frame has more labels than a uint16 label stack holds."""
+
+
+def _streamed_writers(records, out, options):
+    """The outputs written frame by frame: one function per file, taking the records in
+    frame order and returning the path written (or None for ``labels.tif`` when a frame
+    has more than 65 535 labels: it is then written at the end, as uint32)."""
+    n = len(records)
+
+    def first_of(sources):
+        it = iter(sources)
+        first = next(it)
+        rec = open_record(first)
+        return rec, record_units(rec), itertools.chain([first], it)
+
+    def labels(sources):
+        rec, units, sources = first_of(sources)
+
+        def frames():
+            for r in sources:
+                rec = open_record(r)
+                # The dtype the whole stack gets from its largest label (cell count).
+                if json.loads(str(rec["summary"]))["n_cells"] > _UINT16_MAX:
+                    raise _MoreLabels
+                yield rec["labels"]
+
+        try:
+            return write_label_tiff(out / "labels.tif", frames(), pixel_size=options.pixel_size,
+                                    unit=units.key, interval=options.frame_interval,
+                                    shape=(n, *rec["labels"].shape), max_label=_UINT16_MAX)
+        except _MoreLabels:
+            return None
+
+    def cells(sources):
+        return write_csv(out / "cells.csv", _cell_tables(sources))
+
+    def edges(sources):
+        return write_csv(out / "edges.csv",
+                         (record_table(open_record(r), "edges") for r in sources))
+
+    def cell_map(name):
+        def write(sources):
+            rec, units, sources = first_of(sources)
+            return write_map_tiff(
+                out / f"{name}.tif", (_cell_map(open_record(r), name) for r in sources),
+                pixel_size=options.pixel_size, unit=units.key,
+                quantity=f"{name} [{units.label(_MAP_QUANTITIES[name])}]",
+                interval=options.frame_interval, shape=(n, *rec["labels"].shape))
+        return write
+
+    return [labels, cells, edges, *(cell_map(name) for name in _MAPS)]
+
+
+_UINT16_MAX = int(np.iinfo(np.uint16).max)
+_MAP_QUANTITIES = {"pressure": "pressure", "tension": "tension", "sigma_n": "stress",
+                   "sigma_s": "stress"}
+
+
+def _write_files(records, out, streamed, *, experiment, options, psf, workers, progress):
+    """Everything but the streamed outputs (``streamed``: the paths their writers
+    returned), and the report listing every file."""
     tissue, summaries = _frame_rows(records)
     units = record_units(open_record(records[0]))
     report = RunReport(out=out, frames=summaries)
@@ -1129,26 +1325,15 @@ def _write_files(records, out, *, experiment, options, psf, workers, progress):
             bar.update(1)
         bar.close()
         report.files.sort()
-    # The stacks are written frame by frame from the records: a movie is never held whole.
-    shape = (len(records), *open_record(records[0])["labels"].shape)
-    report.files.append(write_label_tiff(
-        out / "labels.tif", (open_record(r)["labels"] for r in records),
-        pixel_size=options.pixel_size, unit=units.key, interval=options.frame_interval,
-        shape=shape, max_label=max(int(row["n_cells"]) for row in summaries)))
-    # The cells and edges tables go out frame by frame too (50 frames of 5 000 cells are
-    # about 200 MB of table and as much again of CSV text).
-    for name, table in (("cells", _cell_tables(records)),
-                        ("edges", (record_table(open_record(r), "edges") for r in records)),
-                        ("tissue", pd.DataFrame(tissue))):
-        report.files.append(write_csv(out / f"{name}.csv", table))
-    quantity = {"pressure": "pressure", "tension": "tension", "sigma_n": "stress",
-                "sigma_s": "stress"}
-    for name in _MAPS:
-        report.files.append(write_map_tiff(
-            out / f"{name}.tif", (_cell_map(open_record(r), name) for r in records),
-            pixel_size=options.pixel_size, unit=units.key,
-            quantity=f"{name} [{units.label(quantity[name])}]",
-            interval=options.frame_interval, shape=shape))
+    label_file, cell_file, edge_file, *map_files = streamed
+    if label_file is None:
+        label_file = write_label_tiff(
+            out / "labels.tif", (open_record(r)["labels"] for r in records),
+            pixel_size=options.pixel_size, unit=units.key, interval=options.frame_interval,
+            shape=(len(records), *open_record(records[0])["labels"].shape),
+            max_label=max(int(row["n_cells"]) for row in summaries))
+    report.files.extend([label_file, cell_file, edge_file,
+                         write_csv(out / "tissue.csv", pd.DataFrame(tissue)), *map_files])
     report.files.extend(_write_continuum(records, out, units=units, options=options))
     parameters = options.parameters() | {
         "traction_pixel_size": experiment.traction_pixel_size,
