@@ -90,7 +90,8 @@ def test_arcs_fitted_in_turn_with_the_junctions_stall(monkeypatch):
     """The reason for the joint fit: an arc through a misplaced end absorbs its error."""
     real = junctions._fit
 
-    def in_turn(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=None):
+    def in_turn(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=None,
+                prior=0.0):
         shifts = np.zeros(pos.shape)
         for _ in range(6):
             moved = at + shifts[vid]
@@ -216,3 +217,14 @@ def test_edges_of_junctions_left_on_their_corners_keep_the_corner_criterion(monk
     assert report.repairs["junctions_refined"] == 0 and report.repairs["ridge_arcs"] == 0
     np.testing.assert_array_equal(kept.vertices, corners.vertices)
     np.testing.assert_array_equal(kept.edge_curvatures, corners.edge_curvatures)
+
+
+def test_mean_diameter_of_a_periodic_tissue_is_that_of_its_areas():
+    """The prior's cell diameter, from polygons that cross the box's seams."""
+    from tfminfer import spv
+
+    net = spv.to_network(spv.init(50, spv.Params(), rng=1))
+    cell_of = np.repeat(np.arange(net.n_cells), np.diff(net.cell_offsets))
+    d = junctions._mean_diameter(net.vertices, net.cell_offsets, net.cell_vertices, cell_of,
+                                 np.asarray(net.box))
+    assert d == pytest.approx(np.sqrt(4 * np.mean(cell_areas(net)) / np.pi), rel=1e-12)

@@ -52,6 +52,7 @@ from threadpoolctl import threadpool_limits
 from tfminfer._arc_fit import accept_arcs
 from tfminfer._cell_polygons import _invalid_cells
 from tfminfer.arcs import fit_arcs
+from tfminfer.network import minimum_image
 
 #: Points nearer than this to an end of their edge count less, in proportion to their
 #: distance to it [px]: there the digital corner (and a segmentation's blob at the
@@ -87,6 +88,13 @@ _ARC_STEPS = 4
 _ARC_REFIT_STEPS = 2
 # Relative residual of the conjugate gradients in the joint fit's steps before its last.
 _EARLY_RTOL = 1e-6
+#: The joint fit's prior on the arcs: pencil parameters (~ curvatures) of standard deviation
+#: one over the mean cell diameter ``d`` against ridge points of this RMS error [px] (measured
+#: 0.05-0.06 px on the Evolver foams' images), i.e. a weight ``(RIDGE_NOISE d)^2`` [px^4] on
+#: ``w^2``. It steadies the arcs of short edges, whose few points pin their curvature poorly:
+#: through images at 20 px per cell median tension r 0.856 -> 0.876 on the foams, at 40 and
+#: 80 px per cell unchanged.
+RIDGE_NOISE = 0.05
 
 
 def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, periodic, gap=0.0,
@@ -147,10 +155,13 @@ def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, peri
         if kappa.any():
             pts = _onto_chords(pts, own, at, kappa)
     start = None
+    prior = 0.0
+    if arcs_from_points:
+        prior = (RIDGE_NOISE * _mean_diameter(pos, offsets, corners, cell_of, box_px)) ** 2
     for _ in range(_MAX_REFITS):
         if arcs_from_points:
             shifts, pencil = _fit(at, vid, pts, own, free, directions, gap, pos, arcs=True,
-                                  start=start)
+                                  start=start, prior=prior)
             # A refit after dropping junctions continues from this fit (the dropped ones
             # back at their corners).
             start = (shifts, pencil)
@@ -171,6 +182,19 @@ def refine_junctions(pos, ends, points, owner, movable, polygons, *, shape, peri
             start = (np.where(free[:, None], start[0], 0.0), start[1])
     zero = np.zeros(pos.shape)
     return pos.copy(), zero, np.zeros(pos.shape[0], dtype=bool)
+
+
+def _mean_diameter(pos, offsets, corners, cell_of, box_px):
+    """``sqrt(4 A / pi)`` of the cells' mean polygon area ``A`` [px] (1 without cells);
+    corners relative to their cell's first, by minimum image in a periodic box."""
+    if corners.size == 0:
+        return 1.0
+    rel = minimum_image(pos[corners] - pos[corners[offsets[:-1]][cell_of]], box_px)
+    xs, ys = rel[:, 0], rel[:, 1]
+    after = np.arange(1, corners.size + 1)
+    after[offsets[1:] - 1] = offsets[:-1]
+    areas = 0.5 * np.abs(np.bincount(cell_of, weights=xs * ys[after] - xs[after] * ys))
+    return float(np.sqrt(4 * np.mean(areas) / np.pi))
 
 
 def _directions(pos, movable, size):
@@ -244,7 +268,7 @@ def _well_determined(at, vid, pts, own, free, directions, n_v):
     return free & ok & (ptrace >= MIN_INFORMATION)
 
 
-def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=None):
+def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=None, prior=0.0):
     """Gauss-Newton shifts ``(V, 2)`` of the ``free`` vertices along their directions
     (``pos (V, 2)`` [px] orders the unknowns into tiles for the solver).
 
@@ -254,7 +278,8 @@ def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=Non
     edge (Schur complement) before the junctions' system is solved. Fitting the arcs
     through fixed ends and the ends to fixed arcs in turn stalls: an arc through a
     misplaced end absorbs the error as curvature (0.39 -> 0.27 px RMS on exact arc
-    points, against 0.05 px jointly). Returns the shifts and, with ``arcs``, the pencils
+    points, against 0.05 px jointly). ``prior`` [px^4]: the weight of ``w^2`` added to the
+    squared distances (``RIDGE_NOISE``). Returns the shifts and, with ``arcs``, the pencils
     ``(E,)``; ``start``: the shifts and pencils of an earlier fit to continue from."""
     n_v = free.size
     rho = np.minimum(np.hypot(*(pts - at[own, 0]).T), np.hypot(*(pts - at[own, 1]).T))
@@ -288,6 +313,8 @@ def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=Non
         if arcs:
             # The arc's row eliminated: what is left is the junctions' system of the arcs
             # that fit best for every position of the ends.
+            block[:, 4, 4] += prior
+            grad[:, 4] += prior * pencil  # the prior's pull towards the chord, w = 0
             pp = block[:, 4, 4]
             has_arc = pp > 1e-12 * np.maximum(block[:, :4, :4].trace(axis1=1, axis2=2), 1.0)
             inv = np.divide(1.0, pp, out=np.zeros(n_e), where=has_arc)
