@@ -9,8 +9,9 @@ the fit costs the same whatever it finds). The project targets are segment +
 extract + infer a 2048 x 2048 frame with ~5 000 cells in < 15 s, extraction well
 under 5 s of that, and the geometry-only path (extraction with arc fits, then the
 shape-only solve, tfminfer.shape_inference) for 10 000 cells in < 5 s: ``--solve`` times that on a
-2896 x 2896 image (~10 000 cells), from the labels alone and with their membrane image
-(``membrane_image``, its drawing not timed): junctions and arcs on the membranes' ridges.
+2896 x 2896 image (~10 000 cells; ``--solve-pixels 314`` for 20 px per cell diameter), from
+the labels alone and with their membrane image (``membrane_image``, its drawing not timed):
+junctions and arcs on the membranes' ridges.
 
 Run: ``python benchmarks/extract_speed.py [--sizes 512 1024 2048] [--repeats 3]
 [--solve]``. Times are wall-clock, best of the repeats, after one warm-up call
@@ -32,10 +33,11 @@ from tfminfer.synthetic.images import membrane_image
 PIXELS_PER_CELL = 840
 
 
-def voronoi_labels(size, rng, *, lines=False):
-    """A ``(size, size)`` nearest-seed label image; with ``lines``, 0 on one-pixel boundaries."""
+def voronoi_labels(size, rng, *, lines=False, pixels=PIXELS_PER_CELL):
+    """A ``(size, size)`` nearest-seed label image of ``pixels`` px per cell; with ``lines``,
+    0 on one-pixel boundaries."""
     rng = np.random.default_rng(rng)
-    n = max(size * size // PIXELS_PER_CELL, 3)
+    n = max(size * size // pixels, 3)
     seeds = np.ones((size, size), dtype=bool)
     flat = rng.choice(size * size, n, replace=False)
     seeds.reshape(-1)[flat] = False
@@ -81,6 +83,9 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--solve", action="store_true",
                         help="also time extraction with arcs + shape-only solve, 10 000 cells")
+    parser.add_argument("--solve-pixels", type=int, nargs="+", default=[PIXELS_PER_CELL],
+                        help="pixels per cell of the --solve images (314: 20 px per cell "
+                             "diameter; default 840, ~33 px)")
     args = parser.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -96,15 +101,16 @@ def main(argv=None) -> int:
             gaps = report.repairs["gap_pixels_closed"]
             print(f"{size:>5}x{size:<5} {net.n_cells:>6} {kind:>10} {seconds:>9.2f} "
                   f"{net.n_vertices:>7} {net.n_edges:>7} {gaps:>11}")
-    if args.solve:
-        size = 2896  # ~10 000 cells of PIXELS_PER_CELL
-        labels, _ = voronoi_labels(size, 1)
+    for pixels in args.solve_pixels if args.solve else []:
+        size = int(round(np.sqrt(10_000 * pixels)))  # ~10 000 cells
+        labels, _ = voronoi_labels(size, 1, pixels=pixels)
         image = membrane_image(labels, pixel_size=0.3, rng=0)
+        diameter = np.sqrt(4 * pixels / np.pi)
         for source, im in (("labels", None), ("membrane image", image)):
             extract_s, solve_s, net = geometry_only_time(labels, args.repeats, im)
-            print(f"geometry-only from the {source}, {size}x{size}, {net.n_cells} cells: "
-                  f"extraction with arcs {extract_s:.2f} s + shape-only solve {solve_s:.2f} s "
-                  f"= {extract_s + solve_s:.2f} s")
+            print(f"geometry-only from the {source}, {size}x{size} ({diameter:.0f} px per cell "
+                  f"diameter), {net.n_cells} cells: extraction with arcs {extract_s:.2f} s + "
+                  f"shape-only solve {solve_s:.2f} s = {extract_s + solve_s:.2f} s")
     return 0
 
 
