@@ -194,7 +194,10 @@ def test_a_local_dask_cluster_writes_the_serial_run_byte_for_byte(inputs, tmp_pa
     src, px = inputs
     options = Options(pixel_size=px, psf=0.0)
     _run(src, px, tmp_path / "serial", options=options)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+    # Worker processes, not threads of this one: threads would share this process's
+    # caches (the continuum std's, filled by the serial run) and hide a frame's bytes
+    # depending on the process that ran it.
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1,
                                   dashboard_address=None) as cluster:
         _run(src, px, tmp_path / "dask", options=options, scheduler=cluster.scheduler_address)
         with distributed.Client(cluster) as client:
