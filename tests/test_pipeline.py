@@ -324,6 +324,24 @@ def test_without_tractions_the_cli_infers_from_shape(physical_inputs, tmp_path, 
         assert len(known) > 0.7 * len(frame)
 
 
+def test_shape_only_extraction_uses_the_membrane_image_when_there_is_one():
+    """Options.subpixel None: junctions and arcs on the ridges of the image the labels were
+    segmented from; pixel corners for labels alone; an explicit choice wins."""
+    from tests.test_arc_junctions import _membrane_foam
+
+    image, labels, h = _membrane_foam("disc30_curved_h0.dmp", np.random.default_rng(2))
+    options = Options(pixel_size=h)
+    _, ridges = pipeline._extract(labels, options, image=image, length_unit="um",
+                                  fit_arcs=True)
+    assert ridges.repairs["subpixel"] and ridges.repairs["ridge_arcs"] > 0
+    _, corners = pipeline._extract(labels, options, image=None, length_unit="um",
+                                   fit_arcs=True)
+    assert not corners.repairs["subpixel"] and corners.repairs["ridge_arcs"] == 0
+    _, chosen = pipeline._extract(labels, dataclasses.replace(options, subpixel=False),
+                                  image=image, length_unit="um", fit_arcs=True)
+    assert not chosen.repairs["subpixel"]
+
+
 @pytest.mark.filterwarnings("ignore::tfminfer.shape_inference.ShapeWarning")
 def test_an_rgb_skeleton_tiff_is_one_image_not_a_stack(tmp_path, capsys):
     # A (Y, X, 3) skeleton (ForSys style) read as labels: one frame with every cell of

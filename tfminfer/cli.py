@@ -360,7 +360,8 @@ def _inference_options(p):
                    default=default("subpixel"),
                    help="fit junctions to the membranes (or the traced boundaries) to a "
                         "fraction of a pixel (--no-subpixel: pixel corners); default: on with "
-                        "tractions, off for shape-only inference")
+                        "tractions, and for shape-only inference when the labels were "
+                        "segmented from membrane images (junctions and arcs on their ridges)")
     p.add_argument("--outline-tolerance", type=float, default=default("outline_tolerance"),
                    help="how closely [px] colony outlines at the medium follow the cells "
                         "(default 1 px)")

@@ -190,9 +190,12 @@ class Options:
         ridges when the labels were segmented from boundary images, else on
         the traced label boundaries (:func:`tfminfer.extract.extract_network`);
         False keeps pixel corners. None (default): on for traction-based
-        inference (validated: ``docs/validation/pipeline.md``), off for
-        shape-only inference, where fitting the label boundaries measured
-        worse (``docs/validation/shape_inference.md``).
+        inference (validated: ``docs/validation/pipeline.md``); for shape-only
+        inference on when the labels were segmented from membrane images
+        (junctions and arcs fitted together on the ridges: median tension
+        correlation through images 0.84 against 0.39 at the pixel corners) and
+        off for label files, where fitting the label boundaries measured worse
+        (``docs/validation/shape_inference.md``).
     outline_tolerance : float, optional
         How closely [px] colony outlines at the medium follow the cells
         (default: the extraction's, 1 px; in shape-only analyses the fitted
@@ -915,8 +918,10 @@ def _estimate_psf(network, field, area, options):
 
 
 def _extract(labels, options, *, image, length_unit, fit_arcs=False):
-    # Shape-only inference (fit_arcs) keeps pixel corners unless asked: see Options.subpixel.
-    subpixel = not fit_arcs if options.subpixel is None else options.subpixel
+    # Shape-only inference (fit_arcs) from labels alone keeps pixel corners unless asked;
+    # from a membrane image it fits junctions and arcs on its ridges: see Options.subpixel.
+    subpixel = ((not fit_arcs or image is not None) if options.subpixel is None
+                else options.subpixel)
     # The boundary image, when the labels were segmented from one, places the junctions on
     # the membranes' intensity ridges (finer than the labels' pixels).
     return extract_network(labels, pixel_size=options.pixel_size,
