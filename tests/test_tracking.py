@@ -60,3 +60,28 @@ def test_bad_stacks():
         track_labels(np.zeros((2, 3, 3)))
     with pytest.raises(InputError, match=r"\(T, Y, X\)"):
         track_labels(np.zeros((3, 3), int))
+
+
+@pytest.mark.parametrize("scale", [1, 1_000_003])
+def test_matching_equals_one_global_assignment_on_the_iou_matrix(scale):
+    """Against the brute force: the whole IoU matrix, one Hungarian assignment (the groups
+    of candidate pairs are independent, so matching them one by one gives the same); label
+    ids far beyond the pixel count (kept from label files) are matched as well."""
+    from scipy.optimize import linear_sum_assignment
+
+    stack = spv_stack(n_frames=2, every=200)
+    a = stack[0].astype(np.int64)
+    b = np.roll(stack[1], 3, axis=1).astype(np.int64)  # ambiguous overlaps
+    b = np.where(b > 0, b * scale + 5 * (scale > 1), 0)
+    la, lb = np.unique(a[a > 0]), np.unique(b[b > 0])
+    inter = np.array([[np.sum((a == i) & (b == j)) for j in lb] for i in la], dtype=float)
+    size_a = np.array([np.sum(a == i) for i in la], dtype=float)
+    size_b = np.array([np.sum(b == j) for j in lb], dtype=float)
+    iou = inter / (size_a[:, None] + size_b[None, :] - inter)
+    cost = np.where(iou >= 0.1, -iou, 0.0)
+    r, c = linear_sum_assignment(cost)
+    good = cost[r, c] < 0
+    expected = np.column_stack([la[r[good]], lb[c[good]]])
+    pairs, found_iou = match_labels(a, b, min_iou=0.1)
+    np.testing.assert_array_equal(pairs, expected[np.argsort(expected[:, 0])])
+    np.testing.assert_allclose(found_iou, -cost[r[good], c[good]][np.argsort(expected[:, 0])])

@@ -36,6 +36,16 @@ def _check_labels(labels, name):
     return labels
 
 
+def _dense(labels):
+    """Labels ``(N,)`` as small non-negative ids, and the label of each id: themselves
+    unless they reach beyond the number of pixels (ids kept from a label file can be
+    large), then their ranks (0 stays 0)."""
+    if labels.size == 0 or int(labels.max()) <= labels.size:
+        return labels, np.arange(int(labels.max(initial=0)) + 1)
+    values, ids = np.unique(np.concatenate([[0], labels]), return_inverse=True)
+    return ids[1:], values
+
+
 def match_labels(previous, current, *, min_iou=0.3):
     """One-to-one matching of the labels of two frames by overlap.
 
@@ -60,15 +70,23 @@ def match_labels(previous, current, *, min_iou=0.3):
                          f"{b.shape}; segment every frame on the same pixel grid")
     if not 0 < min_iou <= 1:
         raise InputError(f"min_iou must be in (0, 1]; got {min_iou!r}")
-    fa, fb = a.ravel(), b.ravel()
+    fa, values_a = _dense(a.ravel())
+    fb, values_b = _dense(b.ravel())
     both = (fa > 0) & (fb > 0)
-    la, ia = np.unique(fa[fa > 0], return_counts=True)
-    lb, ib = np.unique(fb[fb > 0], return_counts=True)
+    # Counting instead of sorting the pixels (three sorts of 4 M pixels were 0.2 s a
+    # 2048^2 frame): pixel counts by bincount, overlaps by a sparse matrix's summed
+    # duplicates, which come out ordered by (previous, current) label as np.unique's.
+    counts_a, counts_b = np.bincount(fa), np.bincount(fb)
+    la, lb = np.flatnonzero(counts_a[1:]) + 1, np.flatnonzero(counts_b[1:]) + 1
+    ia, ib = counts_a[la], counts_b[lb]
     if la.size == 0 or lb.size == 0:
         return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
-    key = fa[both].astype(np.int64) * (int(fb.max()) + 1) + fb[both]
-    pairs, inter = np.unique(key, return_counts=True)
-    pa, pb = pairs // (int(fb.max()) + 1), pairs % (int(fb.max()) + 1)
+    overlap = sparse.csr_matrix(
+        (np.ones(int(both.sum()), dtype=np.int64), (fa[both], fb[both])),
+        shape=(counts_a.size, counts_b.size))
+    overlap.sum_duplicates()
+    pa = np.repeat(np.arange(counts_a.size), np.diff(overlap.indptr))
+    pb, inter = overlap.indices, overlap.data
     row = np.searchsorted(la, pa)
     col = np.searchsorted(lb, pb)
     iou = inter / (ia[row] + ib[col] - inter)
@@ -80,9 +98,13 @@ def match_labels(previous, current, *, min_iou=0.3):
     graph = sparse.coo_matrix((np.ones(row.size), (row, la.size + col)), shape=(n, n))
     _, group = connected_components(graph, directed=False)
     pair_group = group[row]
-    order = np.argsort(pair_group, kind="stable")
+    # A group of one candidate pair is its own match (most cells: 10 000 calls of the
+    # assignment below took 0.47 s a 2048^2 frame); the others are matched one by one.
+    alone = np.bincount(pair_group, minlength=n)[pair_group] == 1
+    matched_r, matched_c, matched_iou = [row[alone]], [col[alone]], [iou[alone]]
+    many = np.flatnonzero(~alone)
+    order = many[np.argsort(pair_group[many], kind="stable")]
     starts = np.flatnonzero(np.diff(pair_group[order], prepend=-1))
-    matched_r, matched_c, matched_iou = [], [], []
     for chunk in np.split(order, starts[1:]):
         if chunk.size == 0:
             continue
@@ -95,11 +117,11 @@ def match_labels(previous, current, *, min_iou=0.3):
         matched_r.append(rows[r[good]])
         matched_c.append(cols[c[good]])
         matched_iou.append(-cost[r[good], c[good]])
-    if not matched_r:
-        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
     r, c, v = (np.concatenate(x) for x in (matched_r, matched_c, matched_iou))
+    if r.size == 0:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
     first = np.argsort(la[r], kind="stable")
-    return np.column_stack([la[r[first]], lb[c[first]]]), v[first]
+    return np.column_stack([values_a[la[r[first]]], values_b[lb[c[first]]]]), v[first]
 
 
 def track_labels(stack, *, min_iou=0.3):
