@@ -1183,7 +1183,6 @@ class _Arrivals:
         self._records = records
         self._waiting = {i for i, r in enumerate(records) if not Path(r).exists()}
         self._changed = threading.Condition()
-        self._turn = threading.Lock()
         self.stopped = False
         self.error = None
 
@@ -1209,30 +1208,14 @@ class _Arrivals:
             self.stop(RuntimeError(f"frame records {sorted(self._waiting)} were never made"))
 
     def in_order(self, records):
-        """``records`` one by one, each once it exists, and the writer's turn with it.
-
-        The writers take turns: one frame of one file at a time, held from when a writer
-        gets its record until it asks for the next. Each writer's frame (a label image,
-        a map and its float64 working copy, tables) is tens of MB, and seven of them made
-        at once while the workers ran lifted a 50-frame run's peak by ~340 MB.
-        """
-        held = False
-        try:
-            for i, r in enumerate(records):
-                if held:
-                    self._turn.release()
-                    held = False
-                with self._changed:
-                    while i in self._waiting and not self.stopped:
-                        self._changed.wait()
-                    if self.stopped:
-                        raise _Stopped
-                self._turn.acquire()
-                held = True
-                yield r
-        finally:
-            if held:
-                self._turn.release()
+        """``records`` one by one, each once it exists."""
+        for i, r in enumerate(records):
+            with self._changed:
+                while i in self._waiting and not self.stopped:
+                    self._changed.wait()
+                if self.stopped:
+                    raise _Stopped
+            yield r
 
 
 def _write_while_producing(records, out, options, produce):
@@ -1242,17 +1225,12 @@ def _write_while_producing(records, out, options, produce):
     results = {}
 
     def write(i, writer):
-        sources = arrivals.in_order(records)
         try:
-            results[i] = writer(sources)
+            results[i] = writer(arrivals.in_order(records))
         except _Stopped:
             pass
         except BaseException as err:  # noqa: BLE001 - handed to produce and raised there
             arrivals.stop(err)
-        finally:
-            # A writer that knows the frame count stops before the records run out: its
-            # turn goes back now, not when the generator is collected.
-            sources.close()
 
     threads = [threading.Thread(target=write, args=(i, writer), daemon=True,
                                 name=f"tfminfer-writer-{i}")
