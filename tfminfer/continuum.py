@@ -99,6 +99,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 from scipy import optimize
+from threadpoolctl import threadpool_limits
 
 from tfminfer import _checks
 from tfminfer._multifrontal import Cholesky
@@ -825,7 +826,11 @@ def _unit_covariances(problem, fit, shape, rows, free, spacing, prior, deviatori
     if key not in _COVARIANCES:
         if len(_COVARIANCES) >= _COVARIANCES_KEPT:
             _COVARIANCES.pop(next(iter(_COVARIANCES)))
-        _COVARIANCES[key] = _posterior_variances(problem, fit, 1.0, shape, free, spacing)
+        # One BLAS thread: the probing rounds differently with more (~1e-15 of the std),
+        # and the cache keeps the first result, so a map's std would depend on the
+        # threads of the call that filled it.
+        with threadpool_limits(limits=1, user_api="blas"):
+            _COVARIANCES[key] = _posterior_variances(problem, fit, 1.0, shape, free, spacing)
     return _COVARIANCES[key]
 
 
