@@ -1,8 +1,9 @@
 """Displacements through the command line: `tfminfer traction` and `infer --displacements`.
 
 The ``ci`` synthetic experiment's exact tractions (Pa on a µm grid) are turned into the
-substrate displacements of a 12 kPa half-space (:func:`tfminfer.fttc.displacements_from_traction`)
-(periodic, like the tissue) and written as ImageJ PIV tables in pixels. FTTC of them is checked against the tractions
+substrate displacements of a 12 kPa half-space
+(:func:`tfminfer.fttc.displacements_from_traction`; periodic, like the tissue) and written as
+ImageJ PIV tables in pixels. FTTC of them is checked against the tractions
 they came from, and the two ways of analysing them (tractions written by ``traction``
 then read by ``infer --traction``; ``infer --displacements`` directly) must give the same
 tables byte for byte.

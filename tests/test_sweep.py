@@ -4,9 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tfminfer import InputError
+from tfminfer import InputError, workers
 from tfminfer import sweep as sw
-from tfminfer import workers
 
 SPEC = dict(v0=(0.3,), p0=(3.6, 4.0), n_cells=36, n_steps=2000, relax_steps=200,
             sample_every=50)
@@ -135,8 +134,8 @@ def test_bad_sweeps(tmp_path):
 
 
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
-    # (distributed is in the test extras.) Nothing listens on port 1: the client gives up after SCHEDULER_TIMEOUT (30 s before,
-    # then an OSError traceback).
+    # (distributed is in the test extras.) Nothing listens on port 1: the client gives up
+    # after SCHEDULER_TIMEOUT (30 s before, then an OSError traceback).
     monkeypatch.setattr(workers, "SCHEDULER_TIMEOUT", "1s")
     with pytest.raises(InputError, match="cannot reach the dask scheduler"):
         sw.run_sweep(sw.SweepSpec(**{**SPEC, "p0": (3.8,)}), out=tmp_path / "s.csv",
