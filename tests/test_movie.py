@@ -81,18 +81,24 @@ def test_two_workers_and_a_resumed_run_write_the_serial_run_byte_for_byte(inputs
     assert not work.exists()
 
 
-def test_a_run_killed_mid_way_continues_where_it_stopped(inputs, tmp_path):
-    src, px = inputs
-    out = tmp_path / "killed"
+def _run_in_a_process(src, px, out, *, workers=1, figures=True):
+    """``pipeline.run`` of the three-frame inputs in a fresh interpreter, to be killed."""
     script = (
         "import sys, pathlib; from tfminfer import pipeline; "
         "src = pathlib.Path(sys.argv[1]); "
         "pipeline.run(labels=src / 'labels.tif', "
         "traction=[src / f't{k}.csv' for k in range(3)], out=sys.argv[2], "
-        "options=pipeline.Options(pixel_size=float(sys.argv[3])))"
+        "workers=int(sys.argv[4]), "
+        "options=pipeline.Options(pixel_size=float(sys.argv[3]), figures=sys.argv[5] == '1'))"
     )
-    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", script, str(src), str(out),
-                             repr(px)])
+    return subprocess.Popen([sys.executable, "-W", "ignore", "-c", script, str(src), str(out),
+                             repr(px), str(workers), "1" if figures else "0"])
+
+
+def test_a_run_killed_mid_way_continues_where_it_stopped(inputs, tmp_path):
+    src, px = inputs
+    out = tmp_path / "killed"
+    proc = _run_in_a_process(src, px, out)
     first = tmp_path / ".killed.run" / "frame_00000.npz"
     deadline = time.monotonic() + 120
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
@@ -460,15 +466,7 @@ def _counting(fn):
 def test_a_two_worker_run_killed_while_writing_resumes_to_the_same_files(inputs, tmp_path):
     src, px = inputs
     out = tmp_path / "killed"
-    script = (
-        "import sys, pathlib; from tfminfer import pipeline; "
-        "src = pathlib.Path(sys.argv[1]); "
-        "pipeline.run(labels=src / 'labels.tif', "
-        "traction=[src / f't{k}.csv' for k in range(3)], out=sys.argv[2], workers=2, "
-        "options=pipeline.Options(pixel_size=float(sys.argv[3]), figures=False))"
-    )
-    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", script, str(src), str(out),
-                             repr(px)])
+    proc = _run_in_a_process(src, px, out, workers=2, figures=False)
     work = tmp_path / ".killed.run"
     deadline = time.monotonic() + 120
     # Killed once a frame is recorded: the outputs are being written from it.
