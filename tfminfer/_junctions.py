@@ -294,19 +294,19 @@ def _fit(at, vid, pts, own, free, directions, gap, pos, *, arcs=False, start=Non
     pencil = (np.zeros(n_e) if start is None else start[1].copy()) if arcs else None
     if n_u == 0:
         return (shifts, pencil) if arcs else shifts
-    chunks = _point_chunks(own)
     cols = np.stack([col[vid[:, end], k] for end in (0, 1) for k in (0, 1)], axis=1)
     order, tiles = _tile_order(pos, col)
+    chunks = None if arcs else _point_chunks(own)
     size = 5 if arcs else 4
     steps = _STEPS if not arcs else _ARC_STEPS if start is None else _ARC_REFIT_STEPS
     for step_no in range(steps):
         block = np.zeros((n_e, size, size))
         grad = np.zeros((n_e, size))
-        # In chunks of points: the per-point work arrays of a 8192^2 frame (~4e6 points)
-        # whole took ~1.4 GB.
         if arcs:
             _accumulate_arcs(block, grad, at, vid, pts, own, shifts, root_w, dirs, pencil)
         else:
+            # In chunks of points: the per-point work arrays of a 8192^2 frame (~4e6
+            # points) whole took ~1.4 GB.
             for part in chunks:
                 _accumulate(block, grad, at, vid, pts[part], own[part], shifts, root_w[part],
                             dirs)

@@ -539,8 +539,9 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
         net = dataclasses.replace(net, vertices=vertices_px * h)
         vid = ends[:, :, 0].astype(np.int64)
         ends[:, :, 1:] += shift[vid]
+        kept = ~built.added & ~moved  # junctions left on their pixel corners
         repairs["junctions_refined"] = int(moved.sum())
-        repairs["junctions_kept"] = int((~built.added & ~moved).sum())
+        repairs["junctions_kept"] = int(kept.sum())
     if repairs["fit_arcs"]:
         fit = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], traced, owner)
         curvatures, residuals = accept_arcs(fit)
@@ -553,7 +554,7 @@ def _network(built, loops, lab, cell_ids, h, periodic, border, length_unit, repa
             far = ~_near_ends(fit_points, fit_owner, ends, gap)
             ridge = fit_arcs(ends[:, 0, 1:], ends[:, 1, 1:], fit_points[far], fit_owner[far])
             ridge_curvatures, ridge_residuals = accept_ridge_arcs(ridge)
-            settled = ~(~built.added & ~moved)[vid].any(axis=1)
+            settled = ~kept[vid].any(axis=1)
             curvatures = np.where(settled, ridge_curvatures, curvatures)
             residuals = np.where(settled, ridge_residuals, residuals)
             points = np.where(settled, ridge.points, points)

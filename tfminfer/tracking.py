@@ -98,8 +98,8 @@ def match_labels(previous, current, *, min_iou=0.3):
     graph = sparse.coo_matrix((np.ones(row.size), (row, la.size + col)), shape=(n, n))
     _, group = connected_components(graph, directed=False)
     pair_group = group[row]
-    # A group of one candidate pair is its own match (most cells: 10 000 calls of the
-    # assignment below took 0.47 s a 2048^2 frame); the others are matched one by one.
+    # A group of one candidate pair is its own match (most cells: their ~5 000 calls of
+    # the assignment below took 0.08 s a 2048^2 frame); the others are matched one by one.
     alone = np.bincount(pair_group, minlength=n)[pair_group] == 1
     matched_r, matched_c, matched_iou = [row[alone]], [col[alone]], [iou[alone]]
     many = np.flatnonzero(~alone)
