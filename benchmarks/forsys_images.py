@@ -61,7 +61,6 @@ from tfminfer.io import read_surface_evolver  # noqa: E402
 from tfminfer.network import cell_areas, edge_tangents  # noqa: E402
 from tfminfer.segment import segment  # noqa: E402
 from tfminfer.shape_inference import infer_from_shape  # noqa: E402
-from tfminfer.tracking import match_labels  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "synthetic"))
@@ -76,6 +75,8 @@ from validate_shape_inference import (  # noqa: E402
     PX_PER_DIAMETER,
     RESOLUTION_FOAM,
     render_foam,
+    true_cell_of,
+    true_interfaces,
 )
 
 FOAMS = ROOT / "tests" / "data" / "evolver_foams"
@@ -181,22 +182,6 @@ def _write_tif(rgb, path):
 # --------------------------------------------------------------------------------------
 # Matching to the truth
 # --------------------------------------------------------------------------------------
-
-
-def true_interfaces(tissue):
-    """True tension by the pair of true cells on the two sides (-1 = medium); pairs that
-    share two interfaces are left out, as in ``matched_tensions``."""
-    found = {}
-    for (a, b), t in zip(map(tuple, tissue.network.edge_cells), tissue.edge_tension,
-                         strict=True):
-        found.setdefault(frozenset((int(a), int(b))), []).append(float(t))
-    return {k: v[0] for k, v in found.items() if len(v) == 1}
-
-
-def true_cell_of(truth_labels, labels):
-    """Label value in ``labels`` -> true cell index, for the cells matched by IoU >= 0.5."""
-    pairs, _ = match_labels(truth_labels, labels, min_iou=0.5)
-    return {int(b): int(a) - 1 for a, b in pairs}
 
 
 def _key(cells, cell_of):

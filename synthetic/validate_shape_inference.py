@@ -114,24 +114,35 @@ def render_foam(path, rng, px_per_diameter=PX_PER_DIAMETER):
     return tissue, truth_labels, image, h, diameter
 
 
+def true_interfaces(tissue):
+    """True tension by the pair of true cells on the two sides (-1 = medium); pairs that
+    share two interfaces are left out."""
+    found = {}
+    for (a, b), t in zip(map(tuple, tissue.network.edge_cells), tissue.edge_tension,
+                         strict=True):
+        found.setdefault(frozenset((int(a), int(b))), []).append(float(t))
+    return {k: v[0] for k, v in found.items() if len(v) == 1}
+
+
+def true_cell_of(truth_labels, labels):
+    """Label value in ``labels`` -> true cell index, for the cells matched by IoU >= 0.5."""
+    pairs, _ = match_labels(truth_labels, labels, min_iou=0.5)
+    return {int(b): int(a) - 1 for a, b in pairs}
+
+
 def matched_tensions(tissue, truth_labels, net, labels, tension):
     """Inferred and true tensions of the edges matched to the truth: cells by overlap
     (IoU >= 0.5), edges by the cells on their two sides (the medium counts as a side)."""
-    pairs, _ = match_labels(truth_labels, labels, min_iou=0.5)
-    cell_of = {int(b) - 1: int(a) - 1 for a, b in pairs}  # extracted cell -> true cell
-    true_t = {}
-    for (a, b), t in zip(map(tuple, tissue.network.edge_cells), tissue.edge_tension,
-                         strict=True):
-        true_t.setdefault(frozenset((a, b)), []).append(t)
+    true_t = true_interfaces(tissue)
+    cell_of = true_cell_of(truth_labels, labels)
     found, truth = [], []
     for (a, b), t in zip(map(tuple, net.edge_cells), tension, strict=True):
-        key = frozenset((cell_of.get(a, -2) if a >= 0 else -1,
-                         cell_of.get(b, -2) if b >= 0 else -1))
-        if -2 in key or key not in true_t or len(true_t[key]) != 1 or not np.isfinite(t):
+        key = frozenset(cell_of.get(int(c) + 1, -2) if c >= 0 else -1 for c in (a, b))
+        if -2 in key or key not in true_t or not np.isfinite(t):
             continue
         found.append(t)
-        truth.append(true_t[key][0])
-    return np.array(found), np.array(truth), len(pairs)
+        truth.append(true_t[key])
+    return np.array(found), np.array(truth), len(cell_of)
 
 
 def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER):
