@@ -9,12 +9,13 @@
    there whole or not at all). The same command after a kill finds it and analyses
    only the frames that are not there; a command with other options or inputs is
    refused, saying what differs (``restart=True`` starts over).
-2. The point-spread width, when ``psf="auto"``, is estimated on the first frame (and
-   recorded, so a resumed run uses the same) in this process; then every frame runs on
-   local worker processes or a Dask cluster (:func:`tfminfer.workers.run_tasks`), each
-   worker reading its own frame from the files (:mod:`tfminfer.frames`), so memory
-   does not grow with the number of frames. The first frame's task carries the
-   extraction made for the scan, so only its inference is left to do.
+2. The frames run on local worker processes or a Dask cluster
+   (:func:`tfminfer.workers.run_tasks`), each worker reading its own frame from the
+   files (:mod:`tfminfer.frames`), so memory does not grow with the number of frames.
+   The point-spread width, when ``psf="auto"``, is estimated on the first frame (and
+   recorded, so a resumed run uses the same) by one worker while the others extract
+   the next frames; those frames, and the first, are then inferred from the
+   extractions made (:class:`_Schedule`).
 3. The outputs are written from the frame records into a fresh folder swapped in at the
    end (:func:`tfminfer.pipeline.write_records_folder`); then the work folder is
    removed. With workers, the files made frame by frame (tables, label and map stacks)
@@ -50,7 +51,7 @@ from tfminfer.network import CellNetwork
 from tfminfer.point_spread import PsfEstimate
 from tfminfer.traction import TractionField
 from tfminfer.units import Units, units_of
-from tfminfer.workers import connect, run_tasks
+from tfminfer.workers import LATER, connect, run_tasks
 
 __all__ = ["RUN_FORMAT", "frame_record", "open_record", "record_field", "record_network",
            "record_stress_map", "record_table", "record_units", "run_movie"]
@@ -206,25 +207,46 @@ def record_field(rec) -> TractionField | None:
 
 # ---------------------------------------------------------------------- the run
 def _analyse_task(task, bar=None):
-    """Worker: analyse one frame; its record as the bytes of its compressed ``.npz``, its
-    point-spread estimate (or None) and the warnings it raised, to be re-issued by the
-    caller. ``bar`` (in this process) shows the frame's stages. The task's ``extracted``,
-    when given, is the frame's extraction made already for the point-spread scan
-    (pickled and compressed). The worker compresses the record: it travels a tenth of
-    its size (4 MB for a 2048² frame), and the caller, which receives every frame, only
-    writes it."""
-    from tfminfer.pipeline import _analyse_one
+    """Worker: one step of one frame, as ``task = (step, experiment, k, options, extracted)``.
 
-    experiment, k, options, estimate, extracted = task
+    - ``"frame"``: the frame analysed; returns its record as the bytes of its compressed
+      ``.npz``. ``extracted``, when given, is the frame's extraction made already by an
+      ``"extract"`` or ``"scan"`` step, so only its inference is left. The worker
+      compresses the record: it travels a tenth of its size (4 MB for a 2048² frame),
+      and the caller, which receives every frame, only writes it.
+    - ``"extract"``: the frame's extraction (the part that does not depend on the point
+      spread), pickled and compressed (27 MB for a 2048² frame with its two label
+      images, 2 MB so).
+    - ``"scan"``: the extraction and the point-spread estimate made on it.
+
+    Returns ``(result, estimate or None, warnings)``; the warnings it raised are
+    re-issued by the caller. ``bar`` (in this process) shows the frame's stages.
+    """
+    from tfminfer.pipeline import _analyse_one, _estimate_psf_of_extracted, _extracted_frame
+
+    step, experiment, k, options, extracted = task
+    estimate = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        if extracted is not None:
-            extracted = pickle.loads(zlib.decompress(extracted))
-        record, psf = _analyse_one(experiment, k, options, estimate_psf=estimate, bar=bar,
-                                   extracted=extracted)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **record)
-    return buf.getvalue(), psf, [(str(w.message), w.category) for w in caught]
+        if step == "frame":
+            if extracted is not None:
+                extracted = pickle.loads(zlib.decompress(extracted))
+            record, _ = _analyse_one(experiment, k, options, estimate_psf=False, bar=bar,
+                                     extracted=extracted)
+            buf = io.BytesIO()
+            np.savez_compressed(buf, **record)
+            result = buf.getvalue()
+        else:
+            extracted = _extracted_frame(experiment, k, options, bar=bar,
+                                         n=len(experiment.labels))
+            if step == "scan":
+                estimate = _estimate_psf_of_extracted(experiment, k, options, extracted,
+                                                      bar=bar)
+            result = zlib.compress(pickle.dumps(extracted, protocol=pickle.HIGHEST_PROTOCOL), 1)
+    return result, estimate, [(str(w.message), w.category) for w in caught]
+
+
+_STEPS = {"frame": 2, "extract": 1, "scan": 2}  # progress-bar steps of each (see run_movie)
 
 
 def _describe(experiment, options, n_frames):
@@ -319,25 +341,19 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
         if not frames:
             raise InputError("no frame has a traction field: nothing to analyse")
         # Two steps a frame (extract, infer) and the point-spread scan; a frame analysed
-        # in this process shows its stages, one in a worker both steps when it is done.
+        # in this process shows its stages, one in a worker its steps when they are done.
         psf_scan = options.psf == "auto" and experiment.fields[frames[0]] is not None
         bar = tqdm(total=2 * len(frames) + psf_scan, disable=not progress, unit="step")
-        estimate, head = _psf_stage(experiment, work, frames[0], options, bar)
-        # The frames use the estimate; the outputs record the options as given.
-        used = options if estimate is None else dataclasses.replace(options, psf=estimate.psf)
+        estimate = _saved_estimate(work) if psf_scan else None
         todo = [k for k in frames if not (work / _RECORD.format(k)).exists()]
-        bar.update(2 * (len(frames) - len(todo)) + psf_scan + (head is not None) - bar.n)
-        # The first frame's extraction, made for the scan, goes with its task: the frame
-        # is finished on a worker while the others start, not here with a core idle.
-        tasks = [(_one_frame(experiment, k), k, used, False, head if k == frames[0] else None)
-                 for k in todo]
-        workers = min(workers, max(1, len(tasks)))
+        bar.update(2 * (len(frames) - len(todo)) + (psf_scan and estimate is not None))
+        schedule = _Schedule(experiment, work, frames[0], todo, options, estimate, psf_scan)
+        workers = min(workers, max(1, len(todo)))
         records = [work / _RECORD.format(k) for k in frames]
         produce = None
         if client is None and workers == 1:
-            for k, task in zip(todo, tasks, strict=True):
-                record, _, caught = _analyse_task(task, bar=bar)
-                _save(work, k, record, caught)
+            for task in schedule.tasks():
+                schedule.finished(task, *_analyse_task(task, bar=bar))
             bar.close()
         else:
             position = {k: i for i, k in enumerate(frames)}
@@ -347,16 +363,19 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
                 # from the records meanwhile, in threads (write_records_folder).
                 bar.set_description(
                     f"frames on {'the cluster' if client else f'{workers} workers'}")
-                for i, (record, _, caught) in run_tasks(_analyse_task, tasks,
-                                                        workers=workers, client=client):
-                    _save(work, todo[i], record, caught)
-                    bar.update(1 if tasks[i][4] is not None else 2)
-                    arrived(position[todo[i]])
+                sent = []
+                for i, result in run_tasks(_analyse_task, schedule.tasks(sent),
+                                           workers=workers, client=client):
+                    task = sent[i]
+                    schedule.finished(task, *result)
+                    bar.update(_STEPS[task[0]] - (task[4] is not None))
+                    if task[0] == "frame":
+                        arrived(position[task[2]])
                 bar.close()
 
         report = write_records_folder(records, out, experiment=experiment, options=options,
-                                      psf=estimate, workers=workers, progress=progress,
-                                      produce=produce)
+                                      psf=lambda: schedule.estimate, workers=workers,
+                                      progress=progress, produce=produce)
     except BaseException:
         if work is not None and not any(work.glob("frame_*.npz")):
             shutil.rmtree(work, ignore_errors=True)  # nothing to resume
@@ -402,40 +421,100 @@ def _one_frame(experiment, k):
     return experiment
 
 
-def _psf_stage(experiment, work, first, options, bar):
-    """The point-spread estimate of the first frame, from the work folder or made now, and
-    the first frame's extraction when it was made for it (else None)."""
-    from tfminfer.pipeline import _estimate_psf_of_extracted, _extracted_frame
+class _Schedule:
+    """The steps of a run's frames, in the order they can go.
 
-    if options.psf != "auto" or experiment.fields[first] is None:
-        return None, None
-    saved = work / "psf.json"
-    if not saved.exists():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            extracted = _extracted_frame(experiment, first, options, bar=bar,
-                                         n=len(experiment.labels))
-            estimate = _estimate_psf_of_extracted(experiment, first, options, extracted,
-                                                  bar=bar)
-        for w in caught:  # say which frame a warning is about
-            warnings.warn(f"frame {first}: {w.message}", w.category, stacklevel=3)
-        atomic_write_json(saved, {"psf_um": estimate.psf, "weight": estimate.weight,
-                                  "at_bound": estimate.at_bound,
-                                  "scan": estimate.table.to_dict(orient="list")})
-        # Pickled and compressed: 27 MB for a 2048² frame (two label images), 2 MB so.
-        extracted = zlib.compress(pickle.dumps(extracted, protocol=pickle.HIGHEST_PROTOCOL), 1)
-    else:
-        extracted = None
-    # As recorded, so that a resumed run uses the same numbers (JSON round-trips floats).
-    d = json.loads(saved.read_text())
+    With ``psf="auto"`` the point-spread width is estimated on the first frame before
+    any frame can be inferred: the scan is a step of its own, and while it runs the
+    other workers extract the next frames (which does not need the width), so that no
+    core waits for it. Then the frames extracted are inferred, first frame first, and
+    the rest analysed whole. Which worker runs a step, and when, changes no result.
+    """
+
+    def __init__(self, experiment, work, first, todo, options, estimate, psf_scan):
+        self.experiment, self.work, self.first = experiment, work, first
+        self.todo, self.options, self.estimate = list(todo), options, estimate
+        self.scan = psf_scan and estimate is None
+        self.extracted = {}  # frame -> its compressed extraction, until it is inferred
+
+    def _task(self, step, k, extracted=None):
+        options = self.options
+        if step == "frame" and self.estimate is not None:
+            options = dataclasses.replace(options, psf=self.estimate.psf)
+        return step, _one_frame(self.experiment, k), k, options, extracted
+
+    def tasks(self, sent=None):
+        """The steps, each appended to ``sent`` as it is given (see
+        :func:`tfminfer.workers.run_tasks`: :data:`~tfminfer.workers.LATER` while every
+        step left waits for the estimate or an extraction)."""
+        sent = [] if sent is None else sent
+        following = iter(self.todo)
+        if self.scan:
+            sent.append(self._task("scan", self.first))
+            yield sent[-1]
+            if self.todo and self.todo[0] == self.first:
+                next(following)  # inferred from the scan's extraction
+            waiting = []
+            while self.estimate is None:
+                k = next(following, None) if len(waiting) < _PRE_EXTRACTED else None
+                if k is None:
+                    yield LATER
+                    continue
+                waiting.append(k)
+                sent.append(self._task("extract", k))
+                yield sent[-1]
+            # The frames extracted (or being extracted) first, as their extractions come;
+            # whole frames while none has come.
+            pending = ([self.first] if self.first in self.todo else []) + waiting
+            while pending:
+                ready = next((k for k in pending if k in self.extracted), None)
+                if ready is not None:
+                    pending.remove(ready)
+                    sent.append(self._task("frame", ready, self.extracted.pop(ready)))
+                    yield sent[-1]
+                    continue
+                k = next(following, None)
+                if k is None:
+                    yield LATER
+                    continue
+                sent.append(self._task("frame", k))
+                yield sent[-1]
+        for k in following:
+            sent.append(self._task("frame", k))
+            yield sent[-1]
+
+    def finished(self, task, result, estimate, caught):
+        """Keep a step's result: a frame's record in the work folder, an extraction until
+        its frame is inferred, the estimate in ``psf.json``."""
+        step, _, k, _, _ = task
+        for message, category in caught:  # say which frame a warning is about
+            warnings.warn(f"frame {k}: {message}", category, stacklevel=3)
+        if step == "frame":
+            atomic_write_bytes(self.work / _RECORD.format(k), result)
+            return
+        self.extracted[k] = result
+        if step == "scan":
+            atomic_write_json(self.work / "psf.json", {
+                "psf_um": estimate.psf, "weight": estimate.weight,
+                "at_bound": estimate.at_bound, "scan": estimate.table.to_dict(orient="list")})
+            # As recorded, so that a resumed run uses the same numbers (JSON round-trips
+            # floats).
+            self.estimate = _saved_estimate(self.work)
+
+
+#: Most frames extracted ahead while the point-spread width is estimated: the scan takes
+#: about two extractions (a 2048² frame: 6.8 s to extract, 9.9 s to scan).
+_PRE_EXTRACTED = 8
+
+
+def _saved_estimate(work):
+    """The point-spread estimate recorded in the work folder, or None."""
+    try:
+        d = json.loads((work / "psf.json").read_text())
+    except FileNotFoundError:
+        return None
     return PsfEstimate(psf=d["psf_um"], weight=d["weight"], at_bound=d["at_bound"],
-                       table=pd.DataFrame(d["scan"])), extracted
-
-
-def _save(work, k, record, caught):
-    for message, category in caught:  # say which frame a warning is about
-        warnings.warn(f"frame {k}: {message}", category, stacklevel=3)
-    atomic_write_bytes(work / _RECORD.format(k), record)
+                       table=pd.DataFrame(d["scan"]))
 
 
 def open_record(source):

@@ -1140,8 +1140,9 @@ def write_records_folder(records, out, *, experiment, options, psf, workers=1,
     out : path
     experiment, options
         As in :func:`write_results`.
-    psf : tfminfer.point_spread.PsfEstimate or None
-        The point-spread estimate the frames used, recorded in ``metadata.json``.
+    psf : tfminfer.point_spread.PsfEstimate or None, or a callable returning one
+        The point-spread estimate the frames used, recorded in ``metadata.json``; a
+        callable is asked once the records are made (``produce`` may estimate it).
     workers : int
         Local processes drawing the figures.
     produce : callable, optional
@@ -1165,6 +1166,8 @@ def write_records_folder(records, out, *, experiment, options, psf, workers=1,
             streamed = [write(records) for write in _streamed_writers(records, folder, options)]
         else:
             streamed = _write_while_producing(records, folder, options, produce)
+        if callable(psf):
+            psf = psf()
         report = _write_files(records, folder, streamed, experiment=experiment,
                               options=options, psf=psf, workers=workers, progress=progress)
     report.out = out

@@ -24,10 +24,14 @@ from typing import Any
 from tfminfer._checks import positive_int
 from tfminfer.errors import InputError
 
-__all__ = ["SCHEDULER_TIMEOUT", "connect", "default_workers", "run_tasks"]
+__all__ = ["LATER", "SCHEDULER_TIMEOUT", "connect", "default_workers", "run_tasks"]
 
 #: How long to wait for a dask scheduler before saying it cannot be reached.
 SCHEDULER_TIMEOUT = "10s"
+
+#: What an iterator of tasks yields to :func:`run_tasks` when its next task depends on a
+#: result not yet in: nothing is submitted until another task finishes.
+LATER = object()
 
 
 def default_workers() -> int:
@@ -146,7 +150,7 @@ def connect(scheduler: Any):
                          f"({type(err).__name__}); check the address and port") from None
 
 
-def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
+def run_tasks(fn: Callable, tasks: Sequence | Iterator, *, workers: int = 1, client=None,
               in_flight: int | None = None) -> Iterator[tuple[int, Any]]:
     """Run ``fn(task)`` for every task; yield ``(index, result)`` as each finishes.
 
@@ -154,8 +158,11 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
     ----------
     fn : callable
         A module-level function (it is pickled to the workers).
-    tasks : sequence
-        Its arguments, one per call; each is pickled to a worker.
+    tasks : sequence or iterator
+        Its arguments, one per call; each is pickled to a worker. An iterator is read
+        only when a worker can take a task, after the results before it were yielded,
+        so its next task may depend on them; it yields :data:`LATER` when that task
+        waits for a result still running (the index counts the tasks it yields).
     workers : int
         Local processes; 1 runs the tasks here, in order (ignored with ``client``).
     client : distributed.Client, optional
@@ -170,11 +177,14 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
         The task's index in ``tasks`` and ``fn``'s result. An exception in a task is
         raised here, and the tasks not yet started are cancelled.
     """
-    n = len(tasks)
     workers = positive_int(workers, "workers", fix="give the number of local processes (>= 1)")
+    following = iter(tasks)
     if client is None and workers == 1:
-        for k in range(n):
-            yield k, fn(tasks[k])
+        for k, task in enumerate(following):
+            if task is LATER:
+                raise RuntimeError("a task waits for a result, but tasks run one at a time "
+                                   "here: nothing can finish before it")
+            yield k, fn(task)
         return
     if client is not None:
         from distributed import wait as dask_wait
@@ -185,37 +195,48 @@ def run_tasks(fn: Callable, tasks: Sequence, *, workers: int = 1, client=None,
         except Exception:  # noqa: BLE001 - a cluster may refuse; the tasks run either way
             pass
 
-        def submit(k):
-            return client.submit(_single_threaded_call, fn, tasks[k], pure=False)
+        def submit(task):
+            return client.submit(_single_threaded_call, fn, task, pure=False)
 
         def wait_some(pending):
             return dask_wait(pending, return_when="FIRST_COMPLETED").done
 
-        yield from _bounded(n, submit, wait_some, limit)
+        yield from _bounded(following, submit, wait_some, limit)
         return
     with ProcessPoolExecutor(max_workers=workers, initializer=_start_worker,
                              initargs=(os.getpid(),)) as pool:
-        def submit(k):
-            return pool.submit(fn, tasks[k])
+        def submit(task):
+            return pool.submit(fn, task)
 
         def wait_some(pending):
             return wait(pending, return_when=FIRST_COMPLETED).done
 
         try:
-            yield from _bounded(n, submit, wait_some, in_flight or 2 * workers)
+            yield from _bounded(following, submit, wait_some, in_flight or 2 * workers)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
 
 
-def _bounded(n, submit, wait_some, limit):
+def _bounded(tasks, submit, wait_some, limit):
     """Keep at most ``limit`` futures pending; yield ``(index, result)`` as they finish."""
     index = {}
-    following = 0
-    while following < n or index:
-        while following < n and len(index) < limit:
-            index[submit(following)] = following
-            following += 1
+    count = 0
+    more = True
+    while more or index:
+        while more and len(index) < limit:
+            task = next(tasks, _END)
+            if task is _END:
+                more = False
+            elif task is LATER:
+                break
+            else:
+                index[submit(task)] = count
+                count += 1
+        if not index:
+            if more:
+                raise RuntimeError("a task waits for a result, but no task is running")
+            return
         for fut in wait_some(list(index)):
             k = index.pop(fut)
             try:
@@ -225,3 +246,6 @@ def _bounded(n, submit, wait_some, limit):
                     other.cancel()
                 raise
             yield k, result
+
+
+_END = object()
