@@ -45,7 +45,7 @@ import pandas as pd
 from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
-from tfminfer import _checks, export, inference
+from tfminfer import _allocator, _checks, export, inference
 from tfminfer._atomic import atomic_write_bytes
 from tfminfer._output_folder import check_replaceable, replacing_folder
 from tfminfer.attenuation import corrected_infer
@@ -1213,6 +1213,10 @@ class _Arrivals:
     def in_order(self, records):
         """``records`` one by one, each once it exists."""
         for i, r in enumerate(records):
+            if i:
+                # The last frame's arrays are freed: give them back (see _allocator), or
+                # each writer's arena keeps its largest frame resident.
+                _allocator.trim()
             with self._changed:
                 while i in self._waiting and not self.stopped:
                     self._changed.wait()

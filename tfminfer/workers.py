@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
+from tfminfer._allocator import M_MMAP_THRESHOLD, M_TRIM_THRESHOLD, set_option
 from tfminfer._checks import positive_int
 from tfminfer.errors import InputError
 
@@ -103,18 +104,8 @@ def _tune_dask_worker(dask_worker) -> None:
         callback = dask_worker.periodic_callbacks.pop(name, None)
         if callback is not None:
             callback.stop()
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        try:
-            libc = ctypes.CDLL("libc.so.6")
-            libc.mallopt(_M_MMAP_THRESHOLD, 32 * 2**20)
-            libc.mallopt(_M_TRIM_THRESHOLD, 64 * 2**20)
-        except (OSError, AttributeError):  # not glibc: nothing to undo
-            pass
-
-
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters
+    set_option(M_MMAP_THRESHOLD, 32 * 2**20)
+    set_option(M_TRIM_THRESHOLD, 64 * 2**20)
 
 
 def connect(scheduler: Any):
