@@ -273,3 +273,106 @@ def test_on_straight_edges_shape_only_and_vertex_model_equilibria_agree():
     shape = si.infer_from_shape(net)
     vertex = inference.infer(net, tension_model="edge")
     np.testing.assert_allclose(vertex.edge_tension, shape.edge_tension, rtol=1e-8)
+
+
+def _noisy_foam(dump, rng, *, sagitta, shift):
+    """An Evolver foam as a measurement gives it: every curvature off by a sagitta error
+    of std ``sagitta`` and every vertex moved by ``shift`` (both x the mean chord)."""
+    tissue = read_surface_evolver(dump)
+    net = tissue.network
+    chord = np.hypot(*np.diff(net.vertices[net.edges], axis=1)[:, 0].T)
+    mean = chord.mean()
+    vertices = net.vertices + rng.normal(0, shift * mean, net.vertices.shape)
+    kappa = net.edge_curvatures + 8 * rng.normal(0, sagitta * mean, net.n_edges) / chord**2
+    limit = 1.9 / np.hypot(*np.diff(vertices[net.edges], axis=1)[:, 0].T)
+    moved = CellNetwork(vertices, net.edges, net.edge_cells, net.cell_offsets,
+                        net.cell_vertices, net.cell_edges,
+                        edge_curvatures=np.clip(kappa, -limit, limit),
+                        edge_outside=net.edge_outside)
+    return moved, tissue
+
+
+def _median_error(found, truth):
+    scale = np.sum(found * truth) / np.sum(truth**2)
+    return float(np.median(np.abs(found / (scale * truth) - 1)))
+
+
+def test_the_joint_fit_recovers_tensions_the_measured_curvatures_blur():
+    # Sagitta errors of 0.5 % of the mean chord (0.05 px on a 10 px edge) and junctions
+    # off by 0.2 %: the measured arcs' tangents turn by ~1 degree on the shorter edges.
+    # The joint fit takes each curvature from the pressures instead; through images it
+    # halved the median error (docs/validation/shape_inference.md). Here, over eight
+    # noise draws, it gave 0.45-1.0 times the measured arcs' error (0.62 overall): it
+    # must not do worse on any draw, and cut the error by a quarter overall.
+    dump = next(p for p in FOAMS if p.stem == "disc60_curved_h02")
+    before, after = [], []
+    for seed in range(8):
+        net, tissue = _noisy_foam(dump, np.random.default_rng(seed), sagitta=5e-3, shift=2e-3)
+        measured = si.infer_from_shape(net, curvatures="measured")
+        joint = si.infer_from_shape(net)
+        before.append(_median_error(measured.edge_tension, tissue.edge_tension))
+        after.append(_median_error(joint.edge_tension, tissue.edge_tension))
+        # The junctions balance along the fitted arcs: residuals no larger than with the
+        # measured ones, though the fitted curvatures also answer to Young-Laplace.
+        assert np.nanmedian(joint.junction_residual) < np.nanmedian(measured.junction_residual)
+    assert np.all(np.array(after) <= 1.02 * np.array(before)), (before, after)
+    assert sum(after) < 0.75 * sum(before), (before, after)
+
+
+def test_the_joint_problems_jacobian_is_its_derivative():
+    """The analytic Jacobian of the joint fit against central differences of its residual,
+    on a noisy foam away from the solution (every block: tensions, pressures)."""
+    dump = next(p for p in FOAMS if p.stem == "disc13_curved_h05")
+    net, _ = _noisy_foam(dump, np.random.default_rng(3), sagitta=1e-2, shift=5e-3)
+    for model in ("edge", "cell"):
+        matrix, junctions = si.junction_system(net)
+        cmap = si._tension_map(net, model)
+        start = si.infer_from_shape(net, tension_model=model, curvatures="measured")
+        unknowns = start.edge_tension if model == "edge" else start.cell_tension
+        solved = np.isfinite(unknowns)
+        gauge = np.asarray(cmap[interior(net)].sum(axis=0)).ravel() / interior(net).sum()
+        problem = si._joint_problem(net, junctions, cmap, solved, unknowns, gauge,
+                                    start.pressure)
+        x = problem.start * (1 + 0.05 * np.random.default_rng(1).normal(size=problem.start.size))
+        jac = problem.jacobian(x).toarray()
+        h = 1e-6
+        numeric = np.column_stack([(problem.residual(x + h * e) - problem.residual(x - h * e))
+                                   / (2 * h) for e in np.eye(x.size)])
+        # Central differences of a smooth residual: error ~h^2 x third derivatives.
+        np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(numeric).max())
+
+
+def test_arc_tangents_and_their_rates_match_the_network_and_finite_differences():
+    tissue = read_surface_evolver(next(p for p in FOAMS if p.stem == "disc60_curved_h02"))
+    net = tissue.network
+    tangents, rates = si._arc_tangents(net, net.edge_curvatures)
+    np.testing.assert_allclose(tangents, si.edge_tangents(net), atol=1e-12)
+    h = 1e-7
+    numeric = (si._arc_tangents(net, net.edge_curvatures + h)[0]
+               - si._arc_tangents(net, net.edge_curvatures - h)[0]) / (2 * h)
+    np.testing.assert_allclose(rates, numeric, atol=1e-6 * np.abs(numeric).max())
+
+
+def test_the_joint_standard_errors_follow_the_scatter_of_noisy_foams():
+    dump = next(p for p in FOAMS if p.stem == "disc60_curved_h02")
+    rng = np.random.default_rng(11)
+    runs, reported = [], []
+    for _ in range(30):
+        net, _ = _noisy_foam(dump, rng, sagitta=5e-3, shift=2e-3)
+        r = si.infer_from_shape(net)
+        runs.append(r.edge_tension)
+        reported.append(r.edge_tension_stderr)
+    ratio = np.median(np.mean(reported, axis=0) / np.std(runs, axis=0, ddof=1))
+    # First order in the residual, rows taken as independent: the right size, not exact
+    # (0.80 of the scatter here; the measured-curvature errors above are ~1.8 times it).
+    assert 0.5 < ratio < 3.0, ratio
+
+
+def test_measured_curvatures_are_the_linear_estimate_and_bad_choices_are_refused():
+    tissue = read_surface_evolver(FOAMS[0])
+    a = si.infer_from_shape(tissue.network, curvatures="measured")
+    b = si.infer_from_shape(tissue.network)
+    # Exact shapes: the joint fit starts at the solution and stays there.
+    np.testing.assert_allclose(b.edge_tension, a.edge_tension, rtol=2e-2)
+    with pytest.raises(InputError, match="curvatures"):
+        si.infer_from_shape(tissue.network, curvatures="fitted")

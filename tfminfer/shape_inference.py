@@ -21,6 +21,15 @@ its relative line tensions and pressures (CellFIT, ForSys, DLITE):
    edge's net normal force), so short edges, whose curvature is least certain,
    count least (``docs/shape_inference.md``).
 
+3. **Joint fit** (``curvatures="joint"``, the default where edges are curved). A
+   measured arc's curvature is its least certain part, and it turns the end tangents
+   that step 1 balances. So the tensions, the pressures and every curvature are then
+   fitted together, each curvature being ``(P_left - P_right) / T`` and held near the
+   measured one in proportion to its edge's length squared (Gauss–Newton from the
+   result of steps 1-2, which it leaves unchanged on exact shapes). Through images of
+   Surface Evolver foams this halved the median tension error
+   (``docs/validation/shape_inference.md``).
+
 A junction is trusted when none of its edges lies on the unknown outside
 (``Outside.UNKNOWN``: the field of view cuts the tissue there); edges on the
 medium are real membranes (a colony's outline) and count. An edge that touches
@@ -45,7 +54,9 @@ On straight edges with equal pressures the two agree.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -62,6 +73,7 @@ from tfminfer.network import (
     cell_areas,
     cells_beside,
     edge_tangents,
+    edge_vectors,
 )
 from tfminfer.units import Units
 
@@ -75,6 +87,19 @@ DENSE_LIMIT = 3000
 _NULL_TOL = 1e-9
 # Ridge of the sparse Young-Laplace normal equations, relative to their largest diagonal.
 _YL_RIDGE = 1e-12
+# The joint fit (_joint_fit): Gauss-Newton steps at most, the relative step that ends it,
+# the ridge of its normal equations (relative to their largest diagonal), and the largest
+# |kappa| chord / 2 an arc may take.
+_JOINT_STEPS = 15
+_JOINT_TOL = 1e-9
+_JOINT_RIDGE = 1e-12
+_ARC_LIMIT = 0.99
+# Edges of a smaller relative tension keep their measured curvature in the joint fit.
+_MIN_TENSION = 0.05
+# The joint fit's weak prior: the relative spread of the tensions of the gauge's edges; and
+# the shortest chord (x the mean chord) its junction weights allow (_joint_fit).
+_TENSION_SPREAD = 0.5
+_SHORTEST = 0.3
 
 
 class ShapeWarning(UserWarning):
@@ -190,14 +215,22 @@ def junction_system(network: CellNetwork):
     junctions : (J,) ndarray of int
         Vertex id of each trusted junction.
     """
+    junctions = _trusted_junctions(network)
+    return _junction_matrix(network, junctions, edge_tangents(network)), junctions
+
+
+def _trusted_junctions(network):
+    """Vertices of degree >= 2 none of whose edges lies on the unknown outside."""
     degree = np.bincount(network.edges.ravel(), minlength=network.n_vertices)
     cut = np.zeros(network.n_vertices, dtype=bool)
     cut[network.edges[network.edge_outside == Outside.UNKNOWN].ravel()] = True
-    trusted = (degree >= 2) & ~cut
-    junctions = np.flatnonzero(trusted)
+    return np.flatnonzero((degree >= 2) & ~cut)
+
+
+def _junction_matrix(network, junctions, tangents):
+    """:func:`junction_system`'s matrix for edge end vectors ``tangents (E, 2, 2)``."""
     row_of = np.full(network.n_vertices, -1)
     row_of[junctions] = np.arange(junctions.size)
-    tangents = edge_tangents(network)
     rows, cols, vals = [], [], []
     for end in (0, 1):
         r = row_of[network.edges[:, end]]
@@ -206,12 +239,12 @@ def junction_system(network: CellNetwork):
             rows.append(2 * r[ok] + c)
             cols.append(np.flatnonzero(ok))
             vals.append(tangents[ok, end, c])
-    matrix = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                           shape=(2 * junctions.size, network.n_edges))
-    return matrix, junctions
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(2 * junctions.size, network.n_edges))
 
 
-def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInference:
+def infer_from_shape(network: CellNetwork, *, tension_model="edge",
+                     curvatures="joint") -> ShapeInference:
     """Relative tensions (junction balance) and pressures (Young–Laplace) from shape.
 
     Parameters
@@ -221,6 +254,15 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
         :func:`tfminfer.extract.extract_network`, the Surface Evolver reader).
     tension_model : {"edge", "cell"}
         One tension per edge, or one cortical tension per cell.
+    curvatures : {"joint", "measured"}
+        ``"joint"`` (default): where the network has curved edges, the tensions, the
+        pressures and every edge's curvature are fitted together, each curvature
+        being ``(P_left - P_right) / T`` and the junctions balancing along the arcs
+        it gives, while it stays near the measured one in proportion to how well
+        the edge's length pins it down (``docs/shape_inference.md``). ``"measured"``:
+        the tangents of the measured arcs, then Young–Laplace for the pressures.
+        The two agree on exact shapes; on measured ones the joint fit is the more
+        accurate, since an edge's curvature is its least certain part.
 
     Returns
     -------
@@ -234,6 +276,7 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
     if not isinstance(network, CellNetwork):
         raise InputError(f"network must be a CellNetwork; got {type(network).__name__}")
     _checks.choice(tension_model, "tension_model", ("edge", "cell"))
+    _checks.choice(curvatures, "curvatures", ("joint", "measured"))
     matrix, junctions = junction_system(network)
     if junctions.size == 0:
         raise InputError("the network has no trusted junction (every vertex touches an edge "
@@ -270,12 +313,19 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge") -> ShapeInfe
     if root is not None:
         stderr[solved] = _normalised_stderr(root, scale[solved], unknowns[solved],
                                             weights[solved], mean)
+    pressure, p_err, laplace, gauge = _young_laplace(network, edge_tension)
+    if curvatures == "joint" and network.edge_curvatures.any() and np.isfinite(pressure).any():
+        fit = _joint_fit(network, junctions, cmap, solved, unknowns, weights, pressure,
+                         errors=root is not None)
+        unknowns, pressure, fitted, stderr, p_err = fit
+        edge_tension = _edge_tensions(network, cmap, unknowns)
+        matrix = _junction_matrix(network, junctions, _arc_tangents(network, fitted)[0])
+        laplace = _laplace_residual(network, edge_tension, pressure)
     # Cell model: T_e = T_j + T_k, errors added in quadrature (NaN where one is unknown).
     edge_err = stderr if tension_model == "edge" else np.sqrt(abs(cmap) @ stderr**2)
     residual = np.full(network.n_vertices, np.nan)
     forces = (matrix @ np.nan_to_num(edge_tension)).reshape(-1, 2)
     residual[junctions] = np.hypot(*forces.T)
-    pressure, p_err, laplace, gauge = _young_laplace(network, edge_tension)
     stress, tissue = _stresses(network, pressure, edge_tension)
     cell_model = tension_model == "cell"
     return ShapeInference(
@@ -446,3 +496,216 @@ def _young_laplace(network, edge_tension):
     gauge = ("absolute: the medium at pressure 0" if medium
              else "up to an offset (no medium): zero mean")
     return pressure, stderr, laplace, gauge
+
+
+def _laplace_residual(network, edge_tension, pressure):
+    """``P_left - P_right - T kappa`` (the medium at 0) on the edges with a tension."""
+    p = np.append(np.nan_to_num(pressure), 0.0)  # index -1: the medium
+    ec = network.edge_cells
+    out = p[ec[:, 0]] - p[ec[:, 1]] - edge_tension * network.edge_curvatures
+    out[network.edge_outside == Outside.UNKNOWN] = np.nan
+    return out
+
+
+def _arc_tangents(network, kappa):
+    """:func:`tfminfer.network.edge_tangents` for curvatures ``kappa`` (E,), and their
+    derivatives with respect to ``kappa`` (both ``(E, 2, 2)``)."""
+    vec = edge_vectors(network)
+    chord = np.hypot(*vec.T)
+    u = vec / chord[:, None]
+    n = np.column_stack([u[:, 1], -u[:, 0]])  # left -> right
+    # The signed half-angle: sin(theta) = kappa chord / 2.
+    theta = np.arcsin(np.clip(kappa * chord / 2, -1.0, 1.0))
+    c, sn = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    tangents = np.stack([c * u + sn * n, -c * u + sn * n], axis=1)
+    rate = (chord / 2 / np.maximum(np.cos(theta), 1e-12))[:, None]
+    rates = np.stack([rate * (-sn * u + c * n), rate * (sn * u + c * n)], axis=1)
+    return tangents, rates
+
+
+def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure, *, errors):
+    """Tensions, pressures and curvatures fitted together (``curvatures="joint"``).
+
+    A measured edge's end tangents are its least certain part: at 20 px per cell a
+    curvature off by a sagitta of 0.05 px turns the tangents of a 12 px edge by a
+    degree, more than its junctions' errors do. In a foam the curvature is not free
+    either: ``kappa = (P_left - P_right) / T`` on every edge (Young–Laplace), one pressure
+    per cell for three edges. So the curvatures are taken from the pressures and
+    tensions, and these fitted by Gauss–Newton to
+
+    - the junction balance along the tangents of those arcs, each junction's two rows
+      divided by ``sqrt(sum_e 2 / L_e^2)``, the spread of its force when each end of
+      an edge of chord ``L_e`` is off by one length unit across it (``L_e`` taken
+      at least :data:`_SHORTEST` of the mean chord, so that a junction with a
+      very short edge is not nearly free);
+    - the measured curvatures, each residual times ``L_e^2 / 8``, its sagitta: a
+      sagitta counts as uncertain as a junction's position;
+    - a weak prior: each unknown of the gauge's edges near its share of the mean
+      tension, with a spread of :data:`_TENSION_SPREAD` of it, against a junction
+      row's (robust) scatter at the start, so that exact shapes get no prior and the
+      fit is exact on them. Without it the fit can put the whole scale on a few edges
+      whose junctions balance cheaply and take every other tension to zero (the
+      EpiTools wing disc: median tension 0.02, eleven edges at 65);
+    - subject to the scale, ``gauge' unknowns = 1``, and without a medium zero mean
+      pressure (linear constraints that border the normal equations).
+
+    Lengths are made dimensionless by the mean chord. The start is the linear estimate
+    (``unknowns`` with that gauge, ``pressure`` from Young–Laplace); on exact shapes it
+    is the solution already. Returns the unknowns, the pressures, the fitted curvatures
+    ``(E,)`` (the measured ones on edges without a tension or with one below
+    :data:`_MIN_TENSION`, where ``dP / T`` is ill-posed) and, when ``errors``, the
+    standard errors of the unknowns and pressures from the linearised fit (else NaN).
+    """
+    problem = _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure)
+    x, residual, jacobian = problem.start, problem.residual, problem.jacobian
+    (c, b), n_u = problem.constraints, problem.n_unknowns
+    tied, laplace, scale = problem.tied, problem.laplace, problem.scale
+
+    def factor(jac):
+        normal = (jac.T @ jac).tocsc()
+        ridge = _JOINT_RIDGE * float(normal.diagonal().max())
+        lu = spla.splu(normal + ridge * sp.identity(normal.shape[0], format="csc"))
+        z = lu.solve(np.ascontiguousarray(c.T))
+        return lu, z, np.linalg.inv(c @ z)
+
+    r = residual(x)
+    cost = r @ r
+    for _ in range(_JOINT_STEPS):
+        jac = jacobian(x)
+        lu, z, border = factor(jac)
+        free_step = lu.solve(-np.asarray(jac.T @ r).ravel())
+        step = free_step - z @ (border @ (c @ (x + free_step) - b))
+        for _ in range(6):  # halve a step that does not lower the cost
+            r_new = residual(x + step)
+            if r_new @ r_new <= cost:
+                break
+            step = step / 2
+        else:
+            break
+        x, r, cost = x + step, r_new, r_new @ r_new
+        if np.abs(step).max() <= _JOINT_TOL * (1 + np.abs(x).max()):
+            break
+    out_u = np.full(unknowns.size, np.nan)
+    out_u[solved] = x[:n_u]
+    out_p = pressure.copy()  # cells beside no edge under tension keep Young-Laplace's
+    out_p[tied] = x[n_u:] / scale
+    u_err = np.full(unknowns.size, np.nan)
+    p_err = np.full(network.n_cells, np.nan)
+    if errors:
+        # The covariance of the constrained least squares, cov = s2 (N^-1 - Z (C Z)^-1 Z'),
+        # from the residual's variance.
+        lu, z, border = factor(jacobian(x))
+        dof = r.size - (x.size - c.shape[0])
+        s2 = float(cost) / dof if dof > 0 else np.nan
+        inverse = lu.solve(np.eye(x.size))
+        var = np.clip(s2 * (np.diag(inverse) - np.einsum("ij,jk,ik->i", z, border, z)), 0,
+                      None)
+        u_err[solved] = np.sqrt(var[:n_u])
+        p_err[tied] = np.sqrt(var[n_u:]) / scale
+    fitted = np.where(laplace, problem.curvature(x)[1] / scale, network.edge_curvatures)
+    return out_u, out_p, fitted, u_err, p_err
+
+
+class _JointProblem(NamedTuple):
+    """The least-squares problem of :func:`_joint_fit` in its dimensionless unknowns
+    ``x = [unknowns, pressures x scale]``: ``residual(x)``, its sparse ``jacobian(x)``,
+    ``curvature(x) -> (tensions, curvatures x scale)`` and the linear ``constraints``
+    ``(c, b)``, ``c x = b``."""
+
+    start: np.ndarray
+    residual: Callable
+    jacobian: Callable
+    curvature: Callable
+    constraints: tuple
+    n_unknowns: int
+    tied: np.ndarray
+    laplace: np.ndarray
+    scale: float
+
+
+def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
+    """:func:`_joint_fit`'s problem (:class:`_JointProblem`), started at the linear
+    estimate."""
+    ec = network.edge_cells
+    a = cmap[:, solved].tocsc()
+    used = np.asarray(abs(a).sum(axis=1)).ravel() > 0
+    # Young-Laplace sets the curvature of the edges under tension; an edge of (nearly)
+    # no tension, which a measured network can give, keeps its measured one.
+    laplace = used & (a @ unknowns[solved] > _MIN_TENSION)
+    touched = np.zeros(network.n_cells + 1, dtype=bool)
+    touched[network.edge_cells[laplace].ravel()] = True
+    tied = np.isfinite(pressure) & touched[:-1]
+    chord = np.hypot(*edge_vectors(network).T)
+    scale = float(chord[used].mean())
+    measured = network.edge_curvatures * scale
+    lim = 2 * _ARC_LIMIT * scale / chord
+    # (P_left - P_right) over the used edges from the tied cells' pressures (medium 0).
+    index = np.full(network.n_cells + 1, -1)
+    index[np.flatnonzero(tied)] = np.arange(tied.sum())
+    rows, cols, vals = [], [], []
+    for side, sign in ((0, 1.0), (1, -1.0)):
+        k = index[ec[:, side]]
+        ok = laplace & (k >= 0)
+        rows.append(np.flatnonzero(ok))
+        cols.append(k[ok])
+        vals.append(np.full(ok.sum(), sign))
+    diff = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(network.n_edges, int(tied.sum())))
+    medium = bool((network.edge_outside[laplace] == Outside.MEDIUM).any())
+    structure = abs(_junction_matrix(network, junctions, np.ones((network.n_edges, 2, 2))))
+    spread = structure @ np.where(used, 2.0 / np.maximum(chord / scale, _SHORTEST) ** 2, 0.0)
+    row_weight = sp.diags(np.where(spread > 0, 1.0 / np.sqrt(np.where(spread > 0, spread, 1)),
+                                   0.0))
+    sagitta = np.where(laplace, (chord / scale) ** 2 / 8, 0.0)
+    g = gauge[solved]
+    n_u, n_p = a.shape[1], diff.shape[1]
+    prior = np.zeros(n_u)  # set below, from the start's residual
+    typical = 1.0 / g.sum()  # each unknown's share of the mean tension 1 (cell model: 1/2)
+
+    def curvature(x):
+        tension = a @ x[:n_u]
+        k = diff @ x[n_u:] / np.where(laplace, tension, 1.0)
+        return tension, np.where(laplace, np.clip(k, -lim, lim), measured)
+
+    def residual(x):
+        tension, k = curvature(x)
+        tangents, _ = _arc_tangents(network, k / scale)
+        return np.concatenate([row_weight @ (_junction_matrix(network, junctions, tangents)
+                                             @ np.where(used, tension, 0.0)),
+                               sagitta * (k - measured), prior * (x[:n_u] - typical)])
+
+    def jacobian(x):
+        tension, k = curvature(x)
+        free = laplace & (np.abs(k) < lim)  # a clipped curvature does not move
+        t = np.where(laplace, tension, 1.0)
+        tangents, rates = _arc_tangents(network, k / scale)
+        m = _junction_matrix(network, junctions, tangents)
+        d = _junction_matrix(network, junctions, rates / scale)
+        dk_dt = sp.diags(np.where(free, -k / t, 0.0))
+        dk_dp = sp.diags(np.where(free, 1.0 / t, 0.0)) @ diff
+        tension_used = sp.diags(np.where(used, tension, 0.0))
+        return sp.bmat([[row_weight @ (m @ sp.diags(used.astype(float))
+                                       + d @ tension_used @ dk_dt) @ a,
+                         row_weight @ d @ tension_used @ dk_dp],
+                        [sp.diags(sagitta) @ dk_dt @ a, sp.diags(sagitta) @ dk_dp],
+                        [sp.diags(prior), sp.csr_matrix((n_u, n_p))]],
+                       format="csc")
+
+    # Linear constraints c x = b, kept exactly by every step (dense rows: they would
+    # fill the normal equations, so they border them instead).
+    c = np.zeros((2 - medium, n_u + n_p))
+    c[0, :n_u] = g
+    if not medium:
+        c[1, n_u:] = 1.0 / n_p
+    b = np.zeros(c.shape[0])
+    b[0] = 1.0
+    x = np.concatenate([unknowns[solved], pressure[tied] * scale])
+    if not medium:
+        x[n_u:] -= x[n_u:].mean()
+    # The prior's weight: the start's scatter per junction row (robust: from the median of
+    # the squares, that of a chi-square of one degree being 0.455, so that a few junctions
+    # far off do not tighten it) over the prior's spread.
+    rows = residual(x)[:2 * junctions.size]
+    scatter = np.sqrt(np.median(rows**2) / 0.455) if rows.size else 0.0
+    prior[:] = np.where(g > 0, scatter / _TENSION_SPREAD, 0.0)
+    return _JointProblem(x, residual, jacobian, curvature, (c, b), n_u, tied, laplace, scale)
