@@ -167,9 +167,16 @@ def through_images(path, rng, px_per_diameter=PX_PER_DIAMETER):
         seconds = time.perf_counter() - t0
         found, truth, n_cells = matched_tensions(tissue, truth_labels, net, report.labels,
                                                  r.edge_tension)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            measured = infer_from_shape(net, curvatures="measured").edge_tension
+        m_found, m_truth, _ = matched_tensions(tissue, truth_labels, net, report.labels,
+                                               measured)
         out[key] = {"matched_cells": n_cells, "matched_edges": len(found),
                     "r_tension": pearson(found, truth),
                     "err_tension": scaled_error(found, truth) if len(found) else np.nan,
+                    "r_measured": pearson(m_found, m_truth),
+                    "err_measured": scaled_error(m_found, m_truth) if len(m_found) else np.nan,
                     "curved": int((net.edge_curvatures != 0).sum()), "seconds": seconds}
     return out
 
@@ -288,24 +295,35 @@ def _report(rows, quick, resolution, real):
                   "default for shape-only inference) and, as before, junctions on pixel corners "
                   "with arcs kept where their sagitta reaches 1 px (`subpixel=False`). Cells "
                   "are matched to the truth by overlap (IoU ≥ 0.5), edges by the cells on their "
-                  "two sides. Time: extraction and solve.", "",
-                  "| foam | cells matched | edges matched | curved edges | tension r | error | "
-                  "time [s] | tension r (corners) | error (corners) |",
+                  "two sides. Tensions and pressures fitted together with the curvatures "
+                  "(`curvatures=\"joint\"`, the default); in brackets the measured arcs' "
+                  "tangents as they are (`curvatures=\"measured\"`). Time: extraction and "
+                  "solve.", "",
+                  "| foam | cells matched | edges matched | curved edges | tension r (measured) "
+                  "| error (measured) | time [s] | tension r, corners (measured) | error, "
+                  "corners (measured) |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for name, _, _, im in rows:
             ridge, corners = im["ridge"], im["corners"]
             lines.append(f"| {name} | {ridge['matched_cells']} | {ridge['matched_edges']} | "
-                         f"{ridge['curved']} | {f(ridge['r_tension'])} | "
-                         f"{f(100 * ridge['err_tension'], 1)} % | {f(ridge['seconds'], 2)} | "
-                         f"{f(corners['r_tension'])} | {f(100 * corners['err_tension'], 1)} % |")
-        med = {key: (float(np.nanmedian([r[3][key]["r_tension"] for r in rows])),
-                     float(np.nanmedian([r[3][key]["err_tension"] for r in rows])))
-               for key in ("ridge", "corners")}
+                         f"{ridge['curved']} | {f(ridge['r_tension'])} "
+                         f"({f(ridge['r_measured'])}) | {f(100 * ridge['err_tension'], 1)} % "
+                         f"({f(100 * ridge['err_measured'], 1)} %) | {f(ridge['seconds'], 2)} | "
+                         f"{f(corners['r_tension'])} ({f(corners['r_measured'])}) | "
+                         f"{f(100 * corners['err_tension'], 1)} % "
+                         f"({f(100 * corners['err_measured'], 1)} %) |")
+        med = {(key, kind): (float(np.nanmedian([r[3][key][f"r_{kind}"] for r in rows])),
+                             float(np.nanmedian([r[3][key][f"err_{kind}"] for r in rows])))
+               for key in ("ridge", "corners") for kind in ("tension", "measured")}
+        ridge, corners = med["ridge", "tension"], med["corners", "tension"]
         lines += ["", f"Medians over the foams with unequal tensions (r) and over all (error): "
-                  f"tension r {f(med['ridge'][0])}, error {f(100 * med['ridge'][1], 1)} % on "
-                  f"the ridges; {f(med['corners'][0])} and {f(100 * med['corners'][1], 1)} % "
-                  "at the pixel corners (issue target: r ≥ 0.9"
-                  f"{'' if med['ridge'][0] >= 0.9 else '; not met'}).", "",
+                  f"tension r {f(ridge[0])}, error {f(100 * ridge[1], 1)} % on the ridges; "
+                  f"{f(corners[0])} and {f(100 * corners[1], 1)} % at the pixel corners "
+                  f"(measured curvatures: {f(med['ridge', 'measured'][0])}, "
+                  f"{f(100 * med['ridge', 'measured'][1], 1)} %; "
+                  f"{f(med['corners', 'measured'][0])}, "
+                  f"{f(100 * med['corners', 'measured'][1], 1)} %). Issue target: r ≥ 0.9"
+                  f"{'' if ridge[0] >= 0.9 else '; not met'}.", "",
                   f"The same foam ({RESOLUTION_FOAM}) at three resolutions:", "",
                   "| px per cell diameter | curved edges | tension r | error | "
                   "tension r (corners) | error (corners) |", "|---|---|---|---|---|---|"]
@@ -314,21 +332,21 @@ def _report(rows, quick, resolution, real):
             lines.append(f"| {px} | {ridge['curved']} | {f(ridge['r_tension'])} | "
                          f"{f(100 * ridge['err_tension'], 1)} % | {f(corners['r_tension'])} | "
                          f"{f(100 * corners['err_tension'], 1)} % |")
-        lines += ["", "What changed: most interfaces of these foams have sagittas of 0.1-0.5 px "
-                  "at 20 px per cell. On pixel corners they stayed chords, whose end tangents "
-                  "are then off by 4s/L (5 degrees for 0.2 px on a 10 px edge), and junction "
-                  "balance turned that into tension errors of 10-20 %. On the ridges (points "
-                  "within ~0.05 px of the membrane) every interface keeps its fitted arc, and "
-                  "the junctions are fitted together with the arcs (`docs/extract.md`): on "
-                  "disc60_curved_h02 junction RMS 0.08 px, end tangents within 0.6 degrees "
-                  "(median).", "",
-                  "What still limits it (measured on these foams): the tangents of short edges "
-                  "(median error 2.3 degrees below 6 px against 0.4 above 15 px), and in the "
-                  "h05 foams 13-15 four-fold vertices and edges shorter than 3 px, which the "
-                  "segmentation at 20 px per cell splits or merges (junctions up to several px "
-                  "from the truth). Segmenting with the true labels instead changed the "
-                  "median r by less than 0.01, and a noise-free image by as little: the "
-                  "limit is the geometry near junctions, not the noise.", ""]
+        lines += ["", "Why the joint fit: at 20 px per cell most interfaces of these foams have "
+                  "sagittas of 0.1-0.5 px. On the ridges (points within ~0.05 px of the "
+                  "membrane) the junctions land within 0.08 px (RMS, disc60_curved_h02), but a "
+                  "fitted arc's sagitta is still off by 0.05-0.1 px whatever the edge's length, "
+                  "which turns a 12 px edge's end tangents by about a degree. With the true "
+                  "curvatures on the measured junctions the median r of the six foams with "
+                  "unequal tensions rose from 0.876 to 0.947 (disc60_curved_h02: 0.888 to "
+                  "0.997), with the true junctions and the measured curvatures it did not: the "
+                  "curvatures were the limit. Young–Laplace ties them to one pressure per cell "
+                  "(`docs/shape_inference.md`), and fitting them with the tensions and pressures "
+                  "halves the median error.", "",
+                  "What still limits it: in the h05 foams 13-15 four-fold vertices and edges "
+                  "shorter than 3 px, which the segmentation at 20 px per cell splits or merges "
+                  "(junctions up to several px from the truth), and step_0's outer ring, which "
+                  "is out of balance in the dump itself.", ""]
     if real:
         lines += ["## Real segmentations (sanity checks, no truth)", "",
                   "Interior edges away from cells on the field of view's edge; tensions "
@@ -343,7 +361,12 @@ def _report(rows, quick, resolution, real):
                          f"{f(q['outline'], 2)} |")
         lines += ["", "Labels alone put the junctions on pixel corners (the label fit measured "
                   "worse on the foams); with the membrane image the junctions and arcs sit "
-                  "on its ridges.", ""]
+                  "on its ridges. The joint fit's weak prior on the tensions weighs in "
+                  "proportion to the junctions' scatter, which is largest on these real "
+                  "segmentations: part of their narrower spread is the prior's (the "
+                  "standard errors include it). With the measured curvatures instead, the "
+                  "EpiTools interior tensions had IQR 0.24-0.84 from the labels, 0.27-0.99 "
+                  "with the image, 1.4-2.8 % of them negative.", ""]
     (OUT / "shape_inference.md").write_text("\n".join(lines))
     print(f"wrote {OUT / 'shape_inference.md'}")
 
