@@ -87,11 +87,12 @@ DENSE_LIMIT = 3000
 _NULL_TOL = 1e-9
 # Ridge of the sparse Young-Laplace normal equations, relative to their largest diagonal.
 _YL_RIDGE = 1e-12
-# The joint fit (_joint_fit): Gauss-Newton steps at most, the relative step that ends it,
-# the ridge of its normal equations (relative to their largest diagonal), and the largest
-# |kappa| chord / 2 an arc may take.
+# The joint fit (_joint_fit): Gauss-Newton steps at most, the relative step or the relative
+# fall of the cost that ends it, the ridge of its normal equations (relative to their
+# largest diagonal), and the largest |kappa| chord / 2 an arc may take.
 _JOINT_STEPS = 15
 _JOINT_TOL = 1e-9
+_JOINT_RTOL = 1e-3
 _JOINT_RIDGE = 1e-12
 _ARC_LIMIT = 0.99
 # Edges of a smaller relative tension keep their measured curvature in the joint fit.
@@ -564,7 +565,11 @@ def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure, *, e
     def factor(jac):
         normal = (jac.T @ jac).tocsc()
         ridge = _JOINT_RIDGE * float(normal.diagonal().max())
-        lu = spla.splu(normal + ridge * sp.identity(normal.shape[0], format="csc"))
+        # Symmetric positive definite: pivots on the diagonal, an ordering of A + A'
+        # (at 10 000 cells 0.13 s a factor, against 0.26 s with SuperLU's defaults).
+        lu = spla.splu(normal + ridge * sp.identity(normal.shape[0], format="csc"),
+                       permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
         z = lu.solve(np.ascontiguousarray(c.T))
         return lu, z, np.linalg.inv(c @ z)
 
@@ -582,8 +587,9 @@ def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure, *, e
             step = step / 2
         else:
             break
-        x, r, cost = x + step, r_new, r_new @ r_new
-        if np.abs(step).max() <= _JOINT_TOL * (1 + np.abs(x).max()):
+        x, r, cost, before = x + step, r_new, r_new @ r_new, cost
+        if (np.abs(step).max() <= _JOINT_TOL * (1 + np.abs(x).max())
+                or before - cost <= _JOINT_RTOL * before):
             break
     out_u = np.full(unknowns.size, np.nan)
     out_u[solved] = x[:n_u]
