@@ -38,7 +38,7 @@ traction = [src / f"traction_{k:04d}.csv" for k in range(n)]
 images = src / ("membrane.tif" if n == meta["n_frames"] else f"membrane_{n}.tif")
 if cluster:
     from distributed import LocalCluster
-    with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as c:
+    with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=":0") as c:
         pipeline.run(images=images, traction=traction, out=out, options=options,
                      scheduler=c.scheduler_address, restart=True)
 else:

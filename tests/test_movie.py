@@ -204,7 +204,7 @@ def test_a_local_dask_cluster_writes_the_serial_run_byte_for_byte(inputs, tmp_pa
     # caches (the continuum std's, filled by the serial run) and hide a frame's bytes
     # depending on the process that ran it.
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:
         _run(src, px, tmp_path / "dask", options=options, scheduler=cluster.scheduler_address)
         with distributed.Client(cluster) as client:
             # The workers' statistical profiler, which slowed the frames by 70 %, is off.

@@ -97,7 +97,7 @@ def test_dask_local_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     spec = sw.SweepSpec(**{**SPEC, "p0": (3.8,)})
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster, \
+                                  dashboard_address=":0") as cluster, \
             distributed.Client(cluster) as client:
         table = sw.run_sweep(spec, out=tmp_path / "d.csv", scheduler=client)
     local = sw.run_sweep(spec, out=tmp_path / "e.csv", workers=1)
