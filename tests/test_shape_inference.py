@@ -364,7 +364,7 @@ def test_the_joint_standard_errors_follow_the_scatter_of_noisy_foams():
         reported.append(r.edge_tension_stderr)
     ratio = np.median(np.mean(reported, axis=0) / np.std(runs, axis=0, ddof=1))
     # First order in the residual, rows taken as independent: the right size, not exact
-    # (0.80 of the scatter here; the measured-curvature errors above are ~1.8 times it).
+    # (0.83 of the scatter here; the measured-curvature errors above are ~1.8 times it).
     assert 0.5 < ratio < 3.0, ratio
 
 
@@ -376,3 +376,52 @@ def test_measured_curvatures_are_the_linear_estimate_and_bad_choices_are_refused
     np.testing.assert_allclose(b.edge_tension, a.edge_tension, rtol=2e-2)
     with pytest.raises(InputError, match="curvatures"):
         si.infer_from_shape(tissue.network, curvatures="fitted")
+
+
+def test_the_joint_cell_model_ignores_the_curvatures_beyond_the_field_of_view():
+    # Edges on the unknown outside carry no known tension (in the cell model one of their
+    # cells is missing) and border no known pressure: their measured curvatures must not
+    # move anything. Before, the joint fit took the missing side for the medium at 0.
+    dump = next(p for p in FOAMS if p.stem == "disc60_curved_h02")
+    net, _ = _noisy_foam(dump, np.random.default_rng(0), sagitta=5e-3, shift=2e-3)
+    outside = net.edge_outside.copy()
+    cut = np.flatnonzero(outside == Outside.MEDIUM)[:14]
+    outside[cut] = Outside.UNKNOWN
+
+    def with_cut_curvatures(kappa):
+        curvatures = net.edge_curvatures.copy()
+        curvatures[cut] = kappa
+        return CellNetwork(net.vertices, net.edges, net.edge_cells, net.cell_offsets,
+                           net.cell_vertices, net.cell_edges, edge_curvatures=curvatures,
+                           edge_outside=outside)
+
+    for model in ("edge", "cell"):
+        a = si.infer_from_shape(with_cut_curvatures(0.0), tension_model=model)
+        b = si.infer_from_shape(with_cut_curvatures(net.edge_curvatures[cut] + 0.3),
+                                tension_model=model)
+        np.testing.assert_allclose(b.edge_tension, a.edge_tension, rtol=1e-9)
+        np.testing.assert_allclose(b.pressure, a.pressure, rtol=1e-9, atol=1e-12)
+
+
+def test_cells_joined_only_among_themselves_get_a_pressure_gauge_of_their_own():
+    # Two interior cells whose other edges carry (nearly) no tension keep their shared
+    # edge's Young-Laplace equation only: their pressure offset is free. The fit gives
+    # them zero mean (as Young-Laplace does) and errors of the usual size; before, the
+    # offset was held by the normal equations' ridge alone and its error came out ~1000.
+    dump = next(p for p in FOAMS if p.stem == "disc60_curved_h02")
+    net, _ = _noisy_foam(dump, np.random.default_rng(0), sagitta=5e-3, shift=2e-3)
+    start = si.infer_from_shape(net, curvatures="measured")
+    ec = net.edge_cells
+    pair = next(e for e in np.flatnonzero(net.edge_outside == Outside.INTERIOR)
+                if not net.medium_edges[np.isin(ec, ec[e]).any(axis=1)].any())
+    cells = ec[pair]
+    around = np.flatnonzero(np.isin(ec, cells).any(axis=1) & (np.arange(net.n_edges) != pair))
+    tension = start.edge_tension.copy()
+    tension[around] = 0.01
+    _, junctions = si.junction_system(net)
+    cmap = si._tension_map(net, "edge")
+    gauge = interior(net) / interior(net).sum()
+    _, pressure, _, _, p_err = si._joint_fit(net, junctions, cmap, np.isfinite(tension),
+                                             tension, gauge, start.pressure)
+    assert abs(pressure[cells].mean()) < 1e-9
+    assert np.all(p_err[cells] < 10 * np.nanmedian(p_err)), p_err[cells]

@@ -86,3 +86,22 @@ def test_a_resumed_run_with_its_estimate_recorded_analyses_whole_frames(tmp_path
     steps = list(schedule.tasks())
     assert [(s[0], s[2], s[3].psf, s[4]) for s in steps] == [("frame", 1, 0.5, None),
                                                              ("frame", 2, 0.5, None)]
+
+
+def test_a_resumed_run_that_lost_its_estimate_scans_again_without_redoing_the_frame(tmp_path):
+    # Frame 0 is recorded but psf.json is gone: the width is scanned on frame 0 again (the
+    # other frames need it), its extraction is dropped and the frame not analysed again.
+    experiment = SimpleNamespace(fields=[object()] * 3, labels=[None] * 3)
+    schedule = movie._Schedule(experiment, tmp_path, 0, [1, 2], Options(pixel_size=1.0),
+                               None, True)
+    sent = []
+    steps = schedule.tasks(sent)
+    assert [(s[0], s[2]) for s in (next(steps), next(steps), next(steps))] == [
+        ("scan", 0), ("extract", 1), ("extract", 2)]
+    estimate = PsfEstimate(psf=0.25, weight=1.0, at_bound=False, table=pd.DataFrame())
+    schedule.finished(sent[0], b"zero", estimate, [])
+    assert schedule.steps(sent[0]) == 1 and 0 not in schedule.extracted
+    for s in sent[1:]:
+        schedule.finished(s, b"x", None, [])
+    rest = list(steps)
+    assert [(s[0], s[2], s[4]) for s in rest] == [("frame", 1, b"x"), ("frame", 2, b"x")]

@@ -368,7 +368,7 @@ def run_movie(experiment, out, *, options, workers=1, scheduler=None, restart=Fa
                                            workers=workers, client=client):
                     task = sent[i]
                     schedule.finished(task, *result)
-                    bar.update(_STEPS[task[0]] - (task[4] is not None))
+                    bar.update(schedule.steps(task))
                     if task[0] == "frame":
                         arrived(position[task[2]])
                 bar.close()
@@ -483,6 +483,13 @@ class _Schedule:
             sent.append(self._task("frame", k))
             yield sent[-1]
 
+    def steps(self, task):
+        """Progress-bar steps a finished task stands for (see :data:`_STEPS`)."""
+        step, _, k, _, extracted = task
+        if step == "scan" and k not in self.todo:
+            return 1  # its frame's two steps were counted as done
+        return _STEPS[step] - (extracted is not None)
+
     def finished(self, task, result, estimate, caught):
         """Keep a step's result: a frame's record in the work folder, an extraction until
         its frame is inferred, the estimate in ``psf.json``."""
@@ -492,7 +499,8 @@ class _Schedule:
         if step == "frame":
             atomic_write_bytes(self.work / _RECORD.format(k), result)
             return
-        self.extracted[k] = result
+        if k in self.todo:  # (a resumed run may scan a frame finished already)
+            self.extracted[k] = result
         if step == "scan":
             atomic_write_json(self.work / "psf.json", {
                 "psf_um": estimate.psf, "weight": estimate.weight,
@@ -503,7 +511,8 @@ class _Schedule:
 
 
 #: Most frames extracted ahead while the point-spread width is estimated: the scan takes
-#: about two extractions (a 2048² frame: 6.8 s to extract, 9.9 s to scan).
+#: about two extractions (a 2048² frame: 6.8 s to extract, 9.9 s to scan). Their
+#: compressed extractions wait in this process (2 MB each at 2048²).
 _PRE_EXTRACTED = 8
 
 

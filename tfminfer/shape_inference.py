@@ -26,9 +26,9 @@ its relative line tensions and pressures (CellFIT, ForSys, DLITE):
    that step 1 balances. So the tensions, the pressures and every curvature are then
    fitted together, each curvature being ``(P_left - P_right) / T`` and held near the
    measured one in proportion to its edge's length squared (Gauss–Newton from the
-   result of steps 1-2, which it leaves unchanged on exact shapes). Through images of
-   Surface Evolver foams this halved the median tension error
-   (``docs/validation/shape_inference.md``).
+   result of steps 1-2, which is its solution on exact shapes; the Surface Evolver
+   foams, which balance to 0.03-2 %, move by at most 3 %). Through images of those
+   foams this halved the median tension error (``docs/validation/shape_inference.md``).
 
 A junction is trusted when none of its edges lies on the unknown outside
 (``Outside.UNKNOWN``: the field of view cuts the tissue there); edges on the
@@ -123,7 +123,9 @@ class ShapeInference:
         Cell pressures [tension / length, in the same relative scale]; NaN
         where no edge ties the cell.
     edge_tension_stderr, pressure_stderr : ndarray
-        Standard errors from the residuals (dense systems), NaN otherwise.
+        Standard errors from the residuals (dense systems), NaN otherwise: of the
+        joint fit where it ran on up to :data:`DENSE_LIMIT` unknowns and pressures
+        (its prior included), else of the linear steps.
     cell_tension_stderr : (C,) ndarray or None
         The same for the cell tensions of the ``"cell"`` model.
     cell_stress : (C, 2, 2) ndarray
@@ -133,15 +135,16 @@ class ShapeInference:
     tissue_stress : TissueStress
         Area-weighted mean over the cells whose stress is known.
     junction_residual : (V,) ndarray
-        ``|sum_e T_e t_e(a)|`` at each trusted junction [relative tension]; NaN
-        at other vertices.
+        ``|sum_e T_e t_e(a)|`` at each trusted junction [relative tension], along the
+        arcs of the fitted curvatures after the joint fit; NaN at other vertices.
     laplace_residual : (E,) ndarray
-        ``P_left - P_right - T kappa`` on every edge used [pressure]; NaN on others.
+        ``P_left - P_right - T kappa`` on every edge used [pressure], with the
+        measured curvatures; NaN on others.
     trusted_junctions : (V,) ndarray of bool
     singular_values : (k,) ndarray
-        The smallest singular values of the column-scaled junction matrix,
-        ascending (all of them for dense systems); the first is the
-        imbalance of the solution, the second how far the next solution is.
+        The smallest singular values of the column-scaled junction matrix on the
+        measured arcs, ascending (all of them for dense systems); the first is the
+        imbalance of the linear solution, the second how far the next solution is.
     rank_deficiency : int
         Independent tension scales beyond the one expected (0 when the
         tensions are determined up to one scale).
@@ -316,9 +319,14 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge",
                                             weights[solved], mean)
     pressure, p_err, laplace, gauge = _young_laplace(network, edge_tension)
     if curvatures == "joint" and network.edge_curvatures.any() and np.isfinite(pressure).any():
-        fit = _joint_fit(network, junctions, cmap, solved, unknowns, weights, pressure,
-                         errors=root is not None)
-        unknowns, pressure, fitted, stderr, p_err = fit
+        unknowns, joint_pressure, fitted, u_err, joint_err = _joint_fit(
+            network, junctions, cmap, solved, unknowns, weights, pressure)
+        # Errors of the joint fit where it made them (dense systems); the cells it left
+        # keep Young-Laplace's pressure and error, as do all of them above that size.
+        if u_err is not None:
+            stderr = u_err
+            p_err = np.where(np.isfinite(joint_err), joint_err, p_err)
+        pressure = joint_pressure
         edge_tension = _edge_tensions(network, cmap, unknowns)
         matrix = _junction_matrix(network, junctions, _arc_tangents(network, fitted)[0])
         laplace = _laplace_residual(network, edge_tension, pressure)
@@ -501,7 +509,7 @@ def _young_laplace(network, edge_tension):
 
 def _laplace_residual(network, edge_tension, pressure):
     """``P_left - P_right - T kappa`` (the medium at 0) on the edges with a tension."""
-    p = np.append(np.nan_to_num(pressure), 0.0)  # index -1: the medium
+    p = np.append(pressure, 0.0)  # index -1: the medium
     ec = network.edge_cells
     out = p[ec[:, 0]] - p[ec[:, 1]] - edge_tension * network.edge_curvatures
     out[network.edge_outside == Outside.UNKNOWN] = np.nan
@@ -524,7 +532,7 @@ def _arc_tangents(network, kappa):
     return tangents, rates
 
 
-def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure, *, errors):
+def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure):
     """Tensions, pressures and curvatures fitted together (``curvatures="joint"``).
 
     A measured edge's end tangents are its least certain part: at 20 px per cell a
@@ -547,15 +555,20 @@ def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure, *, e
       fit is exact on them. Without it the fit can put the whole scale on a few edges
       whose junctions balance cheaply and take every other tension to zero (the
       EpiTools wing disc: median tension 0.02, eleven edges at 65);
-    - subject to the scale, ``gauge' unknowns = 1``, and without a medium zero mean
-      pressure (linear constraints that border the normal equations).
+    - subject to the scale, ``gauge' unknowns = 1``, and zero mean pressure over each
+      part of the cells that the Young–Laplace edges join and no medium edge reaches
+      (linear constraints that border the normal equations).
+
+    An edge whose curvature reaches the arc limit (``|kappa| chord / 2`` =
+    :data:`_ARC_LIMIT`) is held there and pulls on its pressures no more.
 
     Lengths are made dimensionless by the mean chord. The start is the linear estimate
     (``unknowns`` with that gauge, ``pressure`` from Young–Laplace); on exact shapes it
     is the solution already. Returns the unknowns, the pressures, the fitted curvatures
     ``(E,)`` (the measured ones on edges without a tension or with one below
-    :data:`_MIN_TENSION`, where ``dP / T`` is ill-posed) and, when ``errors``, the
-    standard errors of the unknowns and pressures from the linearised fit (else NaN).
+    :data:`_MIN_TENSION`, where ``dP / T`` is ill-posed) and the standard errors of the
+    unknowns and of the pressures it fitted from the linearised fit (NaN elsewhere), or
+    None for both above :data:`DENSE_LIMIT` unknowns and pressures.
     """
     problem = _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure)
     x, residual, jacobian = problem.start, problem.residual, problem.jacobian
@@ -595,18 +608,21 @@ def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure, *, e
     out_u[solved] = x[:n_u]
     out_p = pressure.copy()  # cells beside no edge under tension keep Young-Laplace's
     out_p[tied] = x[n_u:] / scale
-    u_err = np.full(unknowns.size, np.nan)
-    p_err = np.full(network.n_cells, np.nan)
-    if errors:
+    u_err = p_err = None
+    if x.size <= DENSE_LIMIT:
         # The covariance of the constrained least squares, cov = s2 (N^-1 - Z (C Z)^-1 Z'),
-        # from the residual's variance.
-        lu, z, border = factor(jacobian(x))
-        dof = r.size - (x.size - c.shape[0])
+        # from the residual's variance over the rows that carry data.
+        jac = jacobian(x)
+        lu, z, border = factor(jac)
+        rows = int((np.diff(jac.tocsr().indptr) > 0).sum())
+        dof = rows - (x.size - c.shape[0])
         s2 = float(cost) / dof if dof > 0 else np.nan
         inverse = lu.solve(np.eye(x.size))
         var = np.clip(s2 * (np.diag(inverse) - np.einsum("ij,jk,ik->i", z, border, z)), 0,
                       None)
+        u_err = np.full(unknowns.size, np.nan)
         u_err[solved] = np.sqrt(var[:n_u])
+        p_err = np.full(network.n_cells, np.nan)
         p_err[tied] = np.sqrt(var[n_u:]) / scale
     fitted = np.where(laplace, problem.curvature(x)[1] / scale, network.edge_curvatures)
     return out_u, out_p, fitted, u_err, p_err
@@ -634,13 +650,20 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
     estimate."""
     ec = network.edge_cells
     a = cmap[:, solved].tocsc()
-    used = np.asarray(abs(a).sum(axis=1)).ravel() > 0
-    # Young-Laplace sets the curvature of the edges under tension; an edge of (nearly)
-    # no tension, which a measured network can give, keeps its measured one.
-    laplace = used & (a @ unknowns[solved] > _MIN_TENSION)
+    # The edges whose whole tension is known (in the cell model both cells solved), off
+    # the unknown outside.
+    used = ((np.asarray(abs(a).sum(axis=1)).ravel() > 0)
+            & (np.asarray(abs(cmap[:, ~solved]).sum(axis=1)).ravel() == 0)
+            & (network.edge_outside != Outside.UNKNOWN))
+    # Young-Laplace sets the curvature of the edges under tension between two cells with
+    # a pressure (or a cell and the medium); an edge of (nearly) no tension, which a
+    # measured network can give, keeps its measured one.
+    known = np.append(np.isfinite(pressure), True)  # index -1: the medium, at 0
+    laplace = (used & (a @ unknowns[solved] > _MIN_TENSION)
+               & known[ec[:, 0]] & known[ec[:, 1]])
     touched = np.zeros(network.n_cells + 1, dtype=bool)
-    touched[network.edge_cells[laplace].ravel()] = True
-    tied = np.isfinite(pressure) & touched[:-1]
+    touched[ec[laplace].ravel()] = True
+    tied = touched[:-1]
     chord = np.hypot(*edge_vectors(network).T)
     scale = float(chord[used].mean())
     measured = network.edge_curvatures * scale
@@ -657,7 +680,16 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
         vals.append(np.full(ok.sum(), sign))
     diff = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                          shape=(network.n_edges, int(tied.sum())))
-    medium = bool((network.edge_outside[laplace] == Outside.MEDIUM).any())
+    # Parts of the cells that the Young-Laplace edges join and no medium edge reaches have
+    # a free pressure offset: each gets zero mean, as Young-Laplace's solve gives them.
+    inner = laplace & (ec >= 0).all(axis=1)
+    links = sp.csr_matrix((np.ones(inner.sum()), (index[ec[inner, 0]], index[ec[inner, 1]])),
+                          shape=(n_tied := int(tied.sum()),) * 2)
+    _, part = connected_components(links, directed=False)
+    outer = laplace & (ec < 0).any(axis=1)
+    anchored = np.zeros(part.max() + 1 if n_tied else 0, dtype=bool)
+    anchored[part[index[ec[outer].max(axis=1)]]] = True
+    free_parts = np.flatnonzero(~anchored)
     structure = abs(_junction_matrix(network, junctions, np.ones((network.n_edges, 2, 2))))
     spread = structure @ np.where(used, 2.0 / np.maximum(chord / scale, _SHORTEST) ** 2, 0.0)
     row_weight = sp.diags(np.where(spread > 0, 1.0 / np.sqrt(np.where(spread > 0, spread, 1)),
@@ -699,19 +731,19 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
 
     # Linear constraints c x = b, kept exactly by every step (dense rows: they would
     # fill the normal equations, so they border them instead).
-    c = np.zeros((2 - medium, n_u + n_p))
+    c = np.zeros((1 + free_parts.size, n_u + n_p))
     c[0, :n_u] = g
-    if not medium:
-        c[1, n_u:] = 1.0 / n_p
+    x = np.concatenate([unknowns[solved], pressure[tied] * scale])
+    for row, q in enumerate(free_parts, start=1):
+        members = part == q
+        c[row, n_u:][members] = 1.0 / members.sum()
+        x[n_u:][members] -= x[n_u:][members].mean()
     b = np.zeros(c.shape[0])
     b[0] = 1.0
-    x = np.concatenate([unknowns[solved], pressure[tied] * scale])
-    if not medium:
-        x[n_u:] -= x[n_u:].mean()
     # The prior's weight: the start's scatter per junction row (robust: from the median of
     # the squares, that of a chi-square of one degree being 0.455, so that a few junctions
     # far off do not tighten it) over the prior's spread.
     rows = residual(x)[:2 * junctions.size]
     scatter = np.sqrt(np.median(rows**2) / 0.455) if rows.size else 0.0
-    prior[:] = np.where(g > 0, scatter / _TENSION_SPREAD, 0.0)
+    prior[:] = np.where(g > 0, scatter / (_TENSION_SPREAD * typical), 0.0)
     return _JointProblem(x, residual, jacobian, curvature, (c, b), n_u, tied, laplace, scale)
