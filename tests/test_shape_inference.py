@@ -403,25 +403,40 @@ def test_the_joint_cell_model_ignores_the_curvatures_beyond_the_field_of_view():
         np.testing.assert_allclose(b.pressure, a.pressure, rtol=1e-9, atol=1e-12)
 
 
-def test_cells_joined_only_among_themselves_get_a_pressure_gauge_of_their_own():
-    # Two interior cells whose other edges carry (nearly) no tension keep their shared
-    # edge's Young-Laplace equation only: their pressure offset is free. The fit gives
-    # them zero mean (as Young-Laplace does) and errors of the usual size; before, the
-    # offset was held by the normal equations' ridge alone and its error came out ~1000.
+def test_cells_joined_only_among_themselves_get_a_gauge_or_keep_young_laplace():
+    # Two pairs of interior cells whose other edges carry (nearly) no tension keep their
+    # shared edge's Young-Laplace equation only: each pair's pressure offset is free.
+    # Before, the offsets were held by the normal equations' ridge alone and their errors
+    # came out ~1000. Now the largest such part (the whole tissue when there is no
+    # medium) gets zero mean as a constraint, with errors of the usual size, and the
+    # others keep their Young-Laplace pressures (and curvatures) instead of a constraint
+    # each (10 000 Voronoi cells had 52 such parts).
     dump = next(p for p in FOAMS if p.stem == "disc60_curved_h02")
     net, _ = _noisy_foam(dump, np.random.default_rng(0), sagitta=5e-3, shift=2e-3)
     start = si.infer_from_shape(net, curvatures="measured")
     ec = net.edge_cells
-    pair = next(e for e in np.flatnonzero(net.edge_outside == Outside.INTERIOR)
-                if not net.medium_edges[np.isin(ec, ec[e]).any(axis=1)].any())
-    cells = ec[pair]
-    around = np.flatnonzero(np.isin(ec, cells).any(axis=1) & (np.arange(net.n_edges) != pair))
     tension = start.edge_tension.copy()
-    tension[around] = 0.01
+    pairs, taken = [], set()
+    for e in np.flatnonzero(net.edge_outside == Outside.INTERIOR):
+        near = np.isin(ec, ec[e]).any(axis=1)
+        if net.medium_edges[near].any() or taken & set(ec[near].ravel()):
+            continue
+        pairs.append((e, ec[e]))
+        taken |= set(ec[near].ravel())
+        tension[near & (np.arange(net.n_edges) != e)] = 0.01
+        if len(pairs) == 2:
+            break
     _, junctions = si.junction_system(net)
     cmap = si._tension_map(net, "edge")
     gauge = interior(net) / interior(net).sum()
-    _, pressure, _, _, p_err = si._joint_fit(net, junctions, cmap, np.isfinite(tension),
-                                             tension, gauge, start.pressure)
-    assert abs(pressure[cells].mean()) < 1e-9
-    assert np.all(p_err[cells] < 10 * np.nanmedian(p_err)), p_err[cells]
+    _, pressure, fitted, _, p_err = si._joint_fit(net, junctions, cmap, np.isfinite(tension),
+                                                  tension, gauge, start.pressure)
+    fitted_pairs = [np.isfinite(p_err[cells]).all() for _, cells in pairs]
+    assert sorted(fitted_pairs) == [False, True]
+    for (edge, cells), fit in zip(pairs, fitted_pairs, strict=True):
+        if fit:
+            assert abs(pressure[cells].mean()) < 1e-9
+            assert np.all(p_err[cells] < 10 * np.nanmedian(p_err)), p_err[cells]
+        else:
+            np.testing.assert_array_equal(pressure[cells], start.pressure[cells])
+            assert np.isnan(p_err[cells]).all() and fitted[edge] == net.edge_curvatures[edge]

@@ -645,6 +645,33 @@ class _JointProblem(NamedTuple):
     scale: float
 
 
+def _pressure_parts(network, laplace):
+    """The cells the Young–Laplace edges ``laplace`` touch ``(C,)``, each cell's part
+    (connected over those edges; -1 for others) and the largest part that no medium edge
+    reaches (-1 if none)."""
+    ec = network.edge_cells
+    touched = np.zeros(network.n_cells + 1, dtype=bool)
+    touched[ec[laplace].ravel()] = True
+    inner = laplace & (ec >= 0).all(axis=1)
+    links = sp.csr_matrix((np.ones(inner.sum()), (ec[inner, 0], ec[inner, 1])),
+                          shape=(network.n_cells,) * 2)
+    _, part = connected_components(links, directed=False)
+    part = np.where(touched[:-1], part, -1)
+    free = _free(network, laplace, part)
+    sizes = np.bincount(part[free], minlength=1)
+    return touched[:-1], part, int(sizes.argmax()) if free.any() else -1
+
+
+def _free(network, laplace, part):
+    """``(C,)``: the cells of parts (``part``, -1 none) that no medium edge of
+    ``laplace`` reaches."""
+    ec = network.edge_cells
+    outer = laplace & (ec < 0).any(axis=1)
+    anchored = np.zeros(network.n_cells + 1, dtype=bool)
+    anchored[part[ec[outer].max(axis=1)]] = True
+    return (part >= 0) & ~anchored[part]
+
+
 def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
     """:func:`_joint_fit`'s problem (:class:`_JointProblem`), started at the linear
     estimate."""
@@ -661,9 +688,16 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
     known = np.append(np.isfinite(pressure), True)  # index -1: the medium, at 0
     laplace = (used & (a @ unknowns[solved] > _MIN_TENSION)
                & known[ec[:, 0]] & known[ec[:, 1]])
-    touched = np.zeros(network.n_cells + 1, dtype=bool)
-    touched[ec[laplace].ravel()] = True
-    tied = touched[:-1]
+    tied, part, free_part = _pressure_parts(network, laplace)
+    # Cells of a part that no medium edge reaches have a free pressure offset; all but the
+    # largest such part (the whole tissue, without a medium) are cells that only edges of
+    # (nearly) no tension join to the rest: they keep their Young-Laplace pressures, and
+    # their edges their measured curvatures, rather than cost one constraint each.
+    others = tied & (part >= 0) & ~np.isin(part, [free_part]) & _free(network, laplace, part)
+    if others.any():
+        beside = np.append(others, False)
+        laplace &= ~(beside[ec[:, 0]] | beside[ec[:, 1]])
+        tied, part, free_part = _pressure_parts(network, laplace)
     chord = np.hypot(*edge_vectors(network).T)
     scale = float(chord[used].mean())
     measured = network.edge_curvatures * scale
@@ -680,16 +714,6 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
         vals.append(np.full(ok.sum(), sign))
     diff = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                          shape=(network.n_edges, int(tied.sum())))
-    # Parts of the cells that the Young-Laplace edges join and no medium edge reaches have
-    # a free pressure offset: each gets zero mean, as Young-Laplace's solve gives them.
-    inner = laplace & (ec >= 0).all(axis=1)
-    links = sp.csr_matrix((np.ones(inner.sum()), (index[ec[inner, 0]], index[ec[inner, 1]])),
-                          shape=(n_tied := int(tied.sum()),) * 2)
-    _, part = connected_components(links, directed=False)
-    outer = laplace & (ec < 0).any(axis=1)
-    anchored = np.zeros(part.max() + 1 if n_tied else 0, dtype=bool)
-    anchored[part[index[ec[outer].max(axis=1)]]] = True
-    free_parts = np.flatnonzero(~anchored)
     structure = abs(_junction_matrix(network, junctions, np.ones((network.n_edges, 2, 2))))
     spread = structure @ np.where(used, 2.0 / np.maximum(chord / scale, _SHORTEST) ** 2, 0.0)
     row_weight = sp.diags(np.where(spread > 0, 1.0 / np.sqrt(np.where(spread > 0, spread, 1)),
@@ -731,12 +755,12 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
 
     # Linear constraints c x = b, kept exactly by every step (dense rows: they would
     # fill the normal equations, so they border them instead).
-    c = np.zeros((1 + free_parts.size, n_u + n_p))
+    c = np.zeros((1 + (free_part >= 0), n_u + n_p))
     c[0, :n_u] = g
     x = np.concatenate([unknowns[solved], pressure[tied] * scale])
-    for row, q in enumerate(free_parts, start=1):
-        members = part == q
-        c[row, n_u:][members] = 1.0 / members.sum()
+    if free_part >= 0:
+        members = part[tied] == free_part
+        c[1, n_u:][members] = 1.0 / members.sum()
         x[n_u:][members] -= x[n_u:][members].mean()
     b = np.zeros(c.shape[0])
     b[0] = 1.0
