@@ -440,3 +440,18 @@ def test_cells_joined_only_among_themselves_get_a_gauge_or_keep_young_laplace():
         else:
             np.testing.assert_array_equal(pressure[cells], start.pressure[cells])
             assert np.isnan(p_err[cells]).all() and fitted[edge] == net.edge_curvatures[edge]
+
+
+def test_tensions_that_concentrate_on_a_few_edges_are_warned_about():
+    # Out of equilibrium (10 000 Voronoi cells from labels) the smallest singular vector
+    # can sit on a few edges, and "mean tension 1" then scales the rest to ~0 and those to
+    # 7e18: the participation ratio (1 for equal tensions, 1/n for one) says so.
+    positions, box = spv.hexagonal_lattice(6, 6)
+    honeycomb = spv.to_network(spv.from_positions(positions, box))
+    assert si._participation(si.infer_from_shape(honeycomb).edge_tension) == pytest.approx(1.0)
+    concentrated = np.full(200, 1e-6)
+    concentrated[:2] = 1.0
+    assert si._participation(concentrated) == pytest.approx(1 / 100, rel=1e-6)
+    concentrated[1:] = 0.0  # all on one of 200 edges: 1/200
+    with pytest.warns(si.ShapeWarning, match="concentrate on a few edges"):
+        si._warn_if_localised(np.append(concentrated, np.nan))

@@ -95,6 +95,12 @@ _JOINT_TOL = 1e-9
 _JOINT_RTOL = 1e-3
 _JOINT_RIDGE = 1e-12
 _ARC_LIMIT = 0.99
+# Below this participation ratio of the tensions (_participation) a ShapeWarning says that
+# they concentrate on a few edges. The Evolver foams and images of them give 0.77-1, the
+# EpiTools wing disc 0.56 (0.08 with the measured curvatures, its border cells setting
+# the scale), the 64-cell SPV tissue of the tests from its labels 0.11; 10 000 Voronoi
+# cells from labels, no equilibrium at all, 1.5e-4, with tensions up to 7e18.
+_LOCALISED = 0.01
 # Edges of a smaller relative tension keep their measured curvature in the joint fit.
 _MIN_TENSION = 0.05
 # The joint fit's weak prior: the relative spread of the tensions of the gauge's edges; and
@@ -335,6 +341,7 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge",
     residual = np.full(network.n_vertices, np.nan)
     forces = (matrix @ np.nan_to_num(edge_tension)).reshape(-1, 2)
     residual[junctions] = np.hypot(*forces.T)
+    _warn_if_localised(edge_tension)
     stress, tissue = _stresses(network, pressure, edge_tension)
     cell_model = tension_model == "cell"
     return ShapeInference(
@@ -347,6 +354,26 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge",
         singular_values=sv, rank_deficiency=extra,
         gauge=f"tensions: mean 1 over the determined interior edges; pressures: {gauge}",
         tension_model=tension_model, network=network)
+
+
+def _warn_if_localised(edge_tension):
+    """A :class:`ShapeWarning` when the tensions concentrate on a few edges."""
+    spread = _participation(edge_tension)
+    if spread < _LOCALISED:
+        warnings.warn(
+            f"the tensions concentrate on a few edges (participation ratio {spread:.2g} of "
+            f"the {int(np.isfinite(edge_tension).sum())} determined edges; tissues under "
+            "tension give 0.1-1): the junctions do not balance as such a tissue's do, e.g. "
+            "a network out of mechanical equilibrium or a segmentation error; look at "
+            "junction_residual before using them", ShapeWarning, stacklevel=3)
+
+
+def _participation(values):
+    """``(sum v^2)^2 / (n sum v^4)`` over the finite values: 1 when all are equal, ~1/n when
+    one dominates."""
+    v = values[np.isfinite(values)]
+    fourth = float(np.sum(v**4))
+    return float(np.sum(v**2) ** 2 / (v.size * fourth)) if fourth > 0 else 1.0
 
 
 def _tension_map(network, tension_model):
