@@ -339,8 +339,9 @@ def _report(rows, quick, resolution, real):
                   "which turns a 12 px edge's end tangents by about a degree. With the true "
                   "curvatures on the measured junctions the median r of the six foams with "
                   "unequal tensions rose from 0.876 to 0.947 (disc60_curved_h02: 0.888 to "
-                  "0.997), with the true junctions and the measured curvatures it did not: the "
-                  "curvatures were the limit. Young–Laplace ties them to one pressure per cell "
+                  "0.997), with the true junctions and the measured curvatures only to 0.900 "
+                  "there (the one foam whose vertices map one to one): the curvatures were "
+                  "the limit. Young–Laplace ties them to one pressure per cell "
                   "(`docs/shape_inference.md`), and fitting them with the tensions and pressures "
                   "halves the median error.", "",
                   "What still limits it: in the h05 foams 13-15 four-fold vertices and edges "
