@@ -342,14 +342,21 @@ def test_the_joint_problems_jacobian_is_its_derivative():
         np.testing.assert_allclose(jac, numeric, atol=1e-6 * np.abs(numeric).max())
 
 
-def test_arc_tangents_and_their_rates_match_the_network_and_finite_differences():
+def test_arc_tangents_and_their_rates_match_closed_form_arcs_and_finite_differences():
+    # The double bubble's arc k leaves J+ = vertex 0 along (-sin a_k, -cos a_k), and the
+    # midpoint that ends its first half sits at (-tan(a_k / 2), 0).
+    net, _, _ = double_bubble(1.0, 1.3, 0.8, 0.4)
+    first = np.flatnonzero(net.edges[:, 0] == 0)
+    angle = -2 * np.arctan(net.vertices[net.edges[first, 1], 0])
+    tangents = si.arc_tangents(net, net.edge_curvatures)
+    np.testing.assert_allclose(tangents[first, 0],
+                               np.column_stack([-np.sin(angle), -np.cos(angle)]), atol=1e-12)
     tissue = read_surface_evolver(next(p for p in FOAMS if p.stem == "disc60_curved_h02"))
-    net = tissue.network
-    tangents, rates = si._arc_tangents(net, net.edge_curvatures)
-    np.testing.assert_allclose(tangents, si.edge_tangents(net), atol=1e-12)
+    foam = tissue.network
+    _, rates = si.arc_tangents(foam, foam.edge_curvatures, rates=True)
     h = 1e-7
-    numeric = (si._arc_tangents(net, net.edge_curvatures + h)[0]
-               - si._arc_tangents(net, net.edge_curvatures - h)[0]) / (2 * h)
+    numeric = (si.arc_tangents(foam, foam.edge_curvatures + h)
+               - si.arc_tangents(foam, foam.edge_curvatures - h)) / (2 * h)
     np.testing.assert_allclose(rates, numeric, atol=1e-6 * np.abs(numeric).max())
 
 
@@ -372,8 +379,9 @@ def test_measured_curvatures_are_the_linear_estimate_and_bad_choices_are_refused
     tissue = read_surface_evolver(FOAMS[0])
     a = si.infer_from_shape(tissue.network, curvatures="measured")
     b = si.infer_from_shape(tissue.network)
-    # Exact shapes: the joint fit starts at the solution and stays there.
-    np.testing.assert_allclose(b.edge_tension, a.edge_tension, rtol=2e-2)
+    # Exact shapes: the joint fit starts at the solution and stays there (this foam
+    # balances to ~1e-4; measured change below 1e-4).
+    np.testing.assert_allclose(b.edge_tension, a.edge_tension, rtol=1e-3)
     with pytest.raises(InputError, match="curvatures"):
         si.infer_from_shape(tissue.network, curvatures="fitted")
 

@@ -50,6 +50,7 @@ __all__ = [
     "CellNetwork",
     "Outside",
     "arc_lengths",
+    "arc_tangents",
     "cells_beside",
     "edge_tangents",
     "cell_areas",
@@ -505,13 +506,37 @@ def edge_tangents(network: CellNetwork) -> np.ndarray:
     unit normal from the left cell to the right one. An edge under tension
     ``T`` pulls each of its end vertices with ``T`` times this tangent.
     """
+    return arc_tangents(network, network.edge_curvatures)
+
+
+def arc_tangents(network: CellNetwork, kappa: np.ndarray, *, rates: bool = False):
+    """:func:`edge_tangents` of the arcs of curvatures ``kappa`` through the edges' ends.
+
+    Parameters
+    ----------
+    network : CellNetwork
+    kappa : (E,) ndarray
+        Signed curvatures [1 / length], as ``network.edge_curvatures``.
+    rates : bool
+        Also return the tangents' derivatives with respect to ``kappa``.
+
+    Returns
+    -------
+    tangents : (E, 2, 2) ndarray
+    d_tangents : (E, 2, 2) ndarray [length], only with ``rates``
+    """
     vec = edge_vectors(network)
-    u = vec / np.hypot(*vec.T)[:, None]
+    chord = np.hypot(*vec.T)
+    u = vec / chord[:, None]
     n = np.column_stack([u[:, 1], -u[:, 0]])  # left -> right
-    theta = _arc_half_angles(network)
-    along = np.cos(theta)[:, None] * u
-    across = (np.sign(network.edge_curvatures) * np.sin(theta))[:, None] * n
-    return np.stack([along + across, -along + across], axis=1)
+    # The signed half-angle: sin(theta) = kappa chord / 2.
+    theta = np.arcsin(np.clip(kappa * chord / 2, -1.0, 1.0))
+    c, sn = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    tangents = np.stack([c * u + sn * n, -c * u + sn * n], axis=1)
+    if not rates:
+        return tangents
+    rate = (chord / 2 / np.maximum(np.cos(theta), 1e-12))[:, None]
+    return tangents, np.stack([rate * (-sn * u + c * n), rate * (sn * u + c * n)], axis=1)
 
 
 def _segment_areas(network):

@@ -70,6 +70,7 @@ from tfminfer.network import (
     CellNetwork,
     Outside,
     arc_lengths,
+    arc_tangents,
     cell_areas,
     cells_beside,
     edge_tangents,
@@ -334,7 +335,7 @@ def infer_from_shape(network: CellNetwork, *, tension_model="edge",
             p_err = np.where(np.isfinite(joint_err), joint_err, p_err)
         pressure = joint_pressure
         edge_tension = _edge_tensions(network, cmap, unknowns)
-        matrix = _junction_matrix(network, junctions, _arc_tangents(network, fitted)[0])
+        matrix = _junction_matrix(network, junctions, arc_tangents(network, fitted))
         laplace = _laplace_residual(network, edge_tension, pressure)
     # Cell model: T_e = T_j + T_k, errors added in quadrature (NaN where one is unknown).
     edge_err = stderr if tension_model == "edge" else np.sqrt(abs(cmap) @ stderr**2)
@@ -528,7 +529,7 @@ def _young_laplace(network, edge_tension):
     if not medium:
         p = p - p.mean()
     pressure[tied] = p
-    laplace[edges] = (a @ np.nan_to_num(pressure) - rhs) / length
+    laplace = _laplace_residual(network, edge_tension, pressure)
     gauge = ("absolute: the medium at pressure 0" if medium
              else "up to an offset (no medium): zero mean")
     return pressure, stderr, laplace, gauge
@@ -541,22 +542,6 @@ def _laplace_residual(network, edge_tension, pressure):
     out = p[ec[:, 0]] - p[ec[:, 1]] - edge_tension * network.edge_curvatures
     out[network.edge_outside == Outside.UNKNOWN] = np.nan
     return out
-
-
-def _arc_tangents(network, kappa):
-    """:func:`tfminfer.network.edge_tangents` for curvatures ``kappa`` (E,), and their
-    derivatives with respect to ``kappa`` (both ``(E, 2, 2)``)."""
-    vec = edge_vectors(network)
-    chord = np.hypot(*vec.T)
-    u = vec / chord[:, None]
-    n = np.column_stack([u[:, 1], -u[:, 0]])  # left -> right
-    # The signed half-angle: sin(theta) = kappa chord / 2.
-    theta = np.arcsin(np.clip(kappa * chord / 2, -1.0, 1.0))
-    c, sn = np.cos(theta)[:, None], np.sin(theta)[:, None]
-    tangents = np.stack([c * u + sn * n, -c * u + sn * n], axis=1)
-    rate = (chord / 2 / np.maximum(np.cos(theta), 1e-12))[:, None]
-    rates = np.stack([rate * (-sn * u + c * n), rate * (sn * u + c * n)], axis=1)
-    return tangents, rates
 
 
 def _joint_fit(network, junctions, cmap, solved, unknowns, gauge, pressure):
@@ -758,7 +743,7 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
 
     def residual(x):
         tension, k = curvature(x)
-        tangents, _ = _arc_tangents(network, k / scale)
+        tangents = arc_tangents(network, k / scale)
         return np.concatenate([row_weight @ (_junction_matrix(network, junctions, tangents)
                                              @ np.where(used, tension, 0.0)),
                                sagitta * (k - measured), prior * (x[:n_u] - typical)])
@@ -767,7 +752,7 @@ def _joint_problem(network, junctions, cmap, solved, unknowns, gauge, pressure):
         tension, k = curvature(x)
         free = laplace & (np.abs(k) < lim)  # a clipped curvature does not move
         t = np.where(laplace, tension, 1.0)
-        tangents, rates = _arc_tangents(network, k / scale)
+        tangents, rates = arc_tangents(network, k / scale, rates=True)
         m = _junction_matrix(network, junctions, tangents)
         d = _junction_matrix(network, junctions, rates / scale)
         dk_dt = sp.diags(np.where(free, -k / t, 0.0))
